@@ -1,0 +1,67 @@
+"""``nrd bench controller``: wall time of one full NR controller step.
+
+One step = prediction, Jacobian solve, barrier functions and integration
+(:meth:`nrd.control.nr_flow.NRController.update`), measured with
+``time.perf_counter_ns`` around each call on a stream of realistic states
+(a vehicle flying the horizontal circle with small attitude and velocity
+perturbations, seeded), after a warm-up.  Reports median and p99 in
+microseconds.  Timing lives only here, never in unit tests.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import time
+
+import numpy as np
+
+from nrd.bench.stats import summarize
+from nrd.control.nr_flow import NRConfig, NRController
+
+__all__ = ["bench_controller"]
+
+
+def _states(n: int, seed: int) -> list[tuple[list[float], list[float], tuple[float, ...]]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    w, R = 2.0, 0.8
+    for k in range(n):
+        t = 0.01 * k
+        x = [R * math.cos(w * t), R * math.sin(w * t), -1.25, -R * w * math.sin(w * t), R * w * math.cos(w * t), 0.0,
+             0.0, 0.0, 0.0]
+        x = (np.array(x) + rng.normal(0.0, [0.02] * 3 + [0.05] * 3 + [0.05, 0.05, 0.02])).tolist()
+        r = [R * math.cos(w * (t + 0.8)), R * math.sin(w * (t + 0.8)), -1.25, 0.0]
+        u = (16.6 + rng.normal(0.0, 0.5), *rng.uniform(-0.8, 0.8, 3))
+        out.append((x, r, u))
+    return out
+
+
+def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> list[float]:
+    data = _states(n + warmup, seed)
+    update = controller.update
+    clock = time.perf_counter_ns
+    samples = []
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i, (x, r, u) in enumerate(data):
+            t0 = clock()
+            update(u, x, r, 0.01)
+            t1 = clock()
+            if i >= warmup:
+                samples.append((t1 - t0) / 1000.0)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return samples
+
+
+def bench_controller(n_linear: int = 20000, n_nonlinear: int = 2000, seed: int = 1) -> dict:
+    """{"linear_step_us": {...}, "nonlinear_step_us": {...}} with median/p99/max in us."""
+    lin = NRController(NRConfig(predictor="linear"))
+    nonlin = NRController(NRConfig(predictor="nonlinear"))
+    return {
+        "linear_step_us": summarize(_time_steps(lin, n_linear, 500, seed)),
+        "nonlinear_step_us": summarize(_time_steps(nonlin, n_nonlinear, 50, seed)),
+    }

@@ -1,0 +1,195 @@
+"""Nonlinear predictor: RK4 of the point-mass-with-attitude model with exact d rho/du.
+
+The model is :mod:`nrd.control.model` with the input u = (F, p, q, r) held
+constant over the horizon T (zero-order hold, as the paper's predictor).  It is
+integrated with classical RK4 in N = ceil(T / h) equal steps of h' = T / N
+(h = ``step_s``, default 0.05 s, as the authors' later work).
+
+The Jacobian d rho/du is exact for the discretized map: forward-mode
+sensitivities S = dx/du are propagated through every RK4 stage
+(S' = f_x S + f_u, evaluated stage by stage with the stage's own tangent), so it
+is the derivative of the RK4 result itself, not of the continuous flow.
+
+Structure used for speed (not an approximation): the acceleration depends only on
+the attitude and F, the attitude only on the body rates.  RK4 on p' = v,
+v' = a(angles) therefore reduces to
+
+    p+ = p + h v + h^2/6 (a1 + a2 + a3)
+    v+ = v + h/6 (a1 + 2 a2 + 2 a3 + a4)
+
+with a_i the accelerations at the attitude's four RK4 stages; only the attitude
+(3 angles + 3x3 tangents) needs stage evaluations.  Plain floats, no numpy on the
+hot path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from nrd.frames import GRAVITY_MPS2
+
+__all__ = ["NonlinearPredictor"]
+
+
+def _stage(phi, th, psi, T, F, p, q, r, inv_m, g):
+    """Attitude rate k, its tangent K, acceleration a and its tangent A at one RK4 stage.
+
+    T[3 i + j] = d angle_i / d rate_j.  Returns (k0, k1, k2, K(9), a(3), A(12)) with
+    A[4 i + c] = d a_i / d u_c, c over (F, p, q, r).
+    """
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(th), math.cos(th)
+    sp, cp = math.sin(psi), math.cos(psi)
+    sec = 1.0 / ct
+    tt = st * sec
+    a1 = q * sf + r * cf
+    a2 = q * cf - r * sf
+    # Euler rates W(phi, theta) (p, q, r) and their partials wrt (phi, theta)
+    k0 = p + a1 * tt
+    k1 = a2
+    k2 = a1 * sec
+    g00, g01 = a2 * tt, a1 * sec * sec
+    g10 = -a1
+    g20, g21 = a2 * sec, a1 * tt * sec
+    w01, w02 = sf * tt, cf * tt
+    w21, w22 = sf * sec, cf * sec
+    T0, T1, T2, T3, T4, T5 = T[0], T[1], T[2], T[3], T[4], T[5]
+    K = (
+        g00 * T0 + g01 * T3 + 1.0,
+        g00 * T1 + g01 * T4 + w01,
+        g00 * T2 + g01 * T5 + w02,
+        g10 * T0,
+        g10 * T1 + cf,
+        g10 * T2 - sf,
+        g20 * T0 + g21 * T3,
+        g20 * T1 + g21 * T4 + w21,
+        g20 * T2 + g21 * T5 + w22,
+    )
+    # body z axis in NED and its partials wrt (phi, theta, psi)
+    stcf = st * cf
+    z0 = cp * stcf + sp * sf
+    z1 = sp * stcf - cp * sf
+    z2 = ct * cf
+    dz0f, dz1f, dz2f = -cp * st * sf + sp * cf, -sp * st * sf - cp * cf, -ct * sf
+    dz0t, dz1t, dz2t = cp * ct * cf, sp * ct * cf, -stcf
+    dz0p, dz1p = -z1, z0
+    Fm = F * inv_m
+    a = (-Fm * z0, -Fm * z1, g - Fm * z2)
+    T6, T7, T8 = T[6], T[7], T[8]
+    A = (
+        -z0 * inv_m,
+        -Fm * (dz0f * T0 + dz0t * T3 + dz0p * T6),
+        -Fm * (dz0f * T1 + dz0t * T4 + dz0p * T7),
+        -Fm * (dz0f * T2 + dz0t * T5 + dz0p * T8),
+        -z1 * inv_m,
+        -Fm * (dz1f * T0 + dz1t * T3 + dz1p * T6),
+        -Fm * (dz1f * T1 + dz1t * T4 + dz1p * T7),
+        -Fm * (dz1f * T2 + dz1t * T5 + dz1p * T8),
+        -z2 * inv_m,
+        -Fm * (dz2f * T0 + dz2t * T3),
+        -Fm * (dz2f * T1 + dz2t * T4),
+        -Fm * (dz2f * T2 + dz2t * T5),
+    )
+    return k0, k1, k2, K, a, A
+
+
+class NonlinearPredictor:
+    """rho(x, u) by RK4 over the horizon, with the exact 4x4 Jacobian d rho/du."""
+
+    kind = "nonlinear"
+
+    def __init__(self, mass_kg: float, horizon_s: float, step_s: float = 0.05, g: float = GRAVITY_MPS2):
+        if not mass_kg > 0.0:
+            raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
+        if not horizon_s > 0.0:
+            raise ValueError(f"horizon_s must be > 0, got {horizon_s}")
+        if not 0.0 < step_s <= horizon_s:
+            raise ValueError(f"step_s must be in (0, horizon_s={horizon_s}], got {step_s}")
+        self.mass_kg = float(mass_kg)
+        self.horizon_s = float(horizon_s)
+        self.g = float(g)
+        self.n_steps = max(1, math.ceil(horizon_s / step_s - 1e-9))
+        self.step_s = self.horizon_s / self.n_steps
+
+    def predict_with_jacobian(self, x, u) -> tuple[list[float], list[list[float]]]:
+        """(rho(x, u) as [px, py, pz, yaw], d rho/du as 4 rows of 4)."""
+        px, py, pz, vx, vy, vz, phi, th, psi = (float(c) for c in x[:9])
+        F, p, q, r = (float(c) for c in u[:4])
+        inv_m = 1.0 / self.mass_kg
+        g = self.g
+        h = self.step_s
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        hh6 = h * h / 6.0
+        T = (0.0,) * 9
+        Sp = [0.0] * 12  # d position_i / d u_c at 4 i + c
+        Sv = [0.0] * 12
+        for _ in range(self.n_steps):
+            k10, k11, k12, K1, a1, A1 = _stage(phi, th, psi, T, F, p, q, r, inv_m, g)
+            T2 = tuple(t + h2 * k for t, k in zip(T, K1))
+            k20, k21, k22, K2, a2, A2 = _stage(phi + h2 * k10, th + h2 * k11, psi + h2 * k12, T2, F, p, q, r, inv_m, g)
+            T3 = tuple(t + h2 * k for t, k in zip(T, K2))
+            k30, k31, k32, K3, a3, A3 = _stage(phi + h2 * k20, th + h2 * k21, psi + h2 * k22, T3, F, p, q, r, inv_m, g)
+            T4 = tuple(t + h * k for t, k in zip(T, K3))
+            k40, k41, k42, K4, a4, A4 = _stage(phi + h * k30, th + h * k31, psi + h * k32, T4, F, p, q, r, inv_m, g)
+            px += h * vx + hh6 * (a1[0] + a2[0] + a3[0])
+            py += h * vy + hh6 * (a1[1] + a2[1] + a3[1])
+            pz += h * vz + hh6 * (a1[2] + a2[2] + a3[2])
+            vx += h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
+            vy += h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
+            vz += h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
+            Sp = [s + h * sv + hh6 * (b1 + b2 + b3) for s, sv, b1, b2, b3 in zip(Sp, Sv, A1, A2, A3)]
+            Sv = [sv + h6 * (b1 + 2.0 * (b2 + b3) + b4) for sv, b1, b2, b3, b4 in zip(Sv, A1, A2, A3, A4)]
+            phi += h6 * (k10 + 2.0 * (k20 + k30) + k40)
+            th += h6 * (k11 + 2.0 * (k21 + k31) + k41)
+            psi += h6 * (k12 + 2.0 * (k22 + k32) + k42)
+            T = tuple(t + h6 * (c1 + 2.0 * (c2 + c3) + c4) for t, c1, c2, c3, c4 in zip(T, K1, K2, K3, K4))
+        rho = [px, py, pz, psi]
+        J = [Sp[0:4], Sp[4:8], Sp[8:12], [0.0, T[6], T[7], T[8]]]
+        return rho, J
+
+    def predict(self, x, u) -> list[float]:
+        """rho(x, u) = [px, py, pz, yaw] at t + T."""
+        return self.predict_with_jacobian(x, u)[0]
+
+    def jacobian(self, x, u) -> np.ndarray:
+        """d rho / du (4x4) at (x, u)."""
+        return np.array(self.predict_with_jacobian(x, u)[1])
+
+    def predict_and_solve(self, x, u, r_future, wrap_yaw_error) -> tuple[list[float], list[float], list[float]]:
+        """(rho, e, J^-1 e) with e = r(t+T) - rho, yaw wrapped; J solved by LU (numpy)."""
+        rho, J = self.predict_with_jacobian(x, u)
+        e = [r_future[0] - rho[0], r_future[1] - rho[1], r_future[2] - rho[2], wrap_yaw_error(r_future[3] - rho[3])]
+        step = _solve4(J, e)
+        return rho, e, step
+
+
+def _solve4(J, e) -> list[float]:
+    """Solve the 4x4 system J s = e by Gaussian elimination with partial pivoting.
+
+    Raises ``np.linalg.LinAlgError`` when J is singular (e.g. zero thrust: no
+    horizontal authority), so the caller can refuse the step.
+    """
+    M = [list(J[i]) + [e[i]] for i in range(4)]
+    for col in range(4):
+        piv = max(range(col, 4), key=lambda i: abs(M[i][col]))
+        if abs(M[piv][col]) < 1e-12:
+            raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")
+        if piv != col:
+            M[col], M[piv] = M[piv], M[col]
+        inv = 1.0 / M[col][col]
+        for i in range(col + 1, 4):
+            f = M[i][col] * inv
+            if f != 0.0:
+                Mi, Mc = M[i], M[col]
+                for k in range(col, 5):
+                    Mi[k] -= f * Mc[k]
+    s = [0.0] * 4
+    for i in range(3, -1, -1):
+        acc = M[i][4]
+        for k in range(i + 1, 4):
+            acc -= M[i][k] * s[k]
+        s[i] = acc / M[i][i]
+    return s

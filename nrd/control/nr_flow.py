@@ -1,0 +1,177 @@
+"""The Newton-Raphson flow tracking controller (paper eq. 7 with Algorithm 1).
+
+    udot = alpha * ( J^-1 (r(t+T) - rho(x, u)) + eta ),   J = d rho / du,
+
+integrated by forward Euler with the *measured* tick interval dt (capped at
+``dt_max_s``); the controller's state is the current input
+u = [thrust_n, p, q, r] (N, rad/s FRD).  alpha is per channel
+[thrust, p, q, r]; eta is the integral-CBF correction of :mod:`nrd.control.barriers`
+that keeps thrust and rates inside their limits.  The yaw component of the
+error is the shortest angle.  Conversion of thrust to a throttle happens only at
+the output, in :mod:`nrd.thrust_models`.
+
+Paper defaults: alpha 30 on every channel, T = 0.8 s, gamma 1, rates within
++-0.8 rad/s, 100 Hz.  Thrust limits 0.5..27 N are the authors' code's, for their
+1.69 kg x500 v2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from nrd.config import bounded, one_of
+from nrd.control.barriers import Barrier, box_limited_rate, icbf_correction
+from nrd.control.linear_predictor import LinearPredictor
+from nrd.control.model import point_mass_dynamics
+from nrd.control.nonlinear_predictor import NonlinearPredictor
+from nrd.control.yaw import yaw_error
+from nrd.frames import GRAVITY_MPS2
+
+__all__ = ["NRConfig", "NRStep", "NRController", "make_predictor"]
+
+
+@dataclass(frozen=True)
+class NRConfig:
+    """Parameters of the NR flow controller (YAML section ``controller``)."""
+
+    predictor: str = one_of("linear", ("linear", "nonlinear"), doc="prediction model rho")
+    horizon_s: float = bounded(0.8, 0.05, 5.0, unit="s", doc="prediction horizon T")
+    alpha: tuple[float, float, float, float] = bounded((30.0, 30.0, 30.0, 30.0), 0.0, 1000.0, lo_open=True,
+                                                       doc="NR speed-up per channel [thrust, p, q, r]")
+    gamma: float = bounded(1.0, 0.0, 1000.0, lo_open=True, doc="I-CBF gain (effective alpha*gamma)")
+    rate_limit_radps: tuple[float, float, float] = bounded((0.8, 0.8, 0.8), 0.0, 20.0, lo_open=True, unit="rad/s",
+                                                           doc="|p|, |q|, |r| limits")
+    thrust_min_n: float = bounded(0.5, 0.0, 1000.0, unit="N")
+    thrust_max_n: float = bounded(27.0, 0.0, 1000.0, lo_open=True, unit="N")
+    mass_kg: float = bounded(1.69, 0.01, 100.0, unit="kg", doc="vehicle mass used by the predictor")
+    rk4_step_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="RK4 step of the nonlinear predictor")
+    dt_max_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="cap on the measured tick interval")
+    tilt_limit_deg: float = bounded(0.0, 0.0, 80.0, unit="deg", doc="optional tilt I-CBF (0 = off)")
+
+    def __post_init__(self):
+        if self.thrust_min_n >= self.thrust_max_n:
+            raise ValueError(f"thrust_min_n ({self.thrust_min_n} N) must be below thrust_max_n ({self.thrust_max_n} N)")
+        if self.predictor == "nonlinear" and self.rk4_step_s > self.horizon_s:
+            raise ValueError(f"rk4_step_s ({self.rk4_step_s} s) must not exceed horizon_s ({self.horizon_s} s)")
+        hover = self.mass_kg * GRAVITY_MPS2
+        if not self.thrust_min_n < hover < self.thrust_max_n:
+            raise ValueError(
+                f"hover thrust m*g = {hover:.2f} N for mass_kg {self.mass_kg} lies outside "
+                f"[thrust_min_n, thrust_max_n] = [{self.thrust_min_n}, {self.thrust_max_n}] N; raise thrust_max_n or check mass_kg"
+            )
+
+    @property
+    def lower(self) -> tuple[float, float, float, float]:
+        r = self.rate_limit_radps
+        return (self.thrust_min_n, -r[0], -r[1], -r[2])
+
+    @property
+    def upper(self) -> tuple[float, float, float, float]:
+        r = self.rate_limit_radps
+        return (self.thrust_max_n, r[0], r[1], r[2])
+
+
+@dataclass(frozen=True)
+class NRStep:
+    """One controller update: the new input and what produced it."""
+
+    u: tuple[float, float, float, float]
+    udot_nr: tuple[float, ...]
+    eta: tuple[float, ...]
+    rho: tuple[float, ...]
+    error: tuple[float, ...]
+    dt_s: float
+
+
+def make_predictor(config: NRConfig):
+    """The predictor named by ``config.predictor``."""
+    if config.predictor == "linear":
+        return LinearPredictor(config.mass_kg, config.horizon_s)
+    return NonlinearPredictor(config.mass_kg, config.horizon_s, config.rk4_step_s)
+
+
+class NRController:
+    """NR flow + I-CBF.  Deterministic: the only state is the input u."""
+
+    def __init__(self, config: NRConfig | None = None, barriers: Sequence[Barrier] = (), gamma_general: float | None = None):
+        self.config = config or NRConfig()
+        self.predictor = make_predictor(self.config)
+        self.alpha = tuple(float(a) for a in self.config.alpha)
+        self.lower = self.config.lower
+        self.upper = self.config.upper
+        bar = list(barriers)
+        if self.config.tilt_limit_deg > 0.0:
+            from nrd.control.barriers import TiltBarrier
+
+            bar.append(TiltBarrier(math.radians(self.config.tilt_limit_deg)))
+        self.barriers = tuple(bar)
+        #: gain of the general I-CBFs on the real input rate (default alpha_min * gamma, see barriers.py)
+        self.gamma_general = gamma_general if gamma_general is not None else min(self.alpha) * self.config.gamma
+        self.u = self.hover_input()
+
+    def hover_input(self) -> tuple[float, float, float, float]:
+        """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
+        f = min(max(self.config.mass_kg * GRAVITY_MPS2, self.lower[0]), self.upper[0])
+        return (f, 0.0, 0.0, 0.0)
+
+    def reset(self, u0: Sequence[float] | None = None) -> None:
+        """Set the controller state (default: hover input)."""
+        if u0 is None:
+            self.u = self.hover_input()
+            return
+        u0 = tuple(float(v) for v in u0)
+        if len(u0) != 4 or not all(math.isfinite(v) for v in u0):
+            raise ValueError(f"u0 must be 4 finite numbers [thrust_n, p, q, r], got {u0}")
+        self.u = u0
+
+    def update(self, u: Sequence[float], x: Sequence[float], r_future: Sequence[float], dt_s: float) -> NRStep:
+        """Pure update: the input after one tick of length ``dt_s`` from input ``u`` at state ``x``.
+
+        ``x`` = [px, py, pz, vx, vy, vz, roll, pitch, yaw] (NED, rad), ``r_future`` =
+        r(t+T) = [x, y, z, yaw].  Raises ValueError on non-finite numbers (nothing
+        is integrated then).
+        """
+        dt = dt_s if dt_s < self.config.dt_max_s else self.config.dt_max_s
+        rho, err, nr = self.predictor.predict_and_solve(x, u, r_future, _wrap)
+        if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
+            raise ValueError(f"non-finite controller input: state {list(x)}, reference {list(r_future)}, dt {dt_s}")
+        if dt <= 0.0:
+            return NRStep(tuple(u), tuple(nr), (0.0,) * 4, tuple(rho), tuple(err), 0.0)
+        alpha = self.alpha
+        direction = nr
+        if self.barriers:
+            direction = self._general_barriers(u, x, nr)
+        limited = box_limited_rate(u, direction, self.lower, self.upper, self.config.gamma, alpha, dt)
+        new_u = []
+        for ui, vi, ai, lo, hi in zip(u, limited, alpha, self.lower, self.upper):
+            v = ui + ai * dt * vi
+            if lo <= ui <= hi:  # rounding guard only: the barrier already keeps v in [lo, hi]
+                v = lo if v < lo else (hi if v > hi else v)
+            new_u.append(v)
+        eta = tuple(0.0 if v is n else v - n for v, n in zip(limited, nr))
+        return NRStep(tuple(new_u), tuple(nr), eta, tuple(rho), tuple(err), dt)
+
+    def step(self, x: Sequence[float], r_future: Sequence[float], dt_s: float) -> NRStep:
+        """:meth:`update` from the stored input, storing the result."""
+        result = self.update(self.u, x, r_future, dt_s)
+        self.u = result.u
+        return result
+
+    def _general_barriers(self, u, x, nr) -> list[float]:
+        """Apply each general I-CBF to the real rate alpha*nr; return the corrected unscaled direction."""
+        xa = np.asarray(x, dtype=float)
+        ua = np.asarray(u, dtype=float)
+        alpha = np.asarray(self.alpha)
+        udot = alpha * np.asarray(nr, dtype=float)
+        xdot = point_mass_dynamics(xa, ua, self.config.mass_kg)
+        for b in self.barriers:
+            udot = udot + icbf_correction(b, xa, ua, xdot, udot, self.gamma_general)
+        return (udot / alpha).tolist()
+
+
+def _wrap(a: float) -> float:
+    return yaw_error(a, 0.0)
