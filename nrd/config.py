@@ -223,6 +223,11 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, *, source: str = 
         raise ConfigError(source, prefix, f"expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    for k in data:
+        if not isinstance(k, str):
+            dotted = f"{prefix}.{k}" if prefix else str(k)
+            hint = " (YAML reads unquoted on/off/yes/no/true/false as booleans: quote the key)" if isinstance(k, bool) else ""
+            raise ConfigError(source, dotted, f"keys must be names, got {type(k).__name__} {k!r}{hint}")
     unknown = [k for k in data if k not in fields]
     if unknown:
         k = unknown[0]

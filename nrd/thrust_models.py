@@ -263,8 +263,19 @@ class ThrustModel(abc.ABC):
 
     def force_from_throttle(self, throttle: float) -> float:
         """Force (N) of ``throttle`` clamped to ``[min_throttle, 1]``; see
-        :meth:`force_from_throttle_with_saturation` to learn whether it was clamped."""
-        return self.force_from_throttle_with_saturation(throttle).force_n
+        :meth:`force_from_throttle_with_saturation` to learn whether it was clamped.
+
+        The physics hot path (16 calls per 2 ms step): no tuple is built.
+        """
+        u = float(throttle)
+        if u - u != 0.0:  # NaN or +-inf
+            raise ValueError(f"throttle must be a finite number, got {throttle!r}")
+        if u <= self._u_min:
+            return self._f_min
+        if u >= 1.0:
+            return self._f_max
+        f = self._force(u)
+        return self._f_min if f < self._f_min else (self._f_max if f > self._f_max else f)
 
     def hover_throttle(self, mass_kg: float, g: float = GRAVITY_MPS2) -> float:
         """Throttle giving ``F = m g``.  ValueError if the model cannot produce that force."""

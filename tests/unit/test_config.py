@@ -416,3 +416,16 @@ def test_unsupported_field_type_is_a_type_error():
 
     with pytest.raises(TypeError, match="unsupported config field type"):
         from_mapping(Bad, {"xs": [1]})
+
+
+def test_yaml_boolean_key_gets_a_hint(tmp_path):
+    import dataclasses as _dc
+
+    @_dc.dataclass(frozen=True)
+    class _Ev:
+        switch_on: bool = True
+
+    p = tmp_path / "ev.yaml"
+    p.write_text("on: false\n")
+    with pytest.raises(ConfigError, match="quote the key"):
+        load_yaml(p, _Ev)

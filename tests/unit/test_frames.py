@@ -62,10 +62,10 @@ def axis_angle_quat(axis, a):
 
 def rodrigues(q):
     """R of unit quaternion (cos(t/2), sin(t/2) n) by R = I + sin t K + (1 - cos t) K^2."""
-    w = max(-1.0, min(1.0, q[0]))
-    t = 2.0 * math.acos(w)
-    s = math.sqrt(max(0.0, 1.0 - w * w))
-    if s < 1e-12:
+    w = float(q[0])
+    s = float(np.linalg.norm(q[1:]))
+    t = 2.0 * math.atan2(s, w)  # well conditioned for tiny rotations, unlike acos(w)
+    if s == 0.0:
         return np.eye(3)
     n = np.asarray(q[1:]) / s
     K = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])

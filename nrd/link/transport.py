@@ -1,0 +1,626 @@
+"""asyncio byte transports for MAVLink: UDP (udpin/udpout), serial (termios) and PTY.
+
+All transports share one small interface (:class:`Transport`):
+
+* ``await open()`` -- bind / open the device (errors of the *first* open raise
+  ``OSError``: a wrong path or a busy port is a configuration error);
+* ``send(data) -> bool`` -- never blocks: the bytes are written, queued, or
+  dropped and counted (False) when the link is down or the queue is full; a
+  ``send`` is never split across a drop, so frames are never torn by the queue;
+* received bytes go to ``on_bytes(data, t_recv)`` or, without a callback, to the
+  async iterator ``async for data, t_recv in transport``;
+* ``close()`` (idempotent), ``counters`` (:class:`TransportCounters`), ``peer``;
+* state changes are reported through ``on_event(TransportEvent)``.
+
+``t_recv`` comes from the injected ``clock`` (default ``time.monotonic``, the only
+place a clock is read), sampled right after the read returns.
+
+UDP uses ``loop.create_datagram_endpoint`` with an unconnected socket: ``udpin``
+binds HOST:PORT and replies to the address of the last datagram received (as
+PX4's SITL offboard link expects of a companion on 14540); ``udpout`` sends to the
+fixed HOST:PORT and accepts replies from anyone.
+
+Serial opens the device with ``os.open`` (non-blocking, no controlling tty),
+puts it in raw mode (``cfmakeraw`` flags: 8N1, no parity, no flow control, no
+echo/canonical/signals, ``VMIN=1 VTIME=0``) at the requested termios rate and
+reads in ``loop.add_reader`` callbacks (no polling).  A full output buffer is
+drained by an ``add_writer`` callback.  When the device disappears (``EIO``,
+``ENXIO``, ``ENODEV``, hang-up read of 0 bytes, ...) the fd is closed and reopened
+with exponential backoff (:class:`ReopenPolicy`); every attempt is counted and
+reported, nothing raises into the event loop.
+
+``pty`` creates a pseudo-terminal pair, serves the master end and keeps one slave
+fd open itself (so the master never sees a hang-up while the peer closes and
+reopens ``slave_path``); the peer opens ``slave_path`` as a serial device.  A PTY
+has no baud rate: it does not emulate a serial line's throughput.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import logging
+import os
+import socket
+import termios
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, Optional, Union
+
+from nrd.config import bounded, check_ranges
+
+from .connection import ConnectionSpec, parse_connection
+
+__all__ = [
+    "Transport",
+    "UdpTransport",
+    "SerialTransport",
+    "PtyTransport",
+    "TransportCounters",
+    "TransportEvent",
+    "ReopenPolicy",
+    "make_transport",
+    "configure_raw",
+    "termios_speed",
+]
+
+log = logging.getLogger(__name__)
+
+Clock = Callable[[], float]
+OnBytes = Callable[[bytes, float], None]
+OnEvent = Callable[["TransportEvent"], None]
+
+_READ_SIZE = 65536
+
+
+@dataclass(frozen=True)
+class ReopenPolicy:
+    """Backoff of serial reopen attempts: ``delay(k) = min(max_s, initial_s * factor**(k-1))``."""
+
+    initial_s: float = bounded(0.1, 0.0, 60.0, lo_open=True, unit="s")
+    factor: float = bounded(2.0, 1.0, 10.0)
+    max_s: float = bounded(2.0, 0.0, 600.0, lo_open=True, unit="s")
+    max_attempts: int = bounded(0, 0, 1_000_000, doc="0 = retry forever")
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+    def delay(self, attempt: int) -> float:
+        """Wait before reopen attempt ``attempt`` (1, 2, ...)."""
+        return min(self.max_s, self.initial_s * self.factor ** (attempt - 1))
+
+
+@dataclass
+class TransportCounters:
+    rx_bytes: int = 0
+    rx_chunks: int = 0
+    rx_dropped_chunks: int = 0  #: iterator mode: chunks dropped because nobody consumed them
+    tx_bytes: int = 0  #: bytes handed to the OS
+    tx_chunks: int = 0  #: send() calls accepted
+    tx_dropped_chunks: int = 0  #: send() calls refused (link down, no peer yet, queue full)
+    tx_dropped_bytes: int = 0
+    errors: int = 0  #: OS errors that did not close the link (e.g. ICMP errors on UDP)
+    callback_errors: int = 0  #: exceptions raised by on_bytes/on_event (logged, swallowed)
+    lost: int = 0  #: times the device disappeared
+    reopen_attempts: int = 0
+    reopens: int = 0  #: successful reopens
+    peer_changes: int = 0  #: udpin: the reply address changed
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class TransportEvent:
+    """``kind``: opened, peer, lost, reopen_failed, reopened, gave_up, closed."""
+
+    kind: str
+    detail: str
+    t: float
+    attempt: int = 0
+
+
+def termios_speed(baud: int) -> int:
+    """termios speed constant ``B<baud>``; ValueError when this platform lacks it."""
+    const = getattr(termios, f"B{baud}", None)
+    if const is None:
+        raise ValueError(f"baud {baud} is not supported by this platform's termios")
+    return const
+
+
+def configure_raw(fd: int, baud: Optional[int]) -> None:
+    """Raw 8N1 mode (the flags of cfmakeraw), no flow control, at ``baud`` (None: keep the speed)."""
+    iflag, oflag, cflag, lflag, ispeed, ospeed, cc = termios.tcgetattr(fd)
+    iflag &= ~(
+        termios.IGNBRK | termios.BRKINT | termios.PARMRK | termios.ISTRIP | termios.INLCR
+        | termios.IGNCR | termios.ICRNL | termios.IXON | termios.IXOFF | termios.IXANY | termios.INPCK
+    )
+    oflag &= ~termios.OPOST
+    lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
+    cflag &= ~(termios.CSIZE | termios.PARENB | termios.CSTOPB | getattr(termios, "CRTSCTS", 0))
+    cflag |= termios.CS8 | termios.CREAD | termios.CLOCAL
+    if baud is not None:
+        ispeed = ospeed = termios_speed(baud)
+    cc = list(cc)
+    cc[termios.VMIN] = 1
+    cc[termios.VTIME] = 0
+    termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, ispeed, ospeed, cc])
+
+
+class Transport:
+    """Common part: callbacks, counters, events, iterator mode."""
+
+    kind = "?"
+    #: True when every chunk holds whole MAVLink frames (UDP): feed it with ``MavCodec.feed(data, datagram=True)``.
+    datagram = False
+
+    def __init__(
+        self,
+        on_bytes: Optional[OnBytes] = None,
+        *,
+        clock: Clock = time.monotonic,
+        on_event: Optional[OnEvent] = None,
+        rx_queue: int = 1024,
+        tx_buffer_limit: int = 256 * 1024,
+    ) -> None:
+        self._on_bytes = on_bytes
+        self._on_event = on_event
+        self._clock = clock
+        self.counters = TransportCounters()
+        self.tx_buffer_limit = int(tx_buffer_limit)
+        self._queue: Optional[asyncio.Queue] = asyncio.Queue(maxsize=rx_queue) if on_bytes is None else None
+        self._loop: Optional[asyncio.AbstractEventLoop] = None
+        self._closed = False
+        self.events: list[TransportEvent] = []  # last few events, for diagnostics
+        self._max_events = 64
+
+    # -- to override
+    async def open(self) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def send(self, data: bytes) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._close_impl()
+        if self._queue is not None:
+            try:
+                self._queue.put_nowait(None)
+            except asyncio.QueueFull:
+                self._queue.get_nowait()
+                self._queue.put_nowait(None)
+        self._event("closed", "")
+
+    def _close_impl(self) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    @property
+    def peer(self) -> Optional[tuple]:
+        return None
+
+    @property
+    def is_open(self) -> bool:
+        raise NotImplementedError  # pragma: no cover
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # -- shared helpers
+    def _event(self, kind: str, detail: str, attempt: int = 0) -> None:
+        ev = TransportEvent(kind, detail, self._clock(), attempt)
+        self.events.append(ev)
+        if len(self.events) > self._max_events:
+            del self.events[0]
+        if self._on_event is not None:
+            try:
+                self._on_event(ev)
+            except Exception:  # noqa: BLE001 - never into the event loop
+                self.counters.callback_errors += 1
+                log.exception("%s transport: on_event callback failed", self.kind)
+
+    def _received(self, data: bytes) -> None:
+        t = self._clock()
+        c = self.counters
+        c.rx_bytes += len(data)
+        c.rx_chunks += 1
+        if self._on_bytes is not None:
+            try:
+                self._on_bytes(data, t)
+            except Exception:  # noqa: BLE001 - never into the event loop
+                c.callback_errors += 1
+                log.exception("%s transport: on_bytes callback failed", self.kind)
+        elif not self._closed:
+            q = self._queue
+            if q.full():
+                q.get_nowait()
+                c.rx_dropped_chunks += 1
+            q.put_nowait((data, t))
+
+    def _drop(self, data: bytes) -> bool:
+        self.counters.tx_dropped_chunks += 1
+        self.counters.tx_dropped_bytes += len(data)
+        return False
+
+    def __aiter__(self):
+        if self._queue is None:
+            raise TypeError("this transport delivers to its on_bytes callback; it has no iterator")
+        return self
+
+    async def __anext__(self) -> tuple[bytes, float]:
+        item = await self._queue.get()
+        if item is None:
+            self._queue.put_nowait(None)  # keep later iterators finished as well
+            raise StopAsyncIteration
+        return item
+
+    async def __aenter__(self):
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------- UDP
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: "UdpTransport") -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        try:
+            self.owner._datagram(data, addr)
+        except Exception:  # noqa: BLE001
+            self.owner.counters.callback_errors += 1
+            log.exception("udp transport: datagram handling failed")
+
+    def error_received(self, exc: Exception) -> None:
+        self.owner.counters.errors += 1
+        log.debug("udp transport: %s", exc)
+
+    def connection_lost(self, exc: Optional[Exception]) -> None:
+        if exc is not None:
+            self.owner.counters.errors += 1
+
+
+class UdpTransport(Transport):
+    """``udpin`` (bind, reply to last sender) or ``udpout`` (send to a fixed peer)."""
+
+    datagram = True
+
+    def __init__(self, mode: str, host: str, port: int, on_bytes: Optional[OnBytes] = None, *, local_port: int = 0, **kw) -> None:
+        if mode not in ("udpin", "udpout"):
+            raise ValueError(f"mode must be 'udpin' or 'udpout', got {mode!r}")
+        super().__init__(on_bytes, **kw)
+        self.kind = mode
+        self.host = host
+        self.port = port
+        self.local_port = local_port
+        self._transport: Optional[asyncio.DatagramTransport] = None
+        self._peer: Optional[tuple] = None
+
+    async def open(self) -> None:
+        if self._transport is not None or self._closed:
+            raise RuntimeError("transport already opened" if self._transport else "transport is closed")
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        if self.kind == "udpin":
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self), local_addr=(self.host, self.port), family=socket.AF_INET
+            )
+        else:
+            infos = await loop.getaddrinfo(self.host, self.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+            if not infos:
+                raise OSError(f"cannot resolve {self.host!r}")
+            self._peer = infos[0][4]
+            transport, _ = await loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self), local_addr=("0.0.0.0", self.local_port), family=socket.AF_INET
+            )
+        self._transport = transport
+        self._event("opened", f"{self.kind} local {self.local_address}")
+
+    @property
+    def local_address(self) -> Optional[tuple]:
+        """(host, port) the socket is bound to (the ephemeral port when PORT was 0)."""
+        return self._transport.get_extra_info("sockname") if self._transport is not None else None
+
+    @property
+    def peer(self) -> Optional[tuple]:
+        """udpin: address of the last datagram received; udpout: the fixed destination."""
+        return self._peer
+
+    @property
+    def is_open(self) -> bool:
+        return self._transport is not None and not self._closed
+
+    def _datagram(self, data: bytes, addr) -> None:
+        if self.kind == "udpin" and addr != self._peer:
+            if self._peer is not None:
+                self.counters.peer_changes += 1
+            self._peer = addr
+            self._event("peer", f"{addr[0]}:{addr[1]}")
+        self._received(data)
+
+    def send(self, data: bytes) -> bool:
+        tr = self._transport
+        if tr is None or self._closed or self._peer is None or tr.is_closing():
+            return self._drop(data)
+        if tr.get_write_buffer_size() + len(data) > self.tx_buffer_limit:
+            return self._drop(data)
+        try:
+            tr.sendto(data, self._peer)
+        except OSError as exc:  # pragma: no cover - sendto queues instead of raising on EAGAIN
+            self.counters.errors += 1
+            log.debug("udp send failed: %s", exc)
+            return self._drop(data)
+        self.counters.tx_chunks += 1
+        self.counters.tx_bytes += len(data)
+        return True
+
+    def _close_impl(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+
+
+# ---------------------------------------------------------------------- fd based
+class _FdTransport(Transport):
+    """Non-blocking fd with add_reader/add_writer and a bounded output queue."""
+
+    def __init__(self, on_bytes: Optional[OnBytes] = None, **kw) -> None:
+        super().__init__(on_bytes, **kw)
+        self._fd: Optional[int] = None
+        self._txbuf = bytearray()
+        self._writing = False
+
+    @property
+    def is_open(self) -> bool:
+        return self._fd is not None and not self._closed
+
+    @property
+    def fd(self) -> Optional[int]:
+        return self._fd
+
+    def _attach(self, fd: int) -> None:
+        self._fd = fd
+        self._loop.add_reader(fd, self._on_readable)
+
+    def _detach(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        loop = self._loop
+        loop.remove_reader(fd)
+        if self._writing:
+            loop.remove_writer(fd)
+            self._writing = False
+        if self._txbuf:
+            # a partly written frame cannot be completed on a new connection
+            self.counters.tx_dropped_bytes += len(self._txbuf)
+            self._txbuf.clear()
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+    def _on_readable(self) -> None:
+        fd = self._fd
+        if fd is None:
+            return
+        try:
+            data = os.read(fd, _READ_SIZE)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:  # EIO/ENXIO/ENODEV...: the device is gone
+            self._failed(exc)
+            return
+        if not data:
+            self._failed(OSError(errno.EIO, "end of file (hang-up)"))
+            return
+        self._received(data)
+
+    def send(self, data: bytes) -> bool:
+        fd = self._fd
+        if fd is None or self._closed:
+            return self._drop(data)
+        n = len(data)
+        if self._txbuf:
+            if len(self._txbuf) + n > self.tx_buffer_limit:
+                return self._drop(data)
+            self._txbuf += data
+            self.counters.tx_chunks += 1
+            return True
+        try:
+            written = os.write(fd, data)
+        except (BlockingIOError, InterruptedError):
+            written = 0
+        except OSError as exc:
+            self._drop(data)
+            self._failed(exc)
+            return False
+        self.counters.tx_chunks += 1
+        self.counters.tx_bytes += written
+        if written < n:
+            if n - written > self.tx_buffer_limit:  # pragma: no cover - only for sends larger than the limit
+                self.counters.tx_dropped_bytes += n - written
+                return True
+            self._txbuf += memoryview(data)[written:]
+            self._loop.add_writer(fd, self._on_writable)
+            self._writing = True
+        return True
+
+    def _on_writable(self) -> None:
+        fd = self._fd
+        if fd is None:
+            return
+        try:
+            written = os.write(fd, self._txbuf)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._failed(exc)
+            return
+        self.counters.tx_bytes += written
+        del self._txbuf[:written]
+        if not self._txbuf:
+            self._loop.remove_writer(fd)
+            self._writing = False
+
+    def _failed(self, exc: BaseException) -> None:
+        """The fd broke: subclasses reopen or give up."""
+        self.counters.errors += 1
+        log.warning("%s transport: %s", self.kind, exc)
+        self._detach()
+
+    @property
+    def tx_queued(self) -> int:
+        """Bytes waiting for the fd to accept them."""
+        return len(self._txbuf)
+
+
+class SerialTransport(_FdTransport):
+    """A serial device (``/dev/ttyAMA0:921600``) or a PTY slave; reopened with backoff if it disappears."""
+
+    kind = "serial"
+
+    def __init__(self, device: str, baud: int, on_bytes: Optional[OnBytes] = None, *, reopen: ReopenPolicy = ReopenPolicy(), **kw) -> None:
+        super().__init__(on_bytes, **kw)
+        termios_speed(baud)  # fail early on an unsupported rate
+        self.device = device
+        self.baud = baud
+        self.reopen = reopen
+        self._reopen_task: Optional[asyncio.Task] = None
+
+    @property
+    def peer(self) -> Optional[tuple]:
+        return (self.device, self.baud)
+
+    def _open_fd(self) -> int:
+        fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
+        try:
+            configure_raw(fd, self.baud)
+        except (termios.error, ValueError) as exc:
+            os.close(fd)
+            err = exc.args[0] if isinstance(exc, termios.error) and exc.args else errno.ENOTTY
+            raise OSError(err, f"{self.device}: cannot set raw mode at {self.baud} baud ({exc})") from None
+        return fd
+
+    async def open(self) -> None:
+        if self._fd is not None or self._closed:
+            raise RuntimeError("transport already opened" if self._fd is not None else "transport is closed")
+        self._loop = asyncio.get_running_loop()
+        self._attach(self._open_fd())
+        self._event("opened", f"{self.device} at {self.baud} baud")
+
+    def _failed(self, exc: BaseException) -> None:
+        super()._failed(exc)
+        if self._closed:
+            return
+        self.counters.lost += 1
+        self._event("lost", f"{self.device}: {exc}")
+        if self._reopen_task is None or self._reopen_task.done():
+            self._reopen_task = self._loop.create_task(self._reopen_loop())
+
+    async def _reopen_loop(self) -> None:
+        attempt = 0
+        try:
+            while not self._closed:
+                attempt += 1
+                if self.reopen.max_attempts and attempt > self.reopen.max_attempts:
+                    self._event("gave_up", f"{self.device}: {attempt - 1} reopen attempts failed", attempt - 1)
+                    return
+                await asyncio.sleep(self.reopen.delay(attempt))
+                if self._closed:
+                    return
+                self.counters.reopen_attempts += 1
+                try:
+                    fd = self._open_fd()
+                except OSError as exc:
+                    self._event("reopen_failed", f"{self.device}: {exc.strerror or exc}", attempt)
+                    continue
+                self._attach(fd)
+                self.counters.reopens += 1
+                self._event("reopened", f"{self.device} after {attempt} attempt(s)", attempt)
+                return
+        except asyncio.CancelledError:
+            return
+        except Exception:  # noqa: BLE001 - never into the event loop
+            self.counters.callback_errors += 1
+            log.exception("serial transport: reopen loop failed")
+
+    def _close_impl(self) -> None:
+        if self._reopen_task is not None and not self._reopen_task.done():
+            self._reopen_task.cancel()
+        if self._loop is not None:
+            self._detach()
+
+
+class PtyTransport(_FdTransport):
+    """Master end of a new pseudo-terminal; the peer opens :attr:`slave_path` (raw mode)."""
+
+    kind = "pty"
+
+    def __init__(self, on_bytes: Optional[OnBytes] = None, **kw) -> None:
+        super().__init__(on_bytes, **kw)
+        self._slave_fd: Optional[int] = None
+        self.slave_path: Optional[str] = None
+
+    @property
+    def peer(self) -> Optional[tuple]:
+        return (self.slave_path,) if self.slave_path else None
+
+    async def open(self) -> None:
+        if self._fd is not None or self._closed:
+            raise RuntimeError("transport already opened" if self._fd is not None else "transport is closed")
+        self._loop = asyncio.get_running_loop()
+        master, slave = os.openpty()
+        try:
+            configure_raw(slave, None)  # the line discipline (echo, canonical mode) lives on the slave side
+            os.set_blocking(master, False)
+            os.set_inheritable(master, False)
+            os.set_inheritable(slave, False)
+            self.slave_path = os.ttyname(slave)
+        except Exception:
+            os.close(master)
+            os.close(slave)
+            raise
+        self._slave_fd = slave
+        self._attach(master)
+        self._event("opened", f"pty slave {self.slave_path}")
+
+    def _failed(self, exc: BaseException) -> None:
+        super()._failed(exc)  # cannot happen while the slave fd is held; the link stays down
+        if not self._closed:
+            self.counters.lost += 1
+            self._event("lost", f"pty: {exc}")
+
+    def _close_impl(self) -> None:
+        if self._loop is not None:
+            self._detach()
+        if self._slave_fd is not None:
+            try:
+                os.close(self._slave_fd)
+            except OSError:
+                pass
+            self._slave_fd = None
+
+
+def make_transport(
+    spec: Union[ConnectionSpec, str],
+    on_bytes: Optional[OnBytes] = None,
+    *,
+    clock: Clock = time.monotonic,
+    on_event: Optional[OnEvent] = None,
+    reopen: ReopenPolicy = ReopenPolicy(),
+    **kw,
+) -> Transport:
+    """The (unopened) transport for a connection string or :class:`ConnectionSpec`."""
+    if isinstance(spec, str):
+        spec = parse_connection(spec)
+    if spec.kind in ("udpin", "udpout"):
+        return UdpTransport(spec.kind, spec.host, spec.port, on_bytes, clock=clock, on_event=on_event, **kw)
+    if spec.kind == "serial":
+        return SerialTransport(spec.device, spec.baud, on_bytes, clock=clock, on_event=on_event, reopen=reopen, **kw)
+    return PtyTransport(on_bytes, clock=clock, on_event=on_event, **kw)

@@ -1,0 +1,87 @@
+"""``python -m sitl_mock`` / ``nrd-sitl``: serve a mock PX4 quadrotor in real time.
+
+    nrd-sitl --vehicle x500 --scenario pose_dropout            # UDP, PX4 SITL ports (14580 -> 14540)
+    nrd-sitl --pty                                             # a serial pseudo-terminal; prints its path
+
+Every bad argument or config file ends as one ``nrd-sitl: error: ...`` line (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+
+from nrd.config import ConfigError
+
+__all__ = ["main"]
+
+
+def _port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{v} is not a UDP port (0..65535)")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sitl_mock.scenarios import list_scenarios
+    from sitl_mock.vehicle import list_vehicles
+
+    p = argparse.ArgumentParser(prog="nrd-sitl", description="A scripted PX4-like MAVLink autopilot with quadrotor physics.")
+    p.add_argument("--vehicle", default="x500v2_paper", help=f"vehicle model: {', '.join(list_vehicles())} or a YAML path")
+    p.add_argument("--scenario", default=None,
+                   help=f"scenario(s), comma-separated: {', '.join(list_scenarios())} or YAML paths")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--pty", action="store_true", help="serve on a pseudo-terminal instead of UDP")
+    g.add_argument("--remote", default="127.0.0.1:14540", help="UDP HOST:PORT the companion listens on (PX4 SITL: 14540)")
+    p.add_argument("--local-port", type=_port, default=14580, help="UDP port PX4 sends from (PX4 SITL: 14580)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    return p
+
+
+async def _serve(args) -> int:
+    from sitl_mock.endpoint import EndpointConfig, MockEndpoint
+    from sitl_mock.sim import SitlMock
+
+    mock = SitlMock(args.vehicle, args.scenario, seed=args.seed)
+    if args.pty:
+        cfg = EndpointConfig(transport="pty")
+    else:
+        host, _, port = args.remote.rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"--remote {args.remote!r}: expected HOST:PORT, e.g. 127.0.0.1:14540")
+        cfg = EndpointConfig(transport="udp", local_port=args.local_port, remote_host=host, remote_port=int(port))
+    endpoint = MockEndpoint(mock, cfg)
+    await endpoint.start()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, endpoint.stop)
+    where = endpoint.address if args.pty else f"udp {endpoint.address} -> {args.remote}"
+    print(f"nrd-sitl: PX4 sys 1/comp 1 on {where}; vehicle {mock.nominal_model.name}, scenario {mock.scenario.name}",
+          flush=True)
+    try:
+        await endpoint.run(args.duration)
+    finally:
+        endpoint.close()
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return asyncio.run(_serve(args))
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"nrd-sitl: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

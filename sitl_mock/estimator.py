@@ -1,0 +1,208 @@
+"""Estimator stand-in: physics truth with Gaussian noise, constant bias and delay, on PX4's publication grids.
+
+What the recording shows (/work/shared/px4_reference/README.md §1-2, PX4_MAVLINK.md
+"Timing"): PX4 SIH's estimator outputs (ODOMETRY, LOCAL_POSITION_NED) carry stamps
+on an 8 ms grid, attitude messages (ATTITUDE, ATTITUDE_QUATERNION) on SIH's 4 ms
+grid.  So each stream here publishes at integer multiples of its period
+(``odometry_period_s`` 0.008 s, ``attitude_period_s`` 0.004 s; stamps in whole
+microseconds as PX4's), and :meth:`Estimator.sample` returns the latest
+publication with ``timestamp_s <= t``.
+
+A publication stamped ``s`` describes the truth at ``s - delay_s`` (the latest
+state recorded at or before that time: zero-order hold at the caller's update
+rate), plus:
+
+* position / velocity: ``+ bias + N(0, std^2)`` per NED axis;
+* attitude: the Z-Y-X Euler angles offset by ``att_bias_rad`` (roll, pitch, yaw),
+  then a body-frame rotation by ``N(0, std^2)`` per body axis
+  (``q_est = q_biased * exp(delta/2)``);
+* body rates: ``+ bias + N(0, std^2)`` per FRD axis.
+
+Noise comes from the numpy Generator passed in, drawn when a sample is
+published (in time order, one block of 12 standard normals per publication,
+none when every std is 0), so the sequence depends only on the seed and the
+update times, not on how often :meth:`Estimator.sample` is called.
+
+Body rates: PX4 reports ATTITUDE.rollspeed etc. (and ODOMETRY's rates) from
+``vehicle_angular_velocity``, the IMU_GYRO_CUTOFF-filtered gyro, not from the
+estimator.  Pass that signal to :meth:`Estimator.update` as ``rates_frd_radps``
+(sitl_mock.px4.rate_control.GyroFilterState.rate): a publication stamped ``s``
+then reports the value recorded at ``s`` (not delayed: it is not an estimator
+output) plus rate bias and noise.  Without it the rates are the truth at
+``s - delay_s`` plus bias and noise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+
+from nrd.config import bounded, check_ranges
+from nrd.frames import euler_from_quat, quat_from_euler, quat_multiply
+
+from sitl_mock.physics import PhysicsState
+
+__all__ = ["EstimatorConfig", "Estimate", "Estimator", "STREAMS", "KEEP_PUBLICATIONS"]
+
+_F3 = tuple[float, float, float]
+_Z3 = (0.0, 0.0, 0.0)
+
+#: stream names accepted by :meth:`Estimator.sample`
+STREAMS = ("odometry", "attitude")
+#: publications kept per stream for :meth:`Estimator.sample` (0.256 s of ODOMETRY)
+KEEP_PUBLICATIONS = 32
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Noise (1-sigma), bias and delay of the reported state; publication periods (YAML ``estimator``)."""
+
+    pos_noise_std_m: _F3 = bounded(_Z3, 0.0, 10.0, unit="m", doc="position noise, NED")
+    vel_noise_std_mps: _F3 = bounded(_Z3, 0.0, 10.0, unit="m/s", doc="velocity noise, NED")
+    att_noise_std_rad: _F3 = bounded(_Z3, 0.0, 1.0, unit="rad", doc="attitude noise, rotation about body x, y, z")
+    rate_noise_std_radps: _F3 = bounded(_Z3, 0.0, 10.0, unit="rad/s", doc="body-rate noise, FRD")
+    pos_bias_m: _F3 = bounded(_Z3, -100.0, 100.0, unit="m", doc="position bias, NED")
+    vel_bias_mps: _F3 = bounded(_Z3, -10.0, 10.0, unit="m/s", doc="velocity bias, NED")
+    att_bias_rad: _F3 = bounded(_Z3, -0.5, 0.5, unit="rad", doc="roll, pitch, yaw offsets")
+    rate_bias_radps: _F3 = bounded(_Z3, -1.0, 1.0, unit="rad/s", doc="body-rate bias, FRD")
+    delay_s: float = bounded(0.0, 0.0, 0.5, unit="s", doc="age of the state a publication describes")
+    odometry_period_s: float = bounded(0.008, 0.001, 0.1, unit="s", doc="estimator grid (rec.: 8 ms)")
+    attitude_period_s: float = bounded(0.004, 0.001, 0.1, unit="s", doc="attitude grid (rec.: SIH 4 ms)")
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
+    @property
+    def noisy(self) -> bool:
+        """True if any noise standard deviation is non-zero."""
+        return any(any(v != 0.0 for v in t) for t in
+                   (self.pos_noise_std_m, self.vel_noise_std_mps, self.att_noise_std_rad, self.rate_noise_std_radps))  # fmt: skip
+
+
+class Estimate(NamedTuple):
+    """A published estimate: ``timestamp_s`` its stamp (on the stream's grid), ``valid_at_s``
+    the time of the truth it describes (``timestamp_s - delay_s``)."""
+
+    timestamp_s: float
+    valid_at_s: float
+    pos_ned_m: _F3
+    vel_ned_mps: _F3
+    quat_wxyz: tuple[float, float, float, float]
+    omega_frd_radps: _F3
+
+
+class Estimator:
+    """Truth + noise + bias + delay, published on each stream's grid (see the module docstring).
+
+    Call :meth:`update` with every physics state (times increasing); read with
+    :meth:`sample`.  ``rng`` is required when the configuration has noise.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None, rng: np.random.Generator | None = None, *, t0_s: float = 0.0):
+        self.config = config or EstimatorConfig()
+        if self.config.noisy and rng is None:
+            raise ValueError("the estimator configuration has noise: pass a seeded numpy Generator (np.random.default_rng(seed))")
+        self._rng = rng
+        self._delay_us = round(self.config.delay_s * 1e6)
+        self._period_us = {
+            "odometry": round(self.config.odometry_period_s * 1e6),
+            "attitude": round(self.config.attitude_period_s * 1e6),
+        }
+        t0_us = round(float(t0_s) * 1e6)
+        self._next_us = {k: -(-t0_us // p) * p for k, p in self._period_us.items()}  # first stamp >= t0
+        self._history: deque[tuple[int, PhysicsState, Optional[tuple]]] = deque()
+        self._published: dict[str, deque[Estimate]] = {k: deque(maxlen=KEEP_PUBLICATIONS) for k in STREAMS}
+        self._last_us: Optional[int] = None
+        c = self.config
+        self._has_att_bias = any(v != 0.0 for v in c.att_bias_rad)
+
+    def update(self, t_s: float, truth: PhysicsState, rates_frd_radps: Sequence[float] | None = None) -> None:
+        """Record the true state at ``t_s`` (and, optionally, the filtered gyro PX4 reports as
+        body rates) and publish every grid stamp up to ``t_s``."""
+        t_us = round(float(t_s) * 1e6)
+        if self._last_us is not None and t_us < self._last_us:
+            raise ValueError(f"update times must not decrease: {t_s} s after {self._last_us * 1e-6} s")
+        self._last_us = t_us
+        hist = self._history
+        rates = None if rates_frd_radps is None else tuple(float(v) for v in rates_frd_radps)
+        hist.append((t_us, truth, rates))
+        for stream, period in self._period_us.items():
+            while self._next_us[stream] <= t_us:
+                stamp = self._next_us[stream]
+                self._published[stream].append(self._publish(stamp))
+                self._next_us[stream] = stamp + period
+        # keep the last record at or before the oldest time a future publication needs
+        horizon = min(self._next_us.values()) - self._delay_us
+        while len(hist) > 1 and hist[1][0] <= horizon:
+            hist.popleft()
+
+    def sample(self, t_s: float, stream: str = "odometry") -> Estimate | None:
+        """The latest ``stream`` publication stamped at or before ``t_s`` (None before the first).
+
+        Only the last :data:`KEEP_PUBLICATIONS` publications are kept: asking about a time
+        older than those is a ValueError.
+        """
+        pubs = self._published.get(stream)
+        if pubs is None:
+            raise ValueError(f"unknown estimator stream {stream!r}; streams: {', '.join(STREAMS)}")
+        t_us = round(float(t_s) * 1e6)
+        for est in reversed(pubs):
+            if round(est.timestamp_s * 1e6) <= t_us:
+                return est
+        if len(pubs) == pubs.maxlen:
+            raise ValueError(
+                f"{stream} sample at {t_s} s is older than the kept history (from {pubs[0].timestamp_s} s); sample as time advances"
+            )
+        return None
+
+    # --- internals ----------------------------------------------------------------------------
+
+    def _record_at(self, t_us: int) -> tuple:
+        """The latest record at or before ``t_us`` (the oldest if none is that old)."""
+        chosen = self._history[0]
+        for rec in self._history:
+            if rec[0] > t_us:
+                break
+            chosen = rec
+        return chosen
+
+    def _publish(self, stamp_us: int) -> Estimate:
+        c = self.config
+        valid_us = stamp_us - self._delay_us
+        s = self._record_at(valid_us)[1]
+        gyro = self._record_at(stamp_us)[2]
+        if c.noisy:
+            n = self._rng.standard_normal(12)  # type: ignore[union-attr]
+        else:
+            n = None
+        pos = _perturb(s.pos_ned_m, c.pos_bias_m, c.pos_noise_std_m, n, 0)
+        vel = _perturb(s.vel_ned_mps, c.vel_bias_mps, c.vel_noise_std_mps, n, 3)
+        rates = _perturb(s.omega_frd_radps if gyro is None else gyro, c.rate_bias_radps, c.rate_noise_std_radps, n, 9)
+        q = tuple(float(v) for v in s.quat_wxyz)
+        if self._has_att_bias:
+            r, p, y = euler_from_quat(q)
+            br, bp, by = c.att_bias_rad
+            q = tuple(float(v) for v in quat_from_euler(r + br, p + bp, y + by))
+        if n is not None and any(v != 0.0 for v in c.att_noise_std_rad):
+            d = [float(n[6 + i]) * c.att_noise_std_rad[i] for i in range(3)]
+            ang = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if ang > 0.0:
+                k = math.sin(0.5 * ang) / ang
+                dq = (math.cos(0.5 * ang), d[0] * k, d[1] * k, d[2] * k)
+                qn = quat_multiply(q, dq)
+                q = tuple(float(v) for v in (-qn if qn[0] < 0.0 else qn))
+        return Estimate(stamp_us / 1e6, valid_us / 1e6, pos, vel, q, rates)  # type: ignore[arg-type]
+
+
+def _perturb(v, bias, std, n, k: int) -> _F3:
+    if n is None:
+        return (v[0] + bias[0], v[1] + bias[1], v[2] + bias[2])
+    return (
+        v[0] + bias[0] + std[0] * float(n[k]),
+        v[1] + bias[1] + std[1] * float(n[k + 1]),
+        v[2] + bias[2] + std[2] * float(n[k + 2]),
+    )

@@ -1,0 +1,1 @@
+"""PX4's multicopter controllers for sitl_mock (pure, deterministic; see each module)."""

@@ -1,0 +1,157 @@
+"""Scripted scenarios: conditions and timed faults for sitl_mock, from YAML.
+
+A scenario file (``configs/scenarios/NAME.yaml``) sets the conditions of a run
+and a list of timed events, and says what a correct companion does about them
+(``expects``, prose; ``outcome``, a token the end-to-end tests check).  Scenarios
+compose: ``load_scenarios("noise,wind_gusts")`` merges them left to right
+(later sections override earlier keys; events are concatenated).
+
+Sections: ``vehicle`` (mass/thrust mismatch), ``estimator`` (:class:`sitl_mock.estimator.EstimatorConfig`: noise, bias, delay),
+``wind`` (:class:`sitl_mock.wind.WindModel`), ``link`` (``uplink`` companion->autopilot and ``downlink``
+autopilot->companion, each an :class:`nrd.link.impairment.ImpairmentConfig`),
+``rc``, ``battery``, ``commander`` (PX4 parameters), ``events``.
+
+Event kinds (``{t_s: 12.0, kind: ..., ...}``): ``pose_dropout`` (duration_s: the
+estimator stops publishing position/odometry), ``rc_offboard_switch``
+(switch_on: false -> PX4 leaves OFFBOARD for POSCTL), ``battery_soc`` (soc),
+``motor_efficiency`` (motor, factor), ``reject_arm`` / ``reject_mode`` (result:
+MAV_RESULT name, for the next commands), ``heartbeat_stop`` (duration_s: the
+autopilot stops sending HEARTBEAT), ``link_outage`` (duration_s, direction
+uplink|downlink|both), ``wind`` (mean_ned_mps), ``mass_scale`` (scale).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Optional
+
+import yaml
+
+from nrd.config import ConfigError, bounded, from_mapping, one_of
+from nrd.link.impairment import ImpairmentConfig
+from sitl_mock.battery import BatteryParams
+from sitl_mock.commander import CommanderParams
+from sitl_mock.estimator import EstimatorConfig
+from sitl_mock.wind import WindModel
+
+__all__ = [
+    "VehicleMismatch",
+    "LinkConfig",
+    "RcConfig",
+    "Event",
+    "Scenario",
+    "SCENARIO_DIR",
+    "list_scenarios",
+    "load_scenarios",
+]
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
+EVENT_KINDS = ("pose_dropout", "rc_offboard_switch", "battery_soc", "motor_efficiency", "reject_arm", "reject_mode",
+               "heartbeat_stop", "link_outage", "wind", "mass_scale")
+
+
+@dataclass(frozen=True)
+class VehicleMismatch:
+    """The real vehicle differs from its nominal model (the companion's model stays nominal)."""
+
+    mass_scale: float = bounded(1.0, 0.3, 3.0)
+    thrust_scale: float = bounded(1.0, 0.3, 3.0, doc="rotor thrust multiplier (thrust-curve error)")
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    uplink: ImpairmentConfig = field(default_factory=ImpairmentConfig)
+    downlink: ImpairmentConfig = field(default_factory=ImpairmentConfig)
+
+
+@dataclass(frozen=True)
+class RcConfig:
+    present: bool = False
+    offboard_switch_on: bool = True
+
+
+@dataclass(frozen=True)
+class Event:
+    t_s: float = bounded(dataclasses.MISSING, 0.0, 1e6, unit="s")
+    kind: str = one_of("pose_dropout", EVENT_KINDS)
+    duration_s: float = bounded(0.0, 0.0, 1e6, unit="s")
+    switch_on: bool = True
+    soc: float = bounded(0.0, 0.0, 1.0)
+    motor: int = bounded(0, 0, 7)
+    factor: float = bounded(1.0, 0.0, 2.0)
+    result: str = one_of("TEMPORARILY_REJECTED", ("TEMPORARILY_REJECTED", "DENIED", "FAILED", "UNSUPPORTED"))
+    direction: str = one_of("both", ("uplink", "downlink", "both"))
+    mean_ned_mps: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -30.0, 30.0, unit="m/s")
+    scale: float = bounded(1.0, 0.3, 3.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str = "default"
+    description: str = ""
+    expects: str = "nothing unusual: a correct companion flies its mission"
+    outcome: str = "mission_complete"
+    seed: int = bounded(0, 0, 2**31 - 1)
+    vehicle: VehicleMismatch = field(default_factory=VehicleMismatch)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    wind: WindModel = field(default_factory=WindModel)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    rc: RcConfig = field(default_factory=RcConfig)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    commander: CommanderParams = field(default_factory=CommanderParams)
+    events: tuple[Event, ...] = ()
+
+    def __post_init__(self):
+        times = [e.t_s for e in self.events]
+        if times != sorted(times):
+            object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
+
+
+def _read(name_or_path: str) -> tuple[str, Mapping[str, Any]]:
+    p = Path(name_or_path)
+    if p.suffix not in (".yaml", ".yml"):
+        p = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if not p.is_file():
+        raise ConfigError(str(p), "", f"scenario not found; shipped scenarios: {', '.join(list_scenarios())} "
+                                      "(or pass the path of a YAML file)")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(p), "", f"not valid YAML: {exc}") from None
+    if not isinstance(data, Mapping):
+        raise ConfigError(str(p), "", "a scenario file must be a mapping of sections")
+    return str(p), data
+
+
+def _merge(base: dict, extra: Mapping) -> dict:
+    out = dict(base)
+    for k, v in extra.items():
+        if k == "events":
+            out["events"] = list(out.get("events", [])) + list(v or [])
+        elif isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _merge(dict(out[k]), v)
+        else:
+            out[k] = v
+    return out
+
+
+def load_scenarios(spec: Optional[str]) -> Scenario:
+    """Scenario from a comma-separated list of names or paths (None/'' = the default)."""
+    if not spec:
+        return Scenario()
+    merged: dict = {}
+    sources = []
+    for part in [s.strip() for s in spec.split(",") if s.strip()]:
+        src, data = _read(part)
+        sources.append(src)
+        merged = _merge(merged, data)
+    if len(sources) > 1:
+        merged["name"] = "+".join(Path(s).stem for s in sources)
+    return from_mapping(Scenario, merged, source=",".join(sources))

@@ -1,0 +1,433 @@
+"""SitlMock: one simulated PX4 quadrotor on a MAVLink byte link, advanced by the caller's clock.
+
+The whole autopilot is a deterministic function of (configuration, seed, the
+bytes received and when): ``receive(data, t)`` feeds companion bytes,
+``advance(t)`` simulates up to PX4 boot time ``t`` and returns the frames PX4
+sent, each with its send time.  The real-time endpoint (UDP, serial) and the
+lockstep runner both drive this one class; neither it nor anything it calls
+reads a clock.
+
+Per tick (``physics_rate_hz``, default 500 Hz):
+scenario events -> commander (modes, failsafe, land detector) -> PX4 control
+chain for the active mode (position -> attitude -> rate loop -> allocation) ->
+rigid-body physics (RK4) with wind -> battery -> estimator -> telemetry due on
+its grid.  Command answers and texts go out on the next tick (recorded ACK
+latency 1.5-15 ms).  STATUSTEXT is held until ``statustext_ready_s``
+(rec. §3: none delivered before ~2.6 s after boot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import struct
+from typing import Optional, Sequence
+
+import numpy as np
+
+from nrd.link.codec import MavCodec
+from nrd.px4_modes import MainMode
+from sitl_mock import telemetry as tm
+from sitl_mock.battery import battery_step, initial_battery
+from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text
+from sitl_mock.estimator import Estimator
+from sitl_mock.physics import initial_state, specific_force_frd
+from sitl_mock.physics import step as physics_step
+from sitl_mock.px4.control_chain import ControlChain
+from sitl_mock.px4.params import Px4Params
+from sitl_mock.scenarios import Scenario, load_scenarios
+from sitl_mock.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoint, addressed_to,
+                                 parse_attitude_target, parse_position_target)
+from sitl_mock.streams import MSG_IDS, StreamScheduler
+from sitl_mock.vehicle import VehicleModel, load_vehicle
+from sitl_mock.wind import WindModel, initial_wind_state, wind_step
+
+__all__ = ["SitlMock"]
+
+MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 0, 3, 4
+STATUSTEXT_READY_S = 2.6
+#: AUTOPILOT_VERSION as the recorded PX4 build reports it (rec. header)
+CAPABILITIES = 59647
+_MSG_ID_AUTOPILOT_VERSION = 148
+
+
+class SitlMock:
+    """A PX4 SITL stand-in.  See the module docstring for the data flow."""
+
+    def __init__(self, vehicle: str | VehicleModel = "x500v2_paper", scenario: Scenario | str | None = None, *,
+                 seed: Optional[int] = None, system_id: int = 1, component_id: int = 1,
+                 physics_rate_hz: float = 500.0, stream_rates_hz: Optional[dict] = None,
+                 start_pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0, px4_params=None):
+        if not 250.0 <= physics_rate_hz <= 1000.0:
+            raise ValueError(f"physics_rate_hz {physics_rate_hz} is outside 250..1000 Hz (PX4's rate loop range)")
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenarios(scenario)
+        self.nominal_model = vehicle if isinstance(vehicle, VehicleModel) else load_vehicle(vehicle)
+        self.model = self._mismatched(self.nominal_model)
+        self.system_id, self.component_id = int(system_id), int(component_id)
+        self.dt_s = 1.0 / physics_rate_hz
+        self.rng = np.random.default_rng(self.scenario.seed if seed is None else seed)
+        self.px4 = px4_params or Px4Params()
+        self.commander = Commander(dataclasses.replace(self.scenario.commander, rc_present=self.scenario.rc.present))
+        self.chain = ControlChain(self.model, self.px4, self.dt_s)
+        self.estimator = Estimator(self.scenario.estimator, self.rng)
+        self.codec = MavCodec(self.system_id, self.component_id)
+        self.streams = StreamScheduler(defaults=self._stream_defaults(stream_rates_hz))
+        self.state = initial_state(self.model, tuple(start_pos_ned_m), start_yaw_rad)
+        self.home_ned_m = tuple(float(v) for v in start_pos_ned_m)
+        self.wind = initial_wind_state(self.scenario.wind, self.rng)
+        self.battery = initial_battery(self.scenario.battery)
+        self.consumed_mah = 0.0
+        self.rc_offboard_on = self.scenario.rc.offboard_switch_on
+        self.t_s = 0.0
+        self._k = 0
+        self.setpoint = None
+        self.motor_cmd = (0.0, 0.0, 0.0, 0.0)
+        self._pending: list = []  # (name, fields) to send on the next tick
+        self._texts: list = []  # (severity, text) waiting for STATUSTEXT_READY_S
+        self._text_id = 0
+        self._events = list(self.scenario.events)
+        self._pose_blocked_until = -math.inf
+        self._heartbeat_blocked_until = -math.inf
+        self._uplink_blocked_until = -math.inf
+        self._downlink_blocked_until = -math.inf
+        self._forced_until = -math.inf
+        self.estimator.update(0.0, self.state)
+        self.estimate = self.estimator.sample(0.0, "odometry")
+        self.attitude_estimate = self.estimator.sample(0.0, "attitude")
+        self.accel_frd = (0.0, 0.0, -9.80665)
+
+    # --- configuration helpers -------------------------------------------------------
+
+    def _mismatched(self, m: VehicleModel) -> VehicleModel:
+        v = self.scenario.vehicle
+        if v.mass_scale == 1.0 and v.thrust_scale == 1.0:
+            return m
+        return dataclasses.replace(m, mass_kg=m.mass_kg * v.mass_scale,
+                                   inertia_kgm2=tuple(i * v.mass_scale for i in m.inertia_kgm2),
+                                   rotor_thrust_scale=tuple(s * v.thrust_scale for s in m.rotor_thrust_scale))
+
+    def _stream_defaults(self, overrides: Optional[dict]) -> dict:
+        rates = dict(tm_default_rates())
+        if not self.scenario.rc.present:
+            rates.pop("RC_CHANNELS", None)
+        rates.update(overrides or {})
+        return rates
+
+    # --- link ------------------------------------------------------------------------
+
+    def receive(self, data: bytes, t_s: float) -> None:
+        """Bytes from the companion arriving at PX4 time ``t_s`` (any chunking)."""
+        if t_s < self._uplink_blocked_until:
+            return
+        for msg in self.codec.feed(data):
+            self._handle(msg, t_s)
+
+    def advance(self, t_s: float) -> list[tuple[float, bytes]]:
+        """Simulate up to ``t_s``; the frames sent meanwhile as (send time, bytes)."""
+        out: list[tuple[float, bytes]] = []
+        while (self._k + 1) * self.dt_s <= t_s + 1e-12:
+            self._k += 1
+            self.t_s = self._k * self.dt_s
+            self._tick(out)
+        return out
+
+    # --- message handling ----------------------------------------------------------------
+
+    def _handle(self, msg, t_s: float) -> None:
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            if not addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+                return
+            sp = parse_attitude_target(msg.type_mask, msg.q, msg.body_roll_rate, msg.body_pitch_rate,
+                                       msg.body_yaw_rate, msg.thrust)
+            self._accept_setpoint(sp, t_s)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if not addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+                return
+            sp = parse_position_target(msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z),
+                                       (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+            self._accept_setpoint(sp, t_s)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command(msg, t_s)
+        elif kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer with PX4 boot time in ns on the 4 ms grid (rec. §10)
+                boot_ns = int(round(math.floor(t_s / 0.004) * 0.004 * 1e9))
+                self._pending.append(("TIMESYNC", dict(tc1=boot_ns, ts1=msg.ts1)))
+        elif kind == "PARAM_REQUEST_READ":
+            if addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+                self._param_read(msg.param_id, msg.param_index)
+        elif kind == "PARAM_REQUEST_LIST":
+            if addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+                values = self._param_values()
+                for i, name in enumerate(values):
+                    self._pending.append(self._param_value(name, i, values))
+        elif kind == "PARAM_SET":
+            if addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+                self._param_set(msg.param_id, msg.param_value)
+
+    def _accept_setpoint(self, sp, t_s: float) -> None:
+        if sp is None:
+            return  # dropped entirely: not even an offboard signal (rec. §9)
+        self.setpoint = sp
+        self.commander.on_offboard_signal(t_s)
+
+    def _command(self, msg, t_s: float) -> None:
+        if not addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
+            return  # rec. §9: silence for another system/component
+        params = (msg.param1, msg.param2, msg.param3, msg.param4,
+                  getattr(msg, "param5", getattr(msg, "x", 0.0)), getattr(msg, "param6", getattr(msg, "y", 0.0)),
+                  getattr(msg, "param7", getattr(msg, "z", 0.0)))
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.commander.on_command(msg.command, params, src, t_s) is not None:
+            return
+        result = self._stream_command(msg.command, params, t_s)
+        self.commander.outbox.append(Ack(msg.command, result, src[0], src[1]))
+
+    def _stream_command(self, command: int, p: tuple, t_s: float) -> int:
+        if command == 511:  # SET_MESSAGE_INTERVAL
+            return self.streams.set_interval(int(p[0]), float(p[1]), t_s)
+        if command == 510:  # GET_MESSAGE_INTERVAL
+            self._pending.append(("MESSAGE_INTERVAL", dict(message_id=int(p[0]),
+                                                           interval_us=self.streams.interval_us(int(p[0])))))
+            return MAV_RESULT_ACCEPTED
+        if command in (512, 520):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES
+            wanted = _MSG_ID_AUTOPILOT_VERSION if command == 520 else int(p[0])
+            if wanted == _MSG_ID_AUTOPILOT_VERSION:
+                self._pending.append(self._autopilot_version())
+                return MAV_RESULT_ACCEPTED
+            name = {v: k for k, v in MSG_IDS.items()}.get(wanted)
+            if name is None:
+                return MAV_RESULT_FAILED
+            self._pending.append(self._build(name))
+            return MAV_RESULT_ACCEPTED
+        return MAV_RESULT_UNSUPPORTED
+
+    def _autopilot_version(self):
+        return ("AUTOPILOT_VERSION", dict(capabilities=CAPABILITIES, flight_sw_version=0x01080080,
+                                          middleware_sw_version=0, os_sw_version=0, board_version=0,
+                                          flight_custom_version=b"00000000", middleware_custom_version=b"00000000",
+                                          os_custom_version=b"00000000", vendor_id=0, product_id=0, uid=1))
+
+    # --- parameters (PX4 parameter protocol; ints encoded bytewise, rec. §2) -----------
+
+    def _param_values(self) -> dict:
+        return self.px4.to_param_values()
+
+    def _param_value(self, name: str, index: int, values: dict):
+        v = values[name]
+        if isinstance(v, int) and not isinstance(v, bool):
+            ptype, wire = 6, struct.unpack("<f", struct.pack("<i", int(v)))[0]  # MAV_PARAM_TYPE_INT32, bytewise
+        else:
+            ptype, wire = 9, float(v)  # MAV_PARAM_TYPE_REAL32
+        return ("PARAM_VALUE", dict(param_id=name.encode(), param_value=wire, param_type=ptype,
+                                    param_count=len(values), param_index=index))
+
+    def _param_read(self, param_id, index: int) -> None:
+        name = param_id.decode(errors="replace").rstrip("\x00") if isinstance(param_id, bytes) else str(param_id)
+        values = self._param_values()
+        names = list(values)
+        if index >= 0 and name == "":
+            name = names[index] if index < len(names) else ""
+        if name in values:
+            self._pending.append(self._param_value(name, names.index(name), values))
+        else:
+            self._pending.append(("PARAM_ERROR", dict(target_system=0, target_component=0, param_id=name.encode(),
+                                                      param_index=index, error=1)))
+
+    def _param_set(self, param_id, value: float) -> None:
+        name = param_id.decode(errors="replace").rstrip("\x00") if isinstance(param_id, bytes) else str(param_id)
+        values = self._param_values()
+        if name not in values:
+            self._pending.append(("PARAM_ERROR", dict(target_system=0, target_component=0, param_id=name.encode(),
+                                                      param_index=-1, error=1)))
+            return
+        if isinstance(values[name], int) and not isinstance(values[name], bool):
+            value = struct.unpack("<i", struct.pack("<f", value))[0]
+        try:
+            self.px4 = self.px4.with_param(name, value)
+        except ValueError:
+            pass  # PX4 keeps the old value and echoes it
+        if name == "COM_OF_LOSS_T":
+            self.commander.params = dataclasses.replace(self.commander.params, com_of_loss_t=float(self.px4.com_of_loss_t))
+        values = self._param_values()
+        self._pending.append(self._param_value(name, list(values).index(name), values))
+
+    # --- one tick ---------------------------------------------------------------------------
+
+    def _tick(self, out: list) -> None:
+        t = self.t_s
+        self._apply_events(t)
+        cmdr = self.commander
+        cmdr.update(t, self.state.on_ground)
+        for ev in cmdr.drain():
+            if isinstance(ev, Ack):
+                self._pending.append(("COMMAND_ACK", dict(command=ev.command, result=ev.result, progress=0,
+                                                          result_param2=0, target_system=ev.target_system,
+                                                          target_component=ev.target_component)))
+            elif isinstance(ev, Text):
+                self._texts.append((ev.severity, ev.text))
+        self.motor_cmd = self.chain.step(self._control_request(), self.state, self.estimate, cmdr.armed,
+                                         cmdr.landed_state == LANDED["ON_GROUND"], t)
+        if self.chain.takeoff_done and cmdr.nav_state == TAKEOFF:
+            cmdr.takeoff_complete()
+        self.accel_frd = specific_force_frd(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.model)
+        self.wind = wind_step(self.wind, self.dt_s, self.rng)
+        self.state = physics_step(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.dt_s, self.model)
+        self._battery_tick()
+        self.estimator.update(t, self.state)
+        self.estimate = self.estimator.sample(t, "odometry")
+        self.attitude_estimate = self.estimator.sample(t, "attitude")
+        self._emit(t, out)
+
+    def _control_request(self):
+        """What PX4 flies now: ('rates', RateSetpoint) / ('attitude', ...) / ('position', PositionSetpoint)."""
+        cmdr = self.commander
+        nav = cmdr.nav_state
+        if nav == OFFBOARD and self.setpoint is not None:
+            self.chain.leave_navigator()
+            if isinstance(self.setpoint, RateSetpoint):
+                return ("rates", self.setpoint)
+            if isinstance(self.setpoint, AttitudeSetpoint):
+                return ("attitude", self.setpoint)
+            return ("position", self.setpoint)
+        return self.chain.navigator_request(nav, self.state, self.home_ned_m, self.t_s)
+
+    def _battery_tick(self) -> None:
+        from sitl_mock.physics import _rotor_forces  # the same per-rotor thrust the physics used
+
+        thrusts = _rotor_forces(self.model, self.state.motor_u) if self.commander.armed else (0.0,) * 4
+        self.battery = battery_step(self.battery, thrusts, self.dt_s, self.scenario.battery)
+        self.consumed_mah += self.battery.current_a * self.dt_s / 3.6
+
+    # --- scenario events --------------------------------------------------------------------
+
+    def _apply_events(self, t: float) -> None:
+        while self._events and self._events[0].t_s <= t:
+            ev = self._events.pop(0)
+            until = t + ev.duration_s
+            if ev.kind == "pose_dropout":
+                self._pose_blocked_until = until
+            elif ev.kind == "heartbeat_stop":
+                self._heartbeat_blocked_until = until
+            elif ev.kind == "link_outage":
+                if ev.direction in ("uplink", "both"):
+                    self._uplink_blocked_until = until
+                if ev.direction in ("downlink", "both"):
+                    self._downlink_blocked_until = until
+            elif ev.kind == "rc_offboard_switch":
+                self.rc_offboard_on = ev.switch_on
+                if not ev.switch_on and self.commander.intention == OFFBOARD:
+                    self.commander.switch_rc_mode(POSCTL)
+            elif ev.kind == "battery_soc":
+                self.battery = dataclasses.replace(self.battery, soc=ev.soc)
+            elif ev.kind == "motor_efficiency":
+                scale = list(self.model.rotor_thrust_scale)
+                scale[ev.motor % 4] *= ev.factor
+                self.model = dataclasses.replace(self.model, rotor_thrust_scale=tuple(scale))
+            elif ev.kind in ("reject_arm", "reject_mode"):
+                from sitl_mock.commander import MAV_RESULT
+
+                code = MAV_RESULT[ev.result]
+                if ev.kind == "reject_arm":
+                    self.commander.force_results(arm=code, mode=self.commander._forced_mode_result)
+                else:
+                    self.commander.force_results(arm=self.commander._forced_arm_result, mode=code)
+                self._forced_until = max(self._forced_until, until) if ev.duration_s > 0 else math.inf
+            elif ev.kind == "wind":
+                w = self.wind.model
+                self.wind = initial_wind_state(WindModel(ev.mean_ned_mps, w.gust_sigma_mps, w.gust_tau_s), self.rng)
+            elif ev.kind == "mass_scale":
+                m = self.model
+                self.model = dataclasses.replace(m, mass_kg=self.nominal_model.mass_kg * ev.scale)
+        if t >= self._forced_until:
+            self.commander.force_results(None, None)
+            self._forced_until = math.inf
+
+    # --- telemetry -------------------------------------------------------------------------
+
+    def _emit(self, t: float, out: list) -> None:
+        if t >= self._downlink_blocked_until:
+            pending, self._pending = self._pending, []
+            for name, fields in pending:
+                out.append((t, self.codec.pack(name, **fields)))
+            if t >= STATUSTEXT_READY_S and self._texts:
+                for sev, text in self._texts:
+                    for name, fields in tm.statustext_chunks(sev, text, self._text_id):
+                        out.append((t, self.codec.pack(name, **fields)))
+                    self._text_id = (self._text_id + 1) & 0xFFFF
+                self._texts = []
+        for name in self.streams.due(t):
+            if name == "HEARTBEAT" and t < self._heartbeat_blocked_until:
+                continue
+            if name in ("ODOMETRY", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT") and t < self._pose_blocked_until:
+                continue
+            if name == "POSITION_TARGET_LOCAL_NED" and not self.chain.position_active:
+                continue  # rec. §1: absent in OFFBOARD rate mode
+            if t < self._downlink_blocked_until:
+                continue
+            msg_name, fields = self._build(name)
+            out.append((t, self.codec.pack(msg_name, **fields)))
+
+    def _build(self, name: str):
+        e = self.estimate
+        c = self.commander
+        t = self.t_s
+        if name == "HEARTBEAT":
+            return tm.heartbeat(c.base_mode, c.custom_mode, c.system_status(t))
+        if name == "ATTITUDE":
+            return tm.attitude(self.attitude_estimate)
+        if name == "ATTITUDE_QUATERNION":
+            return tm.attitude_quaternion(self.attitude_estimate)
+        if name == "LOCAL_POSITION_NED":
+            return tm.local_position_ned(e)
+        if name == "ODOMETRY":
+            return tm.odometry(e)
+        if name == "HIGHRES_IMU":
+            return tm.highres_imu(self.attitude_estimate, self.accel_frd)
+        if name == "EXTENDED_SYS_STATE":
+            return tm.extended_sys_state(c.landed_state)
+        if name == "SYS_STATUS":
+            return tm.sys_status(self.battery.voltage_v, self.battery.current_a, self._remaining_pct())
+        if name == "BATTERY_STATUS":
+            return tm.battery_status(self.scenario.battery.cells, self.battery.voltage_v, self.battery.current_a,
+                                     self.consumed_mah, self._remaining_pct())
+        if name == "RC_CHANNELS":
+            ch = [1500, 1500, 1000, 1500, 2000 if self.rc_offboard_on else 1000, 1500, 1500, 1500]
+            return tm.rc_channels(t, ch)
+        if name == "TIMESYNC":
+            return tm.timesync_request(t)
+        if name == "SYSTEM_TIME":
+            return tm.system_time(t)
+        if name == "GLOBAL_POSITION_INT":
+            return tm.global_position_int(e)
+        if name == "ALTITUDE":
+            return tm.altitude(e)
+        if name == "VFR_HUD":
+            return tm.vfr_hud(e, sum(self.motor_cmd) / 4.0)
+        if name == "HOME_POSITION":
+            return tm.home_position()
+        if name == "ATTITUDE_TARGET":
+            q, rates, thrust, mask = self.chain.attitude_target()
+            return tm.attitude_target(t, q, rates, thrust, mask)
+        if name == "POSITION_TARGET_LOCAL_NED":
+            return tm.position_target_local_ned(t, *self.chain.position_target())
+        raise KeyError(name)
+
+    def _remaining_pct(self) -> int:
+        return int(round(100.0 * self.battery.soc))
+
+    # --- introspection for tests and tools ----------------------------------------------------
+
+    @property
+    def mode(self) -> tuple[int, int]:
+        return self.commander.nav_state
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+
+def tm_default_rates() -> dict:
+    from sitl_mock.streams import DEFAULT_RATES_HZ
+
+    return DEFAULT_RATES_HZ
