@@ -234,10 +234,7 @@ def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground
         d = (u - c) * e
         u_half.append(c + d)
         u_end.append(c + d * e)
-    force = model.thrust.force_from_throttle
-    f_a = (0.25 * force(u0[0]), 0.25 * force(u0[1]), 0.25 * force(u0[2]), 0.25 * force(u0[3]))
-    f_b = (0.25 * force(u_half[0]), 0.25 * force(u_half[1]), 0.25 * force(u_half[2]), 0.25 * force(u_half[3]))
-    f_c = (0.25 * force(u_end[0]), 0.25 * force(u_end[1]), 0.25 * force(u_end[2]), 0.25 * force(u_end[3]))
+    f_a, f_b, f_c = _rotor_forces(model, u0), _rotor_forces(model, u_half), _rotor_forces(model, u_end)
     wr_a, wr_b, wr_c = _wrench(model, f_a), _wrench(model, f_b), _wrench(model, f_c)
     u_new = tuple(u_end)
     wn, we, wd = wind

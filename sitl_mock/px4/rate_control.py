@@ -25,8 +25,8 @@ Rate PID (PX4 ``mc_rate_control`` + ``lib/rate_control``), per axis, K-form
   ``f(e) = max(0, 1 - (e / 400 deg/s)^2)``, clamped to +-MC_xR_INT_LIM; while the
   allocator reports positive (negative) saturation on an axis, a positive
   (negative) error does not integrate (``e -> min(e, 0)`` / ``max(e, 0)``);
-* the integral is frozen while landed (or maybe-landed) and reset to 0 when
-  disarmed;
+* the integral is frozen while landed (or maybe-landed) and held at 0 while
+  disarmed; a non-finite torque is output as 0 (PX4 mc_rate_control);
 * the yaw torque then passes a first-order lowpass at MC_YAW_TQ_CUTOFF (2 Hz).
 
 The torque is normalized (1 = the allocator's full normalized authority on the
@@ -191,8 +191,9 @@ class RateController:
         for i in range(3):
             sp = rate_sp_frd_radps[i]
             e = sp - rate_frd_radps[i]
-            torque[i] = self.kp[i] * e + integral[i] - self.kd[i] * rate_accel_frd_radps2[i] + self.kff[i] * sp
-            if landed:
+            tq = self.kp[i] * e + integral[i] - self.kd[i] * rate_accel_frd_radps2[i] + self.kff[i] * sp
+            torque[i] = tq if tq - tq == 0.0 else 0.0  # PX4 publishes 0 for a non-finite torque
+            if landed or not armed:
                 continue
             if saturation_positive[i] and e > 0.0:
                 e = 0.0

@@ -254,7 +254,7 @@ def fly(model_name, setpoint_fn, seconds, start=(0.0, 0.0, -2.0), params=P, on_g
 
 def test_closed_loop_position_step_and_hold():
     log = fly("sih_quadx", lambda t, s: hold_setpoint((2.0, -1.0, -3.0), 0.5), 10.0)
-    t, x, y, z = log[:, 0], log[:, 1], log[:, 2], log[:, 3]
+    x, y, z = log[:, 1], log[:, 2], log[:, 3]
     # P 0.95 with the velocity PID: ~8 % overshoot, then the integral (built against SIH's drag) unwinds slowly
     assert x.max() < 2.0 + 0.1 * 2.0 and abs(z[-1] + 3.0) < 0.01
     assert abs(x[-1] - 2.0) < 0.06 and abs(y[-1] + 1.0) < 0.03 and (x[-1] - 2.0) * (y[-1] + 1.0) < 0  # along the step

@@ -175,3 +175,29 @@ def test_bad_sample_time():
         RateController(Px4Params(), 0.0)
     with pytest.raises(ValueError, match="dt_s"):
         GyroFilter(Px4Params(), 0.05)
+
+
+def test_rate_loop_stops_integrating_once_the_allocator_saturates():
+    from sitl_mock.px4.allocation import Allocator
+    from sitl_mock.px4.rate_control import RateLoop
+    from sitl_mock.vehicle import load_vehicle
+
+    loop = RateLoop(Px4Params(), Allocator(load_vehicle("sih_quadx")), DT)
+    s = loop.initial_state()
+    e = 2.0  # rad/s roll-rate error at collective 0.05: torque 0.15 * 2 = 0.3 > 0.05 sqrt2, saturated
+    s, cmd = loop.step(s, ZERO, (e, 0.0, 0.0), 0.05)
+    first = (1 - (e / math.radians(400.0)) ** 2) * 0.2 * e * DT  # no saturation reported before the first allocation
+    assert s.pid.integral[0] == pytest.approx(first)
+    assert s.allocation.saturation_positive[0] and min(cmd) == 0.0
+    for _ in range(50):
+        s, _ = loop.step(s, ZERO, (e, 0.0, 0.0), 0.05)
+    assert s.pid.integral[0] == pytest.approx(first)
+    # disarmed: motors off and the integral reset
+    s, cmd = loop.step(s, ZERO, (e, 0.0, 0.0), 0.5, armed=False)
+    assert cmd == (0.0, 0.0, 0.0, 0.0) and s.pid.integral == ZERO
+
+
+def test_non_finite_torque_is_zero():
+    c = pid()
+    _, torque = c.update(c.initial_state(), ZERO, ZERO, (math.nan, 0.1, math.inf))
+    assert torque[0] == 0.0 and torque[1] == pytest.approx(0.02) and torque[2] == 0.0
