@@ -42,6 +42,8 @@ __all__ = [
     "quat_ned_frd_from_optitrack_yup",
     "quat_ned_frd_from_optitrack_zup",
     "quat_multiply",
+    "quat_multiply_tuple",
+    "rotmat_rows_from_quat",
     "quat_conjugate",
     "quat_normalize",
     "quat_rotate",
@@ -132,18 +134,21 @@ def ned_from_optitrack_zup(v_opti) -> np.ndarray:
 # --- quaternions ------------------------------------------------------------------
 
 
-def quat_multiply(a, b) -> np.ndarray:
-    """Hamilton product ``a * b`` of quaternions (w, x, y, z)."""
+def quat_multiply_tuple(a, b) -> tuple[float, float, float, float]:
+    """Hamilton product ``a * b`` of quaternions (w, x, y, z), as plain floats (hot paths)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
+
+
+def quat_multiply(a, b) -> np.ndarray:
+    """Hamilton product ``a * b`` of quaternions (w, x, y, z)."""
+    return np.array(quat_multiply_tuple(a, b))
 
 
 def quat_conjugate(q) -> np.ndarray:
@@ -173,16 +178,19 @@ def quat_rotate(q, v) -> np.ndarray:
     return rotmat_from_quat(q) @ np.asarray(v, dtype=float)
 
 
+def rotmat_rows_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, ...]:
+    """R(q) of a unit quaternion as a row-major 9-tuple of floats (body -> world; hot paths)."""
+    return (
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    )  # fmt: skip
+
+
 def rotmat_from_quat(q) -> np.ndarray:
     """Rotation matrix of a unit quaternion (w, x, y, z); body -> world."""
     w, x, y, z = (float(c) for c in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(rotmat_rows_from_quat(w, x, y, z)).reshape(3, 3)
 
 
 def quat_from_rotmat(R) -> np.ndarray:

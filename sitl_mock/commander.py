@@ -56,6 +56,7 @@ from nrd.px4_modes import (
     MainMode,
     custom_mode,
 )
+from sitl_mock.px4.params import Px4Params
 
 __all__ = [
     "CommanderParams",
@@ -96,19 +97,20 @@ _LOSS_ACTIONS = ("rtl", "land", "hold", "position", "disarm", "terminate")
 
 @dataclass(frozen=True)
 class CommanderParams:
-    """PX4 parameters and recorded timings the commander follows (YAML section ``commander``)."""
+    """Recorded timings and the no-RC offboard-loss action (YAML section ``commander``).
 
-    com_of_loss_t: float = bounded(1.0, 0.0, 60.0, unit="s", doc="COM_OF_LOSS_T offboard signal timeout")
+    The PX4 parameters themselves (COM_OF_LOSS_T, COM_DISARM_LAND, COM_DISARM_PRFLT)
+    come from the one parameter store, :class:`sitl_mock.px4.params.Px4Params`.
+    """
+
     offboard_loss_action: str = one_of("rtl", _LOSS_ACTIONS, doc="recorded with no RC: AUTO.RTL (COM_OBL_RC_ACT)")
-    com_disarm_land: float = bounded(2.0, 0.0, 60.0, unit="s", doc="COM_DISARM_LAND")
-    com_disarm_prflt: float = bounded(10.0, 0.0, 600.0, unit="s", doc="COM_DISARM_PRFLT")
     boot_standby_s: float = bounded(4.5, 0.0, 60.0, unit="s", doc="rec. §1: UNINIT -> STANDBY at 4.3-5.3 s")
     failsafe_delay_s: float = bounded(0.1, 0.0, 5.0, unit="s", doc="rec. §6: text 1.10 s after last setpoint")
     failsafe_mode_delay_s: float = bounded(0.09, 0.0, 5.0, unit="s", doc="rec. §6: AUTO.RTL at 1.19 s")
     offboard_resume_s: float = bounded(0.1, 0.0, 5.0, unit="s", doc="rec. §7b: back to OFFBOARD 0.11 s after resume")
     land_detect_s: float = bounded(1.9, 0.0, 10.0, unit="s", doc="rec. §7: touchdown 5.1 s, detected 7.0 s")
     disarmed_on_ground_s: float = bounded(0.42, 0.0, 10.0, unit="s", doc="rec. §8: ON_GROUND 0.42 s after force disarm")
-    preflight_extra_s: float = bounded(1.1, 0.0, 10.0, unit="s", doc="rec. §3: preflight disarm 11.1 s after arming")
+    preflight_extra_s: float = bounded(1.02, 0.0, 10.0, unit="s", doc="rec. §3: preflight disarm 11.02 s after arming")
     rc_present: bool = False
 
 
@@ -132,6 +134,7 @@ class Commander:
     :meth:`update` every tick with the vehicle's contact state."""
 
     params: CommanderParams = field(default_factory=CommanderParams)
+    px4: Px4Params = field(default_factory=Px4Params)
     armed: bool = False
     intention: tuple[int, int] = LOITER
     override: Optional[tuple[int, int]] = None  # NAV_LAND / failsafe / takeoff: nav state above the intention
@@ -177,7 +180,7 @@ class Commander:
         return flags | (BASE_MODE_ARMED if self.armed else 0)
 
     def signal_fresh(self, t_s: float) -> bool:
-        return t_s - self.last_signal_s <= self.params.com_of_loss_t
+        return t_s - self.last_signal_s <= self.px4.com_of_loss_t
 
     def system_status(self, t_s: float) -> int:
         """HEARTBEAT.system_status (rec. §1, §4b, §6)."""
@@ -322,7 +325,7 @@ class Commander:
         if self.signal_fresh(t_s):
             self._loss_text_s = None
             return
-        stale_since = self.last_signal_s + p.com_of_loss_t
+        stale_since = self.last_signal_s + self.px4.com_of_loss_t
         if self._loss_text_s is None and t_s >= stale_since + p.failsafe_delay_s:
             self._loss_text_s = t_s
             self.outbox.append(Text(SEV_CRITICAL, "Failsafe activated\t"))
@@ -365,10 +368,10 @@ class Commander:
             self.landed_state = LANDED["ON_GROUND"]
             self.landed_at_s = t_s
             self.outbox.append(Text(SEV_INFO, "Landing detected\t"))
-        if self.landed_at_s is not None and t_s >= self.landed_at_s + p.com_disarm_land:
+        if self.landed_at_s is not None and t_s >= self.landed_at_s + self.px4.com_disarm_land:
             self._disarm(t_s, "Disarmed by landing\t")
             return
-        if not self.took_off and t_s >= self.arm_time_s + p.com_disarm_prflt + p.preflight_extra_s:
+        if not self.took_off and t_s >= self.arm_time_s + self.px4.com_disarm_prflt + p.preflight_extra_s:
             self._disarm(t_s, "Disarmed by auto preflight disarming\t")
 
     def _disarm(self, t_s: float, text: str) -> None:

@@ -90,12 +90,12 @@ class MockEndpoint:
         for t_arrive, chunk in self.uplink.schedule(data, t):
             delay = t_arrive - t
             if delay <= 0.0:
-                self.mock.receive(chunk, t)
+                self._deliver_late(chunk, t)
             else:
                 self._loop.call_later(delay, self._deliver_late, chunk, t_arrive)
 
     def _deliver_late(self, chunk: bytes, t_arrive: float) -> None:
-        self.mock.receive(chunk, t_arrive)
+        self.mock.receive(chunk, t_arrive, datagram=self.transport.datagram)
 
     def _send(self, data: bytes) -> None:
         if self.transport is not None:

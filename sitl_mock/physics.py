@@ -26,9 +26,9 @@ Equations (world NED, body FRD, quaternion (w, x, y, z) rotating body -> world a
   its horizontal velocity and rates.
 
 Plain floats and ``math`` only (no numpy): one 2 ms step costs tens of microseconds.
-The rotation-matrix and quaternion-product formulas below are the scalar expansions of
-``nrd.frames.rotmat_from_quat`` and ``nrd.frames.quat_multiply`` (same convention;
-tests/unit/test_sitl_physics.py checks them against frames).  Run ``python -m
+The rotation matrix is ``nrd.frames.rotmat_rows_from_quat``; the quaternion kinematics
+``q (x) (0, omega)`` is expanded inline (tests/unit/test_sitl_physics.py checks it
+against ``nrd.frames.quat_multiply``).  Run ``python -m
 sitl_mock.physics`` for the per-step cost.
 """
 
@@ -37,11 +37,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
-from nrd.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler
+from nrd.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler, rotmat_rows_from_quat
 
 from sitl_mock.vehicle import VehicleModel
 
-__all__ = ["MAX_STEP_S", "PhysicsState", "initial_state", "step", "specific_force_frd", "rotor_wrench_frd"]
+__all__ = ["MAX_STEP_S", "PhysicsState", "initial_state", "step", "specific_force_frd", "rotor_wrench_frd", "rotor_thrusts_n"]
 
 #: Longest RK4 step, s (500 Hz); ``step`` splits a longer dt into equal sub-steps.
 MAX_STEP_S = 0.002
@@ -92,7 +92,7 @@ def initial_state(
 
 def rotor_wrench_frd(motor_u: Sequence[float], model: VehicleModel) -> tuple[float, tuple[float, float, float]]:
     """(collective thrust N along -z, rotor torque N m in FRD) for actuator states ``motor_u``."""
-    thrust, tx, ty, tz = _wrench(model, _rotor_forces(model, _floats(motor_u, 4, "motor_u")))
+    thrust, tx, ty, tz = _wrench(model, rotor_thrusts_n(model, _floats(motor_u, 4, "motor_u")))
     return thrust, (tx, ty, tz)
 
 
@@ -112,8 +112,8 @@ def specific_force_frd(
     del motor_cmd  # the force depends on the lagged state, not on the new command
     wn, we, wd = _floats(wind_ned_mps, 3, "wind_ned_mps")
     qw, qx, qy, qz = state.quat_wxyz
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw, qx, qy, qz)
-    thrust, *_ = _wrench(model, _rotor_forces(model, state.motor_u))
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotmat_rows_from_quat(qw, qx, qy, qz)
+    thrust, *_ = _wrench(model, rotor_thrusts_n(model, state.motor_u))
     inv_m = 1.0 / model.mass_kg
     if state.on_ground and not _lifts_off(state, thrust, wn, we, wd, model):
         return (-_G * r20, -_G * r21, -_G * r22)
@@ -169,16 +169,7 @@ def _clamp01(c: float) -> float:
     return 0.0 if c < 0.0 else (1.0 if c > 1.0 else c)
 
 
-def _rotmat(w: float, x: float, y: float, z: float):
-    """Scalar ``nrd.frames.rotmat_from_quat`` (body -> world), row-major 9-tuple."""
-    return (
-        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
-    )  # fmt: skip
-
-
-def _rotor_forces(model: VehicleModel, u: Sequence[float]) -> tuple[float, float, float, float]:
+def rotor_thrusts_n(model: VehicleModel, u: Sequence[float]) -> tuple[float, float, float, float]:
     """Per-rotor thrust ``s_i F(u_i) / 4`` from the collective thrust model and the rotor efficiency s_i."""
     force = model.thrust.force_from_throttle
     s = model.rotor_thrust_scale
@@ -209,7 +200,7 @@ def _drag_body(model, r00, r01, r02, r10, r11, r12, r20, r21, r22, an, ae, ad):
 
 def _lifts_off(state: PhysicsState, thrust: float, wn: float, we: float, wd: float, model: VehicleModel) -> bool:
     """On the floor: does the net vertical force (thrust, weight, drag at rest) point up?"""
-    r = _rotmat(*state.quat_wxyz)
+    r = rotmat_rows_from_quat(*state.quat_wxyz)
     fx, fy, fz = _drag_body(model, *r, -wn, -we, -wd)
     down = model.mass_kg * _G + r[6] * fx + r[7] * fy + r[8] * (fz - thrust)
     return down < 0.0
@@ -234,7 +225,7 @@ def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground
         d = (u - c) * e
         u_half.append(c + d)
         u_end.append(c + d * e)
-    f_a, f_b, f_c = _rotor_forces(model, u0), _rotor_forces(model, u_half), _rotor_forces(model, u_end)
+    f_a, f_b, f_c = rotor_thrusts_n(model, u0), rotor_thrusts_n(model, u_half), rotor_thrusts_n(model, u_end)
     wr_a, wr_b, wr_c = _wrench(model, f_a), _wrench(model, f_b), _wrench(model, f_c)
     u_new = tuple(u_end)
     wn, we, wd = wind

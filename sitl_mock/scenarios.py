@@ -9,7 +9,8 @@ compose: ``load_scenarios("noise,wind_gusts")`` merges them left to right
 Sections: ``vehicle`` (mass/thrust mismatch), ``estimator`` (:class:`sitl_mock.estimator.EstimatorConfig`: noise, bias, delay),
 ``wind`` (:class:`sitl_mock.wind.WindModel`), ``link`` (``uplink`` companion->autopilot and ``downlink``
 autopilot->companion, each an :class:`nrd.link.impairment.ImpairmentConfig`),
-``rc``, ``battery``, ``commander`` (PX4 parameters), ``events``.
+``rc``, ``battery``, ``commander`` (recorded timings), ``px4`` (PX4 parameters, lower-case names as
+:class:`sitl_mock.px4.params.Px4Params`), ``events``.
 
 Event kinds (``{t_s: 12.0, kind: ..., ...}``): ``pose_dropout`` (duration_s: the
 estimator stops publishing position/odometry), ``rc_offboard_switch``
@@ -33,6 +34,7 @@ from nrd.config import ConfigError, bounded, from_mapping, one_of
 from nrd.link.impairment import ImpairmentConfig
 from sitl_mock.battery import BatteryParams
 from sitl_mock.commander import CommanderParams
+from sitl_mock.px4.params import Px4Params
 from sitl_mock.estimator import EstimatorConfig
 from sitl_mock.wind import WindModel
 
@@ -101,6 +103,7 @@ class Scenario:
     rc: RcConfig = field(default_factory=RcConfig)
     battery: BatteryParams = field(default_factory=BatteryParams)
     commander: CommanderParams = field(default_factory=CommanderParams)
+    px4: Px4Params = field(default_factory=Px4Params)
     events: tuple[Event, ...] = ()
 
     def __post_init__(self):

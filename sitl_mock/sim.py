@@ -31,14 +31,14 @@ from sitl_mock import telemetry as tm
 from sitl_mock.battery import battery_step, initial_battery
 from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text
 from sitl_mock.estimator import Estimator
-from sitl_mock.physics import initial_state, specific_force_frd
+from sitl_mock.physics import initial_state, rotor_thrusts_n, specific_force_frd
 from sitl_mock.physics import step as physics_step
 from sitl_mock.px4.control_chain import ControlChain
 from sitl_mock.px4.params import Px4Params
 from sitl_mock.scenarios import Scenario, load_scenarios
 from sitl_mock.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoint, addressed_to,
                                  parse_attitude_target, parse_position_target)
-from sitl_mock.streams import MSG_IDS, StreamScheduler
+from sitl_mock.streams import DEFAULT_RATES_HZ, MSG_IDS, StreamScheduler
 from sitl_mock.vehicle import VehicleModel, load_vehicle
 from sitl_mock.wind import WindModel, initial_wind_state, wind_step
 
@@ -57,7 +57,8 @@ class SitlMock:
     def __init__(self, vehicle: str | VehicleModel = "x500v2_paper", scenario: Scenario | str | None = None, *,
                  seed: Optional[int] = None, system_id: int = 1, component_id: int = 1,
                  physics_rate_hz: float = 500.0, stream_rates_hz: Optional[dict] = None,
-                 start_pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0, px4_params=None):
+                 start_pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0, px4_params=None,
+                 signing_key: Optional[bytes] = None):
         if not 250.0 <= physics_rate_hz <= 1000.0:
             raise ValueError(f"physics_rate_hz {physics_rate_hz} is outside 250..1000 Hz (PX4's rate loop range)")
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenarios(scenario)
@@ -66,11 +67,12 @@ class SitlMock:
         self.system_id, self.component_id = int(system_id), int(component_id)
         self.dt_s = 1.0 / physics_rate_hz
         self.rng = np.random.default_rng(self.scenario.seed if seed is None else seed)
-        self.px4 = px4_params or Px4Params()
-        self.commander = Commander(dataclasses.replace(self.scenario.commander, rc_present=self.scenario.rc.present))
+        self.px4 = px4_params or self.scenario.px4
+        self.commander = Commander(dataclasses.replace(self.scenario.commander, rc_present=self.scenario.rc.present),
+                                   px4=self.px4)
         self.chain = ControlChain(self.model, self.px4, self.dt_s)
         self.estimator = Estimator(self.scenario.estimator, self.rng)
-        self.codec = MavCodec(self.system_id, self.component_id)
+        self.codec = MavCodec(self.system_id, self.component_id, signing_key=signing_key)  # MAVLink 2 signing optional
         self.streams = StreamScheduler(defaults=self._stream_defaults(stream_rates_hz))
         self.state = initial_state(self.model, tuple(start_pos_ned_m), start_yaw_rad)
         self.home_ned_m = tuple(float(v) for v in start_pos_ned_m)
@@ -107,7 +109,7 @@ class SitlMock:
                                    rotor_thrust_scale=tuple(s * v.thrust_scale for s in m.rotor_thrust_scale))
 
     def _stream_defaults(self, overrides: Optional[dict]) -> dict:
-        rates = dict(tm_default_rates())
+        rates = dict(DEFAULT_RATES_HZ)
         if not self.scenario.rc.present:
             rates.pop("RC_CHANNELS", None)
         rates.update(overrides or {})
@@ -115,11 +117,12 @@ class SitlMock:
 
     # --- link ------------------------------------------------------------------------
 
-    def receive(self, data: bytes, t_s: float) -> None:
-        """Bytes from the companion arriving at PX4 time ``t_s`` (any chunking)."""
+    def receive(self, data: bytes, t_s: float, *, datagram: bool = False) -> None:
+        """Bytes from the companion arriving at PX4 time ``t_s`` (any chunking; ``datagram``:
+        the chunk holds whole frames, as a UDP datagram does)."""
         if t_s < self._uplink_blocked_until:
             return
-        for msg in self.codec.feed(data):
+        for msg in self.codec.feed(data, datagram=datagram):
             self._handle(msg, t_s)
 
     def advance(self, t_s: float) -> list[tuple[float, bytes]]:
@@ -247,8 +250,7 @@ class SitlMock:
             self.px4 = self.px4.with_param(name, value)
         except ValueError:
             pass  # PX4 keeps the old value and echoes it
-        if name == "COM_OF_LOSS_T":
-            self.commander.params = dataclasses.replace(self.commander.params, com_of_loss_t=float(self.px4.com_of_loss_t))
+        self.commander.px4 = self.px4
         values = self._param_values()
         self._pending.append(self._param_value(name, list(values).index(name), values))
 
@@ -274,7 +276,7 @@ class SitlMock:
         self.wind = wind_step(self.wind, self.dt_s, self.rng)
         self.state = physics_step(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.dt_s, self.model)
         self._battery_tick()
-        self.estimator.update(t, self.state)
+        self.estimator.update(t, self.state, self.chain.rate_state.gyro.rate)  # ATTITUDE rates: PX4's filtered gyro
         self.estimate = self.estimator.sample(t, "odometry")
         self.attitude_estimate = self.estimator.sample(t, "attitude")
         self._emit(t, out)
@@ -293,9 +295,7 @@ class SitlMock:
         return self.chain.navigator_request(nav, self.state, self.home_ned_m, self.t_s)
 
     def _battery_tick(self) -> None:
-        from sitl_mock.physics import _rotor_forces  # the same per-rotor thrust the physics used
-
-        thrusts = _rotor_forces(self.model, self.state.motor_u) if self.commander.armed else (0.0,) * 4
+        thrusts = rotor_thrusts_n(self.model, self.state.motor_u) if self.commander.armed else (0.0,) * 4
         self.battery = battery_step(self.battery, thrusts, self.dt_s, self.scenario.battery)
         self.consumed_mah += self.battery.current_a * self.dt_s / 3.6
 
@@ -425,9 +425,3 @@ class SitlMock:
     @property
     def armed(self) -> bool:
         return self.commander.armed
-
-
-def tm_default_rates() -> dict:
-    from sitl_mock.streams import DEFAULT_RATES_HZ
-
-    return DEFAULT_RATES_HZ

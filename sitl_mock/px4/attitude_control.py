@@ -23,7 +23,8 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from nrd.frames import quat_conjugate, quat_multiply, rotmat_from_quat
+from nrd.frames import quat_multiply_tuple as quat_multiply
+from nrd.frames import rotmat_rows_from_quat
 
 from sitl_mock.px4.params import Px4Params
 
@@ -54,6 +55,10 @@ def shortest_rotation_quat(a: Sequence[float], b: Sequence[float]) -> tuple[floa
     return (w / n, cx / n, cy / n, cz / n)
 
 
+def _conj(q) -> tuple[float, float, float, float]:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
 def _canonical(q) -> tuple[float, float, float, float]:
     w, x, y, z = (float(c) for c in q)
     return (-w, -x, -y, -z) if w < 0.0 else (w, x, y, z)
@@ -81,29 +86,29 @@ class AttitudeController:
         """Body-rate setpoint (FRD, rad/s) for attitude ``quat_wxyz`` and setpoint ``quat_sp_wxyz``."""
         q = tuple(float(c) for c in quat_wxyz)
         qd = tuple(float(c) for c in quat_sp_wxyz)
-        R = rotmat_from_quat(q)
-        Rd = rotmat_from_quat(qd)
-        e_z = (float(R[0, 2]), float(R[1, 2]), float(R[2, 2]))
-        e_zd = (float(Rd[0, 2]), float(Rd[1, 2]), float(Rd[2, 2]))
+        R = rotmat_rows_from_quat(*q)
+        Rd = rotmat_rows_from_quat(*qd)
+        e_z = (R[2], R[5], R[8])
+        e_zd = (Rd[2], Rd[5], Rd[8])
         q_tilt = shortest_rotation_quat(e_z, e_zd)
         if abs(q_tilt[1]) > 1.0 - 1e-5 or abs(q_tilt[2]) > 1.0 - 1e-5:
             qd_red = qd
         else:
             qd_red = tuple(quat_multiply(q_tilt, q))
-        qm = _canonical(quat_multiply(quat_conjugate(qd_red), qd))
+        qm = _canonical(quat_multiply(_conj(qd_red), qd))
         mw = min(max(qm[0], -1.0), 1.0)
         mz = min(max(qm[3], -1.0), 1.0)
         yw = self.yaw_weight
         q_yaw = (math.cos(yw * math.acos(mw)), 0.0, 0.0, math.sin(yw * math.asin(mz)))
         qd_mixed = quat_multiply(qd_red, q_yaw)
-        qe = _canonical(quat_multiply(quat_conjugate(q), qd_mixed))
+        qe = _canonical(quat_multiply(_conj(q), qd_mixed))
         k = self.gain
         rate = [2.0 * qe[1] * k[0], 2.0 * qe[2] * k[1], 2.0 * qe[3] * k[2]]
         if math.isfinite(yawspeed_sp_radps):
             # world z in body axes = third row of R (R^T e3)
-            rate[0] += float(R[2, 0]) * yawspeed_sp_radps
-            rate[1] += float(R[2, 1]) * yawspeed_sp_radps
-            rate[2] += float(R[2, 2]) * yawspeed_sp_radps
+            rate[0] += R[6] * yawspeed_sp_radps
+            rate[1] += R[7] * yawspeed_sp_radps
+            rate[2] += R[8] * yawspeed_sp_radps
         lim = self.rate_max
         return (
             min(max(rate[0], -lim[0]), lim[0]),

@@ -65,6 +65,14 @@ _NO_SAT: _B3 = (False, False, False)
 I_FACTOR_RATE_RADPS = math.radians(400.0)
 
 
+def _sample_time(dt_s: float) -> float:
+    """The loop's fixed sample time; ValueError outside (0, 0.02] s (PX4 caps dt at 20 ms)."""
+    dt = float(dt_s)
+    if not (0.0 < dt <= 0.02):
+        raise ValueError(f"dt_s must be in (0, 0.02] s (rate loop 50 Hz or faster), got {dt_s!r}")
+    return dt
+
+
 def butterworth2_coefficients(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float]:
     """(b0, b1, b2, a1, a2) of a 2nd-order Butterworth lowpass, bilinear transform with pre-warping.
 
@@ -106,9 +114,7 @@ class GyroFilter:
     __slots__ = ("dt_s", "_b0", "_b1", "_b2", "_a1", "_a2", "_alpha")
 
     def __init__(self, params: Px4Params, dt_s: float):
-        dt = float(dt_s)
-        if not (0.0 < dt <= 0.02):
-            raise ValueError(f"dt_s must be in (0, 0.02] s (rate loop 50 Hz or faster), got {dt_s!r}")
+        dt = _sample_time(dt_s)
         fs = 1.0 / dt
         self.dt_s = dt
         self._b0, self._b1, self._b2, self._a1, self._a2 = butterworth2_coefficients(fs, params.imu_gyro_cutoff)
@@ -154,9 +160,7 @@ class RateController:
     __slots__ = ("dt_s", "kp", "ki", "kd", "kff", "int_lim", "_yaw_alpha")
 
     def __init__(self, params: Px4Params, dt_s: float):
-        dt = float(dt_s)
-        if not (0.0 < dt <= 0.02):
-            raise ValueError(f"dt_s must be in (0, 0.02] s, got {dt_s!r}")
+        dt = _sample_time(dt_s)
         p = params
         k = (p.mc_rollrate_k, p.mc_pitchrate_k, p.mc_yawrate_k)
         self.dt_s = dt

@@ -116,7 +116,10 @@ def test_shortest_rotation_maps_a_onto_b(a, b):
     q = shortest_rotation_quat(a, b)
     assert np.linalg.norm(q) == pytest.approx(1.0)
     got = rotmat_from_quat(quat_normalize(q)) @ (np.asarray(a) / na)
-    assert got == pytest.approx(np.asarray(b) / nb, abs=1e-9)
+    # conditioning: near-opposite directions determine the axis only to ~eps / |a x b|
+    cross = np.linalg.norm(np.cross(np.asarray(a) / na, np.asarray(b) / nb))
+    tol = 1e-9 if cross > 1e-6 else 1e-6
+    assert got == pytest.approx(np.asarray(b) / nb, abs=tol)
     # smallest: the rotation angle equals the angle between a and b
     angle = 2 * math.acos(min(1.0, abs(q[0])))
     assert angle == pytest.approx(math.acos(np.clip(np.dot(a, b) / (na * nb), -1, 1)), abs=1e-6)

@@ -41,14 +41,14 @@ def test_arm_before_standby_is_temporarily_rejected():
     assert not c.armed
 
 
-def test_arm_in_loiter_then_preflight_disarm_after_11_1_s():
+def test_arm_in_loiter_then_preflight_disarm_after_11_s():
     c = Commander()
     assert c.on_command(400, (1,), SRC, 10.0) == 0
     assert c.base_mode == 157 and c.system_status(10.0) == MAV_STATE["ACTIVE"]
     assert texts(c) == ["Armed by external command\t"]
-    run(c, 10.0, 21.05, on_ground=True)
+    run(c, 10.0, 20.98, on_ground=True)
     assert c.armed
-    run(c, 21.05, 21.2, on_ground=True)
+    run(c, 20.98, 21.1, on_ground=True)
     assert not c.armed and "Disarmed by auto preflight disarming\t" in texts(c)
 
 

@@ -60,17 +60,6 @@ def test_all_shipped_vehicles_are_covered():
     assert sorted(list_vehicles()) == VEHICLES
 
 
-# --- the scalar rotation formulas agree with nrd.frames -------------------------------------------
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: sum(c * c for c in v) > 1e-3))
-def test_scalar_rotmat_is_frames_rotmat(v):
-    q = np.asarray(v) / np.linalg.norm(v)
-    ours = np.array(physics._rotmat(*q)).reshape(3, 3)
-    np.testing.assert_allclose(ours, rotmat_from_quat(q), atol=1e-15)
-
-
 def test_constant_rate_rotation_matches_quaternion_exponential(models):
     """Spherical inertia, no torque: omega is constant and q(t) = q0 (x) exp(omega t / 2)."""
     m = dataclasses.replace(no_drag(models["x500"]), inertia_kgm2=(0.03, 0.03, 0.03))
