@@ -77,6 +77,112 @@ def _cmd_trajectories(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mission_inputs(args: argparse.Namespace):
+    """(config, trajectory) from the common flags, with every check before anything starts."""
+    from nrd.app_config import load_app_config
+    from nrd.trajectories import make_trajectory
+
+    cfg = load_app_config(args.config)
+    traj = make_trajectory(args.traj, period_s=args.period)
+    return cfg, traj
+
+
+def _print_summary(summary: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary, default=_jsonable))
+        return
+    ok = summary.get("outcome") == "completed"
+    print(f"{summary['traj']} with {summary['controller']} on {summary.get('vehicle')}: {summary['outcome']}"
+          + ("" if ok else f" ({summary.get('abort_reason')})"))
+    if summary.get("rmse_m") is not None:
+        ax = summary["rmse_axes_m"]
+        print(f"  tracking RMSE {summary['rmse_m']:.3f} m (x {ax['x']:.3f}, y {ax['y']:.3f}, z {ax['z']:.3f}) "
+              f"after a {summary['transient_s']:g} s transient")
+    if summary.get("max_abs_rate_rad_s") is not None:
+        print(f"  max |rate| {summary['max_abs_rate_rad_s']:.3f} rad/s, barrier active "
+              f"{100 * (summary.get('cbf_active_fraction') or 0):.1f} % of ticks")
+    for key, label, unit in (("compute_us", "compute", "us"), ("loop_jitter_ms", "loop jitter", "ms"),
+                             ("latency_ms", "pose-to-command latency", "ms")):
+        s = summary.get(key) or {}
+        if s.get("median") is not None:
+            print(f"  {label}: median {s['median']:.3f} {unit}, p99 {s['p99']:.3f} {unit}")
+    print(f"  landed {summary.get('landed')}, disarmed {summary.get('disarmed')}; "
+          f"real-time factor {summary.get('realtime_factor')}; log {summary.get('log_dir')}")
+
+
+def _jsonable(o):
+    if isinstance(o, float) and o != o:
+        return None
+    return str(o)
+
+
+def _exit_code(summary: dict) -> int:
+    return 0 if summary and summary.get("outcome") == "completed" else 1
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from nrd.runner import run_sim
+
+    cfg, traj = _mission_inputs(args)
+    summary = run_sim(cfg, traj, args.controller, vehicle=args.vehicle, scenario=args.scenario,
+                      duration_s=args.duration, seed=args.seed, run_root=args.log_root)
+    _print_summary(summary, args.json)
+    return _exit_code(summary)
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    from nrd.link.connection import parse_connection
+    from nrd.runner import run_fly
+
+    if args.connect is not None:
+        parse_connection(args.connect)  # a bad string is a clear error before anything starts
+    cfg, traj = _mission_inputs(args)
+    summary = run_fly(cfg, traj, args.controller, connect=args.connect, duration_s=args.duration,
+                      run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario)
+    _print_summary(summary, args.json)
+    return _exit_code(summary)
+
+
+def _cmd_kill(args: argparse.Namespace) -> int:
+    """Force-disarm: signal the running daemon, or send MAV_CMD_COMPONENT_ARM_DISARM(0, 21196) directly."""
+    import os
+    import signal as _signal
+
+    from nrd.runner import _pid_file
+
+    if args.connect is None:
+        pid_file = _pid_file()
+        if not pid_file.is_file():
+            raise UserError(f"no running nrd daemon ({pid_file} not found); pass --connect URL to send the "
+                            "force-disarm command over a MAVLink link yourself")
+        pid = int(pid_file.read_text().strip())
+        os.kill(pid, _signal.SIGUSR1)
+        print(f"nrd kill: force-disarm requested from daemon pid {pid}")
+        return 0
+    from nrd.killswitch import force_disarm
+
+    result = force_disarm(args.connect, timeout_s=args.timeout)
+    print(f"nrd kill: force-disarm over {args.connect}: {result}")
+    return 0 if result == "ACCEPTED" else 1
+
+
+def _add_mission_flags(p: argparse.ArgumentParser) -> None:
+    from nrd.setpoints import CONTROLLERS
+    from nrd.trajectories import list_trajectories, trajectory_aliases
+
+    names = list_trajectories() + sorted(trajectory_aliases())
+    p.add_argument("--traj", default="lemniscate", choices=names, metavar="NAME",
+                   help="trajectory (nrd trajectories lists them; default lemniscate)")
+    p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default from config)")
+    p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
+    p.add_argument("--controller", default="nr", choices=CONTROLLERS, help="nr (default), px4, px4-ff")
+    p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
+    p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
+    p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="nrd",
@@ -90,6 +196,23 @@ def build_parser() -> argparse.ArgumentParser:
     p_traj.add_argument("--mass", type=_positive_float, default=1.69, help="vehicle mass for thrust/tilt (kg)")
     p_traj.add_argument("--json", action="store_true", help="machine-readable output")
     p_traj.set_defaults(func=_cmd_trajectories)
+
+    p_fly = sub.add_parser("fly", help="fly a mission in real time (default: against the built-in sitl_mock)")
+    _add_mission_flags(p_fly)
+    p_fly.add_argument("--connect", default=None,
+                       help="MAVLink link, e.g. udpin:0.0.0.0:14540 (PX4 SITL), /dev/ttyAMA0:921600; "
+                            "default: start the built-in sitl_mock on 127.0.0.1")
+    p_fly.set_defaults(func=_cmd_fly)
+
+    p_sim = sub.add_parser("sim", help="fly a mission in lockstep with sitl_mock, faster than real time")
+    _add_mission_flags(p_sim)
+    p_sim.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p_sim.set_defaults(func=_cmd_sim)
+
+    p_kill = sub.add_parser("kill", help="force-disarm the vehicle now (in flight too)")
+    p_kill.add_argument("--connect", default=None, help="send the command over this link instead of signalling the daemon")
+    p_kill.add_argument("--timeout", type=_positive_float, default=3.0, help="seconds to wait for the ACK")
+    p_kill.set_defaults(func=_cmd_kill)
 
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")
@@ -115,7 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ConfigError, UserError, ValueError) as exc:
+    except (ConfigError, UserError, ValueError, OSError) as exc:
         print(f"nrd: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -2,9 +2,9 @@
 
 Each builder returns ``(message_name, fields)`` for :meth:`nrd.link.codec.MavCodec.pack`;
 values follow common.xml and PX4's mavlink streams (PX4_MAVLINK.md "Telemetry"):
-LOCAL_POSITION_NED in NED; ODOMETRY frame LOCAL_NED (1) with child BODY_FRD (12),
+LOCAL_POSITION_NED in NED; ODOMETRY frame_id and child_frame_id LOCAL_NED (1) as recorded,
 NED velocity (PX4 >= 1.14), quaternion body FRD -> NED, body rates FRD,
-estimator_type 0 per PX4's EKF2 output; HEARTBEAT type 2 (quadrotor),
+estimator_type 8 (AUTOPILOT) and quality 0 as recorded; HEARTBEAT type 2 (quadrotor),
 autopilot 12 (PX4), mavlink_version 3; STATUSTEXT chunked into 50-character
 pieces sharing an ``id`` (rec. §3).  ``e`` is a :class:`sitl_mock.estimator.Estimate`.
 """
@@ -65,9 +65,9 @@ def odometry(e, reset_counter: int = 0):
     vx, vy, vz = e.vel_ned_mps
     p, q, r = e.omega_frd_radps
     cov = [NAN] + [0.0] * 20  # common.xml: unknown covariance = NaN in the first element
-    return "ODOMETRY", dict(time_usec=_us(e.timestamp_s), frame_id=1, child_frame_id=12, x=x, y=y, z=z, q=list(e.quat_wxyz),
+    return "ODOMETRY", dict(time_usec=_us(e.timestamp_s), frame_id=1, child_frame_id=1, x=x, y=y, z=z, q=list(e.quat_wxyz),
                             vx=vx, vy=vy, vz=vz, rollspeed=p, pitchspeed=q, yawspeed=r, pose_covariance=cov,
-                            velocity_covariance=cov, reset_counter=reset_counter, estimator_type=0, quality=100)
+                            velocity_covariance=cov, reset_counter=reset_counter, estimator_type=8, quality=0)
 
 
 def highres_imu(e, accel_frd_mps2):

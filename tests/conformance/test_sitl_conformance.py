@@ -279,3 +279,24 @@ def test_parameters_read_back_as_recorded():
     c.send(c.mav.param_request_read_encode(1, 1, b"NO_SUCH_PARAM", -1))
     c.run_for(0.02)
     assert c.messages("PARAM_ERROR") and c.messages("PARAM_ERROR")[-1].msg.error == 1
+
+
+def test_odometry_frames_match_recording():
+    """frame_id / child_frame_id / estimator_type of ODOMETRY as real PX4 sends them (velocity in NED)."""
+    from pymavlink.dialects.v20 import development
+
+    mav = development.MAVLink(None)
+    mav.robust_parsing = True
+    recorded = None
+    for _, frame in ref.px4_frames("s05_s06_s07_offboard_hover_loss_reenter_land"):
+        for m in mav.parse_buffer(frame) or []:
+            if m.get_type() == "ODOMETRY":
+                recorded = m
+                break
+        if recorded is not None:
+            break
+    c = _companion()
+    c.run_until(1.0)
+    ours = c.latest["ODOMETRY"]
+    assert (ours.frame_id, ours.child_frame_id, ours.estimator_type) == \
+        (recorded.frame_id, recorded.child_frame_id, recorded.estimator_type)

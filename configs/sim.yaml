@@ -1,0 +1,88 @@
+# nrd's default configuration: the paper's vehicle (Holybro x500 v2, Morales-Cuadrado
+# et al., ACC 2024) flown in sitl_mock.  Loaded when no --config is given.
+# Every key is validated (nrd/app_config.py): an unknown key or a value out of range is
+# an error naming this file, the key and the allowed range.  Units: SI, NED (z down).
+
+# What flies.  The mass and the thrust fit are the paper's; the limits bound the
+# trajectories the mission accepts (its preflight feasibility check).
+vehicle:
+  name: x500v2_paper             # label in the summary
+  mass_kg: 1.69                  # paper: 1.69 kg
+  # paper's fit u = 0.00705385 F + 0.0807474 sqrt(F) + 0.0252576 (F in N, u = PX4 throttle);
+  # 54.04 N at throttle 1, hover at u = 0.4709
+  thrust_model: {name: x500v2_paper}
+  max_speed_mps: 2.0             # trajectory speed limit (the paper's fastest, circle_horizontal: 1.6 m/s)
+  max_acc_mps2: 5.0              # trajectory acceleration limit (circle_horizontal: 3.2 m/s^2)
+  max_tilt_deg: 35.0             # trajectory tilt limit (circle_horizontal: 18.1 deg)
+  max_rate_radps: 0.8            # body angular speed |w|: the controller's +-0.8 rad/s rate limit
+
+# The NR flow controller exactly as in the paper (nrd/control/nr_flow.py).
+controller:
+  predictor: linear              # linear (the paper's) | nonlinear
+  horizon_s: 0.8                 # prediction horizon T
+  alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel [thrust, p, q, r]
+  gamma: 1.0                     # integral-CBF gain (effective alpha * gamma)
+  rate_limit_radps: [0.8, 0.8, 0.8]  # |p|, |q|, |r| limits (paper Algorithm 1)
+  thrust_min_n: 0.5              # collective thrust limits, N: the authors' code for this vehicle
+  thrust_max_n: 27.0             # (0.03 .. 1.63 g; the fit gives 54.04 N at full throttle)
+  mass_kg: 1.69                  # mass in the predictor (may differ from vehicle.mass_kg on purpose)
+  rk4_step_s: 0.05               # RK4 step of the nonlinear predictor
+  dt_max_s: 0.05                 # cap on the measured tick interval in the Euler step
+  tilt_limit_deg: 0.0            # optional tilt barrier (0 = off, as in the paper)
+
+# The control loop: one task, fixed rate, absolute deadlines.
+loop:
+  rate_hz: 100.0                 # paper: 100 Hz (allowed 10..500)
+  controller: nr                 # nr | px4 (position only, the paper's baseline) | px4-ff (+ feed-forward)
+
+# The safety guard, checked every tick independently of the controller (nrd/guard.py).
+guard:
+  pose_timeout_s: 0.1            # pose older than this -> PX4 holds (AUTO.LOITER), then lands
+  min_pose_rate_hz: 20.0         # pose arriving slower than this -> the same
+  geofence_min_ned_m: [-3.0, -3.0, -3.0]  # box corner, NED: 3 m up at most
+  geofence_max_ned_m: [3.0, 3.0, 0.3]     # box corner, NED: 0.3 m below the origin (the ground)
+  max_tracking_error_m: 1.0      # |p - r(t)| above this -> abort and land
+  max_consecutive_overruns: 5    # more late ticks in a row than this -> abort and land
+  heartbeat_timeout_s: 3.0       # autopilot HEARTBEAT (1 Hz) older than this -> exit safely
+  battery_low_pct: 20.0          # remaining charge below this -> return to the start and land
+  rc_offboard_channel: 5         # RC channel of the offboard switch (1-based)
+  rc_switch_threshold_us: 1500.0  # switch channel below this = offboard off: stop commanding, PX4 in control
+  rc_required: false             # true: refuse to fly (and abort) without a live RC link
+  rc_timeout_s: 0.5              # RC_CHANNELS older than this = no RC
+  max_command_rate_radps: 1.0    # a body-rate command beyond this is never sent (controller limit 0.8 + margin)
+  min_command_throttle: 0.0      # a normalized thrust below this is never sent
+
+# The mission: stream -> OFFBOARD -> arm -> take off -> settle -> track -> return -> land.
+mission:
+  stream_before_offboard_s: 1.0  # setpoints streamed before the OFFBOARD switch (PX4 docs: >= 1 s)
+  start_ned_m: [0.0, 0.0, 0.0]   # where the vehicle stands before take-off (PX4's local origin)
+  takeoff_height_m: 1.0          # height above the start the take-off reaches (must be inside the geofence)
+  takeoff_duration_s: 4.0        # climb to the trajectory's start
+  settle_s: 2.0                  # hold at the start before tracking
+  transient_s: 5.0               # first seconds of tracking cut from the RMSE
+  return_duration_s: 4.0         # flight back to the start after tracking
+  land_timeout_s: 30.0           # NAV_LAND to landed and disarmed, else the mission fails
+  default_duration_s: 20.0       # tracking time when --duration is not given
+
+# The MAVLink link.
+link:
+  connect: null                  # null: start the built-in sitl_mock on loopback (--connect overrides)
+  stream_rates_hz:               # requested with SET_MESSAGE_INTERVAL (MAV_CMD 511), Hz
+    ODOMETRY: 100.0              # the pose, at the loop rate
+    ATTITUDE_QUATERNION: 50.0    # pose fallback if ODOMETRY is refused (PX4 default 50)
+    LOCAL_POSITION_NED: 30.0     # pose fallback (PX4 default 30)
+    EXTENDED_SYS_STATE: 5.0      # landed state (PX4 default 5)
+    SYS_STATUS: 5.0              # battery (PX4 default 5)
+    BATTERY_STATUS: 1.0          # battery detail (PX4 default 0.5)
+    RC_CHANNELS: 20.0            # the offboard switch (PX4 default 20)
+  heartbeat_hz: 1.0              # our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER), >= 1 Hz
+  timesync_hz: 10.0              # TIMESYNC requests (0 = off)
+  command_timeout_s: 0.5         # COMMAND_ACK wait before a re-send
+  command_retries: 3             # re-sends of an unacknowledged command
+
+# sitl_mock, for `nrd sim` and for `nrd fly` without --connect.
+sim:
+  vehicle: x500v2_paper          # configs/vehicles/NAME.yaml or a path
+  scenario: null                 # configs/scenarios names (comma-separated) or paths; null = nominal
+  physics_rate_hz: 500.0         # physics and PX4 rate-loop rate (250..1000)
+  seed: null                     # random seed; null = the scenario's

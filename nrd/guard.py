@@ -1,0 +1,484 @@
+"""The safety guard: checked every tick, independently of the controller.  Pure.
+
+``Guard.check(t, vehicle, ...)`` reads a :class:`nrd.vehicle.VehicleState` (ages at
+``t``: ``vehicle.age(name, t)``, ``vehicle.rate_hz('pose', t)``) and the loop's own
+health, and latches at most one :class:`GuardEvent` per tick.  Triggers (kind -> action):
+
+============== ================= ===============================================
+kind           action            rule (strict inequality: the bound itself passes)
+============== ================= ===============================================
+pose_stale     px4_hold_land     pose age > ``pose_timeout_s`` (no pose: age inf),
+                                 pose rate < ``min_pose_rate_hz``, or a non-finite
+                                 pose.  PX4's own mocap-loss failsafe takes
+                                 seconds; the companion must react in ~0.1 s
+                                 (PX4_MAVLINK.md "Pitfalls"), so PX4 is told to
+                                 hold (AUTO.LOITER) on its own estimate, then land.
+geofence       abort_land        position outside the box
+                                 [``geofence_min_ned_m``, ``geofence_max_ned_m``]
+                                 (closed: a face itself is inside).
+tracking_error abort_land        |p - r(t)| > ``max_tracking_error_m`` (NaN or
+                                 None: not applicable this tick; inf triggers).
+bad_command    abort_land        raised by the loop with :meth:`Guard.trigger` when
+                                 :meth:`Guard.validate_command` returns a reason.
+overruns       abort_land        more than ``max_consecutive_overruns`` loop
+                                 overruns in a row (a tick on time resets the count).
+rc_override    stop_commanding   RC present and channel ``rc_offboard_channel``
+                                 below ``rc_switch_threshold_us``: the pilot took over.
+rc_lost        abort_land        ``rc_required`` and no valid RC_CHANNELS for more
+                                 than ``rc_timeout_s`` (extension).
+mode_lost      stop_commanding   ``expect_offboard`` and PX4's HEARTBEAT reports a
+                                 mode other than OFFBOARD while armed: a pilot or a
+                                 PX4 failsafe took over (extension).
+heartbeat_lost exit_safely       autopilot HEARTBEAT age > ``heartbeat_timeout_s``
+                                 (PX4 sends it at 1 Hz).
+battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
+                                 None, NaN or negative as MAVLink's -1: not checked).
+kill           force_disarm      :meth:`Guard.kill` (``nrd kill`` or a signal).
+============== ================= ===============================================
+
+Latching: the first event wins unless a more severe one arrives, severity
+force_disarm > stop_commanding > exit_safely > px4_hold_land > abort_land >
+return_land.  :meth:`Guard.check` returns an event only when the latched
+event changes (the first one, or an escalation); the event in force is
+:attr:`Guard.latched`, and :attr:`Guard.history` keeps the first occurrence of
+every kind seen (for the log and the summary).  In the phases of
+:data:`INACTIVE_PHASES` (before the link is up, after the end) ``check`` does
+nothing: the mission's own preflight (see :meth:`Guard.preflight`) applies there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Optional, Sequence
+
+from nrd.config import ConfigError, bounded, check_ranges
+
+__all__ = [
+    "GuardConfig",
+    "GuardEvent",
+    "Guard",
+    "ACTIONS",
+    "SEVERITY",
+    "INACTIVE_PHASES",
+    "severity",
+    "guard_for",
+]
+
+#: kind -> action (the issue's table, plus the two extensions rc_lost and mode_lost)
+ACTIONS: dict[str, str] = {
+    "pose_stale": "px4_hold_land",
+    "geofence": "abort_land",
+    "tracking_error": "abort_land",
+    "bad_command": "abort_land",
+    "overruns": "abort_land",
+    "rc_override": "stop_commanding",
+    "rc_lost": "abort_land",
+    "mode_lost": "stop_commanding",
+    "heartbeat_lost": "exit_safely",
+    "battery_low": "return_land",
+    "kill": "force_disarm",
+}
+
+#: action -> severity (higher wins)
+SEVERITY: dict[str, int] = {
+    "return_land": 1,
+    "abort_land": 2,
+    "px4_hold_land": 3,
+    "exit_safely": 4,
+    "stop_commanding": 5,
+    "force_disarm": 6,
+}
+
+#: mission phases in which :meth:`Guard.check` does nothing (no link / pose yet, or finished)
+INACTIVE_PHASES = frozenset({"init", "wait_link", "wait_pose", "preflight", "done"})
+
+# SET_ATTITUDE_TARGET.type_mask bits (MAVLink ATTITUDE_TARGET_TYPEMASK)
+_ATT_ROLL_RATE_IGNORE = 1
+_ATT_PITCH_RATE_IGNORE = 2
+_ATT_YAW_RATE_IGNORE = 4
+_ATT_THROTTLE_IGNORE = 64
+_ATT_ATTITUDE_IGNORE = 128
+# SET_POSITION_TARGET_LOCAL_NED.type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
+_POS_BITS = (("x", 1), ("y", 2), ("z", 4), ("vx", 8), ("vy", 16), ("vz", 32), ("afx", 64), ("afy", 128),
+             ("afz", 256), ("yaw", 1024), ("yaw_rate", 2048))
+# RC_CHANNELS: UINT16_MAX marks an unused channel; 0 is what an absent channel reads
+_RC_UNUSED = 65535
+
+
+def severity(action: str) -> int:
+    """Severity of an action (0 for an unknown one)."""
+    return SEVERITY.get(action, 0)
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Bounds of the safety guard (YAML section ``guard``)."""
+
+    pose_timeout_s: float = bounded(0.1, 0.02, 1.0, unit="s",
+                                    doc="pose older than this -> PX4 hold/land (PX4 delivers pose 8-16 ms apart; "
+                                        "PX4's own offboard-loss timeout COM_OF_LOSS_T is 1 s)")
+    min_pose_rate_hz: float = bounded(20.0, 1.0, 500.0, unit="Hz", doc="pose receive rate below this -> PX4 hold/land")
+    geofence_min_ned_m: tuple[float, float, float] = bounded((-3.0, -3.0, -3.0), unit="m",
+                                                             doc="box corner, NED (z min = highest point)")
+    geofence_max_ned_m: tuple[float, float, float] = bounded((3.0, 3.0, 0.3), unit="m",
+                                                             doc="box corner, NED (z max = lowest point)")
+    max_tracking_error_m: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="m", doc="|p - r(t)| above this -> abort")
+    max_consecutive_overruns: int = bounded(5, 1, 10000, doc="more overrunning ticks in a row than this -> abort")
+    heartbeat_timeout_s: float = bounded(3.0, 1.5, 60.0, unit="s",
+                                         doc="autopilot HEARTBEAT older than this -> exit safely (PX4 sends 1 Hz)")
+    battery_low_pct: float = bounded(20.0, 0.0, 100.0, unit="%", doc="remaining charge below this -> return and land")
+    rc_offboard_channel: int = bounded(5, 1, 18, doc="RC channel of the offboard switch, 1-based (RC_CHANNELS chan1..18)")
+    rc_switch_threshold_us: float = bounded(1500.0, 800.0, 2200.0, unit="us",
+                                            doc="switch channel below this = offboard off (pilot takes over)")
+    rc_required: bool = False
+    rc_timeout_s: float = bounded(0.5, 0.05, 10.0, unit="s", doc="RC_CHANNELS older than this = no RC")
+    max_command_rate_radps: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="rad/s",
+                                            doc="|body rate| of any SET_ATTITUDE_TARGET above this is never sent")
+    min_command_throttle: float = bounded(0.0, 0.0, 1.0, hi_open=True,
+                                          doc="SET_ATTITUDE_TARGET.thrust below this is never sent (0..1)")
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        for name in ("max_consecutive_overruns", "rc_offboard_channel"):
+            v = getattr(self, name)
+            if isinstance(v, (float, bool)) or not isinstance(v, int):
+                raise ConfigError("", name, f"expected a whole number, got {v!r}")
+        if not isinstance(self.rc_required, bool):
+            raise ConfigError("", "rc_required", f"expected true or false, got {self.rc_required!r}")
+        for i, (lo, hi) in enumerate(zip(self.geofence_min_ned_m, self.geofence_max_ned_m)):
+            if not lo < hi:
+                raise ConfigError("", f"geofence_max_ned_m[{i}]",
+                                  f"{hi!r} m must be greater than geofence_min_ned_m[{i}] ({lo!r} m)")
+
+    def fence_violation(self, pos_ned_m: Sequence[float]) -> Optional[str]:
+        """Why ``pos_ned_m`` is outside the closed geofence box (None if inside)."""
+        for i, axis in enumerate("xyz"):
+            p = float(pos_ned_m[i])
+            lo, hi = self.geofence_min_ned_m[i], self.geofence_max_ned_m[i]
+            if not math.isfinite(p):
+                return f"{axis} = {p!r} is not a finite position"
+            if p < lo:
+                return f"{axis} = {p:.3f} m is below the geofence minimum {lo:g} m (NED)"
+            if p > hi:
+                return f"{axis} = {p:.3f} m is above the geofence maximum {hi:g} m (NED)"
+        return None
+
+
+@dataclass(frozen=True)
+class GuardEvent:
+    """A guard trigger: when, what, why, and the safe action it demands."""
+
+    t: float
+    kind: str
+    reason: str
+    action: str
+    phase: str = ""
+
+    @property
+    def severity(self) -> int:
+        return severity(self.action)
+
+    def to_dict(self) -> dict:
+        """JSON-able form for the flight log and the summary."""
+        return {"t_s": self.t, "kind": self.kind, "reason": self.reason, "action": self.action, "phase": self.phase}
+
+
+def _finite(v: Any) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _rc_values(rc: Any) -> Optional[Sequence[Any]]:
+    """Channel values (us) of the vehicle's ``rc_channels`` record."""
+    if rc is None:
+        return None
+    for name in ("channels_us", "channels", "values_us", "values"):
+        v = getattr(rc, name, None)
+        if v is not None:
+            return v
+    if isinstance(rc, tuple) and len(rc) == 2 and isinstance(rc[0], (tuple, list)):
+        return rc[0]  # (channels, t)
+    return rc if isinstance(rc, (tuple, list)) else None
+
+
+class Guard:
+    """Stateful monitor (latched event, overrun counter) over pure rules; no I/O, no clock."""
+
+    def __init__(self, config: GuardConfig | None = None, *,
+                 thrust_range_n: tuple[float, float] = (0.0, math.inf),
+                 rate_limits_radps: Sequence[float] | None = None):
+        """``thrust_range_n`` and ``rate_limits_radps`` bound controller inputs
+        [thrust_n, p, q, r] given to :meth:`validate_command` as a sequence
+        (default: thrust >= 0 N, rates within ``max_command_rate_radps``)."""
+        self.config = config or GuardConfig()
+        lo, hi = (float(v) for v in thrust_range_n)
+        if not lo <= hi:
+            raise ValueError(f"thrust_range_n must be (low, high) with low <= high, got {thrust_range_n!r}")
+        self.thrust_range_n = (lo, hi)
+        r = self.config.max_command_rate_radps
+        self.rate_limits_radps = tuple(float(v) for v in (rate_limits_radps or (r, r, r)))
+        if len(self.rate_limits_radps) != 3 or not all(v > 0.0 for v in self.rate_limits_radps):
+            raise ValueError(f"rate_limits_radps must be 3 positive numbers, got {rate_limits_radps!r}")
+        self.latched: Optional[GuardEvent] = None
+        self.history: list[GuardEvent] = []
+        self.consecutive_overruns = 0
+
+    # --- latching ----------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forget the latched event, the history and the overrun count (a new flight)."""
+        self.latched = None
+        self.history = []
+        self.consecutive_overruns = 0
+
+    def trigger(self, t: float, kind: str, reason: str, *, phase: str = "") -> Optional[GuardEvent]:
+        """Raise ``kind``; returns the event if it became the latched one (first, or more severe)."""
+        if kind not in ACTIONS:
+            raise ValueError(f"unknown guard event kind {kind!r}; known: {', '.join(ACTIONS)}")
+        ev = GuardEvent(float(t), kind, reason, ACTIONS[kind], phase)
+        if not any(h.kind == kind for h in self.history):
+            self.history.append(ev)
+        if self.latched is None or ev.severity > self.latched.severity:
+            self.latched = ev
+            return ev
+        return None
+
+    def kill(self, t: float, reason: str = "force disarm requested", *, phase: str = "") -> Optional[GuardEvent]:
+        """``nrd kill`` / a signal: force-disarm (the most severe action; always latches)."""
+        return self.trigger(t, "kill", reason, phase=phase)
+
+    # --- the per-tick check ---------------------------------------------------------------------
+
+    def check(self, t: float, vehicle: Any, *, phase: str, tracking_error_m: Optional[float] = None,
+              overrun: bool = False, expect_offboard: bool = False) -> Optional[GuardEvent]:
+        """Evaluate every rule on ``vehicle`` at ``t``; the new latched event, if it changed.
+
+        ``overrun``: whether the tick before this one overran its deadline.
+        ``expect_offboard``: the mission has seen PX4 in OFFBOARD and expects it to stay.
+        Of several triggers in one tick the most severe is latched (all go to :attr:`history`).
+        """
+        if phase in INACTIVE_PHASES:
+            return None
+        self.consecutive_overruns = self.consecutive_overruns + 1 if overrun else 0
+        found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard)
+        result = None
+        for kind, reason in found:
+            ev = self.trigger(t, kind, reason, phase=phase)
+            if ev is not None:
+                result = ev
+        return result
+
+    def findings(self, t: float, vehicle: Any, *, tracking_error_m: Optional[float] = None,
+                 expect_offboard: bool = False) -> list[tuple[str, str]]:
+        """Every rule that fires on ``vehicle`` at ``t``, as (kind, reason), most severe first.
+
+        Reads the overrun count as updated by :meth:`check`; changes nothing.
+        """
+        c = self.config
+        out: list[tuple[str, str]] = []
+        # heartbeat
+        hb_age = float(vehicle.age("heartbeat", t))
+        if not hb_age <= c.heartbeat_timeout_s:
+            what = "never received" if math.isinf(hb_age) else f"{hb_age:.3f} s old"
+            out.append(("heartbeat_lost", f"autopilot HEARTBEAT {what} (bound {c.heartbeat_timeout_s:g} s)"))
+        hb = getattr(vehicle, "heartbeat", None)
+        # RC
+        rc_us = self._rc_switch_us(t, vehicle)
+        if rc_us is not None and rc_us < c.rc_switch_threshold_us:
+            out.append(("rc_override", (f"RC channel {c.rc_offboard_channel} at {rc_us:g} us, below the "
+                                        f"{c.rc_switch_threshold_us:g} us offboard-switch threshold: "
+                                        "the pilot took over")))
+        elif rc_us is None and c.rc_required:
+            out.append(("rc_lost", (f"RC is required but no valid RC_CHANNELS channel {c.rc_offboard_channel} "
+                                    f"within {c.rc_timeout_s:g} s")))
+        # mode
+        if expect_offboard and hb is not None and bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD":
+            out.append(("mode_lost", f"PX4 left OFFBOARD (now {hb.mode_name}): a pilot or a PX4 failsafe took over"))
+        # pose
+        pose_problem = self.pose_problem(t, vehicle)
+        if pose_problem is not None:
+            out.append(("pose_stale", pose_problem))
+        else:
+            fence = c.fence_violation(vehicle.pose.pos_ned_m)
+            if fence is not None:
+                out.append(("geofence", fence))
+        # tracking error (None / NaN: not applicable)
+        if tracking_error_m is not None:
+            e = float(tracking_error_m)
+            if not math.isnan(e) and e > c.max_tracking_error_m:
+                out.append(("tracking_error", f"tracking error {e:.3f} m exceeds {c.max_tracking_error_m:g} m"))
+        # loop health
+        if self.consecutive_overruns > c.max_consecutive_overruns:
+            out.append(("overruns", (f"{self.consecutive_overruns} consecutive loop overruns "
+                                     f"(more than {c.max_consecutive_overruns})")))
+        # battery
+        batt = getattr(vehicle, "battery", None)
+        pct = getattr(batt, "remaining_pct", None) if batt is not None else None
+        if pct is not None and _finite(pct) and float(pct) >= 0.0 and float(pct) < c.battery_low_pct:
+            out.append(("battery_low", f"battery at {float(pct):g} %, below {c.battery_low_pct:g} %"))
+        out.sort(key=lambda kr: -severity(ACTIONS[kr[0]]))  # stable: rule order among equals
+        return out
+
+    def pose_problem(self, t: float, vehicle: Any) -> Optional[str]:
+        """Why the pose cannot be flown on (None if it is fresh, at a sane rate and finite)."""
+        c = self.config
+        pose = getattr(vehicle, "pose", None)
+        if pose is None:
+            return "no pose received"
+        age = float(vehicle.age("pose", t))
+        if not age <= c.pose_timeout_s:
+            return f"pose is {age * 1000.0:.1f} ms old (bound {c.pose_timeout_s * 1000.0:g} ms)"
+        rate = float(vehicle.rate_hz("pose", t))
+        if not rate >= c.min_pose_rate_hz:
+            return f"pose arrives at {rate:.1f} Hz, below {c.min_pose_rate_hz:g} Hz"
+        for name in ("pos_ned_m", "vel_ned_mps", "quat_wxyz"):
+            values = getattr(pose, name, None)
+            if values is not None and not all(_finite(v) for v in values):
+                return f"pose {name} is not finite: {list(values)}"
+        return None
+
+    def _rc_switch_us(self, t: float, vehicle: Any) -> Optional[float]:
+        """The offboard-switch channel (us) if RC is present and the channel valid, else None."""
+        c = self.config
+        rc = getattr(vehicle, "rc_channels", None)
+        values = _rc_values(rc)
+        if values is None or not float(vehicle.age("rc", t)) <= c.rc_timeout_s:
+            return None
+        i = c.rc_offboard_channel - 1
+        if i >= len(values):
+            return None
+        v = values[i]
+        if not _finite(v) or float(v) <= 0.0 or float(v) >= _RC_UNUSED:
+            return None
+        return float(v)
+
+    # --- preflight -----------------------------------------------------------------------------
+
+    def preflight(self, t: float, vehicle: Any) -> list[str]:
+        """Named reasons not to start flying (empty: go): heartbeat, pose, geofence, battery, RC."""
+        c = self.config
+        problems = []
+        hb_age = float(vehicle.age("heartbeat", t))
+        if not hb_age <= c.heartbeat_timeout_s:
+            problems.append("link: no autopilot HEARTBEAT" if math.isinf(hb_age)
+                            else f"link: autopilot HEARTBEAT {hb_age:.1f} s old")
+        pose = self.pose_problem(t, vehicle)
+        if pose is not None:
+            problems.append(f"pose: {pose}")
+        else:
+            fence = c.fence_violation(vehicle.pose.pos_ned_m)
+            if fence is not None:
+                problems.append(f"geofence: the vehicle stands outside it: {fence}")
+        batt = getattr(vehicle, "battery", None)
+        pct = getattr(batt, "remaining_pct", None) if batt is not None else None
+        if pct is not None and _finite(pct) and 0.0 <= float(pct) < c.battery_low_pct:
+            problems.append(f"battery: {float(pct):g} %, below {c.battery_low_pct:g} %")
+        rc_us = self._rc_switch_us(t, vehicle)
+        if rc_us is None and c.rc_required:
+            problems.append(f"rc: required but no RC_CHANNELS (channel {c.rc_offboard_channel}) received")
+        elif rc_us is not None and rc_us < c.rc_switch_threshold_us:
+            problems.append(f"rc: offboard switch (channel {c.rc_offboard_channel}) is off ({rc_us:g} us)")
+        return problems
+
+    # --- commands --------------------------------------------------------------------------------
+
+    def validate_command(self, command: Any) -> Optional[str]:
+        """Why ``command`` must not be sent (None if it may).  Pure.
+
+        Accepts the controller input [thrust_n, p, q, r] (a sequence or an object
+        with ``.u``), SET_ATTITUDE_TARGET fields (a mapping with ``thrust``) or
+        SET_POSITION_TARGET_LOCAL_NED fields (a mapping with ``x``/``vx``/``afx``).
+        Every used number must be finite; thrust_n within ``thrust_range_n``,
+        rates within ``rate_limits_radps``; normalized thrust within
+        [``min_command_throttle``, 1]; |body rates| <= ``max_command_rate_radps``;
+        type_mask must keep all three rates and the throttle (PX4 drops the rate
+        path if a rate is ignored: PX4_MAVLINK.md); position setpoints inside the geofence.
+        """
+        if isinstance(command, Mapping):
+            if "thrust" in command or any(str(k).startswith("body_") for k in command):
+                return self._validate_attitude_target(command)
+            if any(k in command for k in ("x", "vx", "afx")):
+                return self._validate_position_target(command)
+            return f"unknown command fields: {', '.join(sorted(map(str, command)))}"
+        u = getattr(command, "u", command)
+        try:
+            values = [float(v) for v in u]
+        except (TypeError, ValueError):
+            return f"command is not a sequence of numbers: {command!r}"
+        if len(values) != 4:
+            return f"command must be [thrust_n, p, q, r], got {len(values)} values"
+        names = ("thrust_n", "p", "q", "r")
+        bad = [f"{n} = {v!r}" for n, v in zip(names, values) if not math.isfinite(v)]
+        if bad:
+            return "non-finite command: " + ", ".join(bad)
+        lo, hi = self.thrust_range_n
+        if not lo <= values[0] <= hi:
+            return f"thrust {values[0]:.6g} N outside [{lo:g}, {hi:g}] N"
+        for n, v, lim in zip(names[1:], values[1:], self.rate_limits_radps):
+            if abs(v) > lim:
+                return f"rate {n} = {v:.6g} rad/s outside +-{lim:g} rad/s"
+        return None
+
+    def _validate_attitude_target(self, f: Mapping[str, Any]) -> Optional[str]:
+        c = self.config
+        mask = int(f.get("type_mask", 0))
+        if mask & _ATT_THROTTLE_IGNORE:
+            return f"type_mask {mask} ignores the throttle: the vehicle would fall"
+        for name, bit in (("body_roll_rate", _ATT_ROLL_RATE_IGNORE), ("body_pitch_rate", _ATT_PITCH_RATE_IGNORE),
+                          ("body_yaw_rate", _ATT_YAW_RATE_IGNORE)):
+            if mask & _ATT_ATTITUDE_IGNORE and mask & bit:
+                return f"type_mask {mask} ignores {name}: PX4 then drops the whole rate setpoint (send all three)"
+        thrust = f.get("thrust")
+        if not _finite(thrust):
+            return f"non-finite thrust {thrust!r}"
+        thrust = float(thrust)
+        if not c.min_command_throttle <= thrust <= 1.0:
+            return f"thrust {thrust:.6g} outside [{c.min_command_throttle:g}, 1] (normalized)"
+        for name in ("body_roll_rate", "body_pitch_rate", "body_yaw_rate"):
+            v = f.get(name, 0.0)
+            if not _finite(v):
+                return f"non-finite {name} {v!r}"
+            if abs(float(v)) > c.max_command_rate_radps:
+                return f"{name} {float(v):.6g} rad/s outside +-{c.max_command_rate_radps:g} rad/s"
+        for name in ("q", "thrust_body"):
+            vals = f.get(name)
+            if vals is not None and not all(_finite(v) for v in vals):
+                return f"non-finite {name} {list(vals)}"
+        if not mask & _ATT_ATTITUDE_IGNORE:
+            q = f.get("q")
+            if q is None or len(q) != 4 or abs(math.sqrt(sum(float(v) ** 2 for v in q)) - 1.0) > 1e-3:
+                return f"attitude is used (type_mask {mask}) but q {q!r} is not a unit quaternion"
+        return None
+
+    def _validate_position_target(self, f: Mapping[str, Any]) -> Optional[str]:
+        mask = int(f.get("type_mask", 0))
+        for name, bit in _POS_BITS:
+            if mask & bit or name not in f:
+                continue
+            if not _finite(f[name]):
+                return f"non-finite {name} {f[name]!r} (not ignored by type_mask {mask})"
+        if not mask & 7 and all(k in f for k in ("x", "y", "z")):
+            fence = self.config.fence_violation((f["x"], f["y"], f["z"]))
+            if fence is not None:
+                return f"position setpoint outside the geofence: {fence}"
+        return None
+
+    # --- convenience -----------------------------------------------------------------------------
+
+    @property
+    def action(self) -> Optional[str]:
+        """The action in force (None: fly on)."""
+        return self.latched.action if self.latched is not None else None
+
+    def summary(self) -> dict:
+        """{'latched': event dict or None, 'events': [first occurrence of every kind]}."""
+        return {"latched": self.latched.to_dict() if self.latched else None,
+                "events": [e.to_dict() for e in self.history]}
+
+
+def guard_for(config: GuardConfig, thrust_range_n: Iterable[float], rate_limits_radps: Iterable[float]) -> Guard:
+    """A guard bounding controller inputs by a controller's limits (e.g. NRConfig.lower/upper)."""
+    return Guard(config, thrust_range_n=tuple(thrust_range_n), rate_limits_radps=tuple(rate_limits_radps))

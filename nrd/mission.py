@@ -1,0 +1,351 @@
+"""The mission: a pure state machine from link-up to disarmed, and the reference it flies.
+
+Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
+
+    WAIT_LINK    autopilot HEARTBEAT seen, target ids known
+    WAIT_POSE    pose fresh and arriving at a sane rate; PX4 not UNINIT
+    STREAM       setpoints streamed for ``stream_before_offboard_s`` (PX4 needs a live
+                 offboard signal before the switch; docs: > 2 Hz for >= 1 s)
+    OFFBOARD     MAV_CMD_DO_SET_MODE (176, 1, 6, 0); wait for ACCEPTED and the mode
+    ARM          MAV_CMD_COMPONENT_ARM_DISARM (400, 1); wait for ACCEPTED and armed
+    TAKEOFF      minimum-jerk climb from the pose at arming to the trajectory's start
+    SETTLE       hold the start
+    TRACK        the trajectory (with its smooth ramp-in) for ``duration_s``
+    RETURN       minimum-jerk back to the start
+    LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place
+    WAIT_LANDED  landed_state ON_GROUND, then disarm (400, 0) unless PX4 already did
+    DONE
+
+The reference is one piecewise function of absolute time built when TAKEOFF
+starts, so r(t + T) looks ahead across phase boundaries and the controller sees no
+steps.  Safe paths (guard events, Ctrl-C / SIGTERM) end in LAND / WAIT_LANDED,
+never in "stop streaming in the air", except where PX4 must take over (RC
+override, lost autopilot).  Commands leave through the ``send_command`` callback;
+the mission reads the vehicle state and command results, nothing else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from nrd.trajectories.base import RefSample
+from nrd.trajectories.waypoints import WaypointTrajectory
+
+__all__ = ["Phase", "MissionTimes", "MissionReference", "Mission", "FORCE_DISARM"]
+
+FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 (PX4 commander)
+ACCEPTED, IN_PROGRESS = 0, 5
+RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                5: "IN_PROGRESS", 6: "CANCELLED"}
+ON_GROUND = 1
+
+
+class Phase:
+    WAIT_LINK = "wait_link"
+    WAIT_POSE = "wait_pose"
+    STREAM = "stream"
+    OFFBOARD = "offboard"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    SETTLE = "settle"
+    TRACK = "track"
+    RETURN = "return"
+    HOLD = "hold"
+    LAND = "land"
+    WAIT_LANDED = "wait_landed"
+    PX4_CONTROL = "px4_control"
+    DONE = "done"
+
+    AIRBORNE = {TAKEOFF, SETTLE, TRACK, RETURN, HOLD}
+    STREAMING = {STREAM, OFFBOARD, ARM, TAKEOFF, SETTLE, TRACK, RETURN, HOLD}
+
+
+@dataclass(frozen=True)
+class MissionTimes:
+    stream_before_offboard_s: float = 1.0
+    takeoff_duration_s: float = 4.0
+    settle_s: float = 2.0
+    duration_s: float = 20.0
+    return_duration_s: float = 4.0
+    hold_before_land_s: float = 1.0
+    command_timeout_s: float = 3.0
+    land_timeout_s: float = 30.0
+    link_timeout_s: float = 15.0
+    pose_timeout_s: float = 10.0
+    px4_control_exit_s: float = 5.0
+
+
+class MissionReference:
+    """r(t) over the whole flight: takeoff -> settle -> trajectory -> return, absolute times."""
+
+    def __init__(self, traj, t_takeoff: float, start_pose_ned_m, start_yaw_rad: float, times: MissionTimes):
+        self.traj = traj
+        first = traj.sample(0.0)
+        self.start_ned_m = np.array(first.pos_ned_m, dtype=float)
+        self.start_yaw = float(first.yaw_rad)
+        self.t_takeoff = t_takeoff
+        self.t_settle = t_takeoff + times.takeoff_duration_s
+        self.t_track = self.t_settle + times.settle_s
+        self.t_return = self.t_track + times.duration_s
+        self.t_end = self.t_return + times.return_duration_s
+        p0 = np.array(start_pose_ned_m, dtype=float)
+        self.takeoff = WaypointTrajectory([0.0, times.takeoff_duration_s], np.vstack([p0, self.start_ned_m]),
+                                          [start_yaw_rad, self.start_yaw], name="takeoff")
+        end = traj.sample(times.duration_s)
+        self.end_ned_m = np.array(end.pos_ned_m, dtype=float)
+        self.back = WaypointTrajectory([0.0, times.return_duration_s], np.vstack([self.end_ned_m, self.start_ned_m]),
+                                       [end.yaw_rad, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad)],
+                                       name="return")
+        self._hold: Optional[RefSample] = None
+        self._hold_from: float = math.inf
+
+    def hold_from(self, t: float, pos_ned_m, yaw_rad: float) -> None:
+        """From ``t`` on, the reference is a hold at ``pos_ned_m`` (safe path)."""
+        z = np.zeros(3)
+        self._hold = RefSample(np.array(pos_ned_m, dtype=float), z, z, z, z, float(yaw_rad), 0.0, 0.0)
+        self._hold_from = t
+
+    def return_from(self, t: float, pos_ned_m, yaw_rad: float, duration_s: float) -> None:
+        """From ``t`` on, fly back to the start (battery low), then hold there."""
+        self.back = WaypointTrajectory([0.0, duration_s], np.vstack([np.array(pos_ned_m, float), self.start_ned_m]),
+                                       [yaw_rad, yaw_rad + _shortest(self.start_yaw - yaw_rad)], name="return")
+        self.t_return = t
+        self.t_end = t + duration_s
+
+    def sample(self, t: float) -> RefSample:
+        if t >= self._hold_from:
+            return self._hold
+        if t < self.t_settle:
+            return self.takeoff.sample(max(0.0, t - self.t_takeoff))
+        if t < self.t_track:
+            return self.traj.sample(0.0)
+        if t < self.t_return:
+            return self.traj.sample(t - self.t_track)
+        return self.back.sample(t - self.t_return)
+
+    def phase_at(self, t: float) -> str:
+        if t < self.t_settle:
+            return Phase.TAKEOFF
+        if t < self.t_track:
+            return Phase.SETTLE
+        if t < self.t_return:
+            return Phase.TRACK
+        if t < self.t_end:
+            return Phase.RETURN
+        return Phase.LAND
+
+
+def _shortest(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@dataclass
+class Mission:
+    """The phase machine.  ``step(t, vehicle)`` every tick; read ``phase``, ``reference``,
+    ``streaming``, ``outcome``, ``abort_reason``."""
+
+    traj: object
+    times: MissionTimes
+    send_command: Callable[..., object]  # (command_id, *params) -> handle with .result / .done / .failed_reason
+    phase: str = Phase.WAIT_LINK
+    reference: Optional[MissionReference] = None
+    outcome: Optional[str] = None  # "completed" | "aborted"
+    abort_reason: Optional[str] = None
+    abort_action: Optional[str] = None
+    events: list = field(default_factory=list)
+    t_phase: float = 0.0
+    _pending: object = None
+    _started: Optional[float] = None
+    _disarm_sent: bool = False
+    _exit_requested: bool = False
+
+    # --- helpers -----------------------------------------------------------------------
+
+    @property
+    def streaming(self) -> bool:
+        """Whether the companion streams setpoints this tick."""
+        return self.phase in Phase.STREAMING
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == Phase.DONE
+
+    def _go(self, t: float, phase: str, note: str = "") -> None:
+        self.events.append((t, "phase", phase, note))
+        self.phase = phase
+        self.t_phase = t
+        self._pending = None
+
+    def _fail(self, t: float, reason: str, action: str = "abort_land") -> None:
+        """Abort with ``reason``; the safe path depends on where we are."""
+        if self.outcome is None:
+            self.outcome = "aborted"
+            self.abort_reason = reason
+            self.abort_action = action
+            self.events.append((t, "abort", action, reason))
+
+    def _command_done(self, t: float, what: str) -> Optional[bool]:
+        """True accepted, False refused/failed (abort recorded), None still waiting."""
+        h = self._pending
+        if h is None:
+            return None
+        result = getattr(h, "result", None)
+        if result is not None and result != IN_PROGRESS:
+            if result == ACCEPTED:
+                return True
+            self._fail(t, f"PX4 refused {what}: {RESULT_NAMES.get(result, result)}", "exit")
+            return False
+        if getattr(h, "done", False) or t - self.t_phase > self.times.command_timeout_s:
+            reason = getattr(h, "failed_reason", None) or f"no COMMAND_ACK within {self.times.command_timeout_s:g} s"
+            self._fail(t, f"{what}: {reason}", "exit")
+            return False
+        return None
+
+    # --- external requests ----------------------------------------------------------------
+
+    def request_stop(self, t: float, reason: str) -> None:
+        """Ctrl-C / SIGTERM: the safe path (hold, land, disarm); on the ground just finish."""
+        self._fail(t, reason, "hold_land")
+        self._abort_now(t, None)
+
+    def guard_event(self, t: float, event, vehicle) -> None:
+        """Apply a GuardEvent (kind, reason, action) from nrd.guard."""
+        self._fail(t, f"{event.kind}: {event.reason}", event.action)
+        self._abort_now(t, vehicle, event.action)
+
+    def _abort_now(self, t: float, vehicle, action: Optional[str] = None) -> None:
+        action = action or self.abort_action
+        airborne = self.phase in Phase.AIRBORNE
+        if action == "force_disarm":
+            self._pending = self.send_command(400, 0.0, float(FORCE_DISARM))
+            self._go(t, Phase.DONE, "force disarm sent")
+            self._pending = None
+            return
+        if action == "stop_commanding":
+            self._go(t, Phase.PX4_CONTROL, "RC override: PX4 in control")
+            return
+        if action == "exit_safely":
+            if airborne:
+                self.send_command(21)  # best effort: ask PX4 to land
+            self._go(t, Phase.DONE, "autopilot lost")
+            return
+        if not airborne:
+            if self.phase in (Phase.LAND, Phase.WAIT_LANDED, Phase.PX4_CONTROL):
+                return
+            self._go(t, Phase.DONE, "not airborne: nothing to land")
+            return
+        pose = vehicle.pose if vehicle is not None else None
+        if action == "return_land" and self.reference is not None and pose is not None:
+            self.reference.return_from(t, pose.pos_ned_m, _yaw(pose), self.times.return_duration_s)
+            self._go(t, Phase.RETURN, "battery low: returning")
+            return
+        if action == "px4_hold_land":
+            self._pending = self.send_command(176, 1.0, 4.0, 3.0)  # AUTO.LOITER: PX4 holds on its own estimate
+            self._go(t, Phase.HOLD, "pose stale: PX4 holds")
+            return
+        if action == "abort_land":
+            self._land(t)
+            return
+        # hold_land (signals): hold where we are briefly, then land
+        if self.reference is not None and pose is not None:
+            self.reference.hold_from(t, pose.pos_ned_m, _yaw(pose))
+        self._go(t, Phase.HOLD, "holding before landing")
+
+    def _land(self, t: float) -> None:
+        self._go(t, Phase.LAND)
+        self._pending = self.send_command(21, 0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan"))
+
+    # --- the tick ----------------------------------------------------------------------------
+
+    def step(self, t: float, vehicle) -> None:
+        ph = self.phase
+        tm = self.times
+        if ph == Phase.WAIT_LINK:
+            if self._started is None:
+                self._started = t
+            if getattr(vehicle, "target_system", None) is not None and vehicle.age("heartbeat") < 3.0:
+                self._go(t, Phase.WAIT_POSE)
+            elif t - self._started > tm.link_timeout_s:
+                self._fail(t, f"no autopilot HEARTBEAT within {tm.link_timeout_s:g} s: check --connect", "exit")
+                self._go(t, Phase.DONE)
+        elif ph == Phase.WAIT_POSE:
+            hb = vehicle.heartbeat
+            # PX4 reports UNINIT until its preflight checks pass (and in OFFBOARD without a signal)
+            ready = hb is not None and (hb.system_status != 0 or hb.mode_name == "OFFBOARD")
+            if vehicle.pose is not None and vehicle.age("pose") < 0.1 and vehicle.rate_hz("pose") >= 20.0 and ready:
+                self._go(t, Phase.STREAM)
+            elif t - self.t_phase > tm.pose_timeout_s:
+                why = "no pose" if vehicle.pose is None else (
+                    f"pose at {vehicle.rate_hz('pose'):.0f} Hz, {vehicle.age('pose') * 1000:.0f} ms old" if ready else
+                    "PX4 not ready (system_status UNINIT)")
+                self._fail(t, f"preflight: {why} after {tm.pose_timeout_s:g} s", "exit")
+                self._go(t, Phase.DONE)
+        elif ph == Phase.STREAM:
+            if t - self.t_phase >= tm.stream_before_offboard_s:
+                self._go(t, Phase.OFFBOARD)
+                self._pending = self.send_command(176, 1.0, 6.0, 0.0)
+        elif ph == Phase.OFFBOARD:
+            ok = self._command_done(t, "the switch to OFFBOARD")
+            if ok is False:
+                self._go(t, Phase.DONE)
+            elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.mode_name == "OFFBOARD":
+                self._go(t, Phase.ARM)
+                self._pending = self.send_command(400, 1.0, 0.0)
+        elif ph == Phase.ARM:
+            ok = self._command_done(t, "arming")
+            if ok is False:
+                self._go(t, Phase.DONE)
+            elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.armed:
+                pose = vehicle.pose
+                self.reference = MissionReference(self.traj, t, pose.pos_ned_m, _yaw(pose), tm)
+                self._go(t, Phase.TAKEOFF)
+        elif ph in (Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN):
+            want = self.reference.phase_at(t)
+            if want == Phase.LAND:
+                self._land(t)
+            elif want != ph:
+                self._go(t, want)
+        elif ph == Phase.HOLD:
+            if t - self.t_phase >= tm.hold_before_land_s:
+                self._land(t)
+        elif ph == Phase.LAND:
+            ok = self._command_done(t, "landing (NAV_LAND)")
+            if ok is False:
+                self._go(t, Phase.WAIT_LANDED, "NAV_LAND not acknowledged: waiting for PX4")
+            elif ok:
+                self._go(t, Phase.WAIT_LANDED)
+        elif ph == Phase.WAIT_LANDED:
+            hb = vehicle.heartbeat
+            disarmed = hb is not None and not hb.armed
+            if disarmed and _on_ground(vehicle):
+                if self.outcome is None:
+                    self.outcome = "completed"
+                self._go(t, Phase.DONE, "landed and disarmed")
+            elif _on_ground(vehicle) and not self._disarm_sent:
+                self._disarm_sent = True
+                self._pending = self.send_command(400, 0.0, 0.0)
+            elif t - self.t_phase > tm.land_timeout_s:
+                self._fail(t, f"not landed within {tm.land_timeout_s:g} s", "exit")
+                self._go(t, Phase.DONE)
+        elif ph == Phase.PX4_CONTROL:
+            hb = vehicle.heartbeat
+            if hb is not None and not hb.armed and _on_ground(vehicle):
+                self._go(t, Phase.DONE, "PX4 landed and disarmed")
+            elif t - self.t_phase > tm.px4_control_exit_s:
+                self._go(t, Phase.DONE, "left PX4 in control")
+
+
+def _on_ground(vehicle) -> bool:
+    """EXTENDED_SYS_STATE.landed_state == MAV_LANDED_STATE_ON_GROUND (1)."""
+    ls = vehicle.landed_state
+    return ls is not None and bool(ls.on_ground)
+
+
+def _yaw(pose) -> float:
+    from nrd.frames import euler_from_quat
+
+    return euler_from_quat(pose.quat_wxyz)[2]

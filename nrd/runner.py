@@ -1,0 +1,156 @@
+"""The imperative shell: wire a daemon to a link and a clock, for ``nrd fly`` and ``nrd sim``.
+
+* :func:`run_sim` -- lockstep: sitl_mock in-process on a :class:`nrd.clock.SimClock`,
+  joined by an in-memory link carrying the real MAVLink bytes through the
+  scenario's impairments.  Faster than real time.
+* :func:`run_fly` -- real time on a :class:`nrd.clock.WallClock` over a real
+  transport (UDP or serial, pymavlink-style connection string).  With no
+  connection string it starts the built-in sitl_mock as a separate process on
+  127.0.0.1 (an ephemeral port) and flies against it, like PX4 SITL.
+
+Both run the same :class:`nrd.daemon.Daemon`, write the flight log and
+``summary.json``, and return the summary.  Logs are closed (flushed) on every
+exit path; the embedded mock is stopped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Optional
+
+from nrd.clock import SimClock, WallClock
+from nrd.daemon import LOG_COLUMNS, Daemon
+from nrd.link.codec import MavCodec
+
+__all__ = ["run_sim", "run_fly", "COMPANION_IDS"]
+
+#: our MAVLink identity: the vehicle's system, MAV_COMP_ID_ONBOARD_COMPUTER (191)
+COMPANION_IDS = (1, 191)
+
+
+def _session(cfg, clock, vehicle, send_bytes):
+    from nrd.link.session import MavSession
+
+    codec = MavCodec(*COMPANION_IDS)
+    return MavSession(codec, send_bytes, clock, vehicle, heartbeat_hz=cfg.link.heartbeat_hz,
+                      stream_rates_hz=dict(cfg.link.stream_rates_hz))
+
+
+def _open_log(cfg, traj_name: str, controller: str, run_root):
+    from nrd.flightlog import FlightLog, make_run_dir
+
+    run_dir = make_run_dir(run_root or "runs", f"{traj_name}-{controller}")
+    return FlightLog(run_dir, LOG_COLUMNS, None)
+
+
+def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
+            duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None) -> dict:
+    """Fly one mission in lockstep with sitl_mock; the summary dict."""
+    from nrd.guard import Guard
+    from nrd.vehicle import VehicleState
+    from sitl_mock.lockstep import Lockstep
+    from sitl_mock.sim import SitlMock
+
+    mock = SitlMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario, seed=seed,
+                    physics_rate_hz=cfg.sim.physics_rate_hz)
+    bench = Lockstep(mock)
+    clock = SimClock(0.0)
+    state = VehicleState(clock)
+    session = _session(cfg, clock, state, lambda data: bench.companion_send(data, clock.now()))
+
+    def world(t: float) -> None:
+        bench.run_until(t)
+        for t_arrive, data in bench.companion_receive(t):
+            session.on_bytes(data, t_arrive)
+
+    clock.world = world
+    log = _open_log(cfg, traj.name, controller, run_root)
+    log.clock = clock
+    summary = None
+    try:
+        daemon = Daemon(cfg, traj, controller, clock, session, state, Guard(cfg.guard), log, duration_s=duration_s)
+        summary = asyncio.run(daemon.run())
+        summary["vehicle"] = mock.nominal_model.name
+        summary["scenario"] = mock.scenario.name
+        summary["mode"] = "sim"
+        log.write_summary(summary)
+    finally:
+        log.close()
+    return summary
+
+
+async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress):
+    from nrd.guard import Guard
+    from nrd.link.transport import make_transport
+    from nrd.vehicle import VehicleState
+
+    clock = WallClock()
+    state = VehicleState(clock)
+    holder = {}
+    transport = make_transport(connect or "udpin:127.0.0.1:0",
+                               lambda data, t: holder["session"].on_bytes(data, t, datagram=transport.datagram),
+                               clock=clock.now)
+    session = _session(cfg, clock, state, lambda data: transport.send(data))
+    holder["session"] = session
+    await transport.open()
+    mock_proc = None
+    if connect is None:
+        port = transport.local_address[1]
+        mock_proc = _start_mock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
+                                port, (duration_s or cfg.mission.default_duration_s) + 180.0)
+    log = _open_log(cfg, traj.name, controller, run_root)
+    log.clock = clock
+    summary = None
+    loop = asyncio.get_running_loop()
+    daemon = Daemon(cfg, traj, controller, clock, session, state, Guard(cfg.guard), log, duration_s=duration_s)
+    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
+        loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
+    loop.add_signal_handler(signal.SIGUSR1, daemon.request_kill)
+    pid_file = _pid_file()
+    try:
+        pid_file.write_text(str(os.getpid()))
+        summary = await daemon.run()
+        summary["vehicle"] = vehicle or cfg.sim.vehicle if connect is None else cfg.vehicle.name
+        summary["mode"] = "fly"
+        summary["connect"] = connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"
+        log.write_summary(summary)
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+            loop.remove_signal_handler(sig)
+        with contextlib.suppress(OSError):
+            pid_file.unlink()
+        log.close()
+        transport.close()
+        if mock_proc is not None:
+            mock_proc.terminate()
+            try:
+                mock_proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                mock_proc.kill()
+    return summary
+
+
+def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None, duration_s: Optional[float] = None,
+            run_root=None, vehicle: Optional[str] = None, scenario: Optional[str] = None, on_progress=None) -> dict:
+    """Fly one mission in real time; the summary dict."""
+    return asyncio.run(_fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress))
+
+
+def _start_mock(vehicle: str, scenario: Optional[str], port: int, duration_s: float) -> subprocess.Popen:
+    """The built-in sitl_mock on 127.0.0.1, sending to our port (PX4 SITL's convention, ephemeral ports)."""
+    cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}", "--local-port", "0",
+           "--duration", f"{duration_s:.0f}"]
+    if scenario:
+        cmd += ["--scenario", scenario]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _pid_file() -> Path:
+    base = os.environ.get("XDG_RUNTIME_DIR") or "/tmp"
+    return Path(base) / "nrd.pid"

@@ -1,0 +1,192 @@
+"""TIMESYNC (MAVLink message 111) clock-offset estimator: pure, times passed in.
+
+Protocol (PX4_MAVLINK.md "TIMESYNC", PX4's timesync module):
+
+* request: ``tc1 = 0``, ``ts1`` = the requester's time in ns;
+* reply: ``tc1`` = the responder's time in ns, ``ts1`` echoed.
+
+On a reply received at local time ``now`` (ns) the round trip is
+``rtt = now - ts1`` and, assuming symmetric delays, the responder's clock read
+``tc1`` at local time ``(ts1 + now) / 2``.  PX4 writes the offset as
+``(ts1 + now - 2 tc1) / 2`` (local - remote); here :attr:`TimeSync.offset_s` is the
+opposite sign, **remote - local**: ``tc1 - (ts1 + now) / 2``, so
+``t_remote = t_local + offset_s``.  With one-way delays ``a`` (up) and ``b`` (down)
+and a reply made ``p`` after arrival, the estimate is off by ``(a + p - b) / 2``:
+only round trips shorter than ``max_rtt_s`` (10 ms, as PX4) are used.
+
+Robustness: replies are matched to our own outstanding requests by ``ts1`` (a
+reply to another node's request on a shared link is ignored); the offset is the
+median of the last ``window`` good samples; a good sample more than
+``reset_threshold_s`` from that median is an outlier, and ``max_consecutive_outliers``
+in a row mean the remote clock jumped (reboot): the window restarts from them.
+``converged`` once ``min_samples`` good samples are in the window.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import deque
+from dataclasses import dataclass
+from typing import Optional
+
+__all__ = ["TimeSync", "TimesyncSample", "ns_from_s", "MAX_RTT_S"]
+
+#: PX4 uses only round trips below 10 ms (PX4_MAVLINK.md)
+MAX_RTT_S = 0.010
+
+
+def ns_from_s(t_s: float) -> int:
+    """Integer nanoseconds of a time in seconds (round to nearest)."""
+    return int(round(float(t_s) * 1e9))
+
+
+@dataclass(frozen=True, slots=True)
+class TimesyncSample:
+    """One matched round trip."""
+
+    t_local_s: float  #: when the reply arrived (local clock)
+    rtt_s: float
+    offset_s: float  #: remote - local of this round trip
+    good: bool  #: 0 <= rtt < max_rtt_s and not an outlier
+
+
+class TimeSync:
+    """TIMESYNC requests, replies and the offset/RTT estimate (see module docstring)."""
+
+    def __init__(
+        self,
+        *,
+        max_rtt_s: float = MAX_RTT_S,
+        window: int = 20,
+        min_samples: int = 5,
+        reset_threshold_s: float = 0.1,
+        max_consecutive_outliers: int = 5,
+        request_timeout_s: float = 1.0,
+        answer_requests: bool = False,
+    ) -> None:
+        if not max_rtt_s > 0.0:
+            raise ValueError(f"max_rtt_s must be > 0, got {max_rtt_s}")
+        if window < 1 or not 1 <= min_samples <= window:
+            raise ValueError(f"need window >= 1 and 1 <= min_samples <= window, got window={window}, "
+                             f"min_samples={min_samples}")
+        self.max_rtt_s = float(max_rtt_s)
+        self.min_samples = int(min_samples)
+        self.reset_threshold_s = float(reset_threshold_s)
+        self.max_consecutive_outliers = int(max_consecutive_outliers)
+        self.request_timeout_s = float(request_timeout_s)
+        self.answer_requests = bool(answer_requests)
+        self._offsets: deque[float] = deque(maxlen=int(window))
+        self._rtts: deque[float] = deque(maxlen=int(window))
+        self._outstanding: dict[int, float] = {}  # ts1 ns -> local send time s
+        self._last_ts1 = -(2**63)
+        self._outliers = 0
+        self.last: Optional[TimesyncSample] = None
+        self.counters = {
+            "requests_sent": 0,
+            "replies": 0,
+            "good": 0,
+            "rejected_rtt": 0,
+            "outliers": 0,
+            "unmatched": 0,
+            "resets": 0,
+            "requests_received": 0,
+            "requests_answered": 0,
+        }
+
+    # ------------------------------------------------------------------ protocol
+
+    def request(self, t_local_s: float) -> dict:
+        """Fields of a TIMESYNC request sent now: ``tc1 = 0``, ``ts1`` = local ns (strictly increasing)."""
+        ts1 = max(ns_from_s(t_local_s), self._last_ts1 + 1)
+        self._last_ts1 = ts1
+        horizon = float(t_local_s) - self.request_timeout_s
+        for k in [k for k, t in self._outstanding.items() if t < horizon]:
+            del self._outstanding[k]
+        self._outstanding[ts1] = float(t_local_s)
+        self.counters["requests_sent"] += 1
+        return {"tc1": 0, "ts1": ts1}
+
+    def on_timesync(self, tc1: int, ts1: int, t_local_s: float) -> Optional[dict]:
+        """Handle a received TIMESYNC.  A reply updates the estimate (None returned); a request
+        (``tc1 == 0``) returns the reply fields ``{tc1: local ns, ts1: echoed}`` if ``answer_requests``."""
+        tc1, ts1 = int(tc1), int(ts1)
+        if tc1 == 0:
+            self.counters["requests_received"] += 1
+            if not self.answer_requests:
+                return None
+            self.counters["requests_answered"] += 1
+            return {"tc1": ns_from_s(t_local_s), "ts1": ts1}
+        self.counters["replies"] += 1
+        if self._outstanding.pop(ts1, None) is None:
+            self.counters["unmatched"] += 1
+            return None
+        self.add_sample(tc1, ts1, ns_from_s(t_local_s), float(t_local_s))
+        return None
+
+    def add_sample(self, tc1_ns: int, ts1_ns: int, now_ns: int, t_local_s: Optional[float] = None) -> TimesyncSample:
+        """One round trip (no request matching): the rule of the module docstring."""
+        rtt_s = (now_ns - ts1_ns) * 1e-9
+        offset_s = (2 * tc1_ns - ts1_ns - now_ns) * 0.5e-9
+        t = now_ns * 1e-9 if t_local_s is None else t_local_s
+        c = self.counters
+        good = 0.0 <= rtt_s < self.max_rtt_s
+        if not good:
+            c["rejected_rtt"] += 1
+        elif len(self._offsets) >= self.min_samples and abs(offset_s - self.offset_s) > self.reset_threshold_s:
+            good = False
+            c["outliers"] += 1
+            self._outliers += 1
+            if self._outliers >= self.max_consecutive_outliers:
+                self._offsets.clear()
+                self._rtts.clear()
+                self._outliers = 0
+                c["resets"] += 1
+                good = True
+        else:
+            self._outliers = 0
+        if good:
+            self._offsets.append(offset_s)
+            self._rtts.append(rtt_s)
+            c["good"] += 1
+        self.last = TimesyncSample(t, rtt_s, offset_s, good)
+        return self.last
+
+    # ------------------------------------------------------------------ estimate
+
+    @property
+    def offset_s(self) -> Optional[float]:
+        """Median remote - local offset of the recent good samples (None before the first)."""
+        return statistics.median(self._offsets) if self._offsets else None
+
+    @property
+    def rtt_s(self) -> Optional[float]:
+        """Median round-trip time of the recent good samples (None before the first)."""
+        return statistics.median(self._rtts) if self._rtts else None
+
+    @property
+    def last_rtt_s(self) -> Optional[float]:
+        """RTT of the last matched reply, good or not."""
+        return None if self.last is None else self.last.rtt_s
+
+    @property
+    def n_samples(self) -> int:
+        return len(self._offsets)
+
+    @property
+    def converged(self) -> bool:
+        return len(self._offsets) >= self.min_samples
+
+    def remote_from_local(self, t_local_s: float) -> float:
+        """Autopilot time of a local time (needs an estimate)."""
+        off = self.offset_s
+        if off is None:
+            raise RuntimeError("TIMESYNC has no good sample yet")
+        return float(t_local_s) + off
+
+    def local_from_remote(self, t_remote_s: float) -> float:
+        """Local time of an autopilot timestamp (e.g. Pose.t_sample_s), for sample-age measurements."""
+        off = self.offset_s
+        if off is None:
+            raise RuntimeError("TIMESYNC has no good sample yet")
+        return float(t_remote_s) - off
+

@@ -1,0 +1,591 @@
+"""Vehicle-state cache: the autopilot's telemetry, each field with its receive time.
+
+Pure: ``update(msg, t_recv)`` takes a decoded pymavlink message and the time it
+arrived (seconds of the injected clock); ``age``/``rate_hz`` compare against
+``clock.now()`` (or an explicit ``t``).  No I/O; the clock is read only by ``age``
+and ``rate_hz`` calls that pass no ``t``.
+
+Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
+
+* **Target.**  ``target_system/target_component`` come from the first HEARTBEAT
+  with ``autopilot != MAV_AUTOPILOT_INVALID (8)`` and ``type`` not GCS (6) or
+  ONBOARD_CONTROLLER (18).  After that only the target's own frames update the
+  state (a GCS, another companion or a second vehicle on the link are ignored and
+  counted); before it, nothing but HEARTBEAT and STATUSTEXT is used.
+* **Pose.**  ODOMETRY (331) with ``frame_id`` MAV_FRAME_LOCAL_NED (1).  The
+  velocity frame is ``child_frame_id``: LOCAL_NED (1) as current PX4 sends it
+  (recording: frame 1 / child 1), BODY_FRD (12) as PX4 <= 1.13 sent it, rotated
+  to NED with ``v_ned = R(q) v_frd`` (:func:`nrd.frames.rotmat_rows_from_quat`).
+  Other frames are rejected.  ``quality == -1`` (common.xml: odometry failed) is
+  rejected.  Without ODOMETRY for ``odometry_preferred_s``, a pose is made on each
+  LOCAL_POSITION_NED from it and the latest ATTITUDE_QUATERNION (received within
+  ``fallback_max_skew_s``).  A pose with a NaN/inf value, a quaternion whose norm is
+  not within 10 % of 1, or implausible magnitudes (|p| > 1e5 m, |v| > 1e3 m/s,
+  |omega| > 1e3 rad/s) is rejected and counted, never cached; the quaternion is
+  normalised (w >= 0).  A sample not newer than the cached one of the same source
+  (reordered/duplicated datagrams) is dropped unless the estimator's
+  ``reset_counter`` changed or the cached pose is older than 1 s (autopilot reboot).
+  ``t_sample_s`` is the autopilot's stamp: ``time_usec * 1e-6`` or ``time_boot_ms * 1e-3``.
+* **HEARTBEAT** (PX4): ``custom_mode = main << 16 | sub << 24`` (:mod:`nrd.px4_modes`),
+  ``armed = base_mode & 128``, ``system_status`` (3 STANDBY, 4 ACTIVE, 5 CRITICAL).
+* **EXTENDED_SYS_STATE** ``landed_state`` (1 on ground, 2 in air, 3 takeoff, 4 landing).
+* **Battery**: SYS_STATUS (voltage_battery mV, UINT16_MAX unknown; current_battery
+  cA, -1 unknown; battery_remaining %, -1 unknown) and BATTERY_STATUS id 0 (sum of
+  the valid cell voltages, ``voltages_ext`` 0 = unused; a single total in cell 0 is
+  the same sum); a field unknown in the latest message keeps its last known value.
+* **RC_CHANNELS**: the first ``chancount`` raw channel values in us
+  (UINT16_MAX = unused).
+* **STATUSTEXT**: chunks of one text share ``id`` and count up in ``chunk_seq``; a
+  chunk shorter than 50 bytes (a NUL in the field) is the last one; the text is
+  emitted once chunks 0..last are all in (in any order; duplicates dropped).  PX4
+  numbers its texts from id 0 after boot (recording), so id 0 is joined like any other.
+  A text left open (lost chunk, or an exact multiple of 50 bytes) is emitted when a
+  new text reuses its id, when another id arrives from the same sender, or
+  ``statustext_timeout_s`` after its last chunk.
+  ``text`` has PX4's trailing TAB(s) stripped for display; ``raw`` keeps them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Optional, Protocol
+
+from nrd.frames import euler_from_quat, quat_normalize, rotmat_rows_from_quat
+from nrd.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
+
+__all__ = [
+    "Battery",
+    "Heartbeat",
+    "LandedState",
+    "Pose",
+    "RcChannels",
+    "StatusText",
+    "VehicleState",
+    "AGE_NAMES",
+    "MAV_AUTOPILOT_INVALID",
+    "MAV_AUTOPILOT_PX4",
+    "MAV_TYPE_GCS",
+    "MAV_TYPE_ONBOARD_CONTROLLER",
+    "MAV_FRAME_LOCAL_NED",
+    "MAV_FRAME_BODY_FRD",
+    "LANDED_STATE_NAMES",
+]
+
+MAV_AUTOPILOT_PX4 = 12
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_GCS = 6
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_FRD = 12
+UINT16_MAX = 65535
+STATUSTEXT_LEN = 50
+
+#: MAV_LANDED_STATE
+LANDED_STATE_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+
+#: names accepted by :meth:`VehicleState.age` and :meth:`VehicleState.rate_hz`
+AGE_NAMES = ("pose", "attitude", "heartbeat", "landed", "battery", "rc", "statustext")
+
+SOURCE_ODOMETRY = "ODOMETRY"
+SOURCE_FALLBACK = "LOCAL_POSITION_NED+ATTITUDE_QUATERNION"
+
+_MAX_POS_M = 1e5
+_MAX_VEL_MPS = 1e3
+_MAX_OMEGA_RADPS = 1e3
+_QUAT_NORM_TOL = 0.1
+_REORDER_HOLD_S = 1.0
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+class SupportsNow(Protocol):
+    def now(self) -> float: ...
+
+
+# --------------------------------------------------------------------------- records
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """One pose sample: NED position/velocity, body FRD -> NED attitude, FRD body rates."""
+
+    t_recv: float  #: receive time, injected clock (s)
+    t_sample_s: float  #: autopilot time of the sample (s): time_usec * 1e-6 or time_boot_ms * 1e-3
+    pos_ned_m: Vec3
+    vel_ned_mps: Vec3
+    quat_wxyz: Quat  #: unit, w >= 0, rotates body FRD vectors into NED
+    omega_frd_radps: Vec3
+    source: str  #: 'ODOMETRY' or 'LOCAL_POSITION_NED+ATTITUDE_QUATERNION'
+    reset_counter: int = 0  #: ODOMETRY.reset_counter (estimator resets)
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """The autopilot's HEARTBEAT, decoded (PX4 custom_mode, armed flag)."""
+
+    t_recv: float
+    type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    main_mode: int
+    sub_mode: int
+    mode_name: str  #: 'OFFBOARD', 'AUTO.LOITER', ... (PX4 only; other autopilots: 'CUSTOM(n)')
+    armed: bool  #: base_mode & MAV_MODE_FLAG_SAFETY_ARMED (128)
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+
+@dataclass(frozen=True, slots=True)
+class LandedState:
+    """EXTENDED_SYS_STATE: MAV_LANDED_STATE and MAV_VTOL_STATE."""
+
+    t_recv: float
+    state: int
+    vtol_state: int = 0
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+    @property
+    def name(self) -> str:
+        return LANDED_STATE_NAMES.get(self.state, f"LANDED_STATE({self.state})")
+
+    @property
+    def on_ground(self) -> bool:
+        return self.state == 1
+
+    @property
+    def in_air(self) -> bool:
+        return self.state in (2, 3, 4)
+
+
+@dataclass(frozen=True, slots=True)
+class Battery:
+    """Battery: None where the autopilot never reported a value."""
+
+    t_recv: float
+    voltage_v: Optional[float]
+    current_a: Optional[float]
+    remaining_pct: Optional[int]
+    source: str  #: 'SYS_STATUS' or 'BATTERY_STATUS'
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+
+class RcChannels(NamedTuple):
+    """RC_CHANNELS: ``(channels_us, t_recv)``; ``channels_us`` holds the first ``chancount`` values."""
+
+    channels_us: tuple[int, ...]
+    t_recv: float
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+    def channel(self, number: int) -> Optional[int]:
+        """Raw value of 1-based channel ``number`` in us, None if absent or UINT16_MAX (unused)."""
+        i = int(number) - 1
+        if i < 0 or i >= len(self.channels_us):
+            return None
+        v = self.channels_us[i]
+        return None if v == UINT16_MAX else v
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    """A whole STATUSTEXT (chunks joined)."""
+
+    t_recv: float  #: receive time of its last chunk
+    severity: int  #: MAV_SEVERITY (0 emergency .. 7 debug)
+    text: str  #: for display: trailing TABs stripped
+    raw: str  #: exactly as joined
+    id: int
+    source: tuple[int, int]  #: (sysid, compid)
+    complete: bool = True  #: chunks 0..n all received (False: a gap, or the NUL-terminated chunk was not the last)
+
+    @property
+    def t(self) -> float:
+        return self.t_recv
+
+
+@dataclass
+class _TextAssembly:
+    severity: int
+    chunks: dict = field(default_factory=dict)  # chunk_seq -> text
+    t_last: float = 0.0
+    last_seq: Optional[int] = None  # chunk_seq of the NUL-terminated chunk, once seen
+
+
+# --------------------------------------------------------------------------- the cache
+
+
+def _finite(*values: float) -> bool:
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+class VehicleState:
+    """Cache of the autopilot's state; see the module docstring for the rules."""
+
+    def __init__(
+        self,
+        clock: SupportsNow,
+        *,
+        odometry_preferred_s: float = 0.5,
+        fallback_max_skew_s: float = 0.1,
+        statustext_timeout_s: float = 1.0,
+        max_statustexts: int = 200,
+        rate_window_s: float = 1.0,
+    ) -> None:
+        self.clock = clock
+        self.odometry_preferred_s = float(odometry_preferred_s)
+        self.fallback_max_skew_s = float(fallback_max_skew_s)
+        self.statustext_timeout_s = float(statustext_timeout_s)
+        self.rate_window_s = float(rate_window_s)
+        self.target_system: Optional[int] = None
+        self.target_component: Optional[int] = None
+        self.pose: Optional[Pose] = None
+        self.heartbeat: Optional[Heartbeat] = None
+        self.landed_state: Optional[LandedState] = None
+        self.battery: Optional[Battery] = None
+        self.rc_channels: Optional[RcChannels] = None
+        #: the latest ``max_statustexts`` texts, oldest first
+        self.statustexts: deque[StatusText] = deque(maxlen=int(max_statustexts))
+        self._new_texts: list[StatusText] = []
+        self._texts_open: dict[tuple[int, int, int], _TextAssembly] = {}
+        self._closed: dict[tuple[int, int, int], tuple[float, dict]] = {}  # recently closed: (t_last, chunks)
+        self._last_odometry_t: float = -math.inf
+        self._last_sample: dict[str, tuple[float, float, int]] = {}  # source -> (t_sample, t_recv, reset)
+        self._attitude: Optional[tuple[float, float, Quat, Vec3]] = None  # (t_recv, t_sample, q, omega) from AQ
+        self._t: dict[str, float] = {name: -math.inf for name in AGE_NAMES}
+        self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
+        self.counters: dict[str, int] = {
+            "messages": 0,
+            "used": 0,
+            "ignored_source": 0,
+            "ignored_no_target": 0,
+            "foreign_heartbeats": 0,
+            "malformed": 0,
+            "poses": 0,
+            "pose_rejected_nonfinite": 0,
+            "pose_rejected_quat": 0,
+            "pose_rejected_range": 0,
+            "pose_rejected_frame": 0,
+            "pose_rejected_failed": 0,
+            "pose_out_of_order": 0,
+            "attitude_rejected": 0,
+            "statustexts": 0,
+            "statustext_chunks": 0,
+        }
+        self._handlers = {
+            "ODOMETRY": self._on_odometry,
+            "LOCAL_POSITION_NED": self._on_local_position,
+            "ATTITUDE_QUATERNION": self._on_attitude_quaternion,
+            "EXTENDED_SYS_STATE": self._on_extended_sys_state,
+            "SYS_STATUS": self._on_sys_status,
+            "BATTERY_STATUS": self._on_battery_status,
+            "RC_CHANNELS": self._on_rc_channels,
+        }
+
+    # ------------------------------------------------------------------ input
+
+    def update(self, msg: Any, t_recv: float) -> bool:
+        """Use one decoded message received at ``t_recv``; True if it changed the state."""
+        t_recv = float(t_recv)
+        if not math.isfinite(t_recv):
+            raise ValueError(f"t_recv must be finite, got {t_recv!r}")
+        c = self.counters
+        c["messages"] += 1
+        try:
+            kind = msg.get_type()
+            src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        except (AttributeError, TypeError, ValueError):
+            c["malformed"] += 1
+            return False
+        if self._texts_open:
+            self._expire_texts(t_recv)
+        try:
+            if kind == "HEARTBEAT":
+                used = self._on_heartbeat(msg, src, t_recv)
+            elif kind == "STATUSTEXT":
+                used = self._on_statustext(msg, src, t_recv)
+            else:
+                handler = self._handlers.get(kind)
+                if handler is None:
+                    return False
+                if self.target_system is None:
+                    c["ignored_no_target"] += 1
+                    return False
+                if src != (self.target_system, self.target_component):
+                    c["ignored_source"] += 1
+                    return False
+                used = handler(msg, t_recv)
+        except (AttributeError, TypeError, ValueError, OverflowError, IndexError):
+            c["malformed"] += 1  # safety net: a field of an unexpected type
+            return False
+        if used:
+            c["used"] += 1
+        return used
+
+    def _stamp(self, name: str, t_recv: float) -> None:
+        self._t[name] = t_recv
+        times = self._times[name]
+        times.append(t_recv)
+        horizon = t_recv - 2.0 * self.rate_window_s
+        while times and times[0] < horizon:
+            times.popleft()
+
+    # --- HEARTBEAT -------------------------------------------------------
+
+    def _on_heartbeat(self, msg, src: tuple[int, int], t_recv: float) -> bool:
+        autopilot, vtype = int(msg.autopilot), int(msg.type)
+        if self.target_system is None:
+            if autopilot == MAV_AUTOPILOT_INVALID or vtype in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
+                return False
+            self.target_system, self.target_component = src
+        elif src != (self.target_system, self.target_component):
+            if autopilot != MAV_AUTOPILOT_INVALID and vtype not in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
+                self.counters["foreign_heartbeats"] += 1
+            return False
+        base, custom = int(msg.base_mode), int(msg.custom_mode)
+        main, sub = decode_custom_mode(custom)
+        name = mode_name(main, sub) if autopilot == MAV_AUTOPILOT_PX4 else f"CUSTOM({custom})"
+        self.heartbeat = Heartbeat(t_recv, vtype, autopilot, base, custom, int(msg.system_status), main, sub, name,
+                                   bool(base & BASE_MODE_ARMED))
+        self._stamp("heartbeat", t_recv)
+        return True
+
+    # --- pose ------------------------------------------------------------
+
+    def _accept_pose(self, pose_args: tuple, source: str, reset: int) -> bool:
+        """Validate and cache a pose; ``pose_args`` = (t_recv, t_sample, p, v, q, w)."""
+        c = self.counters
+        t_recv, t_sample, p, v, q, w = pose_args
+        if not _finite(t_sample, *p, *v, *q, *w):
+            c["pose_rejected_nonfinite"] += 1
+            return False
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if abs(n - 1.0) > _QUAT_NORM_TOL:
+            c["pose_rejected_quat"] += 1
+            return False
+        if (max(abs(p[0]), abs(p[1]), abs(p[2])) > _MAX_POS_M or max(abs(v[0]), abs(v[1]), abs(v[2])) > _MAX_VEL_MPS
+                or max(abs(w[0]), abs(w[1]), abs(w[2])) > _MAX_OMEGA_RADPS):
+            c["pose_rejected_range"] += 1
+            return False
+        last = self._last_sample.get(source)
+        if last is not None and t_sample <= last[0] and reset == last[2] and t_recv - last[1] < _REORDER_HOLD_S:
+            c["pose_out_of_order"] += 1
+            return False
+        self._last_sample[source] = (t_sample, t_recv, reset)
+        qn = quat_normalize(q)
+        self.pose = Pose(t_recv, t_sample, p, v, (float(qn[0]), float(qn[1]), float(qn[2]), float(qn[3])), w, source,
+                         reset)
+        c["poses"] += 1
+        self._stamp("pose", t_recv)
+        self._stamp("attitude", t_recv)
+        return True
+
+    def _on_odometry(self, msg, t_recv: float) -> bool:
+        c = self.counters
+        frame, child = int(msg.frame_id), int(msg.child_frame_id)
+        if frame != MAV_FRAME_LOCAL_NED or child not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD):
+            c["pose_rejected_frame"] += 1
+            return False
+        if int(msg.quality) == -1:
+            c["pose_rejected_failed"] += 1
+            return False
+        q = tuple(float(x) for x in msg.q)
+        if len(q) != 4:
+            c["pose_rejected_quat"] += 1
+            return False
+        p = (float(msg.x), float(msg.y), float(msg.z))
+        v = (float(msg.vx), float(msg.vy), float(msg.vz))
+        w = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+        if child == MAV_FRAME_BODY_FRD and _finite(*q, *v):
+            n = math.sqrt(sum(x * x for x in q))
+            if n > 0.0:
+                r = rotmat_rows_from_quat(q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+                v = (r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
+                     r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
+                     r[6] * v[0] + r[7] * v[1] + r[8] * v[2])
+        ok = self._accept_pose((t_recv, int(msg.time_usec) * 1e-6, p, v, q, w), SOURCE_ODOMETRY, int(msg.reset_counter))
+        if ok:
+            self._last_odometry_t = t_recv
+        return ok
+
+    def _on_attitude_quaternion(self, msg, t_recv: float) -> bool:
+        q = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+        w = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+        if not _finite(*q, *w) or abs(math.sqrt(sum(x * x for x in q)) - 1.0) > _QUAT_NORM_TOL:
+            self.counters["attitude_rejected"] += 1
+            return False
+        self._attitude = (t_recv, int(msg.time_boot_ms) * 1e-3, q, w)
+        if t_recv - self._last_odometry_t > self.odometry_preferred_s:
+            self._stamp("attitude", t_recv)
+        return True
+
+    def _on_local_position(self, msg, t_recv: float) -> bool:
+        if t_recv - self._last_odometry_t <= self.odometry_preferred_s:
+            return False  # ODOMETRY is flowing: it is the pose source
+        att = self._attitude
+        if att is None or abs(t_recv - att[0]) > self.fallback_max_skew_s:
+            return False
+        p = (float(msg.x), float(msg.y), float(msg.z))
+        v = (float(msg.vx), float(msg.vy), float(msg.vz))
+        return self._accept_pose((t_recv, int(msg.time_boot_ms) * 1e-3, p, v, att[2], att[3]), SOURCE_FALLBACK, 0)
+
+    # --- status ------------------------------------------------------------
+
+    def _on_extended_sys_state(self, msg, t_recv: float) -> bool:
+        self.landed_state = LandedState(t_recv, int(msg.landed_state), int(msg.vtol_state))
+        self._stamp("landed", t_recv)
+        return True
+
+    def _set_battery(self, t_recv: float, volt: Optional[float], amp: Optional[float], pct: Optional[int],
+                     source: str) -> bool:
+        old = self.battery
+        if old is not None:
+            volt = old.voltage_v if volt is None else volt
+            amp = old.current_a if amp is None else amp
+            pct = old.remaining_pct if pct is None else pct
+        self.battery = Battery(t_recv, volt, amp, pct, source)
+        self._stamp("battery", t_recv)
+        return True
+
+    def _on_sys_status(self, msg, t_recv: float) -> bool:
+        mv, ca, pct = int(msg.voltage_battery), int(msg.current_battery), int(msg.battery_remaining)
+        return self._set_battery(t_recv, None if mv == UINT16_MAX else mv * 1e-3, None if ca == -1 else ca * 1e-2,
+                                 None if pct < 0 or pct > 100 else pct, "SYS_STATUS")
+
+    def _on_battery_status(self, msg, t_recv: float) -> bool:
+        if int(msg.id) != 0:
+            return False
+        cells = [int(x) for x in msg.voltages if int(x) != UINT16_MAX]
+        cells += [int(x) for x in getattr(msg, "voltages_ext", ()) or () if int(x) != 0]
+        ca, pct = int(msg.current_battery), int(msg.battery_remaining)
+        return self._set_battery(t_recv, sum(cells) * 1e-3 if cells else None, None if ca == -1 else ca * 1e-2,
+                                 None if pct < 0 or pct > 100 else pct, "BATTERY_STATUS")
+
+    def _on_rc_channels(self, msg, t_recv: float) -> bool:
+        n = max(0, min(int(msg.chancount), 18))
+        self.rc_channels = RcChannels(tuple(int(getattr(msg, f"chan{i + 1}_raw")) for i in range(n)), t_recv)
+        self._stamp("rc", t_recv)
+        return True
+
+    # --- STATUSTEXT --------------------------------------------------------
+
+    def _on_statustext(self, msg, src: tuple[int, int], t_recv: float) -> bool:
+        text = msg.text
+        if isinstance(text, (bytes, bytearray)):
+            text = bytes(text).split(b"\0", 1)[0].decode("utf-8", errors="replace")
+        text = str(text).split("\0", 1)[0]
+        text_id, seq, sev = int(getattr(msg, "id", 0)), int(getattr(msg, "chunk_seq", 0)), int(msg.severity)
+        self.counters["statustext_chunks"] += 1
+        key = (src[0], src[1], text_id)
+        closed = self._closed.get(key)
+        if (text_id != 0 and closed is not None and closed[1].get(seq) == text
+                and t_recv - closed[0] <= self.statustext_timeout_s):
+            return False  # a duplicate of a chunk of the text just completed (id 0 may be reused at once)
+        # a different text from the same sender closes the open ones
+        for other in [k for k in self._texts_open if k[:2] == src and k != key]:
+            self._close_text(other)
+        asm = self._texts_open.get(key)
+        if asm is not None and seq in asm.chunks:
+            if asm.chunks[seq] == text:
+                return False  # duplicated chunk
+            self._close_text(key)  # the id was reused for a new text
+            asm = None
+        if asm is None:
+            asm = self._texts_open[key] = _TextAssembly(sev)
+        asm.chunks[seq] = text
+        asm.t_last = t_recv
+        if len(text.encode("utf-8")) < STATUSTEXT_LEN:  # NUL-terminated: the last chunk
+            asm.last_seq = seq
+        if asm.last_seq is not None and len(asm.chunks) == asm.last_seq + 1:
+            self._close_text(key)  # chunks 0..last all here (maybe reordered)
+        return True
+
+    def _close_text(self, key: tuple[int, int, int]) -> None:
+        asm = self._texts_open.pop(key)
+        self._closed[key] = (asm.t_last, asm.chunks)
+        if len(self._closed) > 64:
+            del self._closed[next(iter(self._closed))]
+        seqs = sorted(asm.chunks)
+        raw = "".join(asm.chunks[s] for s in seqs)
+        whole = seqs == list(range(len(seqs))) and (asm.last_seq is None or asm.last_seq == seqs[-1])
+        st = StatusText(asm.t_last, asm.severity, raw.rstrip("\t"), raw, key[2], (key[0], key[1]), whole)
+        self.statustexts.append(st)
+        self._new_texts.append(st)
+        self.counters["statustexts"] += 1
+        self._stamp("statustext", asm.t_last)
+
+    def _expire_texts(self, t: float) -> None:
+        for key in [k for k, a in self._texts_open.items() if t - a.t_last > self.statustext_timeout_s]:
+            self._close_text(key)
+
+    def drain_statustexts(self, t: Optional[float] = None) -> list[StatusText]:
+        """Texts completed since the last call (for the flight log); closes timed-out ones at ``t``."""
+        if t is not None and self._texts_open:
+            self._expire_texts(float(t))
+        out, self._new_texts = self._new_texts, []
+        return out
+
+    # ------------------------------------------------------------------ queries
+
+    def _now(self, t: Optional[float]) -> float:
+        return float(self.clock.now() if t is None else t)
+
+    def age(self, name: str, t: Optional[float] = None) -> float:
+        """Seconds since ``name`` was last received (inf if never): one of :data:`AGE_NAMES`."""
+        try:
+            last = self._t[name]
+        except KeyError:
+            raise ValueError(f"unknown state field {name!r}; known: {', '.join(AGE_NAMES)}") from None
+        return self._now(t) - last
+
+    def rate_hz(self, name: str = "pose", t: Optional[float] = None) -> float:
+        """Receive rate of ``name``: updates with receive time in ``(t - window, t]`` divided by the window (1 s)."""
+        try:
+            times = self._times[name]
+        except KeyError:
+            raise ValueError(f"unknown state field {name!r}; known: {', '.join(AGE_NAMES)}") from None
+        now = self._now(t)
+        lo = now - self.rate_window_s
+        return sum(1 for x in times if lo < x <= now) / self.rate_window_s
+
+    @property
+    def target(self) -> Optional[tuple[int, int]]:
+        """(target_system, target_component) once learned."""
+        return None if self.target_system is None else (self.target_system, self.target_component)
+
+    @property
+    def armed(self) -> Optional[bool]:
+        return None if self.heartbeat is None else self.heartbeat.armed
+
+    @property
+    def mode_name(self) -> Optional[str]:
+        return None if self.heartbeat is None else self.heartbeat.mode_name
+
+    def state_vector(self) -> list[float]:
+        """[x, y, z, vx, vy, vz (NED), roll, pitch, yaw (Z-Y-X, nrd.frames)] of the cached pose, for NRController."""
+        pose = self.pose
+        if pose is None:
+            raise RuntimeError("no pose received yet (check vehicle.pose / age('pose') first)")
+        roll, pitch, yaw = euler_from_quat(pose.quat_wxyz)
+        return [*pose.pos_ned_m, *pose.vel_ned_mps, roll, pitch, yaw]
