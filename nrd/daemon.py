@@ -54,7 +54,9 @@ class Daemon:
         self.log = log
         self.perf = perf_counter
         m = cfg.mission
+        ln = cfg.link
         self.times = MissionTimes(stream_before_offboard_s=m.stream_before_offboard_s,
+                                  command_timeout_s=ln.command_timeout_s * (ln.command_retries + 1) + 0.5,
                                   takeoff_duration_s=m.takeoff_duration_s, settle_s=m.settle_s,
                                   duration_s=duration_s if duration_s is not None else m.default_duration_s,
                                   return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s)
@@ -136,7 +138,8 @@ class Daemon:
             err = float(np.linalg.norm(np.asarray(v.pose.pos_ned_m) - r_now.pos_ned_m))
         if mission.phase in Phase.STREAMING and mission.outcome is None:
             ev = self.guard.check(t, v, phase=mission.phase, tracking_error_m=err,
-                                  overrun=self.consecutive_overruns > 0)
+                                  overrun=self.consecutive_overruns > 0,
+                                  expect_offboard=mission.phase in Phase.AIRBORNE and mission.phase != Phase.HOLD)
             if ev is not None:
                 self._guard_event(t, ev.kind, ev.reason, ev.action, ev)
         sp = None

@@ -27,6 +27,7 @@ from typing import Optional
 from nrd.clock import SimClock, WallClock
 from nrd.daemon import LOG_COLUMNS, Daemon
 from nrd.link.codec import MavCodec
+from nrd.preflight import preflight
 
 __all__ = ["run_sim", "run_fly", "COMPANION_IDS"]
 
@@ -38,8 +39,10 @@ def _session(cfg, clock, vehicle, send_bytes):
     from nrd.link.session import MavSession
 
     codec = MavCodec(*COMPANION_IDS)
-    return MavSession(codec, send_bytes, clock, vehicle, heartbeat_hz=cfg.link.heartbeat_hz,
-                      stream_rates_hz=dict(cfg.link.stream_rates_hz))
+    ln = cfg.link
+    return MavSession(codec, send_bytes, clock, vehicle, heartbeat_hz=ln.heartbeat_hz, timesync_hz=ln.timesync_hz,
+                      stream_rates_hz=dict(ln.stream_rates_hz), command_timeout_s=ln.command_timeout_s,
+                      command_retries=ln.command_retries)
 
 
 def _open_log(cfg, traj_name: str, controller: str, run_root):
@@ -52,7 +55,7 @@ def _open_log(cfg, traj_name: str, controller: str, run_root):
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
             duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None) -> dict:
     """Fly one mission in lockstep with sitl_mock; the summary dict."""
-    from nrd.guard import Guard
+    warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.vehicle import VehicleState
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.sim import SitlMock
@@ -74,11 +77,12 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     log.clock = clock
     summary = None
     try:
-        daemon = Daemon(cfg, traj, controller, clock, session, state, Guard(cfg.guard), log, duration_s=duration_s)
+        daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s)
         summary = asyncio.run(daemon.run())
         summary["vehicle"] = mock.nominal_model.name
         summary["scenario"] = mock.scenario.name
         summary["mode"] = "sim"
+        summary["warnings"] = warnings
         log.write_summary(summary)
     finally:
         log.close()
@@ -86,7 +90,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
 
 
 async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress):
-    from nrd.guard import Guard
+    warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.link.transport import make_transport
     from nrd.vehicle import VehicleState
 
@@ -108,7 +112,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     log.clock = clock
     summary = None
     loop = asyncio.get_running_loop()
-    daemon = Daemon(cfg, traj, controller, clock, session, state, Guard(cfg.guard), log, duration_s=duration_s)
+    daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s)
     for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
         loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
     loop.add_signal_handler(signal.SIGUSR1, daemon.request_kill)
@@ -118,6 +122,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         summary = await daemon.run()
         summary["vehicle"] = vehicle or cfg.sim.vehicle if connect is None else cfg.vehicle.name
         summary["mode"] = "fly"
+        summary["warnings"] = warnings
         summary["connect"] = connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"
         log.write_summary(summary)
     finally:
@@ -138,7 +143,8 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
 
 def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None, duration_s: Optional[float] = None,
             run_root=None, vehicle: Optional[str] = None, scenario: Optional[str] = None, on_progress=None) -> dict:
-    """Fly one mission in real time; the summary dict."""
+    """Fly one mission in real time (``connect`` None: the config's link, or the built-in mock); the summary."""
+    connect = connect if connect is not None else cfg.link.connect
     return asyncio.run(_fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress))
 
 

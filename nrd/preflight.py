@@ -1,0 +1,55 @@
+"""Checks before anything flies: the trajectory against the vehicle and the geofence.
+
+* Feasibility (``nrd.trajectories.check_feasibility``) against the VEHICLE's limits
+  (speed, acceleration, tilt, thrust, body rate): a failure refuses the flight,
+  naming the limit, the peak and when it occurs.
+* The controller's own barrier limits (e.g. the paper's +-0.8 rad/s) are not a
+  reason to refuse: the integral barriers saturate gracefully (the paper flew its
+  fast lemniscates that way); exceeding them is reported as a warning.
+* Geofence: every point of the mission (take-off from the start, the trajectory over
+  its tracking time, the return) inside the guard's box, with the first violation named.
+
+The link, pose and PX4 readiness checks run live in the mission (WAIT_LINK, WAIT_POSE).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nrd.trajectories import VehicleLimits, check_feasibility
+
+__all__ = ["PreflightError", "preflight"]
+
+
+class PreflightError(ValueError):
+    """The mission must not start; the message lists every reason."""
+
+
+def preflight(cfg, traj, duration_s: float) -> list[str]:
+    """Warnings (the flight may go); raises PreflightError with every failure otherwise."""
+    failures, warnings = [], []
+    report = check_feasibility(traj, cfg.vehicle_limits(), t_end_s=duration_s)
+    if not report.ok:
+        failures.append(f"trajectory infeasible for the vehicle: {report.describe()}")
+    c = cfg.controller
+    ctrl_limits = VehicleLimits(mass_kg=c.mass_kg, max_speed_mps=1e3, max_acc_mps2=1e3, max_tilt_deg=89.0,
+                                thrust_min_n=c.thrust_min_n, thrust_max_n=c.thrust_max_n,
+                                max_rate_radps=min(c.rate_limit_radps))
+    ctrl = check_feasibility(traj, ctrl_limits, t_end_s=duration_s)
+    if not ctrl.ok:
+        warnings.append(f"beyond the controller's barrier limits (it will saturate, tracking degrades): "
+                        f"{ctrl.describe()}")
+    fence = cfg.guard
+    ts = np.arange(0.0, duration_s + 1e-9, 0.01)
+    pts = np.array([traj.sample(float(t)).pos_ned_m for t in ts])
+    start = np.asarray(cfg.mission.start_ned_m, dtype=float)
+    pts = np.vstack([pts, start, [start[0], start[1], pts[0][2]]])
+    lo, hi = np.asarray(fence.geofence_min_ned_m), np.asarray(fence.geofence_max_ned_m)
+    outside = np.any((pts < lo) | (pts > hi), axis=1)
+    if outside.any():
+        p = pts[int(np.argmax(outside))]
+        failures.append(f"geofence: the mission reaches ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m NED, outside the "
+                        f"box {tuple(lo)}..{tuple(hi)} m (guard.geofence_min_ned_m / geofence_max_ned_m)")
+    if failures:
+        raise PreflightError("preflight failed: " + "; ".join(failures))
+    return warnings

@@ -1,0 +1,85 @@
+"""The daemon's whole mission in lockstep with sitl_mock (nrd sim): outcomes, guard paths, every trajectory.
+
+Each scenario file says what a correct companion does (``outcome``); these tests hold
+the daemon to it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from nrd.app_config import load_app_config
+from nrd.preflight import PreflightError
+from nrd.runner import run_sim
+from nrd.trajectories import list_trajectories, make_trajectory
+from sitl_mock.scenarios import load_scenarios
+
+CFG = load_app_config(None)
+
+
+def _sim(traj="hover", duration=10.0, **kw):
+    return run_sim(CFG, make_trajectory(traj), duration_s=duration, **kw)
+
+
+def test_hover_mission_completes_lands_disarms(tmp_path):
+    s = _sim("hover", 8.0, run_root=tmp_path)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    assert s["rmse_m"] < 0.01 and s["guard_events"] == []
+    for name in ("ticks.csv", "events.jsonl", "summary.json"):
+        assert (tmp_path / s["log_dir"].split("/")[-1] / name).is_file()
+    assert s["link"]["bad_crc"] == 0
+
+
+def test_lemniscate_nr_tracks_within_paper_bound(tmp_path):
+    s = _sim("lemniscate", 15.0, run_root=tmp_path)
+    assert s["outcome"] == "completed"
+    assert s["rmse_m"] < 0.155  # the paper's hardware figure for this row
+    assert s["max_abs_rate_rad_s"] <= 0.8 + 1e-9
+
+
+@pytest.mark.parametrize("scenario,guard_kind,landed", [
+    ("pose_dropout", "pose_stale", True),       # hand over to PX4: hold, then land
+    ("battery_low", "battery_low", True),       # return to the start and land
+    ("rc_offboard_off", "rc_override", None),   # stop commanding at once; PX4 (the pilot) in control
+    ("heartbeat_loss", "heartbeat_lost", None), # exit safely
+    ("link_outage", "mode_lost", None),         # PX4 failsafe took over: do not fight it
+])
+def test_guard_paths_end_in_their_documented_outcome(tmp_path, scenario, guard_kind, landed):
+    s = _sim("hover", 12.0, scenario=scenario, run_root=tmp_path)
+    assert s["outcome"] == "aborted"
+    assert [e["kind"] for e in s["guard_events"]][:1] == [guard_kind]
+    assert load_scenarios(scenario).outcome.startswith("guard_")
+    if landed is not None:
+        assert s["landed"] is landed and s["disarmed"] is landed
+
+
+@pytest.mark.parametrize("scenario,needle", [("arm_rejected", "refused arming"),
+                                             ("mode_rejected", "refused the switch to OFFBOARD")])
+def test_refusals_are_reported_and_nothing_flies(tmp_path, scenario, needle):
+    s = _sim("hover", 5.0, scenario=scenario, run_root=tmp_path)
+    assert s["outcome"] == "aborted" and needle in s["abort_reason"] and "TEMPORARILY_REJECTED" in s["abort_reason"]
+    assert s["disarmed"] and s["rmse_m"] is None
+
+
+@pytest.mark.parametrize("controller", ["px4", "px4-ff"])
+def test_px4_baselines_fly_the_same_mission(tmp_path, controller):
+    s = run_sim(CFG, make_trajectory("circle_horizontal", period_s=6.28), controller, duration_s=10.0,
+                run_root=tmp_path)
+    assert s["outcome"] == "completed" and s["controller"] == controller
+    assert s["max_abs_rate_rad_s"] is None and s["rmse_m"] is not None
+
+
+def test_geofence_preflight_refuses_a_mission_outside_the_box():
+    big = make_trajectory("circle_horizontal", scale=5.0)
+    with pytest.raises(PreflightError, match="geofence"):
+        run_sim(CFG, big, duration_s=5.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list_trajectories())
+def test_every_registry_trajectory_flies(tmp_path, name):
+    s = _sim(name, 10.0, run_root=tmp_path)
+    assert s["outcome"] == "completed", s["abort_reason"]
+    assert s["landed"] and s["disarmed"] and math.isfinite(s["rmse_m"])
