@@ -46,3 +46,33 @@ def test_bad_input_is_one_clear_error(argv, needle, capsys):
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "usage: nrd" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["sim", "--config", "/nonexistent.yaml"], "file not found"),
+        (["sim", "--scenario", "no_such"], "scenario not found"),
+        (["sim", "--vehicle", "no_such"], "unknown vehicle"),
+        (["fly", "--connect", "tcp:1.2.3.4"], "tcp:1.2.3.4"),
+        (["sim", "--traj", "circle_horizontal", "--period", "0.5"], "preflight failed"),
+    ],
+)
+def test_bad_mission_inputs_fail_before_flying(argv, needle, capsys, tmp_path):
+    code = main([*argv, "--log-root", str(tmp_path)]) if argv[0] in ("sim", "fly") else main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and "Traceback" not in err
+
+
+def test_bad_config_key_names_file_and_key(tmp_path, capsys):
+    p = tmp_path / "bad.yaml"
+    p.write_text("vehicle: {name: x}\ncontroller: {alpha: [30, 30, 30, -1]}\n")
+    assert main(["sim", "--config", str(p), "--log-root", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.yaml" in err and "controller.alpha[3]" in err
+
+
+def test_kill_without_daemon_explains(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    assert main(["kill"]) == 2
+    assert "no running nrd daemon" in capsys.readouterr().err

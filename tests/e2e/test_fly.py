@@ -1,0 +1,64 @@
+"""nrd fly end to end: the real daemon process over real UDP on 127.0.0.1 against the built-in sitl_mock
+process, in real time; a serial-PTY mission; SIGTERM mid-flight takes the safe path."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def _nrd(*args, timeout=120, **kw):
+    return subprocess.run([sys.executable, "-m", "nrd.cli", *args], capture_output=True, text=True, timeout=timeout,
+                          **kw)
+
+
+@pytest.mark.parametrize("traj,duration,bound", [("hover", 6, 0.02), ("lemniscate", 10, 0.2)])
+def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound):
+    r = _nrd("fly", "--traj", traj, "--duration", str(duration), "--json", "--log-root", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    assert s["rmse_m"] is not None and s["rmse_m"] < bound
+    assert s["loop_jitter_ms"]["p99"] < 10.0 and s["latency_ms"]["median"] < 20.0
+    assert s["connect"].startswith("embedded sitl_mock -> udpin:127.0.0.1:")
+
+
+def test_sigterm_mid_flight_lands(tmp_path):
+    p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--traj", "circle_horizontal", "--duration", "30",
+                          "--json", "--log-root", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        time.sleep(14.0)  # boot ~5 s, stream, arm, take off (4 s), settle: in the air, tracking
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    s = json.loads(out)
+    assert s["outcome"] == "aborted" and "SIGTERM" in s["abort_reason"]
+    assert s["landed"] and s["disarmed"], err
+
+
+def test_fly_over_a_serial_pty(tmp_path):
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--pty", "--vehicle", "x500v2_paper",
+                             "--duration", "90"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = mock.stdout.readline()
+        path = line.split(" on ")[1].split(";")[0].strip()
+        assert path.startswith("/dev/")
+        r = _nrd("fly", "--traj", "hover", "--duration", "5", "--connect", f"{path}:921600", "--json",
+                 "--log-root", str(tmp_path))
+        assert r.returncode == 0, r.stderr
+        s = json.loads(r.stdout)
+        assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    finally:
+        mock.terminate()
+        mock.wait(10)
