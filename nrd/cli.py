@@ -120,12 +120,17 @@ def _exit_code(summary: dict) -> int:
     return 0 if summary and summary.get("outcome") == "completed" else 1
 
 
+def _progress(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     from nrd.runner import run_sim
 
     cfg, traj = _mission_inputs(args)
     summary = run_sim(cfg, traj, args.controller, vehicle=args.vehicle, scenario=args.scenario,
-                      duration_s=args.duration, seed=args.seed, run_root=args.log_root)
+                      duration_s=args.duration, seed=args.seed, run_root=args.log_root,
+                      on_progress=None if args.json else _progress)
     _print_summary(summary, args.json)
     return _exit_code(summary)
 
@@ -138,7 +143,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         parse_connection(args.connect)  # a bad string is a clear error before anything starts
     cfg, traj = _mission_inputs(args)
     summary = run_fly(cfg, traj, args.controller, connect=args.connect, duration_s=args.duration,
-                      run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario)
+                      run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
+                      on_progress=None if args.json else _progress)
     _print_summary(summary, args.json)
     return _exit_code(summary)
 

@@ -44,7 +44,8 @@ class Daemon:
     """Wires session, vehicle state, mission, guard, controller and log on one clock."""
 
     def __init__(self, cfg, traj, controller: str, clock, session, vehicle, guard, log, *,
-                 duration_s: Optional[float] = None, perf_counter: Callable[[], float] = time.perf_counter):
+                 duration_s: Optional[float] = None, perf_counter: Callable[[], float] = time.perf_counter,
+                 on_progress: Optional[Callable[[str], None]] = None):
         self.cfg = cfg
         self.traj = traj
         self.clock = clock
@@ -75,6 +76,8 @@ class Daemon:
         self._stop_reason: Optional[str] = None
         self._kill = False
         self._last_mode = None
+        self.on_progress = on_progress
+        self._last_phase = None
 
     # --- external requests (signals) --------------------------------------------------------
 
@@ -131,6 +134,10 @@ class Daemon:
             self.log.event(t, "stop", reason=self._stop_reason)
             self._stop_reason = None
         mission.step(t, v)
+        if self.on_progress is not None and mission.phase != self._last_phase:
+            self._last_phase = mission.phase
+            note = f" ({mission.abort_reason})" if mission.abort_reason and mission.phase in ("done", "land", "hold") else ""
+            self.on_progress(f"[{t:7.2f} s] {mission.phase}{note}")
         ref = mission.reference
         r_now = ref.sample(t) if ref is not None and mission.phase in Phase.AIRBORNE else None
         err = math.nan

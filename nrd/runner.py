@@ -53,7 +53,7 @@ def _open_log(cfg, traj_name: str, controller: str, run_root):
 
 
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
-            duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None) -> dict:
+            duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None, on_progress=None) -> dict:
     """Fly one mission in lockstep with sitl_mock; the summary dict."""
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.vehicle import VehicleState
@@ -77,7 +77,8 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     log.clock = clock
     summary = None
     try:
-        daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s)
+        daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
+                        on_progress=on_progress)
         summary = asyncio.run(daemon.run())
         summary["vehicle"] = mock.nominal_model.name
         summary["scenario"] = mock.scenario.name
@@ -112,7 +113,8 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     log.clock = clock
     summary = None
     loop = asyncio.get_running_loop()
-    daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s)
+    daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
+                    on_progress=on_progress)
     for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
         loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
     loop.add_signal_handler(signal.SIGUSR1, daemon.request_kill)
