@@ -169,11 +169,23 @@ def _clamp01(c: float) -> float:
     return 0.0 if c < 0.0 else (1.0 if c > 1.0 else c)
 
 
+_LAST_THRUSTS: list = [None, None, None]  # (model, u, thrusts): the end-of-step thrusts are the next step's start
+
+
 def rotor_thrusts_n(model: VehicleModel, u: Sequence[float]) -> tuple[float, float, float, float]:
-    """Per-rotor thrust ``s_i F(u_i) / 4`` from the collective thrust model and the rotor efficiency s_i."""
+    """Per-rotor thrust ``s_i F(u_i) / 4`` from the collective thrust model and the rotor efficiency s_i.
+
+    A one-entry memo (same model object, equal actuator state) saves re-evaluating the
+    thrust curve for the state a step ended in; it changes no result.
+    """
+    memo = _LAST_THRUSTS
+    if memo[0] is model and memo[1] == u:
+        return memo[2]
     force = model.thrust.force_from_throttle
     s = model.rotor_thrust_scale
-    return (0.25 * s[0] * force(u[0]), 0.25 * s[1] * force(u[1]), 0.25 * s[2] * force(u[2]), 0.25 * s[3] * force(u[3]))
+    f = (0.25 * s[0] * force(u[0]), 0.25 * s[1] * force(u[1]), 0.25 * s[2] * force(u[2]), 0.25 * s[3] * force(u[3]))
+    memo[0], memo[1], memo[2] = model, tuple(u), f
+    return f
 
 
 def _wrench(model: VehicleModel, f: Sequence[float]) -> tuple[float, float, float, float]:
