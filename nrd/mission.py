@@ -33,6 +33,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from nrd.trajectories.base import RefSample
+from nrd.trajectories.transition import QuinticTransition
 from nrd.trajectories.waypoints import WaypointTrajectory
 
 __all__ = ["Phase", "MissionTimes", "MissionReference", "Mission", "FORCE_DISARM"]
@@ -97,9 +98,9 @@ class MissionReference:
                                           [start_yaw_rad, self.start_yaw], name="takeoff")
         end = traj.sample(times.duration_s)
         self.end_ned_m = np.array(end.pos_ned_m, dtype=float)
-        self.back = WaypointTrajectory([0.0, times.return_duration_s], np.vstack([self.end_ned_m, self.start_ned_m]),
-                                       [end.yaw_rad, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad)],
-                                       name="return")
+        # from the trajectory's state at the end of tracking (moving) to the start at rest: C2-continuous
+        self.back = QuinticTransition(end, self.start_ned_m, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad),
+                                      times.return_duration_s, name="return")
         self._hold: Optional[RefSample] = None
         self._hold_from: float = math.inf
 
@@ -109,10 +110,11 @@ class MissionReference:
         self._hold = RefSample(np.array(pos_ned_m, dtype=float), z, z, z, z, float(yaw_rad), 0.0, 0.0)
         self._hold_from = t
 
-    def return_from(self, t: float, pos_ned_m, yaw_rad: float, duration_s: float) -> None:
-        """From ``t`` on, fly back to the start (battery low), then hold there."""
-        self.back = WaypointTrajectory([0.0, duration_s], np.vstack([np.array(pos_ned_m, float), self.start_ned_m]),
-                                       [yaw_rad, yaw_rad + _shortest(self.start_yaw - yaw_rad)], name="return")
+    def return_from(self, t: float, duration_s: float) -> None:
+        """From ``t`` on, fly back to the start (battery low) from the reference's state at t, then hold there."""
+        now = self.sample(t)
+        self.back = QuinticTransition(now, self.start_ned_m, now.yaw_rad + _shortest(self.start_yaw - now.yaw_rad),
+                                      duration_s, name="return")
         self.t_return = t
         self.t_end = t + duration_s
 
@@ -236,11 +238,13 @@ class Mission:
         if not airborne:
             if self.phase in (Phase.LAND, Phase.WAIT_LANDED, Phase.PX4_CONTROL):
                 return
+            if self.phase in (Phase.OFFBOARD, Phase.ARM):
+                self.send_command(400, 0.0, 0.0)  # may be armed on the ground: disarm (PX4 accepts it landed)
             self._go(t, Phase.DONE, "not airborne: nothing to land")
             return
         pose = vehicle.pose if vehicle is not None else None
         if action == "return_land" and self.reference is not None and pose is not None:
-            self.reference.return_from(t, pose.pos_ned_m, _yaw(pose), self.times.return_duration_s)
+            self.reference.return_from(t, self.times.return_duration_s)
             self._go(t, Phase.RETURN, "battery low: returning")
             return
         if action == "px4_hold_land":

@@ -45,11 +45,11 @@ def _session(cfg, clock, vehicle, send_bytes):
                       command_retries=ln.command_retries)
 
 
-def _open_log(cfg, traj_name: str, controller: str, run_root):
+def _open_log(traj_name: str, controller: str, run_root, clock):
     from nrd.flightlog import FlightLog, make_run_dir
 
     run_dir = make_run_dir(run_root or "runs", f"{traj_name}-{controller}")
-    return FlightLog(run_dir, LOG_COLUMNS, None)
+    return FlightLog(run_dir, LOG_COLUMNS, clock)
 
 
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
@@ -73,8 +73,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
             session.on_bytes(data, t_arrive)
 
     clock.world = world
-    log = _open_log(cfg, traj.name, controller, run_root)
-    log.clock = clock
+    log = _open_log(traj.name, controller, run_root, clock)
     summary = None
     try:
         daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -109,8 +108,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         port = transport.local_address[1]
         mock_proc = _start_mock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                                 port, (duration_s or cfg.mission.default_duration_s) + 180.0)
-    log = _open_log(cfg, traj.name, controller, run_root)
-    log.clock = clock
+    log = _open_log(traj.name, controller, run_root, clock)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -122,7 +120,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     try:
         pid_file.write_text(str(os.getpid()))
         summary = await daemon.run()
-        summary["vehicle"] = vehicle or cfg.sim.vehicle if connect is None else cfg.vehicle.name
+        summary["vehicle"] = (vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name
         summary["mode"] = "fly"
         summary["warnings"] = warnings
         summary["connect"] = connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"

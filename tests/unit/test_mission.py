@@ -1,0 +1,118 @@
+"""The mission state machine alone, with a scripted vehicle and command answers (pure, no simulator)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from nrd.mission import Mission, MissionTimes, Phase
+from nrd.trajectories import make_trajectory
+
+
+class Handle:
+    def __init__(self, result=None):
+        self.result, self.done, self.failed_reason = result, result is not None, None
+
+
+class FakeVehicle:
+    def __init__(self):
+        self.target_system = 1
+        self.heartbeat = SimpleNamespace(system_status=3, mode_name="AUTO.LOITER", armed=False)
+        self.pose = SimpleNamespace(pos_ned_m=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), t_recv=0.0)
+        self.landed_state = SimpleNamespace(on_ground=True)
+
+    def age(self, name, t=None):
+        return 0.01
+
+    def rate_hz(self, name="pose", t=None):
+        return 100.0
+
+
+def _mission(answers):
+    sent = []
+
+    def send(cmd, *params):
+        sent.append((cmd, params))
+        return Handle(answers.get(cmd))
+
+    m = Mission(make_trajectory("hover"), MissionTimes(duration_s=2.0, command_timeout_s=1.0), send)
+    return m, sent
+
+
+def _run(m, v, t0, t1, dt=0.01, hook=None):
+    t = t0
+    while t < t1 and not m.finished:
+        if hook:
+            hook(t, v)
+        m.step(t, v)
+        t = round(t + dt, 6)
+    return t
+
+
+def test_refused_offboard_ends_with_px4_answer():
+    m, sent = _mission({176: 1})
+    v = FakeVehicle()
+    _run(m, v, 0.0, 5.0)
+    assert m.finished and m.outcome == "aborted" and "TEMPORARILY_REJECTED" in m.abort_reason
+    assert [c for c, _ in sent] == [176]
+
+
+def test_no_ack_times_out_with_a_named_reason():
+    m, sent = _mission({})
+    v = FakeVehicle()
+    _run(m, v, 0.0, 5.0)
+    assert m.finished and "no COMMAND_ACK within 1 s" in m.abort_reason
+
+
+def test_stop_while_armed_on_the_ground_disarms():
+    m, sent = _mission({176: 0})
+    v = FakeVehicle()
+
+    def hook(t, v):
+        if m.phase == Phase.ARM:
+            v.heartbeat.mode_name = "OFFBOARD"
+
+    v.heartbeat.mode_name = "OFFBOARD"
+    _run(m, v, 0.0, 1.3, hook=hook)
+    assert m.phase == Phase.ARM
+    m.request_stop(1.3, "SIGTERM received")
+    assert m.finished and sent[-1] == (400, (0.0, 0.0))
+
+
+def test_full_mission_to_disarm_with_a_cooperative_vehicle():
+    m, sent = _mission({176: 0, 400: 0, 21: 0})
+    v = FakeVehicle()
+
+    def hook(t, v):
+        if m.phase == Phase.OFFBOARD:
+            v.heartbeat.mode_name = "OFFBOARD"
+        if m.phase == Phase.ARM:
+            v.heartbeat.armed = True
+        if m.phase == Phase.TAKEOFF:
+            v.landed_state.on_ground = False
+        if m.phase == Phase.WAIT_LANDED:
+            v.landed_state.on_ground = True
+            if any(c == 400 and p[0] == 0.0 for c, p in sent):
+                v.heartbeat.armed = False
+
+    _run(m, v, 0.0, 60.0, hook=hook)
+    assert m.outcome == "completed"
+    assert [c for c, _ in sent] == [176, 400, 21, 400]
+    phases = [e[2] for e in m.events if e[1] == "phase"]
+    assert phases[:8] == [Phase.WAIT_POSE, Phase.STREAM, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.SETTLE,
+                          Phase.TRACK, Phase.RETURN]
+
+
+def test_reference_is_continuous_across_phases():
+    m, _ = _mission({})
+    from nrd.mission import MissionReference
+
+    ref = MissionReference(make_trajectory("circle_horizontal"), 10.0, (0.0, 0.0, 0.0), 0.0, m.times)
+    import numpy as np
+
+    for t_b in (ref.t_settle, ref.t_track, ref.t_return):
+        a, b = ref.sample(t_b - 1e-6), ref.sample(t_b + 1e-6)
+        assert np.allclose(a.pos_ned_m, b.pos_ned_m, atol=1e-4) and np.allclose(a.vel_ned_mps, b.vel_ned_mps, atol=1e-3)
+    assert np.allclose(ref.sample(10.0).pos_ned_m, (0.0, 0.0, 0.0))
+    assert np.allclose(ref.sample(ref.t_end).pos_ned_m, ref.start_ned_m, atol=1e-9)
