@@ -5,7 +5,8 @@
 # an error naming this file, the key and the allowed range.  Units: SI, NED (z down).
 
 # What flies.  The mass and the thrust fit are the paper's; the limits bound the
-# trajectories the mission accepts (its preflight feasibility check).
+# trajectories the mission accepts (its preflight feasibility check): the VEHICLE's
+# physical limits (PX4's own), not the controller's barrier limits.
 vehicle:
   name: sih_quadx                # label in the summary
   mass_kg: 1.0                   # SIH_MASS
@@ -13,9 +14,10 @@ vehicle:
   # (PX4 SIH recording: 0.4901)
   thrust_model: {name: linear, params: {max_force_n: 20.0}}
   max_speed_mps: 2.0             # trajectory speed limit (the paper's fastest, circle_horizontal: 1.6 m/s)
-  max_acc_mps2: 5.0              # trajectory acceleration limit (circle_horizontal: 3.2 m/s^2)
-  max_tilt_deg: 35.0             # trajectory tilt limit (circle_horizontal: 18.1 deg)
-  max_rate_radps: 0.8            # body angular speed |w|: the controller's +-0.8 rad/s rate limit
+  max_acc_mps2: 9.8              # trajectory acceleration limit: g tan(45 deg), PX4's tilt limit
+  max_tilt_deg: 45.0             # trajectory tilt limit: PX4 MPC_TILTMAX_AIR (45 deg)
+  max_rate_radps: 3.84           # body angular speed |w|: PX4 MC_ROLLRATE_MAX 220 deg/s (the controller's own
+                                 # +-0.8 rad/s barrier only warns: it saturates gracefully, as the paper's fast rows)
 
 # The NR flow controller exactly as in the paper (nrd/control/nr_flow.py).
 controller:
@@ -78,6 +80,9 @@ link:
     SYS_STATUS: 5.0              # battery (PX4 default 5)
     BATTERY_STATUS: 1.0          # battery detail (PX4 default 0.5)
     RC_CHANNELS: 20.0            # the offboard switch (PX4 default 20)
+    ATTITUDE: 0.0                # off (PX4 default 100 Hz): ODOMETRY carries the attitude; saves link and CPU
+    HIGHRES_IMU: 0.0             # off (PX4 default 50 Hz): not used
+    GLOBAL_POSITION_INT: 0.0     # off (PX4 default 50 Hz): not used indoors
   heartbeat_hz: 1.0              # our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER), >= 1 Hz
   timesync_hz: 10.0              # TIMESYNC requests (0 = off)
   command_timeout_s: 0.5         # COMMAND_ACK wait before a re-send

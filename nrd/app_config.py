@@ -94,9 +94,11 @@ class VehicleConfig:
     mass_kg: float = bounded(1.69, 0.05, 50.0, unit="kg", doc="take-off mass")
     thrust_model: ThrustModelConfig = field(default_factory=lambda: ThrustModelConfig("x500v2_paper"))
     max_speed_mps: float = bounded(2.0, 0.0, 30.0, lo_open=True, unit="m/s", doc="trajectory speed limit")
-    max_acc_mps2: float = bounded(5.0, 0.0, 50.0, lo_open=True, unit="m/s^2", doc="trajectory acceleration limit")
-    max_tilt_deg: float = bounded(35.0, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg", doc="trajectory tilt limit")
-    max_rate_radps: float = bounded(0.8, 0.0, 20.0, lo_open=True, unit="rad/s",
+    max_acc_mps2: float = bounded(9.8, 0.0, 50.0, lo_open=True, unit="m/s^2",
+                                  doc="trajectory acceleration limit (g tan 45 deg)")
+    max_tilt_deg: float = bounded(45.0, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg",
+                                  doc="trajectory tilt limit (PX4 MPC_TILTMAX_AIR)")
+    max_rate_radps: float = bounded(3.84, 0.0, 20.0, lo_open=True, unit="rad/s",
                                     doc="trajectory body angular speed limit |w|")
 
     def __post_init__(self) -> None:
@@ -195,8 +197,8 @@ class LinkSettings:
             if name.upper() == "HEARTBEAT":
                 raise ConfigError("", key, "PX4 refuses SET_MESSAGE_INTERVAL for HEARTBEAT (always 1 Hz); remove it")
             if isinstance(hz, bool) or not isinstance(hz, (int, float)) or not math.isfinite(hz) \
-                    or not 0.0 < hz <= 1000.0:
-                raise ConfigError("", key, f"{hz!r} Hz is out of range; allowed: > 0 and <= 1000 Hz")
+                    or not 0.0 <= hz <= 1000.0:
+                raise ConfigError("", key, f"{hz!r} Hz is out of range; allowed: 0 (stream off) to 1000 Hz")
             clean[name.upper()] = float(hz)
         object.__setattr__(self, "stream_rates_hz", types.MappingProxyType(clean))
 
@@ -321,14 +323,15 @@ class AppConfig:
                      rate_limits_radps=self.controller.rate_limit_radps)
 
     def vehicle_limits(self):
-        """:class:`nrd.trajectories.VehicleLimits` for the mission's feasibility check
-        (thrust limits from the controller, the rest from the vehicle)."""
+        """:class:`nrd.trajectories.VehicleLimits` for the mission's feasibility check: the vehicle's
+        physical limits (thrust from its thrust model); the controller's limits are checked apart."""
         from nrd.trajectories import VehicleLimits
 
         v = self.vehicle
+        thrust = self.thrust_model()
         return VehicleLimits(mass_kg=v.mass_kg, max_speed_mps=v.max_speed_mps, max_acc_mps2=v.max_acc_mps2,
-                             max_tilt_deg=v.max_tilt_deg, thrust_min_n=self.controller.thrust_min_n,
-                             thrust_max_n=self.controller.thrust_max_n, max_rate_radps=v.max_rate_radps)
+                             max_tilt_deg=v.max_tilt_deg, thrust_min_n=thrust.min_force_n,
+                             thrust_max_n=thrust.max_force_n, max_rate_radps=v.max_rate_radps)
 
     def warnings(self) -> list[str]:
         """Allowed but notable settings, for the user to see."""
@@ -337,10 +340,7 @@ class AppConfig:
         if abs(m_c - m_v) > 0.01 * m_v:
             out.append(f"controller.mass_kg {m_c:g} kg differs from vehicle.mass_kg {m_v:g} kg "
                        f"({100.0 * (m_c - m_v) / m_v:+.1f} %): the NR predictor's model is off (expect a hover offset)")
-        if self.vehicle.max_rate_radps > min(self.controller.rate_limit_radps):
-            out.append(f"vehicle.max_rate_radps {self.vehicle.max_rate_radps:g} rad/s admits trajectories the "
-                       f"controller's rate limit {min(self.controller.rate_limit_radps):g} rad/s may not follow")
-        return out
+        return out  # a trajectory beyond the controller's own limits is reported per mission (nrd.preflight)
 
 
 def list_app_configs() -> list[str]:

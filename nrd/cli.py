@@ -57,6 +57,158 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rate_hz(text: str) -> float:
+    """A loop rate for ``bench loop``: loop.rate_hz allows 10..500 Hz."""
+    v = _positive_float(text)
+    if not 10.0 <= v <= 500.0:
+        raise argparse.ArgumentTypeError(f"{v:g} Hz is outside the loop's allowed range 10..500 Hz")
+    return v
+
+
+def _out_dir(path: str):
+    from pathlib import Path
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a directory; pass a directory")
+    return out
+
+
+def _cmd_bench_loop(args: argparse.Namespace) -> int:
+    """``nrd bench loop``: real-time loop timing per rate; exit 1 if a mission did not complete."""
+    from nrd.app_config import load_app_config
+    from nrd.bench.loop import LOOP_RATES_HZ, bench_loop, format_loop
+
+    if args.quick and args.traj is not None:
+        raise UserError("--quick flies a short hover; drop --traj (or drop --quick)")
+    cfg = load_app_config(args.config)
+    result = bench_loop(cfg, args.rate or LOOP_RATES_HZ, duration_s=args.duration, quick=args.quick,
+                        traj_name=args.traj or "lemniscate", run_root=args.log_root,
+                        on_progress=None if args.json else _progress)
+    print(json.dumps(result) if args.json else format_loop(result))
+    return 0 if all(r["outcome"] == "completed" for r in result["rates"]) else 1
+
+
+def _cmd_bench_sim(args: argparse.Namespace) -> int:
+    """``nrd bench sim``: lockstep real-time factor (+ --profile); exit 1 if a mission did not complete."""
+    from nrd.app_config import load_app_config
+    from nrd.bench.sim import QUICK, bench_sim, format_sim
+
+    cfg = load_app_config(args.config)
+    duration, repeat = args.duration, args.repeat
+    if args.quick:
+        duration = QUICK["duration_s"] if duration is None else duration
+        repeat = QUICK["repeat"] if repeat is None else repeat
+    result = bench_sim(cfg, traj_name=args.traj, duration_s=30.0 if duration is None else duration,
+                       repeat=3 if repeat is None else repeat, scenario=args.scenario, seed=args.seed,
+                       profile=args.profile, run_root=args.log_root, on_progress=None if args.json else _progress)
+    print(json.dumps(result) if args.json else format_sim(result))
+    return 0 if all(r["outcome"] == "completed" for r in result["runs"]) else 1
+
+
+def _cmd_bench_sweep(args: argparse.Namespace) -> int:
+    """``nrd bench sweep``: one-factor-at-a-time sensitivity in a process pool; files in --out."""
+    from nrd.app_config import load_app_config
+    from nrd.bench.sweep import bench_sweep, format_sweep
+
+    out = _out_dir(args.out)
+    load_app_config(args.config)  # a bad config is one error line before any worker starts
+    result = bench_sweep(quick=args.quick, workers=args.workers, out_dir=out, duration_s=args.duration,
+                         seed=args.seed, config=args.config, keep_logs=args.keep_logs,
+                         on_progress=None if args.json else _progress)
+    print(json.dumps(result) if args.json else format_sweep(result))
+    return 0
+
+
+def _add_bench_timing_parsers(bench_sub) -> None:
+    """``bench loop``, ``bench sim`` and ``bench sweep``."""
+    from nrd.trajectories import list_trajectories, trajectory_aliases
+
+    names = list_trajectories() + sorted(trajectory_aliases())
+    p = bench_sub.add_parser("loop", help="real-time loop jitter, compute time and pose-to-command latency "
+                                          "(UDP 127.0.0.1 against sitl_mock) at 100, 250, 500 Hz")
+    p.add_argument("--rate", type=_rate_hz, nargs="+", default=None, metavar="HZ",
+                   help="loop rates to fly (default 100 250 500; allowed 10..500)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time per rate, s (default from config)")
+    p.add_argument("--traj", default=None, choices=names, metavar="NAME", help="trajectory (default lemniscate)")
+    p.add_argument("--quick", action="store_true", help="the first rate only, a short hover (CI)")
+    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
+    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_bench_loop)
+
+    p = bench_sub.add_parser("sim", help="lockstep real-time factor of a 30 s mission (target >= 20x)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default 30)")
+    p.add_argument("--repeat", type=_positive_int, default=None, help="missions flown; the median counts (default 3)")
+    p.add_argument("--traj", default="lemniscate", choices=names, metavar="NAME", help="trajectory (default lemniscate)")
+    p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s) (default realistic)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--profile", action="store_true", help="also profile one run: where the time goes")
+    p.add_argument("--quick", action="store_true", help="one short mission (CI)")
+    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
+    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_bench_sim)
+
+    p = bench_sub.add_parser("sweep", help="sensitivity of nr to alpha, T, latency, pose noise, mass and thrust error")
+    p.add_argument("--out", default="bench_out/sweep", help="output directory (default bench_out/sweep)")
+    p.add_argument("--quick", action="store_true", help="two alphas on the circle, 8 s tracking (CI)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time per run, s (default from config)")
+    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
+    p.add_argument("--keep-logs", action="store_true", help="keep the flight logs under OUT/runs")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_bench_sweep)
+
+
+def _cmd_bench_paper(args: argparse.Namespace) -> int:
+    """``nrd bench paper``: the paper's table (nr, px4, px4-ff) in lockstep; files in --out."""
+    from pathlib import Path
+
+    from nrd.bench.paper import make_settings, render_docs, render_notes, render_table, run_paper_bench
+
+    if args.quick and args.write_docs:
+        raise UserError("--write-docs needs the full run (docs/benchmarks.md holds the full table): drop --quick")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a directory; pass a directory")
+    cmd = f"nrd bench paper --out {args.out}" + (" --quick" if args.quick else "")
+    cmd += "" if args.seed == 1 else f" --seed {args.seed}"
+    cmd += "" if args.scenario == "realistic" else f" --scenario {args.scenario}"
+    cmd += "" if args.config is None else f" --config {args.config}"
+    if args.write_docs:
+        cmd += " --write-docs" + ("" if args.write_docs == "docs/benchmarks.md" else f" {args.write_docs}")
+    settings = make_settings(quick=args.quick, seed=args.seed, scenario=args.scenario, config_path=args.config)
+    results = run_paper_bench(settings, out, workers=args.workers, log_root=args.log_root, command=cmd,
+                              on_progress=None if args.json else _progress)
+    if args.write_docs:
+        Path(args.write_docs).write_text(render_docs(results, args.write_docs, out, command=cmd) + "\n")
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(render_table(results))
+        print(render_notes(results))
+        print(f"wrote {out}/results.json, {out}/table.md and {sum(1 for r in results['rows'] if r['plot'])} PNGs"
+              + (f"; {args.write_docs}" if args.write_docs else "") + f" ({results['wall_time_s']:.1f} s wall)")
+    return 0 if results["all_completed"] else 1
+
+
+def _add_bench_paper_parser(bench_sub) -> None:
+    p = bench_sub.add_parser("paper", help="the paper's tracking table: nr vs px4 vs px4-ff in lockstep (sitl_mock)")
+    p.add_argument("--out", default="bench_out/paper", help="output directory (default bench_out/paper)")
+    p.add_argument("--quick", action="store_true", help="2 rows, 8 s tracking, 3 s transient (CI)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s), comma-separated (default realistic)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--config", default=None, help="YAML config, one parameter set for all rows (default configs/sim.yaml)")
+    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--write-docs", nargs="?", const="docs/benchmarks.md", default=None, metavar="PATH",
+                   help="also write the Markdown report (default PATH docs/benchmarks.md; full run only)")
+    p.set_defaults(func=_cmd_bench_paper)
+
+
 def _cmd_trajectories(args: argparse.Namespace) -> int:
     from nrd.trajectories import trajectory_table
 
@@ -227,6 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_bc.add_argument("--seed", type=int, default=1)
     p_bc.add_argument("--json", action="store_true", help="print one JSON object")
     p_bc.set_defaults(func=_cmd_bench_controller)
+    _add_bench_paper_parser(bench_sub)
+    _add_bench_timing_parsers(bench_sub)
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
     return parser
 

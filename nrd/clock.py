@@ -23,17 +23,29 @@ class Clock(Protocol):
 
 
 class WallClock:
-    """Monotonic wall time, seconds."""
+    """Monotonic wall time, seconds.
 
-    def __init__(self, source: Callable[[], float] = time.monotonic):
+    ``sleep_until`` sleeps in the event loop until ``spin_s`` before the deadline
+    (asyncio's timer wakes up to ~1 ms late: its timeouts are rounded to the
+    selector's millisecond resolution), then yields and re-checks until the deadline.
+    Measured at 100 Hz on this machine: deadline jitter p99 2.2 ms with a bare
+    ``asyncio.sleep``, 0.7 ms with a 1.5 ms spin (nrd bench loop).
+    """
+
+    def __init__(self, source: Callable[[], float] = time.monotonic, spin_s: float = 0.0015):
         self._source = source
+        self.spin_s = float(spin_s)
 
     def now(self) -> float:
         return self._source()
 
     async def sleep_until(self, t: float) -> None:
-        delay = t - self._source()
-        await asyncio.sleep(delay if delay > 0.0 else 0.0)
+        src = self._source
+        delay = t - src() - self.spin_s
+        if delay > 0.0:
+            await asyncio.sleep(delay)
+        while src() < t:  # the last stretch: yield to the loop (I/O callbacks still run) and re-check
+            await asyncio.sleep(0)
 
 
 class SimClock:

@@ -184,8 +184,13 @@ def test_stream_rates_are_validated(tmp_path):
     assert err.value.key == "link.stream_rates_hz.ODOMETRI"
     with pytest.raises(ConfigError, match="HEARTBEAT"):
         load_modified(tmp_path, link={"stream_rates_hz": {"HEARTBEAT": 2.0}})
-    with pytest.raises(ConfigError, match="allowed: > 0 and <= 1000 Hz"):
+    with pytest.raises(ConfigError, match=r"allowed: 0 \(stream off\) to 1000 Hz"):
+        load_modified(tmp_path, link={"stream_rates_hz": {"ODOMETRY": -1.0}})
+    with pytest.raises(ConfigError) as err:  # the pose stream switched off: the guard's pose-rate bound cannot hold
         load_modified(tmp_path, link={"stream_rates_hz": {"ODOMETRY": 0.0}})
+    assert err.value.key == "guard.min_pose_rate_hz"
+    assert load_modified(tmp_path, link={"stream_rates_hz": {"ODOMETRY": 100.0, "ATTITUDE": 0.0}}) \
+        .link.stream_rates_hz["ATTITUDE"] == 0.0
     with pytest.raises(ConfigError) as err:
         load_modified(tmp_path, link={"connect": "tcp:1.2.3.4:5760"})
     assert err.value.key == "link.connect"
