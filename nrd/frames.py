@@ -299,7 +299,7 @@ def wrap_pi(angle_rad: float | np.ndarray) -> float | np.ndarray:
     The float modulo of a tiny negative ``a + pi`` rounds up to 2 pi, giving +pi:
     that case is mapped to -pi.  ValueError for NaN or infinite angles.
     """
-    if np.ndim(angle_rad) == 0:
+    if isinstance(angle_rad, float) or np.ndim(angle_rad) == 0:  # the float test first: the controller's hot path
         a = float(angle_rad)
         if not math.isfinite(a):
             raise ValueError(f"wrap_pi: angle must be finite, got {a!r}")
