@@ -124,9 +124,14 @@ class LoopConfig:
 
     rate_hz: float = bounded(100.0, 10.0, 500.0, unit="Hz", doc="tick rate on absolute deadlines")
     controller: str = one_of("nr", ("nr", "px4", "px4-ff"), doc="what streams: NR rates, PX4 position, PX4 + feed-forward")
+    schedule: str = one_of("deadline", ("deadline", "pose"),
+                           doc="deadline: fixed rate on absolute deadlines; pose: tick on each new pose "
+                               "(a watchdog tick 2 periods after the last), for the lowest pose-to-command latency")
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.schedule not in ("deadline", "pose"):
+            raise ConfigError("", "schedule", f"{self.schedule!r} is not allowed; choose one of deadline, pose")
         if self.controller not in ("nr", "px4", "px4-ff"):
             raise ConfigError("", "controller", f"{self.controller!r} is not allowed; choose one of nr, px4, px4-ff")
 

@@ -74,6 +74,15 @@ def _out_dir(path: str):
     return out
 
 
+def _with_schedule(cfg, schedule):
+    """``cfg`` with ``loop.schedule`` replaced when the flag is given."""
+    if schedule is None:
+        return cfg
+    import dataclasses
+
+    return dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, schedule=schedule))
+
+
 def _cmd_bench_loop(args: argparse.Namespace) -> int:
     """``nrd bench loop``: real-time loop timing per rate; exit 1 if a mission did not complete."""
     from nrd.app_config import load_app_config
@@ -81,7 +90,7 @@ def _cmd_bench_loop(args: argparse.Namespace) -> int:
 
     if args.quick and args.traj is not None:
         raise UserError("--quick flies a short hover; drop --traj (or drop --quick)")
-    cfg = load_app_config(args.config)
+    cfg = _with_schedule(load_app_config(args.config), args.schedule)
     result = bench_loop(cfg, args.rate or LOOP_RATES_HZ, duration_s=args.duration, quick=args.quick,
                         traj_name=args.traj or "lemniscate", run_root=args.log_root,
                         on_progress=None if args.json else _progress)
@@ -135,6 +144,8 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
     p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
+                   help="loop schedule (default: the config's loop.schedule): fixed deadlines, or a tick per new pose")
     p.set_defaults(func=_cmd_bench_loop)
 
     p = bench_sub.add_parser("sim", help="lockstep real-time factor of a 30 s mission (target >= 20x)")
@@ -234,7 +245,7 @@ def _mission_inputs(args: argparse.Namespace):
     from nrd.app_config import load_app_config
     from nrd.trajectories import make_trajectory
 
-    cfg = load_app_config(args.config)
+    cfg = _with_schedule(load_app_config(args.config), args.schedule)
     traj = make_trajectory(args.traj, period_s=args.period)
     return cfg, traj
 
@@ -338,6 +349,8 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
     p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")
+    p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
+                   help="loop schedule: fixed-rate deadlines (default) or one tick per new pose (lowest latency)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
 
 

@@ -19,7 +19,8 @@ __all__ = ["Clock", "WallClock", "SimClock"]
 class Clock(Protocol):
     def now(self) -> float: ...
 
-    async def sleep_until(self, t: float) -> None: ...
+    async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
+        """Return at ``t``, or earlier as soon as ``wake`` is set (it is then cleared)."""
 
 
 class WallClock:
@@ -39,8 +40,16 @@ class WallClock:
     def now(self) -> float:
         return self._source()
 
-    async def sleep_until(self, t: float) -> None:
+    async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
         src = self._source
+        if wake is not None:  # event-driven: the I/O callback that sets ``wake`` ends the wait at once
+            if not wake.is_set():
+                try:
+                    await asyncio.wait_for(wake.wait(), timeout=max(t - src(), 0.0))
+                except asyncio.TimeoutError:
+                    pass
+            wake.clear()
+            return
         delay = t - src() - self.spin_s
         if delay > 0.0:
             await asyncio.sleep(delay)
@@ -49,17 +58,30 @@ class WallClock:
 
 
 class SimClock:
-    """Simulated seconds; ``world(t)`` advances everything outside the daemon to ``t``."""
+    """Simulated seconds; ``world(t)`` advances everything outside the daemon to ``t``.
 
-    def __init__(self, t0: float = 0.0, world: Optional[Callable[[float], None]] = None):
+    With a ``wake`` event the world advances in ``step_s`` increments and the
+    sleep ends at the first increment after which the event is set (what the
+    I/O callbacks do in real time).
+    """
+
+    def __init__(self, t0: float = 0.0, world: Optional[Callable[[float], None]] = None, step_s: float = 0.001):
         self._t = float(t0)
         self.world = world
+        self.step_s = float(step_s)
 
     def now(self) -> float:
         return self._t
 
-    async def sleep_until(self, t: float) -> None:
-        if t > self._t:
+    async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
+        if wake is not None:
+            while self._t < t and not wake.is_set():
+                nxt = min(t, self._t + self.step_s)
+                if self.world is not None:
+                    self.world(nxt)
+                self._t = nxt
+            wake.clear()
+        elif t > self._t:
             if self.world is not None:
                 self.world(t)
             self._t = t

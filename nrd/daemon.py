@@ -78,6 +78,9 @@ class Daemon:
         self._last_mode = None
         self.on_progress = on_progress
         self._last_phase = None
+        self.schedule = cfg.loop.schedule
+        self.pose_event = None  # asyncio.Event set by notify_received() when a new pose arrived (schedule 'pose')
+        self._poses_seen = 0
 
     # --- external requests (signals) --------------------------------------------------------
 
@@ -87,6 +90,14 @@ class Daemon:
     def request_kill(self) -> None:
         self._kill = True
 
+    def notify_received(self) -> None:
+        """Called by the shell after received bytes were fed to the session: wakes a pose-scheduled loop."""
+        n = self.vehicle.counters.get("poses", 0)
+        if n != self._poses_seen:
+            self._poses_seen = n
+            if self.pose_event is not None:
+                self.pose_event.set()
+
     def _command(self, command: int, *params: float):
         self.log.event(self.clock.now(), "command", command=command, params=[_json_float(p) for p in params])
         force = command == 400 and len(params) > 1 and params[1] == 21196
@@ -95,6 +106,8 @@ class Daemon:
     # --- the loop ------------------------------------------------------------------------------
 
     async def run(self) -> dict:
+        if self.schedule == "pose":
+            return await self._run_pose_scheduled()
         clock = self.clock
         t_start = clock.now()
         k = 0  # deadlines t_start + k * period: absolute, no accumulated rounding
@@ -118,6 +131,38 @@ class Daemon:
         for _ in range(3):  # let the last commands leave and their acknowledgements arrive
             k += 1
             await clock.sleep_until(t_start + k * self.period_s)
+            self.session.tick(clock.now())
+        return self._summary(clock.now() - t_start, time.monotonic() - wall_start)
+
+    async def _run_pose_scheduled(self) -> dict:
+        """Tick on each new pose (event-driven), or 2 periods after the last tick if none came (watchdog).
+
+        'jitter' here is the wake-up delay: tick start minus the pose's receive time
+        (or minus the watchdog deadline).
+        """
+        import asyncio
+
+        clock = self.clock
+        self.pose_event = asyncio.Event()
+        t_start = clock.now()
+        wall_start = time.monotonic()
+        t_last = t_start
+        while not self.mission.finished:
+            deadline = t_last + 2.0 * self.period_s  # > the 16 ms pose gaps of PX4's 8 ms grid at 100 Hz
+            await clock.sleep_until(deadline, wake=self.pose_event)
+            t = clock.now()
+            pose = self.vehicle.pose
+            woke_on_pose = pose is not None and pose.t_recv > t_last and t < deadline
+            ref = pose.t_recv if woke_on_pose else deadline
+            self._tick(t, (t - ref) * 1000.0)
+            if clock.now() - t > self.period_s:
+                self.overruns += 1
+                self.consecutive_overruns += 1
+            else:
+                self.consecutive_overruns = 0
+            t_last = t
+        for _ in range(3):
+            await clock.sleep_until(clock.now() + self.period_s)
             self.session.tick(clock.now())
         return self._summary(clock.now() - t_start, time.monotonic() - wall_start)
 

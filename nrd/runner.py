@@ -67,10 +67,15 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     state = VehicleState(clock)
     session = _session(cfg, clock, state, lambda data: bench.companion_send(data, clock.now()))
 
+    holder = {}
+
     def world(t: float) -> None:
         bench.run_until(t)
-        for t_arrive, data in bench.companion_receive(t):
+        got = bench.companion_receive(t)
+        for t_arrive, data in got:
             session.on_bytes(data, t_arrive)
+        if got and "daemon" in holder:
+            holder["daemon"].notify_received()
 
     clock.world = world
     log = _open_log(traj.name, controller, run_root, clock)
@@ -78,6 +83,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     try:
         daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
                         on_progress=on_progress)
+        holder["daemon"] = daemon
         summary = asyncio.run(daemon.run())
         summary["vehicle"] = mock.nominal_model.name
         summary["scenario"] = mock.scenario.name
@@ -97,9 +103,12 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     clock = WallClock()
     state = VehicleState(clock)
     holder = {}
-    transport = make_transport(connect or "udpin:127.0.0.1:0",
-                               lambda data, t: holder["session"].on_bytes(data, t, datagram=transport.datagram),
-                               clock=clock.now)
+    def on_bytes(data: bytes, t: float) -> None:
+        holder["session"].on_bytes(data, t, datagram=transport.datagram)
+        if "daemon" in holder:
+            holder["daemon"].notify_received()
+
+    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now)
     session = _session(cfg, clock, state, lambda data: transport.send(data))
     holder["session"] = session
     await transport.open()
@@ -113,6 +122,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
                     on_progress=on_progress)
+    holder["daemon"] = daemon
     for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
         loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
     loop.add_signal_handler(signal.SIGUSR1, daemon.request_kill)

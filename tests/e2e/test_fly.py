@@ -31,6 +31,15 @@ def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound)
     assert s["connect"].startswith("embedded sitl_mock -> udpin:127.0.0.1:")
 
 
+def test_fly_pose_scheduled_over_udp(tmp_path):
+    """--schedule pose: a tick per new pose; the command follows the pose by well under a period."""
+    r = _nrd("fly", "--traj", "hover", "--duration", "6", "--schedule", "pose", "--json", "--log-root", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    assert s["latency_ms"]["median"] < 5.0  # loose: a sanity bound, not a benchmark (nrd bench loop measures it)
+
+
 def test_sigterm_mid_flight_lands(tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--traj", "circle_horizontal", "--duration", "30",
                           "--json", "--log-root", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -295,3 +295,9 @@ def test_make_guard_bounds_commands_by_the_controller():
     assert g.validate_command([27.0, 0.8, -0.8, 0.0]) is None
     assert g.validate_command([math.nextafter(27.0, math.inf), 0.0, 0.0, 0.0]) is not None
     assert g.validate_command([0.49, 0.0, 0.0, 0.0]) is not None
+
+
+def test_loop_schedule_choices(tmp_path):
+    assert load_modified(tmp_path, loop={"schedule": "pose"}).loop.schedule == "pose"
+    with pytest.raises(ConfigError, match="deadline, pose"):
+        load_modified(tmp_path, loop={"schedule": "sometimes"})

@@ -83,3 +83,14 @@ def test_every_registry_trajectory_flies(tmp_path, name):
     s = _sim(name, 10.0, run_root=tmp_path)
     assert s["outcome"] == "completed", s["abort_reason"]
     assert s["landed"] and s["disarmed"] and math.isfinite(s["rmse_m"])
+
+
+def test_pose_scheduled_loop_ticks_on_each_pose(tmp_path):
+    """loop.schedule = pose: one tick per new pose; the command leaves within the tick that got the pose."""
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, loop=dataclasses.replace(CFG.loop, schedule="pose"))
+    s = run_sim(cfg, make_trajectory("lemniscate"), duration_s=12.0, run_root=tmp_path)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    assert s["latency_ms"]["p99"] <= 1.0 + 1e-6  # SimClock resolution 1 ms; fixed deadlines give ~16 ms
+    assert s["rmse_m"] < 0.155
