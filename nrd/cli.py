@@ -287,13 +287,31 @@ def _progress(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def _make_viewer(args: argparse.Namespace, cfg, traj):
+    """The rerun live view of ``--rerun MODE [ARG]`` (None without the flag)."""
+    from nrd.viz.rerun_view import parse_rerun_args
+
+    spec = parse_rerun_args(args.rerun)
+    if spec is None:
+        return None
+    from nrd.viz.rerun_view import RerunView
+
+    ctl = cfg.controller
+    return RerunView(spec[0], spec[1], traj=traj, geofence=(cfg.guard.geofence_min_ned_m, cfg.guard.geofence_max_ned_m),
+                     limits={"rate_limit_radps": ctl.rate_limit_radps, "thrust_min_n": ctl.thrust_min_n,
+                             "thrust_max_n": ctl.thrust_max_n},
+                     path_duration_s=args.duration or cfg.mission.default_duration_s)
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     from nrd.runner import run_sim
+    from nrd.viz.rerun_view import parse_rerun_args
 
+    parse_rerun_args(args.rerun)  # a bad --rerun is one error line before anything starts
     cfg, traj = _mission_inputs(args)
     summary = run_sim(cfg, traj, args.controller, vehicle=args.vehicle, scenario=args.scenario,
                       duration_s=args.duration, seed=args.seed, run_root=args.log_root,
-                      on_progress=None if args.json else _progress)
+                      on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
     return _exit_code(summary)
 
@@ -302,14 +320,44 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from nrd.link.connection import parse_connection
     from nrd.runner import run_fly
 
+    from nrd.viz.rerun_view import parse_rerun_args
+
     if args.connect is not None:
         parse_connection(args.connect)  # a bad string is a clear error before anything starts
+    parse_rerun_args(args.rerun)
     cfg, traj = _mission_inputs(args)
     summary = run_fly(cfg, traj, args.controller, connect=args.connect, duration_s=args.duration,
                       run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
-                      on_progress=None if args.json else _progress)
+                      on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
     return _exit_code(summary)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    """``nrd report RUN_DIR``: PNG plots and report.md of a recorded flight (nrd.report)."""
+    from nrd.report import write_report
+
+    out = None if args.out is None else _out_dir(args.out)
+    result = write_report(args.run_dir, out)
+    print(f"wrote {result['report']} and {len(result['plots'])} PNGs "
+          f"({', '.join(p.name for p in result['plots'])})")
+    for note in result["notes"]:
+        print(f"  note: {note}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    """``nrd replay RUN_DIR --rerun ...``: a recorded flight into rerun with its original timing."""
+    from nrd.app_config import load_app_config
+    from nrd.replay import replay
+    from nrd.viz.rerun_view import parse_rerun_args
+
+    mode, target = parse_rerun_args(args.rerun)
+    cfg = load_app_config(args.config)
+    result = replay(args.run_dir, mode, target, speed=args.speed, config=cfg, decimate=args.every)
+    print(f"nrd replay: {result['ticks']} ticks ({result['duration_s']:g} s), {result['events']} events, "
+          f"{result['samples']} samples -> rerun {mode}" + (f" {target}" if target else ""))
+    return 0
 
 
 def _cmd_kill(args: argparse.Namespace) -> int:
@@ -352,6 +400,9 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
                    help="loop schedule: fixed-rate deadlines (default) or one tick per new pose (lowest latency)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
+    p.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
+                   help="live view in rerun: 'spawn' (local viewer), 'connect [URL]' (a viewer elsewhere, "
+                        "default rerun+http://127.0.0.1:9876/proxy) or 'save FILE.rrd'")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -384,6 +435,21 @@ def build_parser() -> argparse.ArgumentParser:
     p_kill.add_argument("--connect", default=None, help="send the command over this link instead of signalling the daemon")
     p_kill.add_argument("--timeout", type=_positive_float, default=3.0, help="seconds to wait for the ACK")
     p_kill.set_defaults(func=_cmd_kill)
+
+    p_report = sub.add_parser("report", help="PNG plots and a Markdown summary of a recorded flight log")
+    p_report.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (holds ticks.csv, events.jsonl, summary.json)")
+    p_report.add_argument("--out", default=None, help="output directory (default: RUN_DIR itself)")
+    p_report.set_defaults(func=_cmd_report)
+
+    p_replay = sub.add_parser("replay", help="replay a recorded flight log into rerun with its original timing")
+    p_replay.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (ticks.csv, events.jsonl, summary.json)")
+    p_replay.add_argument("--rerun", nargs="+", required=True, metavar=("MODE", "ARG"),
+                          help="'save FILE.rrd' (as fast as possible), 'spawn' or 'connect [URL]' (paced)")
+    p_replay.add_argument("--speed", type=_positive_float, default=1.0, help="pace factor for spawn/connect (default 1)")
+    p_replay.add_argument("--every", type=_positive_int, default=4, help="log every N-th tick (default 4)")
+    p_replay.add_argument("--config", default=None, help="YAML config for the geofence and limits drawn "
+                                                        "(default configs/sim.yaml)")
+    p_replay.set_defaults(func=_cmd_replay)
 
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")

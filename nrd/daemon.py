@@ -45,7 +45,7 @@ class Daemon:
 
     def __init__(self, cfg, traj, controller: str, clock, session, vehicle, guard, log, *,
                  duration_s: Optional[float] = None, perf_counter: Callable[[], float] = time.perf_counter,
-                 on_progress: Optional[Callable[[str], None]] = None):
+                 on_progress: Optional[Callable[[str], None]] = None, viewer=None):
         self.cfg = cfg
         self.traj = traj
         self.clock = clock
@@ -81,6 +81,9 @@ class Daemon:
         self.schedule = cfg.loop.schedule
         self.pose_event = None  # asyncio.Event set by notify_received() when a new pose arrived (schedule 'pose')
         self._poses_seen = 0
+        self.viewer = viewer  # optional live view: on_tick(t, row) / on_event(t, kind, fields) / close()
+        if viewer is not None:
+            self.samples["viewer_us"] = []
 
     # --- external requests (signals) --------------------------------------------------------
 
@@ -99,7 +102,7 @@ class Daemon:
                 self.pose_event.set()
 
     def _command(self, command: int, *params: float):
-        self.log.event(self.clock.now(), "command", command=command, params=[_json_float(p) for p in params])
+        self._event(self.clock.now(), "command", command=command, params=[_json_float(p) for p in params])
         force = command == 400 and len(params) > 1 and params[1] == 21196
         return self.session.command(command, *params, supersede=force)  # the kill path never waits behind an arm
 
@@ -176,7 +179,7 @@ class Daemon:
             self._guard_event(t, "kill", "force disarm requested (nrd kill / signal)", "force_disarm")
         if self._stop_reason is not None:
             mission.request_stop(t, self._stop_reason)
-            self.log.event(t, "stop", reason=self._stop_reason)
+            self._event(t, "stop", reason=self._stop_reason)
             self._stop_reason = None
         mission.step(t, v)
         if self.on_progress is not None and mission.phase != self._last_phase:
@@ -210,13 +213,18 @@ class Daemon:
         compute_us = (self.perf() - c0) * 1e6
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
 
+    def _event(self, t: float, kind: str, /, **fields) -> None:
+        self.log.event(t, kind, **fields)
+        if self.viewer is not None:
+            self.viewer.on_event(t, kind, fields)
+
     def _guard_event(self, t, kind, reason, action, ev=None) -> None:
         if ev is None:
             from types import SimpleNamespace
 
             ev = SimpleNamespace(t=t, kind=kind, reason=reason, action=action)
         self.guard_events.append({"t_s": round(t, 3), "kind": kind, "reason": reason, "action": action})
-        self.log.event(t, "guard", kind=kind, reason=reason, action=action)
+        self._event(t, "guard", kind=kind, reason=reason, action=action)
         self.mission.guard_event(t, ev, self.vehicle)
 
     # --- logging and metrics -------------------------------------------------------------------------
@@ -228,7 +236,7 @@ class Daemon:
         mode = hb.mode_name if hb is not None else ""
         armed = bool(hb.armed) if hb is not None else None
         if (mode, armed) != self._last_mode:
-            self.log.event(t, "mode", mode=mode, armed=armed)
+            self._event(t, "mode", mode=mode, armed=armed)
             self._last_mode = (mode, armed)
         nan4 = (math.nan,) * 4
         if v.pose is not None:
@@ -246,11 +254,19 @@ class Daemon:
         rho = tuple(step.rho) if step is not None else nan4
         u = tuple(sp.u) if sp is not None else nan4
         eta = tuple(step.eta) if step is not None else nan4
-        self.log.append((round(t, 6), mission.phase, mode, int(bool(hb.armed)) if hb is not None else -1, *p, *vel,
-                         *att, *r, *rT, *rho, *u, sp.throttle if sp is not None else math.nan,
-                         sp.saturation if sp is not None else 0, *eta, err, round(compute_us, 2),
-                         round(jitter_ms, 4), latency_ms, pose_age_ms,
-                         self.guard_events[-1]["kind"] if self.guard_events else ""))
+        row = (round(t, 6), mission.phase, mode, int(bool(hb.armed)) if hb is not None else -1, *p, *vel,
+               *att, *r, *rT, *rho, *u, sp.throttle if sp is not None else math.nan,
+               sp.saturation if sp is not None else 0, *eta, err, round(compute_us, 2),
+               round(jitter_ms, 4), latency_ms, pose_age_ms,
+               self.guard_events[-1]["kind"] if self.guard_events else "")
+        self.log.append(row)
+        if self.viewer is not None:  # after the setpoint left; its cost is measured apart from compute_us
+            v0 = self.perf()
+            fields = dict(zip(LOG_COLUMNS, row))
+            if v.pose is not None:
+                fields["p_meas"], fields["q_meas"], fields["r_meas"] = v.pose.omega_frd_radps
+            self.viewer.on_tick(t, fields)
+            self.samples["viewer_us"].append((self.perf() - v0) * 1e6)
         if mission.phase in Phase.STREAMING:
             self.samples["compute_us"].append(compute_us)
             self.samples["jitter_ms"].append(jitter_ms)
@@ -294,6 +310,9 @@ class Daemon:
             "loop_jitter_ms": summarize_samples(self.samples["jitter_ms"]),
             "latency_ms": summarize_samples(self.samples["latency_ms"]),
             "overruns": self.overruns,
+            **({"viewer_us": {**summarize_samples(self.samples["viewer_us"]),
+                              "max": round(max(self.samples["viewer_us"], default=0.0), 1)}}
+               if self.viewer is not None else {}),
             "outcome": mission.outcome or "aborted",
             "abort_reason": mission.abort_reason,
             "guard_events": self.guard_events,

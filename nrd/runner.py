@@ -53,8 +53,9 @@ def _open_log(traj_name: str, controller: str, run_root, clock):
 
 
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
-            duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None, on_progress=None) -> dict:
-    """Fly one mission in lockstep with sitl_mock; the summary dict."""
+            duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None, on_progress=None,
+            viewer=None) -> dict:
+    """Fly one mission in lockstep with sitl_mock; the summary dict (``viewer``: a live view, closed at the end)."""
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.vehicle import VehicleState
     from sitl_mock.lockstep import Lockstep
@@ -82,7 +83,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     summary = None
     try:
         daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
-                        on_progress=on_progress)
+                        on_progress=on_progress, viewer=viewer)
         holder["daemon"] = daemon
         summary = asyncio.run(daemon.run())
         summary["vehicle"] = mock.nominal_model.name
@@ -92,10 +93,12 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
         log.write_summary(summary)
     finally:
         log.close()
+        if viewer is not None:
+            viewer.close()
     return summary
 
 
-async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress):
+async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer=None):
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.link.transport import make_transport
     from nrd.vehicle import VehicleState
@@ -121,7 +124,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
-                    on_progress=on_progress)
+                    on_progress=on_progress, viewer=viewer)
     holder["daemon"] = daemon
     for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
         loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
@@ -141,6 +144,8 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         with contextlib.suppress(OSError):
             pid_file.unlink()
         log.close()
+        if viewer is not None:
+            viewer.close()
         transport.close()
         if mock_proc is not None:
             mock_proc.terminate()
@@ -152,10 +157,12 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
 
 
 def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None, duration_s: Optional[float] = None,
-            run_root=None, vehicle: Optional[str] = None, scenario: Optional[str] = None, on_progress=None) -> dict:
+            run_root=None, vehicle: Optional[str] = None, scenario: Optional[str] = None, on_progress=None,
+            viewer=None) -> dict:
     """Fly one mission in real time (``connect`` None: the config's link, or the built-in mock); the summary."""
     connect = connect if connect is not None else cfg.link.connect
-    return asyncio.run(_fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress))
+    return asyncio.run(_fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress,
+                            viewer))
 
 
 def _start_mock(vehicle: str, scenario: Optional[str], port: int, duration_s: float) -> subprocess.Popen:
