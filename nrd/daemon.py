@@ -250,7 +250,10 @@ class Daemon:
             pose_age_ms = math.nan
         r = tuple(r_now.output) if r_now is not None else nan4
         step = sp.step if sp is not None else None
-        rT = tuple(mission.reference.sample(t + self.setpoints.horizon_s).output) if r_now is not None else nan4
+        if sp is not None and sp.r_future is not None:
+            rT = sp.r_future
+        else:
+            rT = tuple(mission.reference.sample(t + self.setpoints.horizon_s).output) if r_now is not None else nan4
         rho = tuple(step.rho) if step is not None else nan4
         u = tuple(sp.u) if sp is not None else nan4
         eta = tuple(step.eta) if step is not None else nan4
@@ -298,6 +301,8 @@ class Daemon:
         return {
             "traj": getattr(self.traj, "name", str(self.traj)),
             "controller": self.controller_name,
+            "rate_limit_radps": list(self.cfg.controller.rate_limit_radps),
+            "thrust_limits_n": [self.cfg.controller.thrust_min_n, self.cfg.controller.thrust_max_n],
             "vehicle": self.cfg.vehicle.name,
             "duration_s": self.times.duration_s,
             "rmse_m": _round(rmse),

@@ -41,6 +41,7 @@ class Setpoint:
     throttle: float = math.nan
     saturation: int = 0
     step: Optional[NRStep] = None
+    r_future: Optional[tuple] = None  # r(t + T) the controller used (logged, not sampled again)
 
 
 class NRSetpoints:
@@ -67,7 +68,9 @@ class NRSetpoints:
         r_future = reference.sample(t + self.horizon_s).output
         step = self.controller.step(x, r_future, dt)
         cmd = self.thrust_model.throttle_from_force(step.u[0])
-        return self._rates(t, step.u, cmd, step)
+        sp = self._rates(t, step.u, cmd, step)
+        sp.r_future = tuple(r_future)
+        return sp
 
     def _rates(self, t, u, cmd, step) -> Setpoint:
         fields = dict(time_boot_ms=int(t * 1000) & 0xFFFFFFFF, type_mask=TYPE_MASK_RATES, q=[1.0, 0.0, 0.0, 0.0],

@@ -30,6 +30,7 @@ def test_hover_mission_completes_lands_disarms(tmp_path):
     for name in ("ticks.csv", "events.jsonl", "summary.json"):
         assert (tmp_path / s["log_dir"].split("/")[-1] / name).is_file()
     assert s["link"]["bad_crc"] == 0
+    assert s["rate_limit_radps"] == [0.8, 0.8, 0.8] and s["thrust_limits_n"] == [0.5, 27.0]  # read by nrd report
 
 
 def test_lemniscate_nr_tracks_within_paper_bound(tmp_path):
