@@ -32,6 +32,42 @@ controller:
   rk4_step_s: 0.05               # RK4 step of the nonlinear predictor
   dt_max_s: 0.05                 # cap on the measured tick interval in the Euler step
   tilt_limit_deg: 0.0            # optional tilt barrier (0 = off, as in the paper)
+  # the variants beyond the paper (nrd/control/nr_plus.py), all off: this section is the paper's
+  # controller exactly.  Switch one on to fly `nr` with it; `--controller nr-plus` uses nr_plus below.
+  input_profile: false           # predict with the reference's own input profile (flatness) + feed-forward
+  lag_compensation: false        # actuator dead time + first-order lag in the prediction
+  actuator_dead_s: [0.004, 0.038, 0.038, 0.038]  # [thrust, p, q, r], used with lag_compensation
+  actuator_tau_s: [0.0125, 0.051, 0.051, 0.051]  # [thrust, p, q, r] (PX4 SIH recording: 38 ms + 51 ms)
+  drag_n_per_mps: [0.0, 0.0, 0.0]  # linear drag [x, y, z] in the prediction (0 = none, as the paper)
+  offset_ki_per_s: [0.0, 0.0, 0.0, 0.0]  # integral of the measured error [x, y, z, yaw] (0 = off)
+  offset_limit_m: 0.5            # bound on the integral's target shift
+  latency_compensation: false    # predict the pose forward to when the command reaches PX4
+  latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
+  profile_limit: clip            # clip | scale: a reference input profile beyond the barrier box
+  horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw] (0 = horizon_s)
+
+# --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
+# docs/benchmarks.md "Variants"), applied on top of `controller` (its mass and limits).  The
+# recommended set for this vehicle; the actuator numbers are FOPDT fits of PX4's rate loop on
+# sitl_mock's x500v2_paper (default PX4 gains): re-identify them on hardware (a 0.5 rad/s rate
+# pulse in rate mode, README "Variants") before trusting them there.
+nr_plus:
+  predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
+  horizon_s: 0.8                 # T, as the paper
+  alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper
+  gamma: 1.0                     # integral-CBF gain, as the paper
+  rk4_step_s: 0.2                # 4 RK4 steps (0.1 s gives the same RMSE, twice the cost)
+  input_profile: true            # predict with the reference's own thrust/rate profile (flatness) + feed-forward
+  lag_compensation: true         # dead time + first-order lag of PX4's rate loop and the motors in the prediction
+  actuator_dead_s: [0.004, 0.013, 0.013, 0.109]  # [thrust, p, q, r]
+  actuator_tau_s: [0.019, 0.020, 0.020, 0.108]   # [thrust, p, q, r]
+  drag_n_per_mps: [0.248, 0.248, 0.0]  # linear drag in the prediction: x500 rotor drag at hover
+  offset_ki_per_s: [0.5, 0.5, 0.5, 0.0]  # integral of the measured error [x, y, z, yaw] (1.0 is worse, 2.0 unstable)
+  offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
+  latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
+  latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
+  profile_limit: clip            # a reference input beyond the barrier box: clip it (or scale the profile)
+  horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw]; 0 = horizon_s
 
 # The control loop: one task, fixed rate, absolute deadlines.
 loop:

@@ -4,6 +4,7 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
 
     vehicle:    VehicleConfig   what flies: mass, thrust model, limits of the trajectory check
     controller: NRConfig        the NR flow controller (nrd.control.nr_flow)
+    nr_plus:    NRPlusConfig    what ``--controller nr-plus`` changes on top of ``controller``
     loop:       LoopConfig      tick rate and which controller streams
     guard:      GuardConfig     the safety guard's bounds (nrd.guard)
     mission:    MissionConfig   phase durations of the mission
@@ -31,7 +32,9 @@ from __future__ import annotations
 
 import math
 import types
+import dataclasses
 from dataclasses import dataclass, field
+import typing
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
@@ -44,6 +47,8 @@ from nrd.thrust_models import ThrustModel, ThrustModelConfig
 
 __all__ = [
     "AppConfig",
+    "NRPlusConfig",
+    "NR_PLUS_DEFAULTS",
     "VehicleConfig",
     "LoopConfig",
     "MissionConfig",
@@ -118,12 +123,62 @@ class VehicleConfig:
         return self.thrust_model.build()
 
 
+#: The recommended variant set (issue #7; measured in docs/benchmarks.md, ``nrd bench variants``):
+#: what ``--controller nr-plus`` changes in ``controller``.  Keys are NRConfig's.
+NR_PLUS_DEFAULTS: dict[str, Any] = {
+    "predictor": "nonlinear",
+    "horizon_s": 0.8,
+    "alpha": (30.0, 30.0, 30.0, 30.0),
+    "gamma": 1.0,
+    "rk4_step_s": 0.2,  # 4 RK4 steps over 0.8 s: the same RMSE as 0.1 s on the paper rows, half the cost
+    "input_profile": True,
+    "lag_compensation": True,
+    # x500v2_paper (the default vehicle) as sitl_mock flies it with PX4's default rate gains: FOPDT fit of a
+    # 0.5 rad/s rate pulse (roll/pitch 13 ms + 20 ms, yaw 109 ms + 108 ms); thrust: one 250 Hz PX4 loop plus
+    # the motors' time constant (12.5 ms up / 25 ms down).  PX4 SIH (recorded): 38-39 ms + 51 ms.
+    "actuator_dead_s": (0.004, 0.013, 0.013, 0.109),
+    "actuator_tau_s": (0.019, 0.020, 0.020, 0.108),
+    "offset_ki_per_s": (0.5, 0.5, 0.5, 0.0),
+    "offset_limit_m": 0.5,
+    "latency_compensation": True,
+    "latency_default_s": 0.0,
+    "profile_limit": "clip",
+    "drag_n_per_mps": (0.248, 0.248, 0.0),  # x500 rotor drag linearized at hover (configs/vehicles/x500v2_paper.yaml)
+    "horizons_s": (0.0, 0.0, 0.0, 0.0),
+}
+
+
+def _nr_plus_fields() -> list:
+    hints = typing.get_type_hints(NRConfig)
+    by_name = {f.name: f for f in dataclasses.fields(NRConfig)}
+    return [(k, hints[k], field(default=v, metadata=by_name[k].metadata)) for k, v in NR_PLUS_DEFAULTS.items()]
+
+
+def _nr_plus_apply(self, base: NRConfig) -> NRConfig:
+    """``base`` (the ``controller`` section: mass, limits, ...) with these variant settings."""
+    return dataclasses.replace(base, **{k: getattr(self, k) for k in NR_PLUS_DEFAULTS})
+
+
+def _nr_plus_post_init(self) -> None:
+    check_ranges(self)
+
+
+#: YAML ``nr_plus``: NRConfig's prediction and variant keys, with the recommended set as defaults.
+NRPlusConfig = dataclasses.make_dataclass(
+    "NRPlusConfig", _nr_plus_fields(), frozen=True,
+    namespace={"apply": _nr_plus_apply, "__post_init__": _nr_plus_post_init,
+               "__doc__": "What ``--controller nr-plus`` flies on top of ``controller`` (YAML ``nr_plus``)."},
+)
+NRPlusConfig.__module__ = __name__
+
+
 @dataclass(frozen=True)
 class LoopConfig:
     """The control loop (YAML ``loop``)."""
 
     rate_hz: float = bounded(100.0, 10.0, 500.0, unit="Hz", doc="tick rate on absolute deadlines")
-    controller: str = one_of("nr", ("nr", "px4", "px4-ff"), doc="what streams: NR rates, PX4 position, PX4 + feed-forward")
+    controller: str = one_of("nr", ("nr", "nr-plus", "px4", "px4-ff"),
+                             doc="what streams: NR rates (paper), NR with the variants, PX4 position, PX4 + feed-forward")
     schedule: str = one_of("deadline", ("deadline", "pose"),
                            doc="deadline: fixed rate on absolute deadlines; pose: tick on each new pose "
                                "(a watchdog tick 2 periods after the last), for the lowest pose-to-command latency")
@@ -132,8 +187,9 @@ class LoopConfig:
         check_ranges(self)
         if self.schedule not in ("deadline", "pose"):
             raise ConfigError("", "schedule", f"{self.schedule!r} is not allowed; choose one of deadline, pose")
-        if self.controller not in ("nr", "px4", "px4-ff"):
-            raise ConfigError("", "controller", f"{self.controller!r} is not allowed; choose one of nr, px4, px4-ff")
+        if self.controller not in ("nr", "nr-plus", "px4", "px4-ff"):
+            raise ConfigError("", "controller",
+                              f"{self.controller!r} is not allowed; choose one of nr, nr-plus, px4, px4-ff")
 
     @property
     def period_s(self) -> float:
@@ -258,6 +314,7 @@ class AppConfig:
 
     vehicle: VehicleConfig
     controller: NRConfig = field(default_factory=NRConfig)
+    nr_plus: NRPlusConfig = field(default_factory=NRPlusConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
@@ -265,12 +322,17 @@ class AppConfig:
     sim: SimSettings = field(default_factory=SimSettings)
 
     def __post_init__(self) -> None:
-        for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("loop", LoopConfig),
+        for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("nr_plus", NRPlusConfig),
+                          ("loop", LoopConfig),
                           ("guard", GuardConfig), ("mission", MissionConfig), ("link", LinkSettings),
                           ("sim", SimSettings)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError("", name, f"expected {cls.__name__}, got {type(getattr(self, name)).__name__}")
         ctl, veh, guard, mission = self.controller, self.vehicle, self.guard, self.mission
+        try:
+            self.nr_plus.apply(ctl)
+        except ValueError as exc:
+            raise ConfigError("", "nr_plus", f"{exc} (nr_plus applied to controller)") from None
         model = veh.build_thrust_model()
         tm = f"vehicle.thrust_model {model.name!r}"
         if ctl.thrust_max_n > model.max_force_n:

@@ -173,28 +173,42 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p.set_defaults(func=_cmd_bench_sweep)
 
 
+def _bench_out_and_command(args: argparse.Namespace, name: str):
+    """(--out as a Path, the command line that regenerates the run) for ``nrd bench paper|variants``."""
+    from pathlib import Path
+
+    if args.quick and args.write_docs:
+        raise UserError("--write-docs needs the full run (docs/benchmarks.md holds the full tables): drop --quick")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a directory; pass a directory")
+    cmd = f"nrd bench {name} --out {args.out}" + (" --quick" if args.quick else "")
+    cmd += "" if args.seed == 1 else f" --seed {args.seed}"
+    scenario = getattr(args, "scenario", "realistic")
+    cmd += "" if scenario == "realistic" else f" --scenario {scenario}"
+    cmd += "" if args.config is None else f" --config {args.config}"
+    if args.write_docs:
+        cmd += " --write-docs" + ("" if args.write_docs == "docs/benchmarks.md" else f" {args.write_docs}")
+    return out, cmd
+
+
 def _cmd_bench_paper(args: argparse.Namespace) -> int:
     """``nrd bench paper``: the paper's table (nr, px4, px4-ff) in lockstep; files in --out."""
     from pathlib import Path
 
     from nrd.bench.paper import make_settings, render_docs, render_notes, render_table, run_paper_bench
 
-    if args.quick and args.write_docs:
-        raise UserError("--write-docs needs the full run (docs/benchmarks.md holds the full table): drop --quick")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} exists and is not a directory; pass a directory")
-    cmd = f"nrd bench paper --out {args.out}" + (" --quick" if args.quick else "")
-    cmd += "" if args.seed == 1 else f" --seed {args.seed}"
-    cmd += "" if args.scenario == "realistic" else f" --scenario {args.scenario}"
-    cmd += "" if args.config is None else f" --config {args.config}"
-    if args.write_docs:
-        cmd += " --write-docs" + ("" if args.write_docs == "docs/benchmarks.md" else f" {args.write_docs}")
+    out, cmd = _bench_out_and_command(args, "paper")
     settings = make_settings(quick=args.quick, seed=args.seed, scenario=args.scenario, config_path=args.config)
     results = run_paper_bench(settings, out, workers=args.workers, log_root=args.log_root, command=cmd,
                               on_progress=None if args.json else _progress)
     if args.write_docs:
-        Path(args.write_docs).write_text(render_docs(results, args.write_docs, out, command=cmd) + "\n")
+        from nrd.bench.variants import existing_block, splice_block
+
+        doc_path = Path(args.write_docs)
+        doc = render_docs(results, args.write_docs, out, command=cmd) + "\n"
+        old = existing_block(doc_path.read_text(encoding="utf-8")) if doc_path.exists() else None
+        doc_path.write_text(splice_block(doc, old) if old else doc, encoding="utf-8")  # keep the variants tables
     if args.json:
         print(json.dumps(results))
     else:
@@ -203,6 +217,44 @@ def _cmd_bench_paper(args: argparse.Namespace) -> int:
         print(f"wrote {out}/results.json, {out}/table.md and {sum(1 for r in results['rows'] if r['plot'])} PNGs"
               + (f"; {args.write_docs}" if args.write_docs else "") + f" ({results['wall_time_s']:.1f} s wall)")
     return 0 if results["all_completed"] else 1
+
+
+def _cmd_bench_variants(args: argparse.Namespace) -> int:
+    """``nrd bench variants``: nr vs each variant vs nr-plus vs PX4 (side by side, robustness)."""
+    from pathlib import Path
+
+    from nrd.bench.variants import render_markdown, run_variants, splice_block
+
+    out, cmd = _bench_out_and_command(args, "variants")
+    results = run_variants(quick=args.quick, config=args.config, seed=args.seed, workers=args.workers, out_dir=out,
+                           log_root=args.log_root, command=cmd, on_progress=None if args.json else _progress)
+    md = render_markdown(results)
+    if args.write_docs:
+        doc_path = Path(args.write_docs)
+        doc = doc_path.read_text(encoding="utf-8") if doc_path.exists() else "# Benchmarks\n"
+        doc_path.write_text(splice_block(doc, md), encoding="utf-8")
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(md)
+        print(f"wrote {out}/results.json and {out}/variants.md" + (f"; {args.write_docs}" if args.write_docs else ""))
+    failed = [k for k, r in results["runs"].items() if r.get("outcome") == "error"]
+    return 1 if failed else 0
+
+
+def _add_bench_variants_parser(bench_sub) -> None:
+    p = bench_sub.add_parser("variants", help="NR variants beyond the paper vs nr, nr-plus and PX4 (side by side, "
+                                              "robustness) in lockstep")
+    p.add_argument("--out", default="bench_out/variants", help="output directory (default bench_out/variants)")
+    p.add_argument("--quick", action="store_true", help="2 rows, 2 conditions, 8 s tracking (CI)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml; its nr_plus section)")
+    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--write-docs", nargs="?", const="docs/benchmarks.md", default=None, metavar="PATH",
+                   help="put the tables into PATH (default docs/benchmarks.md) between its variants markers")
+    p.set_defaults(func=_cmd_bench_variants)
 
 
 def _add_bench_paper_parser(bench_sub) -> None:
@@ -393,7 +445,8 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
     p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default from config)")
     p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
-    p.add_argument("--controller", default="nr", choices=CONTROLLERS, help="nr (default), px4, px4-ff")
+    p.add_argument("--controller", default="nr", choices=CONTROLLERS, help="nr (the paper's, default), nr-plus (with the variants: "
+                   "configs' nr_plus section), px4, px4-ff")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
     p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")
@@ -459,6 +512,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_bc.add_argument("--json", action="store_true", help="print one JSON object")
     p_bc.set_defaults(func=_cmd_bench_controller)
     _add_bench_paper_parser(bench_sub)
+    _add_bench_variants_parser(bench_sub)
     _add_bench_timing_parsers(bench_sub)
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
     return parser

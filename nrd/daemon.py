@@ -29,6 +29,7 @@ import numpy as np
 from nrd.frames import euler_from_quat
 from nrd.mission import Mission, MissionTimes, Phase
 from nrd.setpoints import make_setpoints
+from nrd.timesync import pose_time_s
 
 __all__ = ["Daemon", "LOG_COLUMNS"]
 
@@ -62,8 +63,12 @@ class Daemon:
                                   duration_s=duration_s if duration_s is not None else m.default_duration_s,
                                   return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s)
         self.mission = Mission(traj, self.times, self._command)
-        self.setpoints = make_setpoints(controller, cfg.controller, cfg.vehicle.thrust_model.build())
+        self.setpoints = make_setpoints(controller, cfg.controller, cfg.vehicle.thrust_model.build(),
+                                        cfg.nr_plus.apply(cfg.controller))
+        if hasattr(self.setpoints, "timesync"):
+            self.setpoints.timesync = getattr(session, "timesync", None)
         self.controller_name = controller
+        self.is_nr = controller in ("nr", "nr-plus")
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.overruns = 0
         self.consecutive_overruns = 0
@@ -187,7 +192,10 @@ class Daemon:
             note = f" ({mission.abort_reason})" if mission.abort_reason and mission.phase in ("done", "land", "hold") else ""
             self.on_progress(f"[{t:7.2f} s] {mission.phase}{note}")
         ref = mission.reference
-        r_now = ref.sample(t) if ref is not None and mission.phase in Phase.AIRBORNE else None
+        # the reference at the time the pose describes (TIMESYNC; nrd.timesync.pose_time_s): the tracking
+        # error compares like with like, as a motion-capture log does (not the pose with r(now))
+        t_ref = min(pose_time_s(v.pose, getattr(self.session, "timesync", None)), t) if v.pose is not None else t
+        r_now = ref.sample(max(t_ref, 0.0)) if ref is not None and mission.phase in Phase.AIRBORNE else None
         err = math.nan
         if r_now is not None and v.pose is not None:
             err = float(np.linalg.norm(np.asarray(v.pose.pos_ned_m) - r_now.pos_ned_m))
@@ -308,9 +316,10 @@ class Daemon:
             "rmse_m": _round(rmse),
             "rmse_axes_m": {k: _round(v) for k, v in axes.items()},
             "transient_s": transient,
-            "max_abs_rate_rad_s": round(self.max_abs_rate, 4) if self.controller_name == "nr" else None,
+            "controller_variants": list(getattr(getattr(self.setpoints, "config", None), "variants", ())),
+            "max_abs_rate_rad_s": round(self.max_abs_rate, 4) if self.is_nr else None,
             "cbf_active_fraction": round(self.cbf_ticks / self.track_ticks, 4) if self.track_ticks and
-            self.controller_name == "nr" else None,
+            self.is_nr else None,
             "compute_us": summarize_samples(self.samples["compute_us"]),
             "loop_jitter_ms": summarize_samples(self.samples["jitter_ms"]),
             "latency_ms": summarize_samples(self.samples["latency_ms"]),

@@ -103,12 +103,15 @@ class MissionReference:
                                       times.return_duration_s, name="return")
         self._hold: Optional[RefSample] = None
         self._hold_from: float = math.inf
+        #: bumped whenever the reference is changed at run time (tables of it must be rebuilt)
+        self.version = 0
 
     def hold_from(self, t: float, pos_ned_m, yaw_rad: float) -> None:
         """From ``t`` on, the reference is a hold at ``pos_ned_m`` (safe path)."""
         z = np.zeros(3)
         self._hold = RefSample(np.array(pos_ned_m, dtype=float), z, z, z, z, float(yaw_rad), 0.0, 0.0)
         self._hold_from = t
+        self.version += 1
 
     def return_from(self, t: float, duration_s: float) -> None:
         """From ``t`` on, fly back to the start (battery low) from the reference's state at t, then hold there."""
@@ -117,6 +120,7 @@ class MissionReference:
                                       duration_s, name="return")
         self.t_return = t
         self.t_end = t + duration_s
+        self.version += 1
 
     def sample(self, t: float) -> RefSample:
         if t >= self._hold_from:

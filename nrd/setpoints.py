@@ -4,6 +4,12 @@
   rates and collective thrust, SET_ATTITUDE_TARGET (82) with type_mask 128
   (attitude ignored; all three rates valid, as PX4 requires), thrust converted
   from newtons to PX4's normalized throttle only here (:mod:`nrd.thrust_models`).
+* ``nr-plus`` -- the NR flow with the variants beyond the paper
+  (:mod:`nrd.control.nr_plus`: input-profile, actuator-lag-aware and
+  latency-compensated prediction, offset rejection), configured by the
+  ``nr_plus`` section (:class:`nrd.app_config.NRPlusConfig`) on top of
+  ``controller``; the same message.  ``nr`` with variants switched on in
+  ``controller`` runs through the same code.
 * ``px4`` -- the paper's baseline: SET_POSITION_TARGET_LOCAL_NED (84), LOCAL_NED,
   the reference position and yaw only; PX4's own cascade tracks it.
 * ``px4-ff`` -- the same plus the reference velocity and acceleration as
@@ -20,11 +26,14 @@ from dataclasses import dataclass
 from typing import Optional
 
 from nrd.control.nr_flow import NRConfig, NRController, NRStep
+from nrd.control.nr_plus import Measurement, NRPlusController
+from nrd.control.reference_inputs import ReferenceInputs
 from nrd.frames import GRAVITY_MPS2
+from nrd.timesync import one_way_latency_s, pose_time_s
 
 __all__ = ["Setpoint", "NRSetpoints", "PX4Setpoints", "make_setpoints", "CONTROLLERS"]
 
-CONTROLLERS = ("nr", "px4", "px4-ff")
+CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
 TYPE_MASK_RATES = 128  # attitude ignored, roll/pitch/yaw rates and thrust used
 TYPE_MASK_POSITION = 0b100111111000  # velocity, acceleration and yaw rate ignored
 TYPE_MASK_POSITION_FF = 0b100000000000  # yaw rate ignored
@@ -78,6 +87,52 @@ class NRSetpoints:
         return Setpoint("SET_ATTITUDE_TARGET", fields, tuple(u), cmd.throttle, cmd.saturation, step)
 
 
+class NRPlusSetpoints(NRSetpoints):
+    """NR flow with variants (:mod:`nrd.control.nr_plus`).
+
+    Timing (latency compensation): the one-way link latency is half the
+    TIMESYNC round trip (:attr:`nrd.timesync.TimeSync.link_rtt_s`;
+    ``latency_default_s`` before the first reply); the pose's time is its
+    autopilot stamp mapped by the TIMESYNC offset when that has converged,
+    else its receive time minus the one-way latency; the command reaches PX4
+    one one-way latency after it is sent.  Without latency compensation both
+    are taken as now (the paper's assumption).
+    """
+
+    def __init__(self, config: NRConfig, thrust_model, name: str = "nr-plus"):
+        self.name = name
+        self.config = config
+        self.thrust_model = thrust_model
+        self.controller = NRPlusController(config)
+        self.horizon_s = config.horizon_s
+        self.timesync = None  # nrd.timesync.TimeSync, set by the daemon
+        self._engaged = False
+        self._reference = None
+        self._inputs: Optional[ReferenceInputs] = None
+
+    def timing(self, t: float, pose) -> tuple[float, float]:
+        """(t_pose, t_arrive) in the controller's clock (class docstring)."""
+        if not self.config.latency_compensation or pose is None:
+            return t, t
+        one_way = one_way_latency_s(self.timesync, self.config.latency_default_s)
+        return min(pose_time_s(pose, self.timesync, self.config.latency_default_s), t), t + one_way
+
+    def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
+        t_pose, t_a = self.timing(t, vehicle.pose)
+        if not self._engaged:
+            self.controller.reset(t_s=t_a)
+            self._engaged = True
+        if reference is not self._reference:
+            self._reference = reference
+            self._inputs = ReferenceInputs(reference, self.config.mass_kg, self.config.predictor,
+                                           drag_n_per_mps=self.config.drag_n_per_mps)
+        step = self.controller.step(Measurement(vehicle.state_vector(), t_pose, t_a), self._inputs, dt)
+        cmd = self.thrust_model.throttle_from_force(step.u[0])
+        sp = self._rates(t, step.u, cmd, step)
+        sp.r_future = tuple(reference.sample(t_a + self.horizon_s).output)
+        return sp
+
+
 class PX4Setpoints:
     """``px4`` (position only) or ``px4-ff`` (position + velocity + acceleration feed-forward)."""
 
@@ -105,9 +160,19 @@ class PX4Setpoints:
         return Setpoint("SET_POSITION_TARGET_LOCAL_NED", fields)
 
 
-def make_setpoints(name: str, nr_config: NRConfig, thrust_model):
+def make_setpoints(name: str, nr_config: NRConfig, thrust_model, nr_plus_config: Optional[NRConfig] = None):
+    """The setpoint source for ``--controller name``; ``nr-plus`` flies ``nr_plus_config``
+    (default: ``nr_config`` with the recommended variants, :func:`nrd.app_config.nr_plus_defaults`)."""
     if name == "nr":
+        if nr_config.variants:
+            return NRPlusSetpoints(nr_config, thrust_model, name="nr")
         return NRSetpoints(nr_config, thrust_model)
+    if name == "nr-plus":
+        if nr_plus_config is None:
+            from nrd.app_config import NRPlusConfig
+
+            nr_plus_config = NRPlusConfig().apply(nr_config)
+        return NRPlusSetpoints(nr_plus_config, thrust_model)
     if name in ("px4", "px4-ff"):
         return PX4Setpoints(feed_forward=name == "px4-ff")
     raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

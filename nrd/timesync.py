@@ -77,6 +77,7 @@ class TimeSync:
         self.answer_requests = bool(answer_requests)
         self._offsets: deque[float] = deque(maxlen=int(window))
         self._rtts: deque[float] = deque(maxlen=int(window))
+        self._rtts_all: deque[float] = deque(maxlen=int(window))
         self._outstanding: dict[int, float] = {}  # ts1 ns -> local send time s
         self._last_ts1 = -(2**63)
         self._outliers = 0
@@ -130,6 +131,8 @@ class TimeSync:
         t = now_ns * 1e-9 if t_local_s is None else t_local_s
         c = self.counters
         good = 0.0 <= rtt_s < self.max_rtt_s
+        if rtt_s >= 0.0:
+            self._rtts_all.append(rtt_s)
         if not good:
             c["rejected_rtt"] += 1
         elif len(self._offsets) >= self.min_samples and abs(offset_s - self.offset_s) > self.reset_threshold_s:
@@ -164,6 +167,12 @@ class TimeSync:
         return statistics.median(self._rtts) if self._rtts else None
 
     @property
+    def link_rtt_s(self) -> Optional[float]:
+        """Median round-trip time of every recent matched reply, also those too slow for the offset
+        (a link latency estimate, e.g. for latency compensation); None before the first."""
+        return statistics.median(self._rtts_all) if self._rtts_all else None
+
+    @property
     def last_rtt_s(self) -> Optional[float]:
         """RTT of the last matched reply, good or not."""
         return None if self.last is None else self.last.rtt_s
@@ -190,3 +199,22 @@ class TimeSync:
             raise RuntimeError("TIMESYNC has no good sample yet")
         return float(t_remote_s) - off
 
+
+
+def pose_time_s(pose, timesync: Optional["TimeSync"], default_one_way_s: float = 0.0) -> float:
+    """The local-clock time a pose describes.
+
+    The autopilot's stamp mapped by the TIMESYNC offset once it has converged;
+    before that, the receive time minus the one-way link latency (half the
+    median TIMESYNC round trip, :attr:`TimeSync.link_rtt_s`, or
+    ``default_one_way_s`` with no reply yet).  Never later than the receive time.
+    """
+    if timesync is not None and timesync.converged:
+        return min(timesync.local_from_remote(pose.t_sample_s), pose.t_recv)
+    return pose.t_recv - one_way_latency_s(timesync, default_one_way_s)
+
+
+def one_way_latency_s(timesync: Optional["TimeSync"], default_s: float = 0.0) -> float:
+    """Half the median TIMESYNC round trip (symmetric link), or ``default_s`` before the first reply."""
+    rtt = timesync.link_rtt_s if timesync is not None else None
+    return 0.5 * rtt if rtt is not None else float(default_s)

@@ -239,6 +239,15 @@ def _plain(obj: Any) -> Any:
     return str(obj)
 
 
+def prepare_log_root(log_root: Optional[str | Path], prefix: str) -> tuple[str, Optional[str]]:
+    """(directory for the flight logs, the temporary directory to remove afterwards or None)."""
+    if log_root is None:
+        tmp = tempfile.mkdtemp(prefix=prefix)
+        return tmp, tmp
+    Path(log_root).mkdir(parents=True, exist_ok=True)
+    return str(log_root), None
+
+
 def plot_name(row: PaperRow) -> str:
     """``<traj>_<period>.png``, e.g. ``circle_horizontal_3.14.png``."""
     return f"{row.key}.png"
@@ -273,12 +282,7 @@ def run_paper_bench(settings: BenchSettings, out_dir: str | Path, *, workers: Op
     workers = int(workers or os.cpu_count() or 1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tmp = None
-    if log_root is None:
-        tmp = tempfile.mkdtemp(prefix="nrd-bench-paper-")
-        root = tmp
-    else:
-        root = str(log_root)
+    root, tmp = prepare_log_root(log_root, "nrd-bench-paper-")
     jobs = [j for j in _jobs(settings, root) if j["row"] not in refused]
     for i, j in enumerate(jobs):
         j["index"] = i

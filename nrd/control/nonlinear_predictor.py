@@ -30,14 +30,15 @@ import numpy as np
 
 from nrd.frames import GRAVITY_MPS2
 
-__all__ = ["NonlinearPredictor"]
+__all__ = ["NonlinearPredictor", "rk4_outputs"]
 
 
-def _stage(phi, th, psi, T, F, p, q, r, inv_m, g):
+def _stage(phi, th, psi, T, F, p, q, r, inv_m, g, gF=1.0, gp=1.0, gq=1.0, gr=1.0):
     """Attitude rate k, its tangent K, acceleration a and its tangent A at one RK4 stage.
 
     T[3 i + j] = d angle_i / d rate_j.  Returns (k0, k1, k2, K(9), a(3), A(12)) with
-    A[4 i + c] = d a_i / d u_c, c over (F, p, q, r).
+    A[4 i + c] = d a_i / d u_c, c over (F, p, q, r).  (gF, gp, gq, gr) = d u_stage / d u
+    per channel (1 for a held input; the input-profile predictor passes its lag gains).
     """
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(th), math.cos(th)
@@ -57,15 +58,15 @@ def _stage(phi, th, psi, T, F, p, q, r, inv_m, g):
     w21, w22 = sf * sec, cf * sec
     T0, T1, T2, T3, T4, T5 = T[0], T[1], T[2], T[3], T[4], T[5]
     K = (
-        g00 * T0 + g01 * T3 + 1.0,
-        g00 * T1 + g01 * T4 + w01,
-        g00 * T2 + g01 * T5 + w02,
+        g00 * T0 + g01 * T3 + gp,
+        g00 * T1 + g01 * T4 + w01 * gq,
+        g00 * T2 + g01 * T5 + w02 * gr,
         g10 * T0,
-        g10 * T1 + cf,
-        g10 * T2 - sf,
+        g10 * T1 + cf * gq,
+        g10 * T2 - sf * gr,
         g20 * T0 + g21 * T3,
-        g20 * T1 + g21 * T4 + w21,
-        g20 * T2 + g21 * T5 + w22,
+        g20 * T1 + g21 * T4 + w21 * gq,
+        g20 * T2 + g21 * T5 + w22 * gr,
     )
     # body z axis in NED and its partials wrt (phi, theta, psi)
     stcf = st * cf
@@ -77,17 +78,18 @@ def _stage(phi, th, psi, T, F, p, q, r, inv_m, g):
     dz0p, dz1p = -z1, z0
     Fm = F * inv_m
     a = (-Fm * z0, -Fm * z1, g - Fm * z2)
+    gm = gF * inv_m
     T6, T7, T8 = T[6], T[7], T[8]
     A = (
-        -z0 * inv_m,
+        -z0 * gm,
         -Fm * (dz0f * T0 + dz0t * T3 + dz0p * T6),
         -Fm * (dz0f * T1 + dz0t * T4 + dz0p * T7),
         -Fm * (dz0f * T2 + dz0t * T5 + dz0p * T8),
-        -z1 * inv_m,
+        -z1 * gm,
         -Fm * (dz1f * T0 + dz1t * T3 + dz1p * T6),
         -Fm * (dz1f * T1 + dz1t * T4 + dz1p * T7),
         -Fm * (dz1f * T2 + dz1t * T5 + dz1p * T8),
-        -z2 * inv_m,
+        -z2 * gm,
         -Fm * (dz2f * T0 + dz2t * T3),
         -Fm * (dz2f * T1 + dz2t * T4),
         -Fm * (dz2f * T2 + dz2t * T5),
@@ -112,43 +114,12 @@ class NonlinearPredictor:
         self.g = float(g)
         self.n_steps = max(1, math.ceil(horizon_s / step_s - 1e-9))
         self.step_s = self.horizon_s / self.n_steps
+        self._base = [(0.0, 0.0, 0.0, 0.0)] * (2 * self.n_steps + 1)  # a held input: u_stage = 0 + 1 * u
+        self._gain = [(1.0, 1.0, 1.0, 1.0)] * (2 * self.n_steps + 1)
 
     def predict_with_jacobian(self, x, u) -> tuple[list[float], list[list[float]]]:
         """(rho(x, u) as [px, py, pz, yaw], d rho/du as 4 rows of 4)."""
-        px, py, pz, vx, vy, vz, phi, th, psi = (float(c) for c in x[:9])
-        F, p, q, r = (float(c) for c in u[:4])
-        inv_m = 1.0 / self.mass_kg
-        g = self.g
-        h = self.step_s
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        hh6 = h * h / 6.0
-        T = (0.0,) * 9
-        Sp = [0.0] * 12  # d position_i / d u_c at 4 i + c
-        Sv = [0.0] * 12
-        for _ in range(self.n_steps):
-            k10, k11, k12, K1, a1, A1 = _stage(phi, th, psi, T, F, p, q, r, inv_m, g)
-            T2 = tuple(t + h2 * k for t, k in zip(T, K1))
-            k20, k21, k22, K2, a2, A2 = _stage(phi + h2 * k10, th + h2 * k11, psi + h2 * k12, T2, F, p, q, r, inv_m, g)
-            T3 = tuple(t + h2 * k for t, k in zip(T, K2))
-            k30, k31, k32, K3, a3, A3 = _stage(phi + h2 * k20, th + h2 * k21, psi + h2 * k22, T3, F, p, q, r, inv_m, g)
-            T4 = tuple(t + h * k for t, k in zip(T, K3))
-            k40, k41, k42, K4, a4, A4 = _stage(phi + h * k30, th + h * k31, psi + h * k32, T4, F, p, q, r, inv_m, g)
-            px += h * vx + hh6 * (a1[0] + a2[0] + a3[0])
-            py += h * vy + hh6 * (a1[1] + a2[1] + a3[1])
-            pz += h * vz + hh6 * (a1[2] + a2[2] + a3[2])
-            vx += h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
-            vy += h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
-            vz += h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
-            Sp = [s + h * sv + hh6 * (b1 + b2 + b3) for s, sv, b1, b2, b3 in zip(Sp, Sv, A1, A2, A3)]
-            Sv = [sv + h6 * (b1 + 2.0 * (b2 + b3) + b4) for sv, b1, b2, b3, b4 in zip(Sv, A1, A2, A3, A4)]
-            phi += h6 * (k10 + 2.0 * (k20 + k30) + k40)
-            th += h6 * (k11 + 2.0 * (k21 + k31) + k41)
-            psi += h6 * (k12 + 2.0 * (k22 + k32) + k42)
-            T = tuple(t + h6 * (c1 + 2.0 * (c2 + c3) + c4) for t, c1, c2, c3, c4 in zip(T, K1, K2, K3, K4))
-        rho = [px, py, pz, psi]
-        J = [Sp[0:4], Sp[4:8], Sp[8:12], [0.0, T[6], T[7], T[8]]]
-        return rho, J
+        return rk4_outputs(x, u, self._base, self._gain, self.step_s, (self.n_steps,) * 4, self.mass_kg, self.g)
 
     def predict(self, x, u) -> list[float]:
         """rho(x, u) = [px, py, pz, yaw] at t + T."""
@@ -164,6 +135,68 @@ class NonlinearPredictor:
         e = [r_future[0] - rho[0], r_future[1] - rho[1], r_future[2] - rho[2], wrap_yaw_error(r_future[3] - rho[3])]
         step = _solve4(J, e)
         return rho, e, step
+
+
+def rk4_outputs(x, u, base, gain, h, n_steps, mass_kg, g=GRAVITY_MPS2, acc_extra=None):
+    """RK4 of the model with stage inputs ``base[j] + gain[j] * u`` at s_j = j h / 2 (module docstring).
+
+    Output i is taken after ``n_steps[i]`` steps; returns (rho, d rho/du as 4 rows).
+    ``acc_extra[j]``: an optional u-independent acceleration (NED) added at s_j.
+    """
+    px, py, pz, vx, vy, vz, phi, th, psi = (float(c) for c in x[:9])
+    u0, u1, u2, u3 = (float(c) for c in u[:4])
+    inv_m = 1.0 / mass_kg
+    h2, h6, hh6 = 0.5 * h, h / 6.0, h * h / 6.0
+    T = [0.0] * 9
+    Sp = [0.0] * 12  # d position_i / d u_c at 4 i + c
+    Sv = [0.0] * 12
+    n = n_steps
+    rho = [0.0] * 4
+    J = [None] * 4
+    ins = [(b[0] + k[0] * u0, b[1] + k[1] * u1, b[2] + k[2] * u2, b[3] + k[3] * u3) for b, k in zip(base, gain)]
+    for step in range(max(n)):
+        j = 2 * step
+        (F1, p1, q1, r1), g1 = ins[j], gain[j]
+        (Fm, pm, qm, rm), gmid = ins[j + 1], gain[j + 1]
+        (F4, p4, q4, r4), g4 = ins[j + 2], gain[j + 2]
+        k10, k11, k12, K1, a1, A1 = _stage(phi, th, psi, T, F1, p1, q1, r1, inv_m, g, *g1)
+        T2 = [t + h2 * k for t, k in zip(T, K1)]
+        k20, k21, k22, K2, a2, A2 = _stage(phi + h2 * k10, th + h2 * k11, psi + h2 * k12, T2,
+                                           Fm, pm, qm, rm, inv_m, g, *gmid)
+        T3 = [t + h2 * k for t, k in zip(T, K2)]
+        k30, k31, k32, K3, a3, A3 = _stage(phi + h2 * k20, th + h2 * k21, psi + h2 * k22, T3,
+                                           Fm, pm, qm, rm, inv_m, g, *gmid)
+        T4 = [t + h * k for t, k in zip(T, K3)]
+        k40, k41, k42, K4, a4, A4 = _stage(phi + h * k30, th + h * k31, psi + h * k32, T4,
+                                           F4, p4, q4, r4, inv_m, g, *g4)
+        if acc_extra is not None:
+            e1, em, e4 = acc_extra[j], acc_extra[j + 1], acc_extra[j + 2]
+            a1 = (a1[0] + e1[0], a1[1] + e1[1], a1[2] + e1[2])
+            a2 = (a2[0] + em[0], a2[1] + em[1], a2[2] + em[2])
+            a3 = (a3[0] + em[0], a3[1] + em[1], a3[2] + em[2])
+            a4 = (a4[0] + e4[0], a4[1] + e4[1], a4[2] + e4[2])
+        px += h * vx + hh6 * (a1[0] + a2[0] + a3[0])
+        py += h * vy + hh6 * (a1[1] + a2[1] + a3[1])
+        pz += h * vz + hh6 * (a1[2] + a2[2] + a3[2])
+        vx += h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
+        vy += h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
+        vz += h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
+        Sp = [s + h * sv + hh6 * (b1 + b2 + b3) for s, sv, b1, b2, b3 in zip(Sp, Sv, A1, A2, A3)]
+        Sv = [sv + h6 * (b1 + 2.0 * (b2 + b3) + b4) for sv, b1, b2, b3, b4 in zip(Sv, A1, A2, A3, A4)]
+        phi += h6 * (k10 + 2.0 * (k20 + k30) + k40)
+        th += h6 * (k11 + 2.0 * (k21 + k31) + k41)
+        psi += h6 * (k12 + 2.0 * (k22 + k32) + k42)
+        T = [t + h6 * (c1 + 2.0 * (c2 + c3) + c4) for t, c1, c2, c3, c4 in zip(T, K1, K2, K3, K4)]
+        done = step + 1
+        if done == n[0]:
+            rho[0], J[0] = px, Sp[0:4]
+        if done == n[1]:
+            rho[1], J[1] = py, Sp[4:8]
+        if done == n[2]:
+            rho[2], J[2] = pz, Sp[8:12]
+        if done == n[3]:
+            rho[3], J[3] = psi, [0.0, T[6], T[7], T[8]]
+    return rho, J
 
 
 def _solve4(J, e) -> list[float]:

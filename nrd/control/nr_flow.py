@@ -51,18 +51,63 @@ class NRConfig:
     rk4_step_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="RK4 step of the nonlinear predictor")
     dt_max_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="cap on the measured tick interval")
     tilt_limit_deg: float = bounded(0.0, 0.0, 80.0, unit="deg", doc="optional tilt I-CBF (0 = off)")
+    # --- variants beyond the paper (nrd.control.nr_plus); all off = the paper's controller exactly
+    input_profile: bool = False  #: predict with u + u_ref(t+s) - u_ref(t) and feed u_ref' forward
+    lag_compensation: bool = False  #: model the actuator's dead time + first-order lag in the prediction
+    actuator_dead_s: tuple[float, float, float, float] = bounded((0.004, 0.038, 0.038, 0.038), 0.0, 0.5, unit="s",
+                                                                 doc="actuator dead time [thrust, p, q, r]")
+    actuator_tau_s: tuple[float, float, float, float] = bounded((0.0125, 0.051, 0.051, 0.051), 0.0, 1.0, unit="s",
+                                                                doc="actuator time constant [thrust, p, q, r]")
+    offset_ki_per_s: tuple[float, float, float, float] = bounded((0.0, 0.0, 0.0, 0.0), 0.0, 20.0, unit="1/s",
+                                                                 doc="integral gain on the measured error [x, y, z, yaw] (0 = off)")
+    offset_limit_m: float = bounded(0.5, 0.0, 5.0, lo_open=True, unit="m", doc="bound on the integral's target shift")
+    latency_compensation: bool = False  #: predict the pose forward to the time the command reaches PX4
+    latency_default_s: float = bounded(0.0, 0.0, 0.5, unit="s", doc="one-way link latency before TIMESYNC measures it")
+    profile_limit: str = one_of("clip", ("clip", "scale"), doc="reference input profile beyond the limits: clip each "
+                                "sample, or scale the whole profile to fit")
+    drag_n_per_mps: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), 0.0, 100.0, unit="N/(m/s)",
+                                                         doc="linear drag [x, y, z] in the prediction and the reference inputs")
+    horizons_s: tuple[float, float, float, float] = bounded((0.0, 0.0, 0.0, 0.0), 0.0, 5.0, unit="s",
+                                                            doc="per-channel horizon [x, y, z, yaw] (0 = horizon_s)")
 
     def __post_init__(self):
         if self.thrust_min_n >= self.thrust_max_n:
             raise ValueError(f"thrust_min_n ({self.thrust_min_n} N) must be below thrust_max_n ({self.thrust_max_n} N)")
         if self.predictor == "nonlinear" and self.rk4_step_s > self.horizon_s:
             raise ValueError(f"rk4_step_s ({self.rk4_step_s} s) must not exceed horizon_s ({self.horizon_s} s)")
+        if self.variants:
+            from nrd.control.profile_predictor import horizon_steps
+
+            horizon_steps(self.channel_horizons_s, self.rk4_step_s)  # ValueError if a horizon is not whole steps
         hover = self.mass_kg * GRAVITY_MPS2
         if not self.thrust_min_n < hover < self.thrust_max_n:
             raise ValueError(
                 f"hover thrust m*g = {hover:.2f} N for mass_kg {self.mass_kg} lies outside "
                 f"[thrust_min_n, thrust_max_n] = [{self.thrust_min_n}, {self.thrust_max_n}] N; raise thrust_max_n or check mass_kg"
             )
+
+    @property
+    def variants(self) -> tuple[str, ...]:
+        """The beyond-the-paper options switched on (empty: the paper's controller)."""
+        on = []
+        if self.input_profile:
+            on.append("input_profile")
+        if self.lag_compensation:
+            on.append("lag_compensation")
+        if any(k > 0.0 for k in self.offset_ki_per_s):
+            on.append("offset_rejection")
+        if self.latency_compensation:
+            on.append("latency_compensation")
+        if any(h > 0.0 for h in self.horizons_s):
+            on.append("channel_horizons")
+        if any(d > 0.0 for d in self.drag_n_per_mps):
+            on.append("drag")
+        return tuple(on)
+
+    @property
+    def channel_horizons_s(self) -> tuple[float, float, float, float]:
+        """Horizon of each output [x, y, z, yaw] (horizons_s with 0 replaced by horizon_s)."""
+        return tuple(h if h > 0.0 else self.horizon_s for h in self.horizons_s)
 
     @property
     def lower(self) -> tuple[float, float, float, float]:

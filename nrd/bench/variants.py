@@ -1,0 +1,318 @@
+"""``nrd bench variants``: the NR variants beyond the paper against the paper-faithful ``nr`` (issue #7).
+
+Two tables, every run in lockstep against sitl_mock (:func:`nrd.runner.run_sim`)
+on the paper's vehicle, same seed, same window (20 s tracking, first 5 s cut),
+the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
+
+* **Side by side** -- the paper's seven rows and the helix (6.28 s) in the
+  ``realistic`` scenario, flown by: ``nr`` (the paper's controller), each variant
+  alone on top of it (:data:`VARIANTS`; each takes its numbers from the config's
+  ``nr_plus`` section), ``nr-plus`` (all of them: the recommended set), and the
+  PX4 baselines ``px4`` / ``px4-ff``.
+* **Robustness** -- ``nr``, ``nr-plus``, ``px4``, ``px4-ff`` under
+  :data:`CONDITIONS` (each composed over ``realistic``: +-10 % mass, 10 % less
+  thrust than the thrust curve says, 2 m/s wind, 20 ms more link latency each
+  way, 10 mm pose noise): the vertical tall lemniscate's RMSE and the steady
+  hover offset |mean(p - r)| over the hover's tracking window.
+
+Numbers are the summary's (pose vs the reference at the pose's own time).
+Files in ``out_dir``: ``results.json`` and ``variants.md``; ``--write-docs``
+puts the tables into ``docs/benchmarks.md`` between :data:`BEGIN` and :data:`END`
+(``nrd bench paper --write-docs`` keeps that block).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Callable, Mapping, Optional
+
+from nrd.bench.paper import PAPER_ROWS, VEHICLE, PaperRow, bench_config, prepare_log_root, read_track
+
+__all__ = ["VARIANTS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
+
+BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
+END = "<!-- nrd bench variants: end -->"
+
+#: label -> (controller, which nr_plus keys to switch on over the paper's ``controller``)
+VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "nr": ("nr", ()),
+    "+nonlinear": ("nr", ("predictor", "rk4_step_s")),
+    "+profile": ("nr", ("input_profile",)),
+    "+lag": ("nr", ("lag_compensation", "actuator_dead_s", "actuator_tau_s")),
+    "+drag": ("nr", ("drag_n_per_mps",)),
+    "+offset": ("nr", ("offset_ki_per_s", "offset_limit_m")),
+    "+latency": ("nr", ("latency_compensation", "latency_default_s")),
+    "nr-plus": ("nr-plus", ()),
+    "px4": ("px4", ()),
+    "px4-ff": ("px4-ff", ()),
+}
+ROBUST_CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
+#: name -> (label, scenario sections composed over ``realistic``)
+CONDITIONS: dict[str, tuple[str, dict]] = {
+    "realistic": ("realistic (as the paper table)", {}),
+    "mass+10": ("mass +10 %", {"vehicle": {"mass_scale": 1.1}}),
+    "mass-10": ("mass -10 %", {"vehicle": {"mass_scale": 0.9}}),
+    "thrust-10": ("thrust curve 10 % optimistic", {"vehicle": {"thrust_scale": 0.9}}),
+    "wind2": ("2 m/s wind", {"wind": {"mean_ned_mps": [-2.0, 0.0, 0.0]}}),
+    "latency+20": ("+20 ms link latency each way", {"link": {"uplink": {"latency_s": 0.0275},
+                                                            "downlink": {"latency_s": 0.0275}}}),
+    "noise10": ("10 mm pose noise", {"estimator": {"pos_noise_std_m": [0.01, 0.01, 0.01]}}),
+}
+HELIX = PaperRow("helix", 6.28, "helix", math.nan, math.nan)
+ROWS: tuple[PaperRow, ...] = PAPER_ROWS + (HELIX,)
+ROBUST_TRAJ = ("lemniscate_vertical_tall", 6.28)
+FULL = (20.0, 5.0)
+QUICK = (8.0, 3.0)
+
+
+def variant_config(cfg, label: str):
+    """(controller name, cfg) for a :data:`VARIANTS` label."""
+    name, keys = VARIANTS[label]
+    if keys:
+        over = {k: getattr(cfg.nr_plus, k) for k in keys}
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **over))
+    return name, cfg
+
+
+def _worker(job: Mapping[str, Any]) -> dict:
+    """One lockstep flight; never raises (an error is a result)."""
+    import yaml
+
+    from nrd.app_config import load_app_config
+    from nrd.runner import run_sim
+    from nrd.trajectories import make_trajectory
+
+    t0 = time.perf_counter()
+    try:
+        cfg = bench_config(load_app_config(job["config"]), job["transient_s"])
+        name, cfg = variant_config(cfg, job["label"])
+        scenario = "realistic"
+        if job["overrides"]:
+            path = Path(job["run_root"]) / f"cond_{job['condition']}.yaml"
+            if not path.exists():
+                path.write_text(yaml.safe_dump({"name": job["condition"], **job["overrides"]}), encoding="utf-8")
+            scenario = f"realistic,{path}"
+        traj = make_trajectory(job["traj"], period_s=job["period_s"])
+        s = run_sim(cfg, traj, name, vehicle=VEHICLE, scenario=scenario, duration_s=job["duration_s"],
+                    seed=job["seed"], run_root=job["run_root"])
+        res = {k: s.get(k) for k in ("rmse_m", "outcome", "abort_reason", "max_abs_rate_rad_s",
+                                     "cbf_active_fraction")}
+        res["compute_us_median"] = (s.get("compute_us") or {}).get("median")
+        track = read_track(Path(s["log_dir"]) / "ticks.csv")
+        res["offset_m"] = _steady_offset(track, job["transient_s"])
+    except Exception as exc:  # reported, the bench goes on
+        res = {"rmse_m": None, "outcome": "error", "abort_reason": f"{type(exc).__name__}: {exc}"}
+    res["wall_s"] = round(time.perf_counter() - t0, 2)
+    return {"key": job["key"], **res}
+
+
+def _steady_offset(track: Mapping[str, list], transient_s: float) -> Optional[float]:
+    """|mean(p - r)| over the tracking window after the transient (m)."""
+    idx = [i for i, t in enumerate(track["t"]) if t >= transient_s]
+    if not idx:
+        return None
+    m = [sum(track[f"p{a}"][i] - track[f"r{a}"][i] for i in idx) / len(idx) for a in "xyz"]
+    return round(math.sqrt(sum(v * v for v in m)), 5)
+
+
+def _jobs(quick: bool, config: Optional[str], seed: int, run_root: str) -> list[dict]:
+    dur, cut = QUICK if quick else FULL
+    rows = [r for r in ROWS if r.key in ("circle_horizontal_3.14", "lemniscate_vertical_tall_6.28")] if quick \
+        else list(ROWS)
+    conds = ("realistic", "mass+10") if quick else tuple(CONDITIONS)
+    base = dict(config=config, seed=seed, run_root=run_root, duration_s=dur, transient_s=cut)
+    jobs = []
+    for r in rows:
+        for label in VARIANTS:
+            jobs.append({**base, "key": f"side|{r.key}|{label}", "label": label, "traj": r.traj,
+                         "period_s": r.period_s, "condition": "realistic", "overrides": {}})
+    for cond in conds:
+        for label in ROBUST_CONTROLLERS:
+            for traj, period in (("hover", None), ROBUST_TRAJ):
+                key = f"robust|{cond}|{traj}|{label}"
+                if cond == "realistic" and traj != "hover":
+                    continue  # the side-by-side run is the same flight
+                jobs.append({**base, "key": key, "label": label, "traj": traj, "period_s": period,
+                             "condition": cond, "overrides": CONDITIONS[cond][1]})
+    return jobs
+
+
+def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int = 1, workers: Optional[int] = None,
+                 out_dir: str | Path = "bench_out/variants", log_root: Optional[str] = None, command: str = "",
+                 on_progress: Optional[Callable[[str], None]] = None) -> dict:
+    """Fly every job in a process pool; write ``results.json`` and ``variants.md``; the results."""
+    from nrd.app_config import load_app_config
+
+    cfg = load_app_config(config)  # a bad config fails here, before any flight
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run_root, tmp = prepare_log_root(log_root, "nrd-variants-")
+    jobs = _jobs(quick, config, seed, run_root)
+    n_workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    t0 = time.perf_counter()
+    done: dict[str, dict] = {}
+    try:
+        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+            futs = [pool.submit(_worker, j) for j in jobs]
+            for f in as_completed(futs):
+                r = f.result()
+                done[r["key"]] = r
+                if on_progress is not None:
+                    on_progress(f"[{len(done)}/{len(jobs)}] {r['key']}: rmse {r.get('rmse_m')} ({r.get('outcome')})")
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    dur, cut = QUICK if quick else FULL
+    results = {
+        "command": command, "quick": quick, "seed": seed, "vehicle": VEHICLE, "duration_s": dur, "transient_s": cut,
+        "nr_plus": {k: _plain(getattr(cfg.nr_plus, k)) for k in cfg.nr_plus.__dataclass_fields__},
+        "variants": {k: {"controller": v[0], "keys": list(v[1])} for k, v in VARIANTS.items()},
+        "conditions": {k: v[0] for k, v in CONDITIONS.items()},
+        "rows": [{"key": r.key, "label": r.label, "period_s": r.period_s,
+                  "paper_nr_m": None if math.isnan(r.paper_nr_m) else r.paper_nr_m}
+                 for r in ROWS if any(k.startswith(f"side|{r.key}|") for k in done)],
+        "runs": done, "workers": n_workers, "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    results["targets"] = evaluate_targets(results)
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+    (out / "variants.md").write_text(render_markdown(results) + "\n", encoding="utf-8")
+    return results
+
+
+def _plain(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _rmse(results, key) -> Optional[float]:
+    r = results["runs"].get(key)
+    if r is None or r.get("rmse_m") is None or r.get("outcome") != "completed":
+        return None
+    return float(r["rmse_m"])
+
+
+PAPER_FIVE = ("circle_vertical_3.14", "circle_horizontal_3.14", "lemniscate_horizontal_6.28",
+              "lemniscate_vertical_short_6.28", "lemniscate_vertical_tall_6.28")
+FAST_ROWS = ("lemniscate_vertical_tall_3.14", "lemniscate_vertical_short_3.14")
+
+
+def evaluate_targets(results: Mapping) -> dict:
+    """Issue #7's targets, each with the measured numbers (True / False / None = not measured)."""
+    rows = {r["key"]: r for r in results["rows"]}
+    out = {"five_rows": [], "fast_rows": [], "hover_offset": []}
+    for key in PAPER_FIVE:
+        if key not in rows:
+            continue
+        plus, nr, ff = (_rmse(results, f"side|{key}|{c}") for c in ("nr-plus", "nr", "px4-ff"))
+        paper = rows[key]["paper_nr_m"]
+        ok = None if None in (plus, nr, ff) else {
+            "le_0.3_nr": plus <= 0.3 * nr, "le_0.5_paper_nr": plus <= 0.5 * paper, "below_px4_ff": plus < ff}
+        out["five_rows"].append({"row": key, "nr_plus_m": plus, "nr_m": nr, "px4_ff_m": ff, "paper_nr_m": paper,
+                                 "ratio_nr": None if None in (plus, nr) else round(plus / nr, 3), "holds": ok})
+    for key in FAST_ROWS:
+        if key not in rows:
+            continue
+        plus, nr = (_rmse(results, f"side|{key}|{c}") for c in ("nr-plus", "nr"))
+        out["fast_rows"].append({"row": key, "nr_plus_m": plus, "nr_m": nr,
+                                 "completed": plus is not None, "not_worse": None if None in (plus, nr) else plus <= nr})
+    for cond in ("mass+10", "mass-10"):
+        r = results["runs"].get(f"robust|{cond}|hover|nr-plus")
+        if r is not None:
+            off = r.get("offset_m")
+            out["hover_offset"].append({"condition": cond, "offset_m": off,
+                                        "below_2cm": None if off is None else off < 0.02})
+    return out
+
+
+def _m(v: Optional[float], digits: int = 3) -> str:
+    return "—" if v is None else f"{v:.{digits}f}"
+
+
+def _cell(results, key) -> str:
+    r = results["runs"].get(key)
+    if r is None:
+        return " "
+    if r.get("outcome") != "completed":
+        why = r.get("abort_reason") or r.get("outcome")
+        return f"{_m(r.get('rmse_m'))} ({why})" if r.get("rmse_m") is not None else f"aborted ({why})"
+    return _m(r.get("rmse_m"))
+
+
+def render_markdown(results: Mapping) -> str:
+    """The two tables, the targets and the recommended set, as markdown."""
+    labels = list(VARIANTS)
+    lines = ["## Beyond the paper: NR variants (`nrd bench variants`)", "",
+             "Regenerate (repository root; `--quick` is the CI-sized subset):", "", "```sh",
+             results.get("command") or "nrd bench variants --write-docs", "```", "",
+             f"Lockstep against sitl_mock, vehicle `{results['vehicle']}`, scenario `realistic` unless said, seed "
+             f"{results['seed']}, {results['duration_s']:g} s tracking with the first {results['transient_s']:g} s cut; "
+             "RMSE in m of the received pose against the reference at the pose's own time.  `nr` is the paper's "
+             "controller exactly; `+X` is `nr` with one variant switched on (its numbers from `nr_plus`); "
+             "`nr-plus` is all of them (`--controller nr-plus`, the `nr_plus` section of the config).", "",
+             "### Side by side", "",
+             "| trajectory | period s | paper NR | " + " | ".join(f"`{x}`" for x in labels) + " |",
+             "|---|---|---|" + "---|" * len(labels)]
+    for r in results["rows"]:
+        cells = [_cell(results, f"side|{r['key']}|{x}") for x in labels]
+        lines.append(f"| {r['label']} | {r['period_s']:.2f} | {_m(r['paper_nr_m'])} | " + " | ".join(cells) + " |")
+    lines += ["", "### Robustness", "",
+              f"Vertical tall lemniscate ({ROBUST_TRAJ[1]:.2f} s) RMSE, and in brackets the steady hover offset "
+              "|mean(p - r)| at (0, 0, -1.25) m, in m:", "",
+              "| condition | " + " | ".join(f"`{c}`" for c in ROBUST_CONTROLLERS) + " |",
+              "|---|" + "---|" * len(ROBUST_CONTROLLERS)]
+    for cond, (label, _) in CONDITIONS.items():
+        if not any(k.startswith(f"robust|{cond}|") for k in results["runs"]):
+            continue
+        cells = []
+        for c in ROBUST_CONTROLLERS:
+            tkey = f"side|{ROBUST_TRAJ[0]}_{ROBUST_TRAJ[1]:.2f}|{c}" if cond == "realistic" \
+                else f"robust|{cond}|{ROBUST_TRAJ[0]}|{c}"
+            h = results["runs"].get(f"robust|{cond}|hover|{c}") or {}
+            cells.append(f"{_cell(results, tkey)} ({_m(h.get('offset_m'), 4)})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    t = results["targets"]
+    lines += ["", "### Targets (issue #7), measured", ""]
+    for r in t["five_rows"]:
+        h = r["holds"] or {}
+        lines.append(f"- {r['row']}: nr-plus {_m(r['nr_plus_m'])} m = {_m(r['ratio_nr'], 2)} x nr "
+                     f"(target <= 0.3: {'yes' if h.get('le_0.3_nr') else 'no'}); <= 0.5 x paper NR "
+                     f"{_m(r['paper_nr_m'])}: {'yes' if h.get('le_0.5_paper_nr') else 'no'}; below px4-ff "
+                     f"{_m(r['px4_ff_m'])}: {'yes' if h.get('below_px4_ff') else 'no'}")
+    for r in t["fast_rows"]:
+        lines.append(f"- {r['row']} (rate-infeasible for the 0.8 rad/s barrier): nr-plus "
+                     f"{'completed' if r['completed'] else 'did not complete'}, {_m(r['nr_plus_m'])} m vs nr "
+                     f"{_m(r['nr_m'])} m: {'not worse' if r['not_worse'] else 'worse'}")
+    for r in t["hover_offset"]:
+        lines.append(f"- steady hover offset, {r['condition']}: {_m(r['offset_m'], 4)} m "
+                     f"(target < 0.02: {'yes' if r['below_2cm'] else 'no'})")
+    plus = [r["compute_us_median"] for k, r in results["runs"].items() if k.endswith("|nr-plus")
+            and r.get("compute_us_median") is not None]
+    if plus:
+        lines.append(f"- daemon tick compute with nr-plus (session, guard, log and controller), median of the runs' "
+                     f"medians: {sorted(plus)[len(plus) // 2]:.0f} us (the controller step alone: `nrd bench controller`)")
+    lines += ["", "The recommended set (`nr_plus`, " + ", ".join(
+        f"`{k}: {v}`" for k, v in results["nr_plus"].items()) + ").", "",
+        f"This run: {len(results['runs'])} flights, {results['wall_s']:.0f} s wall time, {results['workers']} workers."]
+    return "\n".join(lines)
+
+
+def splice_block(doc: str, block: str) -> str:
+    """``doc`` with the text between :data:`BEGIN` and :data:`END` replaced by ``block`` (appended if absent)."""
+    wrapped = f"{BEGIN}\n{block.rstrip()}\n{END}"
+    if BEGIN in doc and END in doc:
+        i, j = doc.index(BEGIN), doc.index(END) + len(END)
+        return doc[:i] + wrapped + doc[j:]
+    return doc.rstrip() + "\n\n" + wrapped + "\n"
+
+
+def existing_block(doc: str) -> Optional[str]:
+    """The variants block of ``doc`` (markers excluded), or None."""
+    if BEGIN in doc and END in doc:
+        return doc[doc.index(BEGIN) + len(BEGIN): doc.index(END)].strip("\n")
+    return None

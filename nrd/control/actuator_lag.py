@@ -1,0 +1,182 @@
+"""Actuator response model: dead time plus first-order lag per input channel (FOPDT).
+
+PX4 does not apply a commanded body rate or thrust at once.  On the companion
+link its rate loop answers a body-rate step like
+
+    w(t) = w0 + (c - w0) (1 - exp(-(t - t_c - d) / tau))   for t > t_c + d,
+
+with dead time d ~ 38-39 ms and tau ~ 51 ms on PX4 SIH quadx (the rate-step
+recording, ../shared/px4_reference, README section 11; sitl_mock reproduces it).
+Thrust follows the motors' first-order response (motor time constant) after
+PX4's one-loop delay.  Per channel [thrust, p, q, r]:
+
+    w'(t) = (c(t - d) - w(t)) / tau.
+
+:class:`ActuatorModel` is the controller's open-loop copy of that plant (a Smith
+predictor's internal model): it knows every command it sent, so the *applied*
+input w at any time up to now + d is known without a measurement.  All times are
+in the controller's clock at the autopilot (send time + uplink delay).
+
+Exact for piecewise-constant commands: over an interval of length s with a
+constant delayed command c,  w+ = c + (w - c) exp(-s / tau).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Sequence
+
+__all__ = ["LagParams", "ActuatorModel", "step_response", "foh_lag_step"]
+
+
+@dataclass(frozen=True)
+class LagParams:
+    """Dead time and time constant of each channel [thrust, p, q, r] (s); tau 0 = no lag."""
+
+    dead_s: tuple[float, float, float, float]
+    tau_s: tuple[float, float, float, float]
+
+    def __post_init__(self):
+        for name in ("dead_s", "tau_s"):
+            v = getattr(self, name)
+            if len(v) != 4 or not all(math.isfinite(x) and x >= 0.0 for x in v):
+                raise ValueError(f"LagParams.{name} must be 4 finite numbers >= 0 s, got {v}")
+
+    @classmethod
+    def none(cls) -> "LagParams":
+        return cls((0.0,) * 4, (0.0,) * 4)
+
+
+def step_response(s: float, dead_s: float, tau_s: float) -> float:
+    """Response at ``s`` to a unit command step at 0: ``1 - exp(-(s - d)/tau)`` for s > d, else 0
+    (tau = 0: a pure delay, 1 from s = d on; so d = tau = 0 is the held input, 1 everywhere)."""
+    if tau_s <= 0.0:
+        return 1.0 if s >= dead_s else 0.0
+    if s <= dead_s:
+        return 0.0
+    return 1.0 - math.exp(-(s - dead_s) / tau_s)
+
+
+def foh_lag_step(w0: float, c0: float, c1: float, h: float, tau_s: float) -> float:
+    """w after ``h`` s of ``w' = (c - w)/tau`` with c linear from c0 to c1 (exact).
+
+    Particular solution ``c(s) - tau k`` with k = (c1 - c0)/h, so
+    ``w(h) = c1 - tau k + (w0 - c0 + tau k) exp(-h / tau)``.
+    """
+    if tau_s <= 0.0:
+        return c1
+    k = (c1 - c0) / h
+    e = math.exp(-h / tau_s)
+    return c1 - tau_s * k + (w0 - c0 + tau_s * k) * e
+
+
+class ActuatorModel:
+    """The applied input w(t) of the FOPDT plant, from the commands the controller sent.
+
+    ``command(t_a, c)`` records that command c takes over at autopilot time t_a;
+    ``applied(t)`` is w(t) for any t (exact, piecewise-constant delayed commands);
+    ``applied_free(t0, t)`` is w(t) if no further command were sent after the
+    last one (what the prediction's "history" part needs).
+    """
+
+    def __init__(self, params: LagParams, u0: Sequence[float]):
+        self.params = params
+        self.reset(u0)
+
+    def reset(self, u0: Sequence[float], t: float = -math.inf) -> None:
+        u0 = tuple(float(v) for v in u0)
+        self._t = t  # time of self._w
+        self._w = list(u0)
+        # per channel: (t_effective = t_a + d, command) in time order; the last one before _t is the active one
+        self._hist = [deque([(-math.inf, u0[i])]) for i in range(4)]
+
+    def command(self, t_a: float, c: Sequence[float]) -> None:
+        """Command ``c`` reaches the autopilot at ``t_a``; it acts from ``t_a + d`` on (per channel)."""
+        d = self.params.dead_s
+        for i in range(4):
+            h = self._hist[i]
+            te = t_a + d[i]
+            while len(h) > 1 and h[-1][0] >= te:  # a re-sent command overrides later-stamped ones
+                h.pop()
+            h.append((te, float(c[i])))
+
+    def _advance(self, i: int, w: float, t0: float, t1: float) -> float:
+        """w of channel i from t0 to t1 through the recorded delayed commands."""
+        tau = self.params.tau_s[i]
+        h = self._hist[i]
+        # active command at t0
+        active = h[0][1]
+        k = 0
+        for k, (te, c) in enumerate(h):
+            if te <= t0:
+                active = c
+            else:
+                break
+        else:
+            k = len(h)
+        t = t0
+        for te, c in list(h)[k:]:
+            if te >= t1:
+                break
+            w = _lag(w, active, te - t, tau)
+            t, active = te, c
+        return _lag(w, active, t1 - t, tau)
+
+    def applied(self, t: float) -> tuple[float, float, float, float]:
+        """w(t); also moves the model's state to t when t is later than it (history before is dropped)."""
+        if self._t == -math.inf:
+            self._t = t
+            return tuple(self._w)
+        if t <= self._t:
+            return tuple(self._w)
+        w = [self._advance(i, self._w[i], self._t, t) for i in range(4)]
+        self._w, self._t = w, t
+        for h in self._hist:  # keep the command active at t and everything after
+            while len(h) > 1 and h[1][0] <= t:
+                h.popleft()
+        return tuple(w)
+
+    def peek(self, t: float) -> tuple[float, float, float, float]:
+        """w(t) for t >= the model's time, without moving the state."""
+        if t <= self._t or self._t == -math.inf:
+            return tuple(self._w)
+        return tuple(self._advance(i, self._w[i], self._t, t) for i in range(4))
+
+    def history_response(self, t0: float, offsets: Sequence[float]) -> list[list[float]]:
+        """Free response at t0 + s (s in ``offsets``, increasing, >= 0) with the commands already sent.
+
+        Up to ``t0 + d_i`` the applied input of channel i is fixed by the commands
+        recorded so far; a new command recorded at ``t0`` takes over at ``t0 + d_i``.
+        This is the part of w that a new command does not change: the recorded
+        response for s <= d_i, then its free decay ``w(d_i) exp(-(s - d_i)/tau_i)``.
+        Returns ``out[j][i]`` (offset j, channel i).
+        """
+        w0 = self.applied(t0)
+        cols = []
+        for i in range(4):
+            d, tau = self.params.dead_s[i], self.params.tau_s[i]
+            w, t = w0[i], t0
+            col = []
+            w_d = None
+            for s in offsets:
+                if s <= d:
+                    t1 = t0 + s
+                    if t1 > t:
+                        w, t = self._advance(i, w, t, t1), t1
+                    col.append(w)
+                else:
+                    if w_d is None:
+                        w_d = self._advance(i, w, t, t0 + d) if t0 + d > t else w
+                    col.append(w_d * math.exp(-(s - d) / tau) if tau > 0.0 else 0.0)
+            cols.append(col)
+        return [[cols[i][j] for i in range(4)] for j in range(len(offsets))]
+
+
+def _lag(w: float, c: float, s: float, tau: float) -> float:
+    if s <= 0.0:
+        return w
+    if tau <= 0.0:
+        return c
+    return c + (w - c) * math.exp(-s / tau)

@@ -1,0 +1,294 @@
+"""NR flow variants beyond the paper (issue #7), through the same NR flow and barrier machinery.
+
+Per tick at time t, with t_a = t + (uplink latency) the time the command
+reaches PX4 (t_a = t without latency compensation):
+
+1. **Latency compensation** (``latency_compensation``): the pose, sampled at
+   t_p, is predicted forward to t_a with the model and the applied input
+   (:func:`propagate_state`, RK4).
+2. **Input profile** (``input_profile``): future commands are assumed to follow
+   the reference's own input profile,  c(t_a + s) = u + u_ref(t_a + s + L) - u_ref(t_a + L),
+   with u_ref from differential flatness (:mod:`nrd.control.reference_inputs`)
+   and L the actuator's lead (dead time + tau with lag compensation, else 0);
+   ``profile_limit`` clips each sample of u + Delta into the barrier box, or
+   scales Delta per channel so the whole profile fits (graceful degradation on
+   rate-infeasible references).  The flow adds the profile's slope:
+   udot = alpha J^-1 e + u_ref'(t_a + L).
+3. **Actuator lag** (``lag_compensation``): the plant sees the command after a
+   dead time d and a first-order lag tau per channel
+   (:mod:`nrd.control.actuator_lag`): u_eff(s) = w_hist(s) + G(s) u + w_Delta(s)
+   with G(s) = 1 - exp(-(s - d)/tau) for s > d (0 before), w_hist the response
+   to the commands already sent, w_Delta the lagged profile (exact first-order-
+   hold steps on the grid).
+4. **Drag** (``drag_n_per_mps``): linear drag -D v / m in the prediction (along
+   the reference's velocity profile, plus the current velocity error) and in
+   the reference inputs (the thrust supplies D v).
+5. **Prediction**: rho_i = y_i(t_a + T_i) under u_eff (per-channel horizons T_i,
+   ``horizons_s``), with exact d rho/du (:mod:`nrd.control.profile_predictor`).
+6. **Offset rejection** (``offset_ki_per_s``): an integral z of the *measured*
+   error r(t_p) - y(t_p) shifts the target, e = r(t_a + T) + z - rho.  Anti-
+   windup through the barriers: z is frozen on every tick where the input box
+   barrier is active, and its own box I-CBF keeps |z_i| <= ``offset_limit_m``.
+   With an exact model the measured error is zero and so is z: it costs nothing.
+7. **NR step and barriers**: direction = J^-1 e + u_ref'/alpha, limited by the
+   box I-CBF of :mod:`nrd.control.barriers` (u stays in the box, provably).
+
+With every option off this module is not used: ``nr`` is the paper's
+:class:`nrd.control.nr_flow.NRController` exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
+from nrd.control.barriers import box_limited_rate
+from nrd.control.nr_flow import NRConfig, NRStep
+from nrd.control.profile_predictor import make_profile_predictor
+from nrd.control.yaw import yaw_error
+from nrd.frames import GRAVITY_MPS2
+
+__all__ = ["NRPlusController", "Measurement", "propagate_state", "limit_profile"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller knows of the vehicle this tick."""
+
+    x: Sequence[float]  #: state vector of the pose (nrd.vehicle.VehicleState.state_vector)
+    t_pose_s: float  #: time the pose describes, controller clock (s)
+    t_arrive_s: float  #: when this tick's command reaches the autopilot, controller clock (s)
+
+
+def propagate_state(x: Sequence[float], u: Sequence[float], duration_s: float, mass_kg: float,
+                    g: float = GRAVITY_MPS2, max_step_s: float = 0.05) -> list[float]:
+    """x after ``duration_s`` of the point-mass model (:mod:`nrd.control.model`) under a held input (RK4).
+
+    Body z axis in NED: R e3 = (cos psi sin th cos ph + sin psi sin ph, sin psi sin th cos ph - cos psi sin ph,
+    cos th cos ph) (Z-Y-X); Euler rates W(ph, th) (p, q, r) as :func:`nrd.frames.euler_rates_from_body_rates_matrix`.
+    """
+    x = [float(v) for v in x[:9]]
+    if not duration_s > 0.0:
+        return x
+    n = max(1, math.ceil(duration_s / max_step_s))
+    h = duration_s / n
+    F, p, q, r = (float(v) for v in u[:4])
+    a = F / mass_kg
+    sin, cos = math.sin, math.cos
+
+    def f(s):
+        ph, th, psi = s[6], s[7], s[8]
+        sf, cf, st, ct, sp, cp = sin(ph), cos(ph), sin(th), cos(th), sin(psi), cos(psi)
+        w = q * sf + r * cf
+        return (s[3], s[4], s[5], -a * (cp * st * cf + sp * sf), -a * (sp * st * cf - cp * sf), g - a * ct * cf,
+                p + w * st / ct, q * cf - r * sf, w / ct)
+
+    for _ in range(n):
+        k1 = f(x)
+        k2 = f([v + 0.5 * h * b for v, b in zip(x, k1)])
+        k3 = f([v + 0.5 * h * b for v, b in zip(x, k2)])
+        k4 = f([v + h * b for v, b in zip(x, k3)])
+        x = [v + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for v, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    return x
+
+
+def limit_profile(u: Sequence[float], delta: list[list[float]], lo: Sequence[float], hi: Sequence[float],
+                  mode: str) -> list[list[float]]:
+    """Keep u + delta[j] inside [lo, hi] per channel: ``clip`` each sample, or ``scale`` delta by the largest
+    k in [0, 1] for which every sample fits (the profile's shape kept, its amplitude reduced)."""
+    if mode == "clip":
+        return [[min(max(ui + d, l), h) - ui for ui, d, l, h in zip(u, row, lo, hi)] for row in delta]
+    ks = []
+    for i in range(4):
+        k = 1.0
+        room_hi, room_lo = hi[i] - u[i], lo[i] - u[i]
+        for row in delta:
+            d = row[i]
+            if d > 0.0 and d * k > room_hi:
+                k = max(0.0, room_hi / d)
+            elif d < 0.0 and d * k < room_lo:
+                k = max(0.0, room_lo / d)
+        ks.append(k)
+    return [[d * k for d, k in zip(row, ks)] for row in delta]
+
+
+class NRPlusController:
+    """The NR flow with the options of :class:`NRConfig` beyond the paper (module docstring)."""
+
+    def __init__(self, config: NRConfig):
+        self.config = c = config
+        self.predictor = make_profile_predictor(c.predictor, c.mass_kg, c.channel_horizons_s, c.rk4_step_s)
+        self.grid = self.predictor.grid_s
+        self.horizons_s = self.predictor.horizons_s
+        self.alpha = tuple(float(a) for a in c.alpha)
+        self.lower, self.upper = c.lower, c.upper
+        self.lag = LagParams(tuple(c.actuator_dead_s), tuple(c.actuator_tau_s)) if c.lag_compensation \
+            else LagParams.none()
+        self.lead_s = tuple(d + t for d, t in zip(self.lag.dead_s, self.lag.tau_s))
+        #: d u_eff(s_j) / du per channel: the actuator's unit step response (1 without lag)
+        self.gain = [tuple(step_response(s, d, t) for d, t in zip(self.lag.dead_s, self.lag.tau_s))
+                     for s in self.grid]
+        grid = np.asarray(self.grid)
+        dead = np.asarray(self.lag.dead_s)
+        self._delayed_offsets = np.maximum(grid[:, None] - dead[None, :], 0.0) + np.asarray(self.lead_s)[None, :]
+        self._lead = np.asarray(self.lead_s)
+        self._before_dead = grid[:, None] <= dead[None, :]
+        n = len(self.grid)
+        self._diag = np.arange(4 * (n + 2)) * 4 + np.tile(np.arange(4), n + 2)  # channel i of row j
+        self._lo, self._hi = np.asarray(self.lower), np.asarray(self.upper)
+        self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
+        self.ki = tuple(float(k) for k in c.offset_ki_per_s)
+        self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
+        self.integrate = any(k > 0.0 for k in self.ki)
+        self.u = self.hover_input()
+        self.z = [0.0, 0.0, 0.0, 0.0]
+        self.actuator = ActuatorModel(self.lag, self.u)
+        self._t_last: Optional[float] = None
+
+    def hover_input(self) -> tuple[float, float, float, float]:
+        f = min(max(self.config.mass_kg * GRAVITY_MPS2, self.lower[0]), self.upper[0])
+        return (f, 0.0, 0.0, 0.0)
+
+    def reset(self, u0: Optional[Sequence[float]] = None, t_s: float = -math.inf) -> None:
+        """Input to ``u0`` (default hover), integral to 0, actuator model at rest at u0 from ``t_s``."""
+        self.u = self.hover_input() if u0 is None else tuple(float(v) for v in u0)
+        self.z = [0.0, 0.0, 0.0, 0.0]
+        self.actuator.reset(self.u, t_s)
+        self._t_last = None
+
+    # ------------------------------------------------------------------ pieces
+
+    def _target(self, t_a: float, ref) -> list[float]:
+        """r_i(t_a + T_i) + z_i (one reference sample when the horizons are equal)."""
+        hs = self.horizons_s
+        if hs[0] == hs[1] == hs[2] == hs[3]:
+            r = ref.output_at(t_a + hs[0])
+            return [ri + zi for ri, zi in zip(r, self.z)]
+        return [ref.output_at(t_a + T)[i] + self.z[i] for i, T in enumerate(hs)]
+
+    def _drag(self, t_a: float, x, ref) -> list[list[float]]:
+        """Drag acceleration -(D/m) v(s) on the grid, with v(s) = v + v_ref(t_a + s) - v_ref(t_a)
+        (the vehicle keeps its velocity error over the horizon; u-independent, so J is unchanged)."""
+        V = ref.velocities_at([t_a + s for s in self.grid])
+        k = self.drag
+        v0 = (x[3] - V[0, 0], x[4] - V[0, 1], x[5] - V[0, 2])
+        return [[-k[i] * (v0[i] + V[j, i]) for i in range(3)] for j in range(len(self.grid))]
+
+    def _profile(self, t_a: float, u, ref, dt: float):
+        """(Delta(s_j - d_i) on the grid after limiting (0 for s_j <= d_i), as an (n, 4) array; the slope (4)).
+
+        Channel i of the future command at t_a + sigma is u_i + Delta_i(sigma),
+        Delta_i(sigma) = u_ref,i(t_a + sigma + L_i) - u_ref,i(t_a + L_i); the plant
+        sees it d_i later.
+        """
+        n = len(self.grid)
+        T = np.empty((n + 2, 4))
+        T[:n] = t_a + self._delayed_offsets
+        T[n] = t_a + self._lead
+        T[n + 1] = t_a + self._lead + dt
+        U = ref.at(T.ravel()).ravel()[self._diag].reshape(n + 2, 4)
+        ua = np.asarray(u, dtype=float)
+        delta = U[:n] - U[n]
+        lo, hi = self._lo, self._hi
+        if self.config.profile_limit == "clip":
+            delta = np.clip(ua + delta, lo, hi) - ua
+        else:
+            delta = np.asarray(limit_profile(u, delta.tolist(), self.lower, self.upper, "scale"))
+        delta[self._before_dead] = 0.0
+        ff = (np.clip(ua + U[n + 1] - U[n], lo, hi) - ua) / dt
+        return delta, ff.tolist()
+
+    def _effective_input(self, t_a: float, delta):
+        """base_j (u-independent part of u_eff(s_j)) from the command history and the lagged profile."""
+        n = len(self.grid)
+        if not self.config.lag_compensation:
+            return delta.tolist() if delta is not None else [[0.0] * 4 for _ in range(n)]
+        hist = self.actuator.history_response(t_a, self.grid)
+        if delta is None:
+            return hist
+        return (np.asarray(hist) + np.einsum("ijk,ki->ji", self._lag_maps, delta)).tolist()
+
+    # ------------------------------------------------------------------ the update
+
+    def step(self, meas: Measurement, ref, dt_s: float) -> NRStep:
+        """One tick: the new command u (stored) and what produced it.
+
+        ``ref`` is a :class:`nrd.control.reference_inputs.ReferenceInputs` (u_ref
+        and r of the reference).  Raises ValueError on non-finite numbers.
+        """
+        c = self.config
+        dt = dt_s if dt_s < c.dt_max_s else c.dt_max_s
+        u = self.u
+        t_a = meas.t_arrive_s
+        if self._t_last is None and c.lag_compensation:
+            self.actuator.reset(u, t_a)
+        x = [float(v) for v in meas.x[:9]]
+        if c.latency_compensation and t_a > meas.t_pose_s:
+            mid = 0.5 * (meas.t_pose_s + t_a)
+            applied = self.actuator.peek(mid) if c.lag_compensation else u
+            x = propagate_state(x, applied, t_a - meas.t_pose_s, c.mass_kg)
+        if c.input_profile and dt > 0.0:
+            delta, ff = self._profile(t_a, u, ref, dt)
+        else:
+            delta, ff = None, (0.0, 0.0, 0.0, 0.0)
+        base = self._effective_input(t_a, delta)
+        target = self._target(t_a, ref)
+        acc_extra = self._drag(t_a, x, ref) if self.drag else None
+        rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra)
+        if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
+            raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
+        if dt <= 0.0:
+            return NRStep(tuple(u), tuple(nr), (0.0,) * 4, tuple(rho), tuple(err), 0.0)
+        alpha = self.alpha
+        direction = [n + f / a for n, f, a in zip(nr, ff, alpha)]
+        limited = box_limited_rate(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
+        new_u = []
+        for ui, vi, ai, lo, hi in zip(u, limited, alpha, self.lower, self.upper):
+            v = ui + ai * dt * vi
+            if lo <= ui <= hi:
+                v = lo if v < lo else (hi if v > hi else v)
+            new_u.append(v)
+        eta = tuple(0.0 if v is d else v - d for v, d in zip(limited, direction))
+        if self.integrate:
+            self._integrate(meas, ref, dt, any(e != 0.0 for e in eta))
+        self.u = tuple(new_u)
+        if c.lag_compensation:
+            self.actuator.command(t_a, self.u)
+        self._t_last = t_a
+        return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
+
+    def _integrate(self, meas: Measurement, ref, dt: float, saturated: bool) -> None:
+        """z' = ki (r(t_p) - y(t_p)), frozen while the input barrier acts, |z| kept <= offset_limit_m (box I-CBF)."""
+        if saturated:
+            return
+        r = ref.output_at(meas.t_pose_s)
+        y = meas.x
+        e = (r[0] - y[0], r[1] - y[1], r[2] - y[2], yaw_error(r[3], y[8]))
+        lim = self.config.offset_limit_m
+        rate = [k * ei for k, ei in zip(self.ki, e)]
+        ones = (1.0, 1.0, 1.0, 1.0)
+        limited = box_limited_rate(self.z, rate, (-lim,) * 4, (lim,) * 4, 1.0 / dt, ones, dt)
+        self.z = [zi + dt * v for zi, v in zip(self.z, limited)]
+
+
+def _lag_map(grid: Sequence[float], tau_s: float) -> np.ndarray:
+    """L (n x n) with w = L c: the first-order lag's response on the grid to input samples c_j,
+    linear between samples, from w(0) = 0 (exact first-order-hold steps, :func:`foh_lag_step`)."""
+    n = len(grid)
+    L = np.zeros((n, n))
+    for k in range(n):  # response to a unit sample at grid point k (a hat function)
+        w, prev_c = 0.0, 1.0 if k == 0 else 0.0
+        for j in range(1, n):
+            c = 1.0 if j == k else 0.0
+            w = foh_lag_step(w, prev_c, c, grid[j] - grid[j - 1], tau_s)
+            L[j, k] = w
+            prev_c = c
+    return L
+
+
+def _wrap(a: float) -> float:
+    return yaw_error(a, 0.0)

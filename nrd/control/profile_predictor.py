@@ -1,0 +1,139 @@
+"""Predictors for a time-varying input over the horizon (nrd's NR variants, issue #7).
+
+The paper's rho holds u constant over [t, t+T] (zero-order hold).  Here the
+input the plant sees over the horizon is affine in the decision u:
+
+    u_eff(s) = base(s) + gain(s) * u        (per channel, s in [0, T])
+
+given on the grid s_j = j h/2, j = 0..2N (the RK4 stage times, h the step).
+``base`` carries what is known without u (the reference's own input profile
+u_ref(t+s) - u_ref(t), the commands already sent and still in the actuator's dead
+time); ``gain`` is d u_eff/du (1 for a held input, the actuator's step response
+1 - exp(-(s-d)/tau) with lag, :mod:`nrd.control.actuator_lag`).  With base 0 and
+gain 1 both predictors reduce to the paper's (tested to rounding).
+
+Each output channel i may have its own horizon T_i = n_i h (rho_i = y_i(t + T_i)).
+
+* :class:`ProfileNonlinearPredictor` -- RK4 of :mod:`nrd.control.model` with the
+  stage inputs; d rho/du exact through every stage (forward sensitivities with
+  f_u diag(gain)), as :mod:`nrd.control.nonlinear_predictor`.
+* :class:`ProfileLinearPredictor` -- the paper's linear model, exactly:
+  ``y(T) = C e^{AT} x + C d~(T) + int_0^T C e^{A(T-s)} B u_eff(s) ds``, the
+  integral by Simpson's rule on the same grid (exact for a held input: the
+  impulse response C e^{A tau} B is a polynomial of degree 2 in tau).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import expm
+
+from nrd.control.linear_predictor import discretize, linear_model
+from nrd.control.model import C_OUTPUT
+from nrd.control.nonlinear_predictor import _solve4, rk4_outputs
+from nrd.frames import GRAVITY_MPS2
+
+__all__ = ["ProfileNonlinearPredictor", "ProfileLinearPredictor", "horizon_steps", "make_profile_predictor"]
+
+
+def horizon_steps(horizons_s: Sequence[float], step_s: float) -> tuple[float, tuple[int, int, int, int]]:
+    """(h, n_i): the RK4 step and each channel's number of steps, T_i = n_i h.
+
+    One horizon for all channels: h = T / ceil(T / step) (as the paper-mode
+    nonlinear predictor).  Different horizons: h = step_s, and every T_i must be
+    a whole number of steps (ValueError naming the channel otherwise).
+    """
+    hs = [float(v) for v in horizons_s]
+    if len(hs) != 4 or not all(v > 0.0 and math.isfinite(v) for v in hs):
+        raise ValueError(f"horizons must be 4 positive numbers (s), got {horizons_s}")
+    if not step_s > 0.0:
+        raise ValueError(f"step_s must be > 0, got {step_s}")
+    if max(hs) - min(hs) < 1e-12:
+        n = max(1, math.ceil(hs[0] / step_s - 1e-9))
+        return hs[0] / n, (n, n, n, n)
+    steps = []
+    for name, t in zip(("x", "y", "z", "yaw"), hs):
+        n = round(t / step_s)
+        if n < 1 or abs(n * step_s - t) > 1e-9:
+            raise ValueError(f"horizon of channel {name} ({t:g} s) must be a whole number of rk4_step_s ({step_s:g} s)")
+        steps.append(n)
+    return float(step_s), tuple(steps)
+
+
+class _ProfilePredictor:
+    """Shared set-up: mass, per-channel horizons (whole RK4 steps) and the input grid."""
+
+    def __init__(self, mass_kg: float, horizons_s: Sequence[float], step_s: float = 0.05, g: float = GRAVITY_MPS2):
+        if not mass_kg > 0.0:
+            raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
+        self.mass_kg = float(mass_kg)
+        self.g = float(g)
+        self.step_s, self.n_steps = horizon_steps(horizons_s, step_s)
+        self.horizons_s = tuple(n * self.step_s for n in self.n_steps)
+        #: the input grid s_j = j h / 2
+        self.grid_s = tuple(0.5 * self.step_s * j for j in range(2 * max(self.n_steps) + 1))
+
+    def predict_and_solve(self, x, u, base, gain, target, wrap_yaw_error, acc_extra=None):
+        """(rho, e, J^-1 e) with e = target - rho (yaw wrapped)."""
+        rho, J = self.predict_with_jacobian(x, u, base, gain, acc_extra)
+        e = [target[0] - rho[0], target[1] - rho[1], target[2] - rho[2], wrap_yaw_error(target[3] - rho[3])]
+        return rho, e, _solve4(J, e)
+
+
+class ProfileNonlinearPredictor(_ProfilePredictor):
+    """rho_i = y_i(t + T_i) of the nonlinear model under u_eff(s) = base(s) + gain(s) u; exact d rho/du."""
+
+    kind = "nonlinear"
+
+    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None) -> tuple[list[float], list[list[float]]]:
+        """(rho, d rho/du) with ``base[j]``, ``gain[j]`` the 4-vectors at ``grid_s[j]``;
+        ``acc_extra[j]`` an optional u-independent acceleration (NED, e.g. drag) at the grid points."""
+        return rk4_outputs(x, u, base, gain, self.step_s, self.n_steps, self.mass_kg, self.g, acc_extra)
+
+
+class ProfileLinearPredictor(_ProfilePredictor):
+    """The paper's linear model with u_eff(s) = base(s) + gain(s) u; Simpson on the RK4 grid."""
+
+    kind = "linear"
+
+    def __init__(self, mass_kg: float, horizons_s: Sequence[float], step_s: float = 0.05, g: float = GRAVITY_MPS2):
+        super().__init__(mass_kg, horizons_s, step_s, g)
+        A, B, c = linear_model(mass_kg, g)
+        n_grid = len(self.grid_s)
+        self._CA = np.zeros((4, 9))
+        self._Cd = np.zeros(4)
+        #: W[i, j, k]: weight of input channel k at grid point j in output i (Simpson x impulse response)
+        self._W = np.zeros((4, n_grid, 4))
+        self._Wacc = np.zeros((3, n_grid))  # weight of an extra acceleration on position i at grid j
+        for i, ni in enumerate(self.n_steps):
+            Ti = ni * self.step_s
+            Ad, _, dd = discretize(A, B, c, Ti)
+            self._CA[i] = (C_OUTPUT @ Ad)[i]
+            self._Cd[i] = (C_OUTPUT @ dd)[i]
+            for j in range(2 * ni + 1):
+                w = self.step_s / 6.0 * (1.0 if j in (0, 2 * ni) else (4.0 if j % 2 else 2.0))
+                self._W[i, j] = w * (C_OUTPUT @ expm(A * (Ti - self.grid_s[j])) @ B)[i]
+                if i < 3:
+                    self._Wacc[i, j] = w * (Ti - self.grid_s[j])
+
+    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None) -> tuple[list[float], list[list[float]]]:
+        xa = np.asarray(x[:9], dtype=float)
+        b = np.asarray(base, dtype=float)
+        k = np.asarray(gain, dtype=float)
+        J = np.einsum("ijk,jk->ik", self._W, k)
+        rho = self._CA @ xa + self._Cd + np.einsum("ijk,jk->i", self._W, b) + J @ np.asarray(u[:4], dtype=float)
+        if acc_extra is not None:  # position gains int_0^T (T - s) a(s) ds (Simpson)
+            rho[:3] += np.einsum("ij,ji->i", self._Wacc, np.asarray(acc_extra, dtype=float)[: self._Wacc.shape[1], :3])
+        return rho.tolist(), J.tolist()
+
+
+def make_profile_predictor(kind: str, mass_kg: float, horizons_s: Sequence[float], step_s: float):
+    """The input-profile predictor of model ``kind`` ('linear' or 'nonlinear')."""
+    if kind == "linear":
+        return ProfileLinearPredictor(mass_kg, horizons_s, step_s)
+    if kind == "nonlinear":
+        return ProfileNonlinearPredictor(mass_kg, horizons_s, step_s)
+    raise ValueError(f"unknown predictor {kind!r}; choose linear or nonlinear")
