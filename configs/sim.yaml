@@ -34,6 +34,7 @@ controller:
   # the variants beyond the paper (nrd/control/nr_plus.py), all off: this section is the paper's
   # controller exactly.  Switch one on to fly `nr` with it; `--controller nr-plus` uses nr_plus below.
   input_profile: false           # predict with the reference's own input profile (flatness) + feed-forward
+  enhanced_feedforward: false    # add J^-1 (r'(t+T) - drho/dt) to the flow (the "enhanced" NR)
   lag_compensation: false        # actuator dead time + first-order lag in the prediction
   actuator_dead_s: [0.004, 0.038, 0.038, 0.038]  # [thrust, p, q, r], used with lag_compensation
   actuator_tau_s: [0.0125, 0.051, 0.051, 0.051]  # [thrust, p, q, r] (PX4 SIH recording: 38 ms + 51 ms)
@@ -44,28 +45,36 @@ controller:
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: clip            # clip | scale: a reference input profile beyond the barrier box
   horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw] (0 = horizon_s)
+  infeasible_horizon_s: 0.0      # horizon for a reference beyond the barrier box (0 = horizon_s)
+  disturbance_observer_radps: 0.0  # acceleration-disturbance observer bandwidth (0 = off)
+  disturbance_limit_mps2: 3.0    # bound on the estimated disturbance
 
 # --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
-# docs/benchmarks.md "Variants"), applied on top of `controller` (its mass and limits).  The
-# recommended set for this vehicle; the actuator numbers are FOPDT fits of PX4's rate loop on
-# sitl_mock's x500v2_paper (default PX4 gains): re-identify them on hardware (a 0.5 rad/s rate
-# pulse in rate mode, README "Variants") before trusting them there.
+# docs/benchmarks.md "Beyond the paper"), applied on top of `controller` (its mass and limits).  The
+# recommended set for this vehicle.  The actuator numbers are dead time + first-order lag fits of
+# PX4's inner loop (default gains) as sitl_mock runs it on x500v2_paper: `nrd bench identify --vehicle x500v2_paper`;
+# re-identify them on hardware (README "nr-plus") before trusting them there.
 nr_plus:
   predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
-  horizon_s: 0.8                 # T, as the paper
+  horizon_s: 0.3                 # T: short is stable with the input profile and the actuator model, and
+                                 # rejects wind (0.8 / 0.4 / 0.3 s: 0.023 / 0.006 / 0.005 m, vertical tall lemniscate)
+  infeasible_horizon_s: 0.8      # a reference beyond the barrier box flies with the paper's T (0.3 s diverges there)
   alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper
   gamma: 1.0                     # integral-CBF gain, as the paper
-  rk4_step_s: 0.2                # 4 RK4 steps (0.1 s gives the same RMSE, twice the cost)
+  rk4_step_s: 0.2                # RK4 steps of at most 0.2 s (0.1 s gives the same RMSE, twice the cost)
   input_profile: true            # predict with the reference's own thrust/rate profile (flatness) + feed-forward
+  enhanced_feedforward: false    # the "enhanced" NR feed-forward J^-1 (r'(t+T) - drho/dt): measured, not better
   lag_compensation: true         # dead time + first-order lag of PX4's rate loop and the motors in the prediction
-  actuator_dead_s: [0.004, 0.013, 0.013, 0.109]  # [thrust, p, q, r]
-  actuator_tau_s: [0.019, 0.020, 0.020, 0.108]   # [thrust, p, q, r]
+  actuator_dead_s: [0.0, 0.007, 0.007, 0.103]  # [thrust, p, q, r]: nrd bench identify --vehicle x500v2_paper
+  actuator_tau_s: [0.013, 0.019, 0.019, 0.107]   # [thrust, p, q, r]
   drag_n_per_mps: [0.248, 0.248, 0.0]  # linear drag in the prediction: x500 rotor drag at hover
   offset_ki_per_s: [0.5, 0.5, 0.5, 0.0]  # integral of the measured error [x, y, z, yaw] (1.0 is worse, 2.0 unstable)
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
+  disturbance_observer_radps: 0.0  # acceleration-disturbance observer (0 = off: measured no better than the integral)
+  disturbance_limit_mps2: 3.0    # bound on its estimate
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
-  profile_limit: clip            # a reference input beyond the barrier box: clip it (or scale the profile)
+  profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)
   horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw]; 0 = horizon_s
 
 # The control loop: one task, fixed rate, absolute deadlines.

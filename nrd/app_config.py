@@ -127,22 +127,28 @@ class VehicleConfig:
 #: what ``--controller nr-plus`` changes in ``controller``.  Keys are NRConfig's.
 NR_PLUS_DEFAULTS: dict[str, Any] = {
     "predictor": "nonlinear",
-    "horizon_s": 0.8,
+    # with the input profile and the actuator model in the prediction a short horizon is stable and rejects
+    # disturbances (wind) far better: T 0.8 / 0.6 / 0.4 / 0.3 s gave 0.023 / 0.012 / 0.006 / 0.005 m on the
+    # vertical tall lemniscate (realistic); the rate-infeasible fast tall lemniscate diverges below 0.8 s
+    "horizon_s": 0.3,
+    "infeasible_horizon_s": 0.8,
     "alpha": (30.0, 30.0, 30.0, 30.0),
     "gamma": 1.0,
-    "rk4_step_s": 0.2,  # 4 RK4 steps over 0.8 s: the same RMSE as 0.1 s on the paper rows, half the cost
+    "rk4_step_s": 0.2,  # RK4 steps of at most 0.2 s (0.1 s gives the same RMSE at twice the cost)
     "input_profile": True,
+    "enhanced_feedforward": False,  # the issue's "enhanced" NR: measured in nrd bench variants (+enhanced), not better
     "lag_compensation": True,
-    # x500v2_paper (the default vehicle) as sitl_mock flies it with PX4's default rate gains: FOPDT fit of a
-    # 0.5 rad/s rate pulse (roll/pitch 13 ms + 20 ms, yaw 109 ms + 108 ms); thrust: one 250 Hz PX4 loop plus
-    # the motors' time constant (12.5 ms up / 25 ms down).  PX4 SIH (recorded): 38-39 ms + 51 ms.
-    "actuator_dead_s": (0.004, 0.013, 0.013, 0.109),
-    "actuator_tau_s": (0.019, 0.020, 0.020, 0.108),
+    # x500v2_paper (the default vehicle): `nrd bench identify --vehicle x500v2_paper` (PX4's inner loop with its
+    # default gains as sitl_mock runs it; true body rate; thrust = sum of the rotor thrusts)
+    "actuator_dead_s": (0.0, 0.007, 0.007, 0.103),
+    "actuator_tau_s": (0.013, 0.019, 0.019, 0.107),
     "offset_ki_per_s": (0.5, 0.5, 0.5, 0.0),
     "offset_limit_m": 0.5,
+    "disturbance_observer_radps": 0.0,
+    "disturbance_limit_mps2": 3.0,
     "latency_compensation": True,
     "latency_default_s": 0.0,
-    "profile_limit": "clip",
+    "profile_limit": "scale",  # clip made the fast tall lemniscate 0.48 m (nr 0.23); scale keeps the shape
     "drag_n_per_mps": (0.248, 0.248, 0.0),  # x500 rotor drag linearized at hover (configs/vehicles/x500v2_paper.yaml)
     "horizons_s": (0.0, 0.0, 0.0, 0.0),
 }

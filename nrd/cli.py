@@ -51,7 +51,8 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
     else:
         print("one full NR controller step (prediction, Jacobian solve, barriers, integration), microseconds")
         print(f"{'predictor':<12}{'median':>10}{'p99':>10}{'max':>10}{'n':>8}")
-        for key, name in (("linear_step_us", "linear"), ("nonlinear_step_us", "nonlinear")):
+        for key, name in (("linear_step_us", "linear"), ("nonlinear_step_us", "nonlinear"),
+                          ("nr_plus_step_us", "nr-plus")):
             s = result[key]
             print(f"{name:<12}{s['median']:>10.2f}{s['p99']:>10.2f}{s['max']:>10.1f}{s['n']:>8d}")
     return 0
@@ -242,7 +243,37 @@ def _cmd_bench_variants(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_bench_identify(args: argparse.Namespace) -> int:
+    """``nrd bench identify``: FOPDT of PX4's rate loop and thrust path on a sitl_mock vehicle (nr_plus numbers)."""
+    from nrd.bench.identify import identify_vehicle
+    from sitl_mock.vehicle import load_vehicle
+
+    try:
+        load_vehicle(args.vehicle)
+    except (ValueError, OSError) as exc:
+        raise UserError(f"--vehicle {args.vehicle}: {exc}") from None
+    r = identify_vehicle(args.vehicle, amp_radps=args.amp)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"{args.vehicle}: PX4 inner loop as sitl_mock runs it (default gains), dead time + first-order lag fits")
+    print(f"{'channel':<9}{'dead ms':>9}{'tau ms':>9}{'gain':>8}{'rms':>10}")
+    for name, f in r["channels"].items():
+        print(f"{name:<9}{f['dead_s'] * 1e3:>9.1f}{f['tau_s'] * 1e3:>9.1f}{f['gain']:>8.3f}{f['rms']:>10.4f}")
+    print("for the config's nr_plus section:")
+    print(f"  actuator_dead_s: {r['actuator_dead_s']}  # [thrust, p, q, r]")
+    print(f"  actuator_tau_s: {r['actuator_tau_s']}")
+    return 0
+
+
 def _add_bench_variants_parser(bench_sub) -> None:
+    """``bench identify`` and ``bench variants`` (issue #7's two benches)."""
+    p = bench_sub.add_parser("identify", help="actuator dead time + lag of a sitl_mock vehicle (nr_plus numbers)")
+    p.add_argument("--vehicle", default="x500v2_paper", help="configs/vehicles/NAME.yaml or a path (default x500v2_paper)")
+    p.add_argument("--amp", type=_positive_float, default=0.3, help="rate pulse amplitude, rad/s (default 0.3)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_bench_identify)
+
     p = bench_sub.add_parser("variants", help="NR variants beyond the paper vs nr, nr-plus and PX4 (side by side, "
                                               "robustness) in lockstep")
     p.add_argument("--out", default="bench_out/variants", help="output directory (default bench_out/variants)")
@@ -506,7 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")
-    p_bc = bench_sub.add_parser("controller", help="time one full controller step (linear and nonlinear predictor)")
+    p_bc = bench_sub.add_parser("controller", help="time one full controller step (linear and nonlinear predictor, "
+                                                          "nr-plus)")
     p_bc.add_argument("--iterations", type=_positive_int, default=20000, help="steps timed for the linear predictor")
     p_bc.add_argument("--seed", type=int, default=1)
     p_bc.add_argument("--json", action="store_true", help="print one JSON object")

@@ -12,6 +12,10 @@ Each tick (``loop.rate_hz``, 100 Hz default):
    out-of-range), and it is sent;
 5. one row goes to the flight log.
 
+Tracking error: the received pose against the reference at the time that pose
+describes (:func:`nrd.timesync.pose_time_s`: its stamp via TIMESYNC, or its
+receive time minus half the round trip), as a motion-capture log compares them.
+
 Measured per tick: compute time (tick start to setpoint written), deadline
 jitter (wake-up minus deadline) and pose-to-command latency (pose receive time to
 SET_ATTITUDE_TARGET written).  Nothing in the loop waits on I/O: the only await
@@ -69,12 +73,14 @@ class Daemon:
             self.setpoints.timesync = getattr(session, "timesync", None)
         self.controller_name = controller
         self.is_nr = controller in ("nr", "nr-plus")
+        self._notes_logged = 0
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.overruns = 0
         self.consecutive_overruns = 0
         self.samples = {"compute_us": [], "jitter_ms": [], "latency_ms": []}
         self.track_rows = []  # (t, pos(3), ref(3)) during TRACK, for the RMSE
         self.max_abs_rate = 0.0
+        self.thrust_range = (math.inf, -math.inf)  # commanded thrust over tracking, N (NR controllers)
         self.cbf_ticks = 0
         self.track_ticks = 0
         self.guard_events = []
@@ -211,6 +217,9 @@ class Daemon:
             dt = self.period_s if jitter_ms < 1000.0 * self.period_s else self.period_s + jitter_ms / 1000.0
             sp = self.setpoints.track(t, dt, v, ref) if ref is not None and mission.phase in Phase.AIRBORNE \
                 else self.setpoints.idle(t, v)
+            for note in getattr(self.setpoints, "notes", ())[self._notes_logged:]:
+                self._event(t, "controller", note=note)
+                self._notes_logged += 1
             bad = self.guard.validate_command(sp.fields)
             if bad is not None:
                 self._guard_event(t, "bad_command", bad, "abort_land")
@@ -289,6 +298,7 @@ class Daemon:
             self.track_ticks += 1
             if step is not None:
                 self.max_abs_rate = max(self.max_abs_rate, max(abs(x) for x in step.u[1:]))
+                self.thrust_range = (min(self.thrust_range[0], step.u[0]), max(self.thrust_range[1], step.u[0]))
                 if any(e != 0.0 for e in step.eta):
                     self.cbf_ticks += 1
 
@@ -317,7 +327,11 @@ class Daemon:
             "rmse_axes_m": {k: _round(v) for k, v in axes.items()},
             "transient_s": transient,
             "controller_variants": list(getattr(getattr(self.setpoints, "config", None), "variants", ())),
+            "controller_horizon_s": getattr(self.setpoints, "horizon_s", None),
+            "controller_notes": list(getattr(self.setpoints, "notes", ())),
             "max_abs_rate_rad_s": round(self.max_abs_rate, 4) if self.is_nr else None,
+            "thrust_range_n": [round(v, 4) for v in self.thrust_range] if self.is_nr and self.track_ticks and
+            math.isfinite(self.thrust_range[0]) else None,
             "cbf_active_fraction": round(self.cbf_ticks / self.track_ticks, 4) if self.track_ticks and
             self.is_nr else None,
             "compute_us": summarize_samples(self.samples["compute_us"]),

@@ -18,11 +18,20 @@ import numpy as np
 
 from nrd.trajectories import VehicleLimits, check_feasibility
 
-__all__ = ["PreflightError", "preflight"]
+__all__ = ["PreflightError", "preflight", "controller_limits_report"]
 
 
 class PreflightError(ValueError):
     """The mission must not start; the message lists every reason."""
+
+
+def controller_limits_report(controller, traj, duration_s: float | None = None):
+    """The trajectory against the controller's own barrier box (thrust limits, the smallest rate limit on |w|)."""
+    c = controller
+    limits = VehicleLimits(mass_kg=c.mass_kg, max_speed_mps=1e3, max_acc_mps2=1e3, max_tilt_deg=89.0,
+                           thrust_min_n=c.thrust_min_n, thrust_max_n=c.thrust_max_n,
+                           max_rate_radps=min(c.rate_limit_radps))
+    return check_feasibility(traj, limits, t_end_s=duration_s)
 
 
 def preflight(cfg, traj, duration_s: float) -> list[str]:
@@ -31,14 +40,15 @@ def preflight(cfg, traj, duration_s: float) -> list[str]:
     report = check_feasibility(traj, cfg.vehicle_limits(), t_end_s=duration_s)
     if not report.ok:
         failures.append(f"trajectory infeasible for the vehicle: {report.describe()}")
-    c = cfg.controller
-    ctrl_limits = VehicleLimits(mass_kg=c.mass_kg, max_speed_mps=1e3, max_acc_mps2=1e3, max_tilt_deg=89.0,
-                                thrust_min_n=c.thrust_min_n, thrust_max_n=c.thrust_max_n,
-                                max_rate_radps=min(c.rate_limit_radps))
-    ctrl = check_feasibility(traj, ctrl_limits, t_end_s=duration_s)
+    ctrl = controller_limits_report(cfg.controller, traj, duration_s)
     if not ctrl.ok:
+        plus = cfg.nr_plus.apply(cfg.controller)
+        fallback = plus.infeasible_horizon_s
+        note = (f"; nr-plus scales its reference input profile into the limits (profile_limit: {plus.profile_limit})"
+                + (f" and flies it with its fallback horizon {fallback:g} s (nr_plus.infeasible_horizon_s)"
+                   if fallback > 0.0 else ""))
         warnings.append(f"beyond the controller's barrier limits (it will saturate, tracking degrades): "
-                        f"{ctrl.describe()}")
+                        f"{ctrl.describe()}{note}")
     fence = cfg.guard
     ts = np.arange(0.0, duration_s + 1e-9, 0.01)
     pts = np.array([traj.sample(float(t)).pos_ned_m for t in ts])

@@ -21,6 +21,7 @@ low idle thrust; ``px4``/``px4-ff`` send a position hold at the current pose.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -109,6 +110,8 @@ class NRPlusSetpoints(NRSetpoints):
         self._engaged = False
         self._reference = None
         self._inputs: Optional[ReferenceInputs] = None
+        self.feasibility_checked = False
+        self.notes: list[str] = []  # what the controller decided on its own (logged by the daemon)
 
     def timing(self, t: float, pose) -> tuple[float, float]:
         """(t_pose, t_arrive) in the controller's clock (class docstring)."""
@@ -117,9 +120,29 @@ class NRPlusSetpoints(NRSetpoints):
         one_way = one_way_latency_s(self.timesync, self.config.latency_default_s)
         return min(pose_time_s(pose, self.timesync, self.config.latency_default_s), t), t + one_way
 
+    def _choose_horizon(self, reference) -> None:
+        """Feasibility handling: a tracked trajectory beyond the barrier box flies with ``infeasible_horizon_s``
+        (the short horizons are validated on feasible references only; the preflight warning says so)."""
+        c = self.config
+        traj = getattr(reference, "traj", None)
+        if traj is None or not c.infeasible_horizon_s > 0.0 or self.feasibility_checked:
+            return
+        from nrd.preflight import controller_limits_report
+
+        self.feasibility_checked = True
+        report = controller_limits_report(c, traj)
+        if not report.ok and c.infeasible_horizon_s != c.horizon_s:
+            slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0))
+            self.controller = NRPlusController(slow)
+            self.horizon_s = slow.horizon_s
+            why = "; ".join(report.describe().splitlines())
+            self.notes.append(f"reference beyond the barrier limits ({why}): horizon "
+                              f"{slow.horizon_s:g} s instead of {c.horizon_s:g} s")
+
     def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
         t_pose, t_a = self.timing(t, vehicle.pose)
         if not self._engaged:
+            self._choose_horizon(reference)
             self.controller.reset(t_s=t_a)
             self._engaged = True
         if reference is not self._reference:

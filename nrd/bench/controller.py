@@ -57,11 +57,47 @@ def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> lis
     return samples
 
 
+def _time_nr_plus_steps(n: int, warmup: int, seed: int) -> list[float]:
+    """One :meth:`nrd.control.nr_plus.NRPlusController.step` with the recommended set (``nr_plus`` defaults):
+    latency compensation, actuator history, reference input profile (tabulated), drag, nonlinear RK4 with
+    the exact Jacobian, integral, barriers -- on the horizontal circle with the same perturbed states."""
+    from nrd.app_config import NRPlusConfig
+    from nrd.control.nr_plus import Measurement, NRPlusController
+    from nrd.control.reference_inputs import ReferenceInputs
+    from nrd.trajectories import make_trajectory
+
+    cfg = NRPlusConfig().apply(NRConfig())
+    ctl = NRPlusController(cfg)
+    ref = ReferenceInputs(make_trajectory("circle_horizontal", period_s=3.14), cfg.mass_kg, cfg.predictor,
+                          drag_n_per_mps=cfg.drag_n_per_mps)
+    ctl.reset(None, 0.0)
+    data = _states(n + warmup, seed)
+    clock = time.perf_counter_ns
+    samples = []
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i, (x, _, u) in enumerate(data):
+            t = 3.0 + 0.01 * i
+            ctl.u = u
+            meas = Measurement(x, t - 0.015, t + 0.0075)
+            t0 = clock()
+            ctl.step(meas, ref, 0.01)
+            t1 = clock()
+            if i >= warmup:
+                samples.append((t1 - t0) / 1000.0)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    return samples
+
+
 def bench_controller(n_linear: int = 20000, n_nonlinear: int = 2000, seed: int = 1) -> dict:
-    """{"linear_step_us": {...}, "nonlinear_step_us": {...}} with median/p99/max in us."""
+    """{"linear_step_us", "nonlinear_step_us", "nr_plus_step_us"}: each {median, p99, max, n} in us."""
     lin = NRController(NRConfig(predictor="linear"))
     nonlin = NRController(NRConfig(predictor="nonlinear"))
     return {
         "linear_step_us": summarize(_time_steps(lin, n_linear, 500, seed)),
         "nonlinear_step_us": summarize(_time_steps(nonlin, n_nonlinear, 50, seed)),
+        "nr_plus_step_us": summarize(_time_nr_plus_steps(n_nonlinear, 50, seed)),
     }

@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 #: controllers of every row, in table order
-CONTROLLERS = ("nr", "px4", "px4-ff")
+CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
 #: the paper's claim: NR RMSE at most this fraction of the position-only PX4 baseline's
 TARGET_RATIO = 0.5
 #: guard bound for every benchmark run (default 1.0 m aborts px4 on the 3.14 s horizontal circle)

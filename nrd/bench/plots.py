@@ -18,7 +18,7 @@ import numpy as np
 __all__ = ["plot_row", "trajectory_plane", "COLORS"]
 
 #: one colour per controller, the same in every figure
-COLORS = {"nr": "tab:blue", "px4": "tab:red", "px4-ff": "tab:orange"}
+COLORS = {"nr": "tab:blue", "nr-plus": "tab:green", "px4": "tab:red", "px4-ff": "tab:orange"}
 
 
 def trajectory_plane(rx: Sequence[float], ry: Sequence[float], rz: Sequence[float]) -> str:

@@ -325,7 +325,8 @@ def render_table(result: Mapping) -> str:
         "",
         f"One factor at a time around the defaults (configs/sim.yaml controller, scenario `{result['base_scenario']}`); "
         f"`nr` controller, lockstep, {result['duration_s']:g} s of tracking, RMSE after the mission's transient "
-        "(of the pose the companion receives: estimator output after the link, as a flight log has it), "
+        "(the pose the companion receives against the reference at the time that pose describes: "
+        "TIMESYNC, or receive time minus half the round trip), "
         f"seed {result['seed']} for every run. max rate = largest commanded |p|, |q|, |r| during tracking "
         f"(controller limit {max(result['rate_limit_radps']):g} rad/s). The guard's max_tracking_error_m is raised "
         f"to {result['guard_max_tracking_error_m']:g} m for the sweep; a run that aborts anyway is marked with "

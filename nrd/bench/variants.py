@@ -9,6 +9,7 @@ the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
   alone on top of it (:data:`VARIANTS`; each takes its numbers from the config's
   ``nr_plus`` section), ``nr-plus`` (all of them: the recommended set), and the
   PX4 baselines ``px4`` / ``px4-ff``.
+* **Ablations** -- ``nr-plus`` with one part taken out (:data:`ABLATIONS`).
 * **Robustness** -- ``nr``, ``nr-plus``, ``px4``, ``px4-ff`` under
   :data:`CONDITIONS` (each composed over ``realistic``: +-10 % mass, 10 % less
   thrust than the thrust curve says, 2 m/s wind, 20 ms more link latency each
@@ -35,7 +36,7 @@ from typing import Any, Callable, Mapping, Optional
 
 from nrd.bench.paper import PAPER_ROWS, VEHICLE, PaperRow, bench_config, prepare_log_root, read_track
 
-__all__ = ["VARIANTS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
+__all__ = ["VARIANTS", "ABLATIONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
 
 BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
 END = "<!-- nrd bench variants: end -->"
@@ -45,13 +46,26 @@ VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
     "nr": ("nr", ()),
     "+nonlinear": ("nr", ("predictor", "rk4_step_s")),
     "+profile": ("nr", ("input_profile",)),
+    "+enhanced": ("nr", ("enhanced_feedforward",)),
     "+lag": ("nr", ("lag_compensation", "actuator_dead_s", "actuator_tau_s")),
     "+drag": ("nr", ("drag_n_per_mps",)),
     "+offset": ("nr", ("offset_ki_per_s", "offset_limit_m")),
     "+latency": ("nr", ("latency_compensation", "latency_default_s")),
+    "+horizon": ("nr", ("horizon_s",)),
     "nr-plus": ("nr-plus", ()),
     "px4": ("px4", ()),
     "px4-ff": ("px4-ff", ()),
+}
+#: nr-plus with one part taken out: label -> nr_plus overrides
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "nr-plus": {},
+    "-profile": {"input_profile": False},
+    "-lag": {"lag_compensation": False},
+    "-drag": {"drag_n_per_mps": (0.0, 0.0, 0.0)},
+    "-offset": {"offset_ki_per_s": (0.0, 0.0, 0.0, 0.0)},
+    "-latency": {"latency_compensation": False},
+    "-nonlinear": {"predictor": "linear"},
+    "T 0.8 s": {"horizon_s": 0.8},
 }
 ROBUST_CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
 #: name -> (label, scenario sections composed over ``realistic``)
@@ -73,7 +87,9 @@ QUICK = (8.0, 3.0)
 
 
 def variant_config(cfg, label: str):
-    """(controller name, cfg) for a :data:`VARIANTS` label."""
+    """(controller name, cfg) for a :data:`VARIANTS` or :data:`ABLATIONS` label."""
+    if label in ABLATIONS and label != "nr-plus":
+        return "nr-plus", dataclasses.replace(cfg, nr_plus=dataclasses.replace(cfg.nr_plus, **ABLATIONS[label]))
     name, keys = VARIANTS[label]
     if keys:
         over = {k: getattr(cfg.nr_plus, k) for k in keys}
@@ -103,7 +119,7 @@ def _worker(job: Mapping[str, Any]) -> dict:
         s = run_sim(cfg, traj, name, vehicle=VEHICLE, scenario=scenario, duration_s=job["duration_s"],
                     seed=job["seed"], run_root=job["run_root"])
         res = {k: s.get(k) for k in ("rmse_m", "outcome", "abort_reason", "max_abs_rate_rad_s",
-                                     "cbf_active_fraction")}
+                                     "cbf_active_fraction", "thrust_range_n", "rate_limit_radps", "thrust_limits_n")}
         res["compute_us_median"] = (s.get("compute_us") or {}).get("median")
         track = read_track(Path(s["log_dir"]) / "ticks.csv")
         res["offset_m"] = _steady_offset(track, job["transient_s"])
@@ -130,7 +146,7 @@ def _jobs(quick: bool, config: Optional[str], seed: int, run_root: str) -> list[
     base = dict(config=config, seed=seed, run_root=run_root, duration_s=dur, transient_s=cut)
     jobs = []
     for r in rows:
-        for label in VARIANTS:
+        for label in list(VARIANTS) + [a for a in ABLATIONS if a != "nr-plus"]:
             jobs.append({**base, "key": f"side|{r.key}|{label}", "label": label, "traj": r.traj,
                          "period_s": r.period_s, "condition": "realistic", "overrides": {}})
     for cond in conds:
@@ -174,6 +190,7 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
         "command": command, "quick": quick, "seed": seed, "vehicle": VEHICLE, "duration_s": dur, "transient_s": cut,
         "nr_plus": {k: _plain(getattr(cfg.nr_plus, k)) for k in cfg.nr_plus.__dataclass_fields__},
         "variants": {k: {"controller": v[0], "keys": list(v[1])} for k, v in VARIANTS.items()},
+        "ablations": {k: {kk: _plain(vv) for kk, vv in v.items()} for k, v in ABLATIONS.items()},
         "conditions": {k: v[0] for k, v in CONDITIONS.items()},
         "rows": [{"key": r.key, "label": r.label, "period_s": r.period_s,
                   "paper_nr_m": None if math.isnan(r.paper_nr_m) else r.paper_nr_m}
@@ -221,6 +238,18 @@ def evaluate_targets(results: Mapping) -> dict:
         plus, nr = (_rmse(results, f"side|{key}|{c}") for c in ("nr-plus", "nr"))
         out["fast_rows"].append({"row": key, "nr_plus_m": plus, "nr_m": nr,
                                  "completed": plus is not None, "not_worse": None if None in (plus, nr) else plus <= nr})
+    inside = []
+    for k, r in results["runs"].items():
+        if k.endswith("|nr-plus") and r.get("max_abs_rate_rad_s") is not None and r.get("thrust_range_n"):
+            lim, (lo, hi) = min(r["rate_limit_radps"]), r["thrust_limits_n"]
+            inside.append(r["max_abs_rate_rad_s"] <= lim + 1e-9 and lo - 1e-9 <= r["thrust_range_n"][0]
+                          and r["thrust_range_n"][1] <= hi + 1e-9)
+    rates = [r["max_abs_rate_rad_s"] for k, r in results["runs"].items()
+             if k.endswith("|nr-plus") and r.get("max_abs_rate_rad_s") is not None]
+    thr = [r["thrust_range_n"] for k, r in results["runs"].items() if k.endswith("|nr-plus") and r.get("thrust_range_n")]
+    out["inside_limits"] = {"runs": len(inside), "all_inside": bool(inside) and all(inside),
+                            "max_rate_radps": max(rates) if rates else None,
+                            "thrust_n": [min(t[0] for t in thr), max(t[1] for t in thr)] if thr else None}
     for cond in ("mass+10", "mass-10"):
         r = results["runs"].get(f"robust|{cond}|hover|nr-plus")
         if r is not None:
@@ -261,6 +290,14 @@ def render_markdown(results: Mapping) -> str:
     for r in results["rows"]:
         cells = [_cell(results, f"side|{r['key']}|{x}") for x in labels]
         lines.append(f"| {r['label']} | {r['period_s']:.2f} | {_m(r['paper_nr_m'])} | " + " | ".join(cells) + " |")
+    abl = list(ABLATIONS)
+    lines += ["", "### nr-plus with one part taken out", "",
+              "Which part carries the gain: `-X` is `nr-plus` without X (`T 0.8 s`: with the paper's horizon).", "",
+              "| trajectory | period s | " + " | ".join(f"`{x}`" for x in abl) + " |",
+              "|---|---|" + "---|" * len(abl)]
+    for r in results["rows"]:
+        cells = [_cell(results, f"side|{r['key']}|{x}") for x in abl]
+        lines.append(f"| {r['label']} | {r['period_s']:.2f} | " + " | ".join(cells) + " |")
     lines += ["", "### Robustness", "",
               f"Vertical tall lemniscate ({ROBUST_TRAJ[1]:.2f} s) RMSE, and in brackets the steady hover offset "
               "|mean(p - r)| at (0, 0, -1.25) m, in m:", "",
@@ -291,6 +328,11 @@ def render_markdown(results: Mapping) -> str:
     for r in t["hover_offset"]:
         lines.append(f"- steady hover offset, {r['condition']}: {_m(r['offset_m'], 4)} m "
                      f"(target < 0.02: {'yes' if r['below_2cm'] else 'no'})")
+    il = t.get("inside_limits")
+    if il and il["runs"]:
+        lines.append(f"- rates and thrust inside the barrier box on every nr-plus flight ({il['runs']}): "
+                     f"{'yes' if il['all_inside'] else 'no'} (largest |rate| {il['max_rate_radps']:.3f} rad/s, "
+                     f"thrust {il['thrust_n'][0]:.2f}..{il['thrust_n'][1]:.2f} N)")
     plus = [r["compute_us_median"] for k, r in results["runs"].items() if k.endswith("|nr-plus")
             and r.get("compute_us_median") is not None]
     if plus:

@@ -137,10 +137,11 @@ class NonlinearPredictor:
         return rho, e, step
 
 
-def rk4_outputs(x, u, base, gain, h, n_steps, mass_kg, g=GRAVITY_MPS2, acc_extra=None):
+def rk4_outputs(x, u, base, gain, h, n_steps, mass_kg, g=GRAVITY_MPS2, acc_extra=None, rates=None):
     """RK4 of the model with stage inputs ``base[j] + gain[j] * u`` at s_j = j h / 2 (module docstring).
 
-    Output i is taken after ``n_steps[i]`` steps; returns (rho, d rho/du as 4 rows).
+    Output i is taken after ``n_steps[i]`` steps; returns (rho, d rho/du as 4 rows).  ``rates``, a list
+    of 4, receives the outputs' time derivatives there (vx, vy, vz, yaw rate with the stage's input).
     ``acc_extra[j]``: an optional u-independent acceleration (NED) added at s_j.
     """
     px, py, pz, vx, vy, vz, phi, th, psi = (float(c) for c in x[:9])
@@ -196,6 +197,10 @@ def rk4_outputs(x, u, base, gain, h, n_steps, mass_kg, g=GRAVITY_MPS2, acc_extra
             rho[2], J[2] = pz, Sp[8:12]
         if done == n[3]:
             rho[3], J[3] = psi, [0.0, T[6], T[7], T[8]]
+        if rates is not None:
+            for i in range(4):
+                if done == n[i]:
+                    rates[i] = (vx, vy, vz, (q4 * math.sin(phi) + r4 * math.cos(phi)) / math.cos(th))[i]
     return rho, J
 
 

@@ -53,6 +53,7 @@ class NRConfig:
     tilt_limit_deg: float = bounded(0.0, 0.0, 80.0, unit="deg", doc="optional tilt I-CBF (0 = off)")
     # --- variants beyond the paper (nrd.control.nr_plus); all off = the paper's controller exactly
     input_profile: bool = False  #: predict with u + u_ref(t+s) - u_ref(t) and feed u_ref' forward
+    enhanced_feedforward: bool = False  #: add J^-1 (r'(t+T) - d rho/dt) to the flow ("enhanced" NR, for comparison)
     lag_compensation: bool = False  #: model the actuator's dead time + first-order lag in the prediction
     actuator_dead_s: tuple[float, float, float, float] = bounded((0.004, 0.038, 0.038, 0.038), 0.0, 0.5, unit="s",
                                                                  doc="actuator dead time [thrust, p, q, r]")
@@ -61,12 +62,18 @@ class NRConfig:
     offset_ki_per_s: tuple[float, float, float, float] = bounded((0.0, 0.0, 0.0, 0.0), 0.0, 20.0, unit="1/s",
                                                                  doc="integral gain on the measured error [x, y, z, yaw] (0 = off)")
     offset_limit_m: float = bounded(0.5, 0.0, 5.0, lo_open=True, unit="m", doc="bound on the integral's target shift")
+    disturbance_observer_radps: float = bounded(0.0, 0.0, 20.0, unit="rad/s",
+                                                doc="bandwidth of the acceleration-disturbance observer (0 = off)")
+    disturbance_limit_mps2: float = bounded(3.0, 0.0, 20.0, lo_open=True, unit="m/s^2",
+                                            doc="bound on the estimated disturbance")
     latency_compensation: bool = False  #: predict the pose forward to the time the command reaches PX4
     latency_default_s: float = bounded(0.0, 0.0, 0.5, unit="s", doc="one-way link latency before TIMESYNC measures it")
     profile_limit: str = one_of("clip", ("clip", "scale"), doc="reference input profile beyond the limits: clip each "
                                 "sample, or scale the whole profile to fit")
     drag_n_per_mps: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), 0.0, 100.0, unit="N/(m/s)",
                                                          doc="linear drag [x, y, z] in the prediction and the reference inputs")
+    infeasible_horizon_s: float = bounded(0.0, 0.0, 5.0, unit="s",
+                                          doc="horizon for a reference beyond the rate/thrust limits (0 = horizon_s)")
     horizons_s: tuple[float, float, float, float] = bounded((0.0, 0.0, 0.0, 0.0), 0.0, 5.0, unit="s",
                                                             doc="per-channel horizon [x, y, z, yaw] (0 = horizon_s)")
 
@@ -94,6 +101,8 @@ class NRConfig:
             on.append("input_profile")
         if self.lag_compensation:
             on.append("lag_compensation")
+        if self.enhanced_feedforward:
+            on.append("enhanced_feedforward")
         if any(k > 0.0 for k in self.offset_ki_per_s):
             on.append("offset_rejection")
         if self.latency_compensation:
@@ -102,6 +111,8 @@ class NRConfig:
             on.append("channel_horizons")
         if any(d > 0.0 for d in self.drag_n_per_mps):
             on.append("drag")
+        if self.disturbance_observer_radps > 0.0:
+            on.append("disturbance_observer")
         return tuple(on)
 
     @property

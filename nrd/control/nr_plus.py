@@ -23,14 +23,20 @@ reaches PX4 (t_a = t without latency compensation):
 4. **Drag** (``drag_n_per_mps``): linear drag -D v / m in the prediction (along
    the reference's velocity profile, plus the current velocity error) and in
    the reference inputs (the thrust supplies D v).
-5. **Prediction**: rho_i = y_i(t_a + T_i) under u_eff (per-channel horizons T_i,
+   ``enhanced_feedforward`` (for comparison, the issue's "enhanced" NR) adds
+   J^-1 (r'(t+T) - J_x f) to the flow, J_x f being the predicted output velocity at
+   the horizon (exact for the held input).
+5. **Disturbance observer** (``disturbance_observer_radps``): an acceleration
+   disturbance d_hat estimated from the measured velocity
+   (:mod:`nrd.control.disturbance`) is added to the prediction over the horizon.
+6. **Prediction**: rho_i = y_i(t_a + T_i) under u_eff (per-channel horizons T_i,
    ``horizons_s``), with exact d rho/du (:mod:`nrd.control.profile_predictor`).
-6. **Offset rejection** (``offset_ki_per_s``): an integral z of the *measured*
+7. **Offset rejection** (``offset_ki_per_s``): an integral z of the *measured*
    error r(t_p) - y(t_p) shifts the target, e = r(t_a + T) + z - rho.  Anti-
    windup through the barriers: z is frozen on every tick where the input box
    barrier is active, and its own box I-CBF keeps |z_i| <= ``offset_limit_m``.
    With an exact model the measured error is zero and so is z: it costs nothing.
-7. **NR step and barriers**: direction = J^-1 e + u_ref'/alpha, limited by the
+8. **NR step and barriers**: direction = J^-1 e + u_ref'/alpha, limited by the
    box I-CBF of :mod:`nrd.control.barriers` (u stays in the box, provably).
 
 With every option off this module is not used: ``nr`` is the paper's
@@ -47,6 +53,7 @@ import numpy as np
 
 from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
 from nrd.control.barriers import box_limited_rate
+from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.nr_flow import NRConfig, NRStep
 from nrd.control.profile_predictor import make_profile_predictor
 from nrd.control.yaw import yaw_error
@@ -142,6 +149,8 @@ class NRPlusController:
         self._lo, self._hi = np.asarray(self.lower), np.asarray(self.upper)
         self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
+        self.observer = DisturbanceObserver(c.disturbance_observer_radps, c.mass_kg, c.drag_n_per_mps,
+                                            c.disturbance_limit_mps2) if c.disturbance_observer_radps > 0.0 else None
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
@@ -158,6 +167,8 @@ class NRPlusController:
         self.u = self.hover_input() if u0 is None else tuple(float(v) for v in u0)
         self.z = [0.0, 0.0, 0.0, 0.0]
         self.actuator.reset(self.u, t_s)
+        if self.observer is not None:
+            self.observer.reset()
         self._t_last = None
 
     # ------------------------------------------------------------------ pieces
@@ -238,13 +249,26 @@ class NRPlusController:
         base = self._effective_input(t_a, delta)
         target = self._target(t_a, ref)
         acc_extra = self._drag(t_a, x, ref) if self.drag else None
-        rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra)
+        if self.observer is not None:
+            d = self._observe(meas, dt)
+            if acc_extra is None:
+                acc_extra = [d] * len(self.grid)
+            else:
+                acc_extra = [[a0 + d[0], a1 + d[1], a2 + d[2]] for a0, a1, a2 in acc_extra]
+        if c.enhanced_feedforward:
+            rate = [ref.output_rate_at(t_a + T)[i] for i, T in enumerate(self.horizons_s)]
+            rho, err, nr, enh = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra, rate)
+        else:
+            rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra)
+            enh = None
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
         if dt <= 0.0:
             return NRStep(tuple(u), tuple(nr), (0.0,) * 4, tuple(rho), tuple(err), 0.0)
         alpha = self.alpha
         direction = [n + f / a for n, f, a in zip(nr, ff, alpha)]
+        if enh is not None:  # udot = J^-1 (alpha e + r'(t+T) - J_x f): the unscaled direction gains enh / alpha
+            direction = [d + v / a for d, v, a in zip(direction, enh, alpha)]
         limited = box_limited_rate(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
         new_u = []
         for ui, vi, ai, lo, hi in zip(u, limited, alpha, self.lower, self.upper):
@@ -260,6 +284,12 @@ class NRPlusController:
             self.actuator.command(t_a, self.u)
         self._t_last = t_a
         return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
+
+    def _observe(self, meas: Measurement, dt: float) -> list[float]:
+        """d_hat after this pose (nrd.control.disturbance), with the thrust applied at the pose's time."""
+        thrust = self.actuator.peek(meas.t_pose_s)[0] if self.config.lag_compensation else self.u[0]
+        x = meas.x
+        return self.observer.update(x[3:6], x[6], x[7], x[8], thrust, dt)
 
     def _integrate(self, meas: Measurement, ref, dt: float, saturated: bool) -> None:
         """z' = ki (r(t_p) - y(t_p)), frozen while the input barrier acts, |z| kept <= offset_limit_m (box I-CBF)."""

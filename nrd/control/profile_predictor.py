@@ -76,11 +76,20 @@ class _ProfilePredictor:
         #: the input grid s_j = j h / 2
         self.grid_s = tuple(0.5 * self.step_s * j for j in range(2 * max(self.n_steps) + 1))
 
-    def predict_and_solve(self, x, u, base, gain, target, wrap_yaw_error, acc_extra=None):
-        """(rho, e, J^-1 e) with e = target - rho (yaw wrapped)."""
-        rho, J = self.predict_with_jacobian(x, u, base, gain, acc_extra)
+    def predict_and_solve(self, x, u, base, gain, target, wrap_yaw_error, acc_extra=None, target_rate=None):
+        """(rho, e, J^-1 e) with e = target - rho (yaw wrapped).
+
+        With ``target_rate`` = r'(t+T) the step also carries the "enhanced" NR feed-forward
+        J^-1 (r'(t+T) - drho/dt) / alpha-free form: returned as (rho, e, J^-1 e, J^-1 (r' - ydot)),
+        where ydot = J_x f is the predicted output velocity at the horizon (exact for the held input:
+        rho(x(t + dt), u) = y(T + dt; x(t), u)).
+        """
+        ydot = [0.0] * 4 if target_rate is not None else None
+        rho, J = self.predict_with_jacobian(x, u, base, gain, acc_extra, ydot)
         e = [target[0] - rho[0], target[1] - rho[1], target[2] - rho[2], wrap_yaw_error(target[3] - rho[3])]
-        return rho, e, _solve4(J, e)
+        if target_rate is None:
+            return rho, e, _solve4(J, e)
+        return rho, e, _solve4(J, e), _solve4(J, [a - b for a, b in zip(target_rate, ydot)])
 
 
 class ProfileNonlinearPredictor(_ProfilePredictor):
@@ -88,10 +97,11 @@ class ProfileNonlinearPredictor(_ProfilePredictor):
 
     kind = "nonlinear"
 
-    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None) -> tuple[list[float], list[list[float]]]:
+    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None, rates=None):
         """(rho, d rho/du) with ``base[j]``, ``gain[j]`` the 4-vectors at ``grid_s[j]``;
-        ``acc_extra[j]`` an optional u-independent acceleration (NED, e.g. drag) at the grid points."""
-        return rk4_outputs(x, u, base, gain, self.step_s, self.n_steps, self.mass_kg, self.g, acc_extra)
+        ``acc_extra[j]`` an optional u-independent acceleration (NED, e.g. drag) at the grid points;
+        ``rates`` (a list of 4) receives the predicted output velocities at the horizons."""
+        return rk4_outputs(x, u, base, gain, self.step_s, self.n_steps, self.mass_kg, self.g, acc_extra, rates)
 
 
 class ProfileLinearPredictor(_ProfilePredictor):
@@ -108,18 +118,26 @@ class ProfileLinearPredictor(_ProfilePredictor):
         #: W[i, j, k]: weight of input channel k at grid point j in output i (Simpson x impulse response)
         self._W = np.zeros((4, n_grid, 4))
         self._Wacc = np.zeros((3, n_grid))  # weight of an extra acceleration on position i at grid j
+        CV = C_OUTPUT @ A  # output velocities: (vx, vy, vz, yaw') = C A x + C B u + C c
+        self._CAv, self._Cdv = np.zeros((4, 9)), np.zeros(4)
+        self._Wv, self._Waccv = np.zeros((4, n_grid, 4)), np.zeros((3, n_grid))
         for i, ni in enumerate(self.n_steps):
             Ti = ni * self.step_s
             Ad, _, dd = discretize(A, B, c, Ti)
             self._CA[i] = (C_OUTPUT @ Ad)[i]
             self._Cd[i] = (C_OUTPUT @ dd)[i]
+            self._CAv[i] = (CV @ Ad)[i]
+            self._Cdv[i] = (CV @ dd + C_OUTPUT @ c)[i]
             for j in range(2 * ni + 1):
                 w = self.step_s / 6.0 * (1.0 if j in (0, 2 * ni) else (4.0 if j % 2 else 2.0))
-                self._W[i, j] = w * (C_OUTPUT @ expm(A * (Ti - self.grid_s[j])) @ B)[i]
+                E = expm(A * (Ti - self.grid_s[j]))
+                self._W[i, j] = w * (C_OUTPUT @ E @ B)[i]
+                self._Wv[i, j] = w * (CV @ E @ B)[i]
                 if i < 3:
                     self._Wacc[i, j] = w * (Ti - self.grid_s[j])
+                    self._Waccv[i, j] = w
 
-    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None) -> tuple[list[float], list[list[float]]]:
+    def predict_with_jacobian(self, x, u, base, gain, acc_extra=None, rates=None):
         xa = np.asarray(x[:9], dtype=float)
         b = np.asarray(base, dtype=float)
         k = np.asarray(gain, dtype=float)
@@ -127,6 +145,14 @@ class ProfileLinearPredictor(_ProfilePredictor):
         rho = self._CA @ xa + self._Cd + np.einsum("ijk,jk->i", self._W, b) + J @ np.asarray(u[:4], dtype=float)
         if acc_extra is not None:  # position gains int_0^T (T - s) a(s) ds (Simpson)
             rho[:3] += np.einsum("ij,ji->i", self._Wacc, np.asarray(acc_extra, dtype=float)[: self._Wacc.shape[1], :3])
+        if rates is not None:  # output velocities at T_i: the same integrals with C A (the velocity rows)
+            ua = np.asarray(u[:4], dtype=float)
+            ydot = self._CAv @ xa + self._Cdv + np.einsum("ijk,jk->i", self._Wv, b + k * ua)
+            j3 = 2 * self.n_steps[3]
+            ydot[3] += b[j3, 3] + k[j3, 3] * ua[3]  # C B u(T): yaw' = r
+            if acc_extra is not None:
+                ydot[:3] += np.einsum("ij,ji->i", self._Waccv, np.asarray(acc_extra, dtype=float)[: self._Waccv.shape[1], :3])
+            rates[:] = ydot.tolist()
         return rho.tolist(), J.tolist()
 
 

@@ -13,12 +13,15 @@ to a + D v / m and j + D a / m):
 
 The reference is sampled on an absolute time grid of ``grid_s`` (default
 10 ms), a chunk at a time, and linearly interpolated (error <= (w grid)^2 / 8 of
-the amplitude, 2e-4 at w = 4 rad/s).  A reference that changes at run time (the
-mission's hold / return) bumps its ``version``; the table is then rebuilt.
+the amplitude, 2e-4 at w = 4 rad/s).  The table creeps ahead a row or two per
+call (plain floats), so no tick pays for a large block.  A reference that changes
+at run time (the mission's hold / return) bumps its ``version``; the table is then
+rebuilt.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -28,7 +31,10 @@ from nrd.trajectories.flatness import flat_inputs_batch
 
 __all__ = ["ReferenceInputs", "linear_flat_inputs"]
 
-_CHUNK = 64
+_SCALAR_ROWS = 4  # at most this many new rows: plain floats (a numpy batch costs ~50 us whatever its size)
+_AHEAD = 32  # rows the table keeps ahead of the latest request
+_FREE_FALL = ("the reference is in free fall (|g e3 - a| = 0): its thrust direction is undefined; "
+              "slow the trajectory down")
 
 
 def linear_flat_inputs(acc_ned, jerk_ned, yaw_rate, mass_kg: float, g: float = GRAVITY_MPS2) -> np.ndarray:
@@ -64,9 +70,13 @@ class ReferenceInputs:
     def _reset(self) -> None:
         self._version = getattr(self.reference, "version", 0)
         self._k0 = None  # grid index of row 0
-        self._table = np.zeros((0, 7))  # u_ref (4), reference velocity NED (3)
+        self._buf = np.zeros((256, 7))  # rows: u_ref (4), reference velocity NED (3); capacity doubles
+        self._n = 0
 
-    def _inputs_of(self, times: np.ndarray) -> np.ndarray:
+    def _inputs_of(self, times) -> np.ndarray:
+        """(N, 7) rows for ``times``: a few rows in plain floats (each tick), many with numpy."""
+        if len(times) <= _SCALAR_ROWS:
+            return np.array([self._row(float(t)) for t in times]).reshape(len(times), 7)
         stacks = [self.reference.sample(float(t)) for t in times]
         vel = np.array([s.vel_ned_mps for s in stacks], dtype=float)
         acc = np.array([s.acc_ned_mps2 for s in stacks], dtype=float)
@@ -81,23 +91,66 @@ class ReferenceInputs:
         fb = flat_inputs_batch(acc_t, jerk_t, yaw, yaw_rate, self.mass_kg)
         out = np.column_stack([fb.thrust_n, fb.rates_frd_radps])
         if not np.all(np.isfinite(out)):
-            raise ValueError("the reference is in free fall (|g e3 - a| = 0): its thrust direction is undefined; "
-                             "slow the trajectory down")
+            raise ValueError(_FREE_FALL)
         return np.column_stack([out, vel])
 
+    def _row(self, t: float) -> list[float]:
+        """One row in plain floats: the same maps as the batch path (module docstring and
+        :mod:`nrd.trajectories.flatness`), for the one or two rows a tick adds."""
+        s = self.reference.sample(t)
+        v, a, j = s.vel_ned_mps, s.acc_ned_mps2, s.jerk_ned_mps3
+        d = self.drag_per_kg
+        ax, ay, az = a[0] + d[0] * v[0], a[1] + d[1] * v[1], a[2] + d[2] * v[2]
+        jx, jy, jz = j[0] + d[0] * a[0], j[1] + d[1] * a[1], j[2] + d[2] * a[2]
+        g, m, dpsi = GRAVITY_MPS2, self.mass_kg, float(s.yaw_rate_radps)
+        if self.model == "linear":
+            return [m * (g - az), jy / g, -jx / g, dpsi, float(v[0]), float(v[1]), float(v[2])]
+        ux, uy, uz = -ax, -ay, g - az
+        n = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if not n > 1e-9:
+            raise ValueError(_FREE_FALL)
+        zx, zy, zz = ux / n, uy / n, uz / n
+        zj = zx * jx + zy * jy + zz * jz
+        dzx, dzy, dzz = -(jx - zx * zj) / n, -(jy - zy * zj) / n, -(jz - zz * zj) / n
+        psi = float(s.yaw_rad)
+        cy, sy = math.cos(psi), math.sin(psi)
+        zpx, zpy = cy * zx + sy * zy, -sy * zx + cy * zy
+        roll = math.atan2(-zpy, math.hypot(zpx, zz))
+        pitch = math.atan2(zpx, zz)
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        q = cy * cp * dzx + sy * cp * dzy - sp * dzz
+        p = -((cy * sp * sr - sy * cr) * dzx + (sy * sp * sr + cy * cr) * dzy + cp * sr * dzz)
+        r = (dpsi * cp - q * sr) / cr
+        return [m * n, p, q, r, float(v[0]), float(v[1]), float(v[2])]
+
+    def _append(self, rows: np.ndarray) -> None:
+        need = self._n + rows.shape[0]
+        if need > self._buf.shape[0]:
+            grown = np.zeros((max(need, 2 * self._buf.shape[0]), 7))
+            grown[: self._n] = self._buf[: self._n]
+            self._buf = grown
+        self._buf[self._n: need] = rows
+        self._n = need
+
     def _ensure(self, k_lo: int, k_hi: int) -> None:
-        """Rows for grid indices k_lo..k_hi (inclusive) exist."""
+        """Rows for grid indices k_lo..k_hi (inclusive) exist, and the table creeps ahead of them.
+
+        The first call (and one after the reference changed) builds the rows at once;
+        after that each call adds what it needs plus one row, up to ``_AHEAD`` rows
+        ahead, so no tick pays for a large block.
+        """
         if getattr(self.reference, "version", 0) != self._version:
             self._reset()
         if self._k0 is None or k_lo < self._k0:
-            k0 = k_lo
-            self._table = self._inputs_of(self.grid_s * np.arange(k0, k_hi + _CHUNK + 1))
-            self._k0 = k0
+            self._reset()
+            self._k0 = k_lo
+            self._append(self._inputs_of(self.grid_s * np.arange(k_lo, k_hi + 1)))
             return
-        have = self._k0 + self._table.shape[0] - 1
+        have = self._k0 + self._n - 1
         if k_hi > have:
-            new = np.arange(have + 1, k_hi + _CHUNK + 1)
-            self._table = np.vstack([self._table, self._inputs_of(self.grid_s * new)])
+            self._append(self._inputs_of(self.grid_s * np.arange(have + 1, k_hi + 2)))
+        elif have < k_hi + _AHEAD:
+            self._append(self._inputs_of([self.grid_s * (have + 1)]))
 
     def at(self, times: Sequence[float]) -> np.ndarray:
         """(N, 4) u_ref at ``times`` (s, absolute, >= 0), linearly interpolated on the grid."""
@@ -114,11 +167,17 @@ class ReferenceInputs:
         self._ensure(int(k.min()), int(k.max()) + 1)
         i = k - self._k0
         w = (f - k)[:, None]
-        return self._table[i] * (1.0 - w) + self._table[i + 1] * w
+        tab = self._buf
+        return tab[i] * (1.0 - w) + tab[i + 1] * w
 
     def output_at(self, t: float) -> list[float]:
         """r(t) = [x, y, z, yaw] of the reference (sampled, not tabulated)."""
         return self.reference.sample(max(0.0, float(t))).output.tolist()
+
+    def output_rate_at(self, t: float) -> list[float]:
+        """r'(t) = [vx, vy, vz, yaw rate] of the reference (sampled)."""
+        s = self.reference.sample(max(0.0, float(t)))
+        return [float(s.vel_ned_mps[0]), float(s.vel_ned_mps[1]), float(s.vel_ned_mps[2]), float(s.yaw_rate_radps)]
 
     def at1(self, t: float) -> list[float]:
         """u_ref(t) as a list."""

@@ -31,6 +31,17 @@ def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound)
     assert s["connect"].startswith("embedded sitl_mock -> udpin:127.0.0.1:")
 
 
+def test_fly_nr_plus_over_udp(tmp_path):
+    """nr-plus in real time: TIMESYNC-based latency compensation, the table of reference inputs, the same guard."""
+    r = _nrd("fly", "--traj", "lemniscate", "--duration", "10", "--controller", "nr-plus", "--json",
+             "--log-root", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
+    assert s["controller"] == "nr-plus" and s["rmse_m"] < 0.03  # nr: ~0.05 m on this row
+    assert s["max_abs_rate_rad_s"] <= 0.8 + 1e-9
+
+
 def test_fly_pose_scheduled_over_udp(tmp_path):
     """--schedule pose: a tick per new pose; the command follows the pose by well under a period."""
     r = _nrd("fly", "--traj", "hover", "--duration", "6", "--schedule", "pose", "--json", "--log-root", str(tmp_path))

@@ -62,7 +62,7 @@ def test_quick_results_hold_every_number(quick):
     assert res["config"]["mission"]["transient_s"] == 3.0
     assert len(res["paper_hardware"]) == 7
     for r in res["rows"]:
-        assert set(r["runs"]) == {"nr", "px4", "px4-ff"}
+        assert set(r["runs"]) == {"nr", "nr-plus", "px4", "px4-ff"}
         for run in r["runs"].values():
             assert run["outcome"] == "completed" and run["transient_s"] == 3.0 and run["duration_s"] == 8.0
             # the per-axis RMSEs are over the same samples: their squares sum to the 3D RMSE's square
@@ -94,7 +94,7 @@ def test_quick_table_has_one_line_per_row(quick):
     text = (out / "table.md").read_text()
     lines = [ln for ln in text.splitlines() if ln.startswith("|")]
     assert len(lines) == 2 + len(res["rows"])  # header, separator, rows
-    assert lines[0].count("|") == lines[2].count("|") == 10
+    assert lines[0].count("|") == lines[2].count("|") == 11
     for r, ln in zip(res["rows"], lines[2:]):
         assert ln.startswith(f"| {r['label']} | {r['period_s']:.2f} | ")
         assert f"{r['runs']['nr']['rmse_m']:.3f}" in ln and f"{r['paper']['px4_m']:.3f}" in ln

@@ -335,7 +335,28 @@ def test_nr_plus_config_section_is_validated(tmp_path):
                    encoding="utf-8")
     with pytest.raises(ConfigError, match=r"nr_plus.offset_ki_per_s\[2\]"):
         load_app_config(str(bad))
-    bad.write_text(src.replace("  horizons_s: [0.0, 0.0, 0.0, 0.0]", "  horizons_s: [0.0, 0.0, 0.3, 0.0]"),
+    bad.write_text(src.replace("  horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw]; 0 = horizon_s", "  horizons_s: [0.0, 0.0, 0.5, 0.0]"),
                    encoding="utf-8")
     with pytest.raises(ConfigError, match="whole number of rk4_step_s"):
         load_app_config(str(bad))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, 30.0), st.sampled_from(["linear", "nonlinear"]),
+       st.sampled_from(["circle_horizontal", "lemniscate_vertical_tall", "helix", "hover"]))
+def test_reference_input_rows_agree_between_the_scalar_and_the_batch_paths(t, model, name):
+    traj = make_trajectory(name)
+    ri = ReferenceInputs(traj, M, model, drag_n_per_mps=(0.25, 0.25, 0.1))
+    batch = ri._inputs_of(np.array([t, t + 0.01, t + 0.02, t + 0.03, t + 0.04]))
+    scalar = np.array([ri._row(t + 0.01 * k) for k in range(5)])
+    assert np.allclose(batch, scalar, atol=1e-9)
+
+
+def test_reference_inputs_match_flatness_at_any_time_after_the_table_crept_ahead():
+    traj = make_trajectory("circle_horizontal", period_s=3.14)
+    ri = ReferenceInputs(traj, M, "nonlinear")
+    for k in range(300):  # one call a tick, as the controller does
+        ri.at([0.01 * k + s for s in (0.0, 0.15, 0.3, 0.42)])
+    t = 2.9537
+    fi = flat_inputs(traj.sample(t), M)
+    assert np.allclose(ri.at1(t), [fi.thrust_n, *fi.rates_frd_radps], atol=2e-4)  # linear interpolation on 10 ms

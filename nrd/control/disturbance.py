@@ -1,0 +1,75 @@
+"""Acceleration-disturbance observer on the measured velocity (offset rejection for the NR variants).
+
+The prediction model (:mod:`nrd.control.model`, with linear drag) misses a
+slowly varying acceleration d (NED): wind, a mass or thrust-curve error, a
+pull.  Per axis, with the measured velocity v and the model's acceleration
+a_m = g e3 - (F / m) R e3 - (D / m) v (measured attitude, applied thrust F):
+
+    v_hat' = a_m + d_hat + l1 (v - v_hat)
+    d_hat' = l2 (v - v_hat)
+
+The estimation error (v - v_hat, d - d_hat) obeys s^2 + l1 s + l2 = 0; both poles
+at -w_o gives l1 = 2 w_o, l2 = w_o^2 (critically damped, bandwidth w_o rad/s),
+so a constant d is estimated without bias.  Integrated by forward Euler with the
+measured interval (w_o dt << 1).  d_hat is kept in a box |d_i| <= limit by the
+same box barrier as the inputs (:func:`nrd.control.barriers.box_limited_rate`).
+With an exact model d_hat stays 0 (measurement noise only).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from nrd.control.barriers import box_limited_rate
+from nrd.frames import GRAVITY_MPS2
+
+__all__ = ["DisturbanceObserver"]
+
+
+class DisturbanceObserver:
+    """d_hat (NED, m/s^2) from velocity measurements (module docstring)."""
+
+    def __init__(self, bandwidth_radps: float, mass_kg: float, drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0),
+                 limit_mps2: float = 3.0, g: float = GRAVITY_MPS2):
+        if not bandwidth_radps > 0.0:
+            raise ValueError(f"bandwidth_radps must be > 0, got {bandwidth_radps}")
+        if not mass_kg > 0.0:
+            raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
+        self.l1 = 2.0 * bandwidth_radps
+        self.l2 = bandwidth_radps * bandwidth_radps
+        self.inv_m = 1.0 / mass_kg
+        self.drag = tuple(float(d) * self.inv_m for d in drag_n_per_mps)
+        self.limit = float(limit_mps2)
+        self.g = float(g)
+        self.v_hat = None
+        self.d_hat = [0.0, 0.0, 0.0]
+
+    def reset(self) -> None:
+        self.v_hat = None
+        self.d_hat = [0.0, 0.0, 0.0]
+
+    def model_acceleration(self, v, roll: float, pitch: float, yaw: float, thrust_n: float) -> list[float]:
+        """a_m = g e3 - (F/m) R e3 - (D/m) v (Z-Y-X body z axis as :func:`nrd.frames.body_z_ned_from_euler`)."""
+        sf, cf, st, ct, sp, cp = (math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch),
+                                  math.sin(yaw), math.cos(yaw))
+        a = thrust_n * self.inv_m
+        z = (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)
+        return [-a * z[0] - self.drag[0] * v[0], -a * z[1] - self.drag[1] * v[1],
+                self.g - a * z[2] - self.drag[2] * v[2]]
+
+    def update(self, v, roll: float, pitch: float, yaw: float, thrust_n: float, dt_s: float) -> list[float]:
+        """One step with the measured velocity ``v`` (NED); returns d_hat."""
+        v = [float(c) for c in v[:3]]
+        if self.v_hat is None or not dt_s > 0.0:
+            self.v_hat = v
+            return list(self.d_hat)
+        a_m = self.model_acceleration(v, roll, pitch, yaw, thrust_n)
+        innov = [vi - vh for vi, vh in zip(v, self.v_hat)]
+        self.v_hat = [vh + dt_s * (am + dh + self.l1 * e) for vh, am, dh, e in zip(self.v_hat, a_m, self.d_hat, innov)]
+        rate = [self.l2 * e for e in innov]
+        lim = self.limit
+        ones = (1.0, 1.0, 1.0)
+        limited = box_limited_rate(self.d_hat, rate, (-lim,) * 3, (lim,) * 3, 1.0 / dt_s, ones, dt_s)
+        self.d_hat = [d + dt_s * r for d, r in zip(self.d_hat, limited)]
+        return list(self.d_hat)
