@@ -82,7 +82,7 @@ nr_plus:
 loop:
   rate_hz: 100.0                 # paper: 100 Hz (allowed 10..500)
   schedule: deadline             # deadline: fixed rate on absolute deadlines | pose: a tick per new pose (lowest latency)
-  controller: nr                 # nr | px4 (position only, the paper's baseline) | px4-ff (+ feed-forward)
+  controller: nr                 # nr (the paper's) | nr-plus (nr_plus below) | px4 (position only) | px4-ff (+ feed-forward)
 
 # The safety guard, checked every tick independently of the controller (nrd/guard.py).
 guard:

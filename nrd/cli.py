@@ -392,7 +392,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
     parse_rerun_args(args.rerun)  # a bad --rerun is one error line before anything starts
     cfg, traj = _mission_inputs(args)
-    summary = run_sim(cfg, traj, args.controller, vehicle=args.vehicle, scenario=args.scenario,
+    summary = run_sim(cfg, traj, args.controller or cfg.loop.controller, vehicle=args.vehicle, scenario=args.scenario,
                       duration_s=args.duration, seed=args.seed, run_root=args.log_root,
                       on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
@@ -409,7 +409,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         parse_connection(args.connect)  # a bad string is a clear error before anything starts
     parse_rerun_args(args.rerun)
     cfg, traj = _mission_inputs(args)
-    summary = run_fly(cfg, traj, args.controller, connect=args.connect, duration_s=args.duration,
+    summary = run_fly(cfg, traj, args.controller or cfg.loop.controller, connect=args.connect, duration_s=args.duration,
                       run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
                       on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
@@ -476,8 +476,9 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
     p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default from config)")
     p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
-    p.add_argument("--controller", default="nr", choices=CONTROLLERS, help="nr (the paper's, default), nr-plus (with the variants: "
-                   "configs' nr_plus section), px4, px4-ff")
+    p.add_argument("--controller", default=None, choices=CONTROLLERS,
+                   help="nr (the paper's), nr-plus (with the variants: the config's nr_plus section), px4, px4-ff "
+                        "(default: the config's loop.controller, nr in the shipped configs)")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
     p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")

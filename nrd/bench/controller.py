@@ -37,17 +37,16 @@ def _states(n: int, seed: int) -> list[tuple[list[float], list[float], tuple[flo
     return out
 
 
-def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> list[float]:
-    data = _states(n + warmup, seed)
-    update = controller.update
+def _timed(calls, warmup: int) -> list[float]:
+    """Wall time (us) of each call in ``calls`` after the first ``warmup``, the garbage collector off."""
     clock = time.perf_counter_ns
     samples = []
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        for i, (x, r, u) in enumerate(data):
+        for i, call in enumerate(calls):
             t0 = clock()
-            update(u, x, r, 0.01)
+            call()
             t1 = clock()
             if i >= warmup:
                 samples.append((t1 - t0) / 1000.0)
@@ -55,6 +54,11 @@ def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> lis
         if gc_was_enabled:
             gc.enable()
     return samples
+
+
+def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> list[float]:
+    update = controller.update
+    return _timed([(lambda x=x, r=r, u=u: update(u, x, r, 0.01)) for x, r, u in _states(n + warmup, seed)], warmup)
 
 
 def _time_nr_plus_steps(n: int, warmup: int, seed: int) -> list[float]:
@@ -71,25 +75,13 @@ def _time_nr_plus_steps(n: int, warmup: int, seed: int) -> list[float]:
     ref = ReferenceInputs(make_trajectory("circle_horizontal", period_s=3.14), cfg.mass_kg, cfg.predictor,
                           drag_n_per_mps=cfg.drag_n_per_mps)
     ctl.reset(None, 0.0)
-    data = _states(n + warmup, seed)
-    clock = time.perf_counter_ns
-    samples = []
-    gc_was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        for i, (x, _, u) in enumerate(data):
-            t = 3.0 + 0.01 * i
-            ctl.u = u
-            meas = Measurement(x, t - 0.015, t + 0.0075)
-            t0 = clock()
-            ctl.step(meas, ref, 0.01)
-            t1 = clock()
-            if i >= warmup:
-                samples.append((t1 - t0) / 1000.0)
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-    return samples
+
+    def call(i, x, u):
+        ctl.u = u
+        ctl.step(Measurement(x, 3.0 + 0.01 * i - 0.015, 3.0 + 0.01 * i + 0.0075), ref, 0.01)
+
+    calls = [(lambda i=i, x=x, u=u: call(i, x, u)) for i, (x, _, u) in enumerate(_states(n + warmup, seed))]
+    return _timed(calls, warmup)
 
 
 def bench_controller(n_linear: int = 20000, n_nonlinear: int = 2000, seed: int = 1) -> dict:

@@ -502,9 +502,11 @@ def render_docs(results: Mapping, docs_path: str | Path, out_dir: str | Path, co
         "The paper's five trajectories at its periods and its two fast lemniscates, each flown in lockstep "
         f"against sitl_mock on the `{s['vehicle']}` vehicle (airframe data, never tuned toward a result) in the "
         f"`{s['scenario']}` scenario (`configs/scenarios/realistic.yaml`: 2 mm / 0.2 deg pose noise, 5 ms "
-        "estimator delay, 10-20 ms link latency, 0.5 m/s wind with 0.3 m/s gusts) with `nr` (Newton-Raphson "
-        "flow), `px4` (PX4 position setpoints only, the paper's baseline) and `px4-ff` (PX4 with velocity and "
-        "acceleration feed-forward, the strongest fair baseline).  RMSE in m.",
+        "estimator delay, 10-20 ms link latency, 0.5 m/s wind with 0.3 m/s gusts) with `nr` (the paper's "
+        "Newton-Raphson flow controller, exactly), `nr-plus` (the same flow with the variants beyond the paper, "
+        "`nr_plus` in the config; see \"Beyond the paper\" below), `px4` (PX4 position setpoints only, the "
+        "paper's baseline) and `px4-ff` (PX4 with velocity and acceleration feed-forward, the strongest fair "
+        "baseline).  RMSE in m of the received pose against the reference at the time that pose describes.",
         "",
         render_table(results),
         render_notes(results),

@@ -41,15 +41,17 @@ __all__ = ["VARIANTS", "ABLATIONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_v
 BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
 END = "<!-- nrd bench variants: end -->"
 
-#: label -> (controller, which nr_plus keys to switch on over the paper's ``controller``)
-VARIANTS: dict[str, tuple[str, tuple[str, ...]]] = {
+#: label -> (controller, which nr_plus keys to take over the paper's ``controller``, or explicit values for the
+#: options the recommended set leaves off)
+VARIANTS: dict[str, tuple[str, tuple[str, ...] | dict[str, Any]]] = {
     "nr": ("nr", ()),
     "+nonlinear": ("nr", ("predictor", "rk4_step_s")),
     "+profile": ("nr", ("input_profile",)),
-    "+enhanced": ("nr", ("enhanced_feedforward",)),
+    "+enhanced": ("nr", {"enhanced_feedforward": True}),
     "+lag": ("nr", ("lag_compensation", "actuator_dead_s", "actuator_tau_s")),
     "+drag": ("nr", ("drag_n_per_mps",)),
     "+offset": ("nr", ("offset_ki_per_s", "offset_limit_m")),
+    "+observer": ("nr", {"disturbance_observer_radps": 3.0}),
     "+latency": ("nr", ("latency_compensation", "latency_default_s")),
     "+horizon": ("nr", ("horizon_s",)),
     "nr-plus": ("nr-plus", ()),
@@ -63,6 +65,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "-lag": {"lag_compensation": False},
     "-drag": {"drag_n_per_mps": (0.0, 0.0, 0.0)},
     "-offset": {"offset_ki_per_s": (0.0, 0.0, 0.0, 0.0)},
+    "offset by observer": {"offset_ki_per_s": (0.0, 0.0, 0.0, 0.0), "disturbance_observer_radps": 3.0},
     "-latency": {"latency_compensation": False},
     "-nonlinear": {"predictor": "linear"},
     "T 0.8 s": {"horizon_s": 0.8},
@@ -92,7 +95,7 @@ def variant_config(cfg, label: str):
         return "nr-plus", dataclasses.replace(cfg, nr_plus=dataclasses.replace(cfg.nr_plus, **ABLATIONS[label]))
     name, keys = VARIANTS[label]
     if keys:
-        over = {k: getattr(cfg.nr_plus, k) for k in keys}
+        over = dict(keys) if isinstance(keys, dict) else {k: getattr(cfg.nr_plus, k) for k in keys}
         cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **over))
     return name, cfg
 
@@ -189,7 +192,8 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
     results = {
         "command": command, "quick": quick, "seed": seed, "vehicle": VEHICLE, "duration_s": dur, "transient_s": cut,
         "nr_plus": {k: _plain(getattr(cfg.nr_plus, k)) for k in cfg.nr_plus.__dataclass_fields__},
-        "variants": {k: {"controller": v[0], "keys": list(v[1])} for k, v in VARIANTS.items()},
+        "variants": {k: {"controller": v[0], "set": {kk: _plain(vv) for kk, vv in v[1].items()}
+                         if isinstance(v[1], dict) else list(v[1])} for k, v in VARIANTS.items()},
         "ablations": {k: {kk: _plain(vv) for kk, vv in v.items()} for k, v in ABLATIONS.items()},
         "conditions": {k: v[0] for k, v in CONDITIONS.items()},
         "rows": [{"key": r.key, "label": r.label, "period_s": r.period_s,
@@ -273,6 +277,18 @@ def _cell(results, key) -> str:
     return _m(r.get("rmse_m"))
 
 
+def _side_table(results: Mapping, labels: list[str], *, paper: bool) -> list[str]:
+    """One line per row, one column per label (and the paper's hardware NR column)."""
+    first = "| trajectory | period s | " + ("paper NR | " if paper else "")
+    lines = [first + " | ".join(f"`{x}`" for x in labels) + " |", "|---|---|" + ("---|" if paper else "") +
+             "---|" * len(labels)]
+    for r in results["rows"]:
+        cells = [_cell(results, f"side|{r['key']}|{x}") for x in labels]
+        lead = f"| {r['label']} | {r['period_s']:.2f} | " + (f"{_m(r['paper_nr_m'])} | " if paper else "")
+        lines.append(lead + " | ".join(cells) + " |")
+    return lines
+
+
 def render_markdown(results: Mapping) -> str:
     """The two tables, the targets and the recommended set, as markdown."""
     labels = list(VARIANTS)
@@ -282,22 +298,15 @@ def render_markdown(results: Mapping) -> str:
              f"Lockstep against sitl_mock, vehicle `{results['vehicle']}`, scenario `realistic` unless said, seed "
              f"{results['seed']}, {results['duration_s']:g} s tracking with the first {results['transient_s']:g} s cut; "
              "RMSE in m of the received pose against the reference at the pose's own time.  `nr` is the paper's "
-             "controller exactly; `+X` is `nr` with one variant switched on (its numbers from `nr_plus`); "
+             "controller exactly; `+X` is `nr` with one variant switched on (its numbers from `nr_plus`; "
+             "`+enhanced`: the flow plus J^-1 (r'(t+T) - d rho/dt); `+observer`: a 3 rad/s acceleration-disturbance "
+             "observer; `+horizon`: T = nr_plus's horizon); "
              "`nr-plus` is all of them (`--controller nr-plus`, the `nr_plus` section of the config).", "",
-             "### Side by side", "",
-             "| trajectory | period s | paper NR | " + " | ".join(f"`{x}`" for x in labels) + " |",
-             "|---|---|---|" + "---|" * len(labels)]
-    for r in results["rows"]:
-        cells = [_cell(results, f"side|{r['key']}|{x}") for x in labels]
-        lines.append(f"| {r['label']} | {r['period_s']:.2f} | {_m(r['paper_nr_m'])} | " + " | ".join(cells) + " |")
-    abl = list(ABLATIONS)
+             "### Side by side", ""]
+    lines += _side_table(results, labels, paper=True)
     lines += ["", "### nr-plus with one part taken out", "",
-              "Which part carries the gain: `-X` is `nr-plus` without X (`T 0.8 s`: with the paper's horizon).", "",
-              "| trajectory | period s | " + " | ".join(f"`{x}`" for x in abl) + " |",
-              "|---|---|" + "---|" * len(abl)]
-    for r in results["rows"]:
-        cells = [_cell(results, f"side|{r['key']}|{x}") for x in abl]
-        lines.append(f"| {r['label']} | {r['period_s']:.2f} | " + " | ".join(cells) + " |")
+              "Which part carries the gain: `-X` is `nr-plus` without X (`T 0.8 s`: with the paper's horizon).", ""]
+    lines += _side_table(results, list(ABLATIONS), paper=False)
     lines += ["", "### Robustness", "",
               f"Vertical tall lemniscate ({ROBUST_TRAJ[1]:.2f} s) RMSE, and in brackets the steady hover offset "
               "|mean(p - r)| at (0, 0, -1.25) m, in m:", "",

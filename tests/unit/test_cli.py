@@ -10,7 +10,7 @@ from nrd.cli import main
 def test_bench_controller_json(capsys):
     assert main(["bench", "controller", "--json", "--iterations", "300"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("linear_step_us", "nonlinear_step_us"):
+    for key in ("linear_step_us", "nonlinear_step_us", "nr_plus_step_us"):
         assert set(out[key]) >= {"median", "p99"}
         assert 0.0 < out[key]["median"] <= out[key]["p99"]
 
@@ -76,3 +76,21 @@ def test_kill_without_daemon_explains(capsys, monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
     assert main(["kill"]) == 2
     assert "no running nrd daemon" in capsys.readouterr().err
+
+
+def test_the_config_names_the_controller_when_the_command_line_does_not(tmp_path, capsys):
+    src = open("configs/sim.yaml", encoding="utf-8").read()
+    cfg = tmp_path / "plus.yaml"
+    cfg.write_text(src.replace("  controller: nr                 #", "  controller: nr-plus            #"), encoding="utf-8")
+    rc = main(["sim", "--config", str(cfg), "--traj", "hover", "--duration", "3", "--json", "--log-root", str(tmp_path)])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0 and s["controller"] == "nr-plus" and s["outcome"] == "completed"
+    rc = main(["sim", "--config", str(cfg), "--controller", "nr", "--traj", "hover", "--duration", "3", "--json",
+               "--log-root", str(tmp_path)])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["controller"] == "nr"  # the flag wins
+
+
+def test_bench_identify_prints_the_nr_plus_numbers(capsys):
+    assert main(["bench", "identify", "--vehicle", "sih_quadx", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert len(r["actuator_dead_s"]) == 4 and 0.028 <= r["actuator_dead_s"][1] <= 0.040
