@@ -1,6 +1,6 @@
 """``nrd bench variants``: the NR variants beyond the paper against the paper-faithful ``nr`` (issue #7).
 
-Two tables, every run in lockstep against sitl_mock (:func:`nrd.runner.run_sim`)
+Four tables, every run in lockstep against sitl_mock (:func:`nrd.runner.run_sim`)
 on the paper's vehicle, same seed, same window (20 s tracking, first 5 s cut),
 the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
 
@@ -10,6 +10,8 @@ the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
   ``nr_plus`` section), ``nr-plus`` (all of them: the recommended set), and the
   PX4 baselines ``px4`` / ``px4-ff``.
 * **Ablations** -- ``nr-plus`` with one part taken out (:data:`ABLATIONS`).
+* **Horizon** -- ``nr`` and ``nr-plus`` at T = 0.3 .. 0.8 s (:data:`HORIZONS`
+  adds 0.4, 0.5, 0.6 s), alpha unchanged: whether short horizons go unstable.
 * **Robustness** -- ``nr``, ``nr-plus``, ``px4``, ``px4-ff`` under
   :data:`CONDITIONS` (each composed over ``realistic``: +-10 % mass, 10 % less
   thrust than the thrust curve says, 2 m/s wind, 20 ms more link latency each
@@ -36,7 +38,7 @@ from typing import Any, Callable, Mapping, Optional
 
 from nrd.bench.paper import PAPER_ROWS, VEHICLE, PaperRow, bench_config, prepare_log_root, read_track
 
-__all__ = ["VARIANTS", "ABLATIONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
+__all__ = ["VARIANTS", "ABLATIONS", "HORIZONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
 
 BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
 END = "<!-- nrd bench variants: end -->"
@@ -70,6 +72,12 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "-nonlinear": {"predictor": "linear"},
     "T 0.8 s": {"horizon_s": 0.8},
 }
+#: horizons (s) flown by both ``nr`` and ``nr-plus`` besides the ones the tables above already fly
+#: (``nr`` at 0.8 s and ``+horizon``; ``nr-plus`` and ``T 0.8 s``): the issue's "0.4-0.6 s went unstable at alpha 30"
+HORIZON_SWEEP_S = (0.4, 0.5, 0.6)
+HORIZON_CONTROLLERS = ("nr", "nr-plus")
+#: label -> (controller, horizon_s)
+HORIZONS: dict[str, tuple[str, float]] = {f"{c} T {t:g} s": (c, t) for c in HORIZON_CONTROLLERS for t in HORIZON_SWEEP_S}
 ROBUST_CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
 #: name -> (label, scenario sections composed over ``realistic``)
 CONDITIONS: dict[str, tuple[str, dict]] = {
@@ -90,7 +98,12 @@ QUICK = (8.0, 3.0)
 
 
 def variant_config(cfg, label: str):
-    """(controller name, cfg) for a :data:`VARIANTS` or :data:`ABLATIONS` label."""
+    """(controller name, cfg) for a :data:`VARIANTS`, :data:`ABLATIONS` or :data:`HORIZONS` label."""
+    if label in HORIZONS:
+        name, t = HORIZONS[label]
+        if name == "nr":
+            return name, dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, horizon_s=t))
+        return name, dataclasses.replace(cfg, nr_plus=dataclasses.replace(cfg.nr_plus, horizon_s=t))
     if label in ABLATIONS and label != "nr-plus":
         return "nr-plus", dataclasses.replace(cfg, nr_plus=dataclasses.replace(cfg.nr_plus, **ABLATIONS[label]))
     name, keys = VARIANTS[label]
@@ -149,7 +162,7 @@ def _jobs(quick: bool, config: Optional[str], seed: int, run_root: str) -> list[
     base = dict(config=config, seed=seed, run_root=run_root, duration_s=dur, transient_s=cut)
     jobs = []
     for r in rows:
-        for label in list(VARIANTS) + [a for a in ABLATIONS if a != "nr-plus"]:
+        for label in list(VARIANTS) + [a for a in ABLATIONS if a != "nr-plus"] + list(HORIZONS):
             jobs.append({**base, "key": f"side|{r.key}|{label}", "label": label, "traj": r.traj,
                          "period_s": r.period_s, "condition": "realistic", "overrides": {}})
     for cond in conds:
@@ -195,6 +208,8 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
         "variants": {k: {"controller": v[0], "set": {kk: _plain(vv) for kk, vv in v[1].items()}
                          if isinstance(v[1], dict) else list(v[1])} for k, v in VARIANTS.items()},
         "ablations": {k: {kk: _plain(vv) for kk, vv in v.items()} for k, v in ABLATIONS.items()},
+        "horizons": {k: {"controller": c, "horizon_s": t} for k, (c, t) in HORIZONS.items()},
+        "paper_horizon_s": cfg.controller.horizon_s,
         "conditions": {k: v[0] for k, v in CONDITIONS.items()},
         "rows": [{"key": r.key, "label": r.label, "period_s": r.period_s,
                   "paper_nr_m": None if math.isnan(r.paper_nr_m) else r.paper_nr_m}
@@ -289,6 +304,32 @@ def _side_table(results: Mapping, labels: list[str], *, paper: bool) -> list[str
     return lines
 
 
+def _horizon_columns(results: Mapping) -> list[tuple[str, float, str]]:
+    """(controller, T, run label) for every horizon flown by ``nr`` and ``nr-plus``, sorted by T."""
+    plus_t = float(results["nr_plus"]["horizon_s"])
+    paper_t = float(results.get("paper_horizon_s", 0.8))
+    cols = [(c, t, k) for k, (c, t) in HORIZONS.items()]
+    cols += [("nr", paper_t, "nr"), ("nr", plus_t, "+horizon"), ("nr-plus", plus_t, "nr-plus"),
+             ("nr-plus", float(ABLATIONS["T 0.8 s"]["horizon_s"]), "T 0.8 s")]
+    return sorted(cols, key=lambda c: (HORIZON_CONTROLLERS.index(c[0]), c[1]))
+
+
+def _horizon_table(results: Mapping) -> list[str]:
+    """RMSE against the horizon T for the paper's controller and nr-plus (alpha as configured)."""
+    cols = _horizon_columns(results)
+    if not any(k.startswith("side|") and k.split("|")[2] in HORIZONS for k in results["runs"]):
+        return []
+    lines = ["", "### Horizon", "",
+             "RMSE against the prediction horizon T, alpha as configured (`nr`: the paper's 30 on every channel; "
+             "`nr-plus`: its `alpha`); a rate-infeasible row flies nr-plus at `infeasible_horizon_s` whatever T is:",
+             "", "| trajectory | period s | " + " | ".join(f"`{c}` T {t:g} s" for c, t, _ in cols) + " |",
+             "|---|---|" + "---|" * len(cols)]
+    for r in results["rows"]:
+        cells = [_cell(results, f"side|{r['key']}|{k}") for _, _, k in cols]
+        lines.append(f"| {r['label']} | {r['period_s']:.2f} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def render_markdown(results: Mapping) -> str:
     """The two tables, the targets and the recommended set, as markdown."""
     labels = list(VARIANTS)
@@ -307,6 +348,7 @@ def render_markdown(results: Mapping) -> str:
     lines += ["", "### nr-plus with one part taken out", "",
               "Which part carries the gain: `-X` is `nr-plus` without X (`T 0.8 s`: with the paper's horizon).", ""]
     lines += _side_table(results, list(ABLATIONS), paper=False)
+    lines += _horizon_table(results)
     lines += ["", "### Robustness", "",
               f"Vertical tall lemniscate ({ROBUST_TRAJ[1]:.2f} s) RMSE, and in brackets the steady hover offset "
               "|mean(p - r)| at (0, 0, -1.25) m, in m:", "",

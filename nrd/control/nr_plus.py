@@ -145,7 +145,9 @@ class NRPlusController:
         self._lead = np.asarray(self.lead_s)
         self._before_dead = grid[:, None] <= dead[None, :]
         n = len(self.grid)
-        self._diag = np.arange(4 * (n + 2)) * 4 + np.tile(np.arange(4), n + 2)  # channel i of row j
+        self._diag_rows = np.arange(4 * (n + 2))  # time k of the profile lookup is channel k % 4 of row k // 4
+        self._diag_cols = np.tile(np.arange(4), n + 2)
+        self._grid_arr = np.asarray(self.grid, dtype=float)
         self._lo, self._hi = np.asarray(self.lower), np.asarray(self.upper)
         self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
@@ -181,27 +183,43 @@ class NRPlusController:
             return [ri + zi for ri, zi in zip(r, self.z)]
         return [ref.output_at(t_a + T)[i] + self.z[i] for i, T in enumerate(hs)]
 
-    def _drag(self, t_a: float, x, ref) -> list[list[float]]:
+    def _reference_rows(self, t_a: float, ref, dt: float, profile: bool) -> tuple[Optional[np.ndarray], Optional[np.ndarray]]:
+        """u_ref at the profile's times ((n + 2, 4): grid per channel, t_a + L, t_a + L + dt) and v_ref on the
+        grid ((n, 3)), from one table lookup (the two halves a tick needs; None where not needed)."""
+        n = len(self.grid)
+        times = []
+        if profile:
+            T = np.empty((n + 2, 4))
+            T[:n] = t_a + self._delayed_offsets
+            T[n] = t_a + self._lead
+            T[n + 1] = t_a + self._lead + dt
+            times.append(T.ravel())
+        if self.drag:
+            times.append(t_a + self._grid_arr)
+        if not times:
+            return None, None
+        R = ref.rows_at(np.concatenate(times))
+        m = 4 * (n + 2) if profile else 0
+        U = R[self._diag_rows, self._diag_cols].reshape(n + 2, 4) if profile else None
+        V = R[m:, 4:] if self.drag else None
+        return U, V
+
+    def _drag(self, x, V: np.ndarray) -> list[list[float]]:
         """Drag acceleration -(D/m) v(s) on the grid, with v(s) = v + v_ref(t_a + s) - v_ref(t_a)
-        (the vehicle keeps its velocity error over the horizon; u-independent, so J is unchanged)."""
-        V = ref.velocities_at([t_a + s for s in self.grid])
+        (the vehicle keeps its velocity error over the horizon; u-independent, so J is unchanged).
+        ``V``: v_ref on the grid (NED, m/s), row 0 at s = 0."""
         k = self.drag
         v0 = (x[3] - V[0, 0], x[4] - V[0, 1], x[5] - V[0, 2])
         return [[-k[i] * (v0[i] + V[j, i]) for i in range(3)] for j in range(len(self.grid))]
 
-    def _profile(self, t_a: float, u, ref, dt: float):
+    def _profile(self, u, U: np.ndarray, dt: float):
         """(Delta(s_j - d_i) on the grid after limiting (0 for s_j <= d_i), as an (n, 4) array; the slope (4)).
 
         Channel i of the future command at t_a + sigma is u_i + Delta_i(sigma),
         Delta_i(sigma) = u_ref,i(t_a + sigma + L_i) - u_ref,i(t_a + L_i); the plant
-        sees it d_i later.
+        sees it d_i later.  ``U``: u_ref at the times of :meth:`_reference_rows`.
         """
         n = len(self.grid)
-        T = np.empty((n + 2, 4))
-        T[:n] = t_a + self._delayed_offsets
-        T[n] = t_a + self._lead
-        T[n + 1] = t_a + self._lead + dt
-        U = ref.at(T.ravel()).ravel()[self._diag].reshape(n + 2, 4)
         ua = np.asarray(u, dtype=float)
         delta = U[:n] - U[n]
         lo, hi = self._lo, self._hi
@@ -242,13 +260,15 @@ class NRPlusController:
             mid = 0.5 * (meas.t_pose_s + t_a)
             applied = self.actuator.peek(mid) if c.lag_compensation else u
             x = propagate_state(x, applied, t_a - meas.t_pose_s, c.mass_kg)
-        if c.input_profile and dt > 0.0:
-            delta, ff = self._profile(t_a, u, ref, dt)
+        profile = c.input_profile and dt > 0.0
+        U, V = self._reference_rows(t_a, ref, dt, profile)
+        if profile:
+            delta, ff = self._profile(u, U, dt)
         else:
             delta, ff = None, (0.0, 0.0, 0.0, 0.0)
         base = self._effective_input(t_a, delta)
         target = self._target(t_a, ref)
-        acc_extra = self._drag(t_a, x, ref) if self.drag else None
+        acc_extra = self._drag(x, V) if self.drag else None
         if self.observer is not None:
             d = self._observe(meas, dt)
             if acc_extra is None:

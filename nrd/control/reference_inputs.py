@@ -160,6 +160,10 @@ class ReferenceInputs:
         """(N, 3) reference velocity (NED, m/s) at ``times``, interpolated as :meth:`at`."""
         return self._interp(times)[:, 4:]
 
+    def rows_at(self, times: Sequence[float]) -> np.ndarray:
+        """(N, 7) [thrust_n, p, q, r, vn, ve, vd] at ``times``: :meth:`at` and :meth:`velocities_at` in one lookup."""
+        return self._interp(times)
+
     def _interp(self, times: Sequence[float]) -> np.ndarray:
         t = np.maximum(np.asarray(times, dtype=float), 0.0)
         f = t / self.grid_s

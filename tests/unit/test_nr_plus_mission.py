@@ -131,3 +131,27 @@ def test_fopdt_fit_recovers_a_known_response_and_the_sih_rate_loop_matches_the_r
     # the recording (gyro-filtered ATTITUDE rate): 38-39 ms + 51 ms; the true rate leads the filtered one
     assert 0.028 <= p["dead_s"] <= 0.040 and 0.042 <= p["tau_s"] <= 0.060
     assert sih["channels"]["thrust"]["tau_s"] == pytest.approx(0.05, abs=0.003)  # SIH motor time constant 50 ms
+
+
+def test_the_horizon_sweep_flies_both_controllers_and_tables_every_horizon():
+    from nrd.app_config import load_app_config
+    from nrd.bench.variants import HORIZONS, render_markdown, variant_config
+
+    cfg = load_app_config(None)
+    name, c = variant_config(cfg, "nr T 0.5 s")
+    assert name == "nr" and c.controller.horizon_s == 0.5 and c.nr_plus == cfg.nr_plus
+    name, c = variant_config(cfg, "nr-plus T 0.4 s")
+    assert name == "nr-plus" and c.nr_plus.horizon_s == 0.4 and c.controller == cfg.controller
+    keys = {j["key"] for j in _jobs(True, None, 1, "/tmp/x")}
+    assert {f"side|lemniscate_vertical_tall_6.28|{h}" for h in HORIZONS} <= keys
+    runs = {f"side|circle_horizontal_3.14|{k}": {"rmse_m": 0.1, "outcome": "completed"}
+            for k in list(HORIZONS) + ["nr", "+horizon", "nr-plus", "T 0.8 s"]}
+    res = {"command": "x", "vehicle": "v", "seed": 1, "duration_s": 20, "transient_s": 5, "workers": 1, "wall_s": 1,
+           "nr_plus": {"horizon_s": 0.3}, "paper_horizon_s": 0.8, "runs": runs,
+           "rows": [{"key": "circle_horizontal_3.14", "label": "horizontal circle", "period_s": 3.14,
+                     "paper_nr_m": 0.168}],
+           "targets": {"five_rows": [], "fast_rows": [], "hover_offset": [], "inside_limits": None}}
+    md = render_markdown(res)
+    header = next(line for line in md.splitlines() if line.startswith("| trajectory") and "T 0.4 s" in line)
+    assert header.count("`nr` T") == 5 and header.count("`nr-plus` T") == 5
+    assert header.index("`nr` T 0.3 s") < header.index("`nr` T 0.8 s") < header.index("`nr-plus` T 0.3 s")
