@@ -14,8 +14,8 @@ the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
   adds 0.4, 0.5, 0.6 s), alpha unchanged: whether short horizons go unstable.
 * **Robustness** -- ``nr``, ``nr-plus``, ``px4``, ``px4-ff`` under
   :data:`CONDITIONS` (each composed over ``realistic``: +-10 % mass, 10 % less
-  thrust than the thrust curve says, 2 m/s wind, 20 ms more link latency each
-  way, 10 mm pose noise): the vertical tall lemniscate's RMSE and the steady
+  thrust than the thrust curve says, 2 m/s wind, 20, 40 and 100 ms more link
+  latency each way, 10 mm pose noise): the vertical tall lemniscate's RMSE and the steady
   hover offset |mean(p - r)| over the hover's tracking window.
 
 Numbers are the summary's (pose vs the reference at the pose's own time).
@@ -88,6 +88,10 @@ CONDITIONS: dict[str, tuple[str, dict]] = {
     "wind2": ("2 m/s wind", {"wind": {"mean_ned_mps": [-2.0, 0.0, 0.0]}}),
     "latency+20": ("+20 ms link latency each way", {"link": {"uplink": {"latency_s": 0.0275},
                                                             "downlink": {"latency_s": 0.0275}}}),
+    "latency+40": ("+40 ms link latency each way", {"link": {"uplink": {"latency_s": 0.0475},
+                                                            "downlink": {"latency_s": 0.0475}}}),
+    "latency+100": ("+100 ms link latency each way", {"link": {"uplink": {"latency_s": 0.1075},
+                                                              "downlink": {"latency_s": 0.1075}}}),
     "noise10": ("10 mm pose noise", {"estimator": {"pos_noise_std_m": [0.01, 0.01, 0.01]}}),
 }
 HELIX = PaperRow("helix", 6.28, "helix", math.nan, math.nan)

@@ -78,8 +78,13 @@ class ActuatorModel:
     ``command(t_a, c)`` records that command c takes over at autopilot time t_a;
     ``applied(t)`` is w(t) for any t (exact, piecewise-constant delayed commands);
     ``applied_free(t0, t)`` is w(t) if no further command were sent after the
-    last one (what the prediction's "history" part needs).
+    last one (what the prediction's "history" part needs); ``applied_at(t)`` is
+    w(t) also for a t before the model's time (from the states it passed
+    through: what latency compensation integrates over).
     """
+
+    #: states kept for :meth:`applied_at` (one a tick: 0.64 s at 100 Hz)
+    PAST = 64
 
     def __init__(self, params: LagParams, u0: Sequence[float]):
         self.params = params
@@ -89,6 +94,9 @@ class ActuatorModel:
         u0 = tuple(float(v) for v in u0)
         self._t = t  # time of self._w
         self._w = list(u0)
+        self._past = deque(maxlen=self.PAST)  # (t, w) the state passed through, in time order
+        if t != -math.inf:
+            self._past.append((t, tuple(u0)))
         # per channel: (t_effective = t_a + d, command) in time order; the last one before _t is the active one
         self._hist = [deque([(-math.inf, u0[i])]) for i in range(4)]
 
@@ -133,10 +141,29 @@ class ActuatorModel:
             return tuple(self._w)
         w = [self._advance(i, self._w[i], self._t, t) for i in range(4)]
         self._w, self._t = w, t
+        self._past.append((t, tuple(w)))
         for h in self._hist:  # keep the command active at t and everything after
             while len(h) > 1 and h[1][0] <= t:
                 h.popleft()
         return tuple(w)
+
+    def applied_at(self, t: float) -> tuple[float, float, float, float]:
+        """w(t) at any t: :meth:`peek` from the model's time on; before it, linear between the two states
+        the model passed through around t (one a tick; exact at those times), the oldest one before them."""
+        if t >= self._t or not self._past:
+            return self.peek(t)
+        past = self._past
+        later = (self._t, tuple(self._w))
+        for k in range(len(past) - 1, -1, -1):
+            tk, wk = past[k]
+            if tk <= t:
+                t1, w1 = later
+                if t1 <= tk:
+                    return wk
+                f = (t - tk) / (t1 - tk)
+                return tuple(a + f * (b - a) for a, b in zip(wk, w1))
+            later = (tk, wk)
+        return past[0][1]
 
     def peek(self, t: float) -> tuple[float, float, float, float]:
         """w(t) for t >= the model's time, without moving the state."""

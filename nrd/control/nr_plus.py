@@ -4,8 +4,9 @@ Per tick at time t, with t_a = t + (uplink latency) the time the command
 reaches PX4 (t_a = t without latency compensation):
 
 1. **Latency compensation** (``latency_compensation``): the pose, sampled at
-   t_p, is predicted forward to t_a with the model and the applied input
-   (:func:`propagate_state`, RK4).
+   t_p, is predicted forward to t_a with the model and the input applied over
+   [t_p, t_a], known from the commands already sent
+   (:meth:`nrd.control.actuator_lag.ActuatorModel.applied_at`; :func:`propagate_state`, RK4).
 2. **Input profile** (``input_profile``): future commands are assumed to follow
    the reference's own input profile,  c(t_a + s) = u + u_ref(t_a + s + L) - u_ref(t_a + L),
    with u_ref from differential flatness (:mod:`nrd.control.reference_inputs`)
@@ -61,6 +62,9 @@ from nrd.frames import GRAVITY_MPS2
 
 __all__ = ["NRPlusController", "Measurement", "propagate_state", "limit_profile"]
 
+#: RK4 step of the latency compensation (s): the applied input changes within a tick
+_PROPAGATE_STEP_S = 0.025
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -71,10 +75,12 @@ class Measurement:
     t_arrive_s: float  #: when this tick's command reaches the autopilot, controller clock (s)
 
 
-def propagate_state(x: Sequence[float], u: Sequence[float], duration_s: float, mass_kg: float,
+def propagate_state(x: Sequence[float], u, duration_s: float, mass_kg: float,
                     g: float = GRAVITY_MPS2, max_step_s: float = 0.05) -> list[float]:
-    """x after ``duration_s`` of the point-mass model (:mod:`nrd.control.model`) under a held input (RK4).
+    """x after ``duration_s`` of the point-mass model (:mod:`nrd.control.model`) (RK4).
 
+    ``u``: the input [thrust_n, p, q, r], held; or a function of the elapsed time s
+    (0 <= s <= duration_s) giving it, evaluated at each RK4 stage's time.
     Body z axis in NED: R e3 = (cos psi sin th cos ph + sin psi sin ph, sin psi sin th cos ph - cos psi sin ph,
     cos th cos ph) (Z-Y-X); Euler rates W(ph, th) (p, q, r) as :func:`nrd.frames.euler_rates_from_body_rates_matrix`.
     """
@@ -83,22 +89,27 @@ def propagate_state(x: Sequence[float], u: Sequence[float], duration_s: float, m
         return x
     n = max(1, math.ceil(duration_s / max_step_s))
     h = duration_s / n
-    F, p, q, r = (float(v) for v in u[:4])
-    a = F / mass_kg
     sin, cos = math.sin, math.cos
+    held = None if callable(u) else tuple(float(v) for v in u[:4])
 
-    def f(s):
+    def f(s, inp):
+        F, p, q, r = inp
+        a = F / mass_kg
         ph, th, psi = s[6], s[7], s[8]
         sf, cf, st, ct, sp, cp = sin(ph), cos(ph), sin(th), cos(th), sin(psi), cos(psi)
         w = q * sf + r * cf
         return (s[3], s[4], s[5], -a * (cp * st * cf + sp * sf), -a * (sp * st * cf - cp * sf), g - a * ct * cf,
                 p + w * st / ct, q * cf - r * sf, w / ct)
 
-    for _ in range(n):
-        k1 = f(x)
-        k2 = f([v + 0.5 * h * b for v, b in zip(x, k1)])
-        k3 = f([v + 0.5 * h * b for v, b in zip(x, k2)])
-        k4 = f([v + h * b for v, b in zip(x, k3)])
+    u_end = held if held is not None else u(0.0)
+    for k in range(n):
+        u0 = u_end
+        u_mid = held if held is not None else u((k + 0.5) * h)
+        u_end = held if held is not None else u((k + 1) * h)
+        k1 = f(x, u0)
+        k2 = f([v + 0.5 * h * b for v, b in zip(x, k1)], u_mid)
+        k3 = f([v + 0.5 * h * b for v, b in zip(x, k2)], u_mid)
+        k4 = f([v + h * b for v, b in zip(x, k3)], u_end)
         x = [v + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for v, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
     return x
 
@@ -253,13 +264,13 @@ class NRPlusController:
         dt = dt_s if dt_s < c.dt_max_s else c.dt_max_s
         u = self.u
         t_a = meas.t_arrive_s
-        if self._t_last is None and c.lag_compensation:
+        if self._t_last is None:
             self.actuator.reset(u, t_a)
         x = [float(v) for v in meas.x[:9]]
         if c.latency_compensation and t_a > meas.t_pose_s:
-            mid = 0.5 * (meas.t_pose_s + t_a)
-            applied = self.actuator.peek(mid) if c.lag_compensation else u
-            x = propagate_state(x, applied, t_a - meas.t_pose_s, c.mass_kg)
+            t_p, applied_at = meas.t_pose_s, self.actuator.applied_at
+            x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg,
+                                max_step_s=_PROPAGATE_STEP_S)
         profile = c.input_profile and dt > 0.0
         U, V = self._reference_rows(t_a, ref, dt, profile)
         if profile:
@@ -300,14 +311,14 @@ class NRPlusController:
         if self.integrate:
             self._integrate(meas, ref, dt, any(e != 0.0 for e in eta))
         self.u = tuple(new_u)
-        if c.lag_compensation:
-            self.actuator.command(t_a, self.u)
+        self.actuator.applied(t_a)  # the model's state to t_a (done already by the lag prediction when on)
+        self.actuator.command(t_a, self.u)  # without lag_compensation: applied from t_a on (LagParams.none)
         self._t_last = t_a
         return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
 
     def _observe(self, meas: Measurement, dt: float) -> list[float]:
         """d_hat after this pose (nrd.control.disturbance), with the thrust applied at the pose's time."""
-        thrust = self.actuator.peek(meas.t_pose_s)[0] if self.config.lag_compensation else self.u[0]
+        thrust = self.actuator.applied_at(meas.t_pose_s)[0]
         x = meas.x
         return self.observer.update(x[3:6], x[6], x[7], x[8], thrust, dt)
 

@@ -277,6 +277,66 @@ def test_propagate_state_matches_an_independent_integration():
     assert np.allclose(propagate_state(X0, U0, 0.03, M), sol.y[:, -1], atol=1e-9)
 
 
+def test_propagate_state_with_a_varying_input_matches_an_independent_integration():
+    """u(s) as a function of the elapsed time: RK4 at 25 ms steps against solve_ivp at 1e-12."""
+    def u_of(s):
+        return (U0[0] + 3.0 * s, U0[1] + 2.0 * math.sin(20.0 * s), U0[2] - 4.0 * s, U0[3] + 0.5 * s * s)
+
+    sol = solve_ivp(lambda s, x: point_mass_dynamics(x, u_of(s), M), (0.0, 0.1), X0, rtol=1e-12, atol=1e-12)
+    got = propagate_state(X0, u_of, 0.1, M, max_step_s=0.025)
+    assert np.allclose(got, sol.y[:, -1], atol=2e-6)
+    held = propagate_state(X0, u_of(0.05), 0.1, M)  # the midpoint input held: visibly worse
+    assert np.max(np.abs(np.asarray(held) - sol.y[:, -1])) > 20 * np.max(np.abs(np.asarray(got) - sol.y[:, -1]))
+
+
+def test_applied_at_recalls_the_input_the_model_passed_through():
+    """Before the model's time, w(t) from the states it passed through (exact at them, linear between)."""
+    lag = LagParams((0.004, 0.038, 0.038, 0.1), (0.0125, 0.051, 0.051, 0.1))
+    act = ActuatorModel(lag, (16.0, 0.0, 0.0, 0.0))
+    act.reset((16.0, 0.0, 0.0, 0.0), 0.0)
+    ref = ActuatorModel(lag, (16.0, 0.0, 0.0, 0.0))  # an independent copy that is only ever asked forward
+    ref.reset((16.0, 0.0, 0.0, 0.0), 0.0)
+    exact = {}
+    for k in range(1, 40):
+        t = 0.01 * k
+        c = (16.0 + math.sin(k), 0.3 * math.cos(k), -0.2, 0.1 * k)
+        for a in (act, ref):
+            a.applied(t)
+            a.command(t, c)
+        exact[t] = ref.applied(t)
+    for t, w in exact.items():  # every tick is within the 64 states kept
+        assert np.allclose(act.applied_at(t), w, atol=1e-12)
+    # between two ticks: between the states at them (the lag response is monotone between commands)
+    w_mid = np.array(act.applied_at(0.255))
+    lo, hi = np.array(exact[0.25]), np.array(exact[0.26])
+    assert np.all(w_mid >= np.minimum(lo, hi) - 1e-9) and np.all(w_mid <= np.maximum(lo, hi) + 1e-9)
+    assert act.applied_at(0.39 + 0.02) == act.peek(0.39 + 0.02)  # ahead of the model: the recorded commands
+    assert act.applied_at(-1.0) == (16.0, 0.0, 0.0, 0.0)  # before every state: the oldest
+
+
+def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link():
+    """95 ms round trip (47.5 ms each way): holding one input over the pose's age diverged (geofence);
+    integrating the inputs actually applied keeps the short horizon stable."""
+    from nrd.app_config import load_app_config
+    from nrd.bench.paper import bench_config
+    from nrd.runner import run_sim
+
+    import tempfile
+    from pathlib import Path
+
+    import yaml
+
+    with tempfile.TemporaryDirectory() as root:
+        slow = Path(root) / "slow_link.yaml"
+        slow.write_text(yaml.safe_dump({"name": "slow_link", "link": {"uplink": {"latency_s": 0.0475},
+                                                                     "downlink": {"latency_s": 0.0475}}}))
+        s = run_sim(bench_config(load_app_config(None), 3.0), make_trajectory("circle_horizontal", period_s=3.14),
+                    "nr-plus", vehicle="x500v2_paper", scenario=f"realistic,{slow}", duration_s=8.0, seed=1,
+                    run_root=root)
+    assert s["outcome"] == "completed", s.get("abort_reason")
+    assert s["rmse_m"] < 0.03  # nr-plus at 7.5 ms: 0.006 m; the paper's nr at 7.5 ms: 0.197 m
+
+
 def test_lag_aware_prediction_removes_the_lag_error_on_a_lagged_plant():
     """FOPDT actuator in the plant: the lag-aware variant tracks far better than without the model."""
     traj = make_trajectory("lemniscate_vertical_tall", period_s=6.28)
