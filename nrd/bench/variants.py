@@ -79,6 +79,16 @@ HORIZON_CONTROLLERS = ("nr", "nr-plus")
 #: label -> (controller, horizon_s)
 HORIZONS: dict[str, tuple[str, float]] = {f"{c} T {t:g} s": (c, t) for c in HORIZON_CONTROLLERS for t in HORIZON_SWEEP_S}
 ROBUST_CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
+#: link latency each way of the ``realistic`` scenario (configs/scenarios/realistic.yaml), s; the conditions add to it
+BASE_LINK_LATENCY_S = 0.0075
+
+
+def _link_latency(extra_ms: int) -> dict:
+    """Scenario sections for ``extra_ms`` more link latency each way than ``realistic``."""
+    lat = round(BASE_LINK_LATENCY_S + extra_ms / 1000.0, 6)
+    return {"link": {"uplink": {"latency_s": lat}, "downlink": {"latency_s": lat}}}
+
+
 #: name -> (label, scenario sections composed over ``realistic``)
 CONDITIONS: dict[str, tuple[str, dict]] = {
     "realistic": ("realistic (as the paper table)", {}),
@@ -86,12 +96,7 @@ CONDITIONS: dict[str, tuple[str, dict]] = {
     "mass-10": ("mass -10 %", {"vehicle": {"mass_scale": 0.9}}),
     "thrust-10": ("thrust curve 10 % optimistic", {"vehicle": {"thrust_scale": 0.9}}),
     "wind2": ("2 m/s wind", {"wind": {"mean_ned_mps": [-2.0, 0.0, 0.0]}}),
-    "latency+20": ("+20 ms link latency each way", {"link": {"uplink": {"latency_s": 0.0275},
-                                                            "downlink": {"latency_s": 0.0275}}}),
-    "latency+40": ("+40 ms link latency each way", {"link": {"uplink": {"latency_s": 0.0475},
-                                                            "downlink": {"latency_s": 0.0475}}}),
-    "latency+100": ("+100 ms link latency each way", {"link": {"uplink": {"latency_s": 0.1075},
-                                                              "downlink": {"latency_s": 0.1075}}}),
+    **{f"latency+{ms}": (f"+{ms} ms link latency each way", _link_latency(ms)) for ms in (20, 40, 100)},
     "noise10": ("10 mm pose noise", {"estimator": {"pos_noise_std_m": [0.01, 0.01, 0.01]}}),
 }
 HELIX = PaperRow("helix", 6.28, "helix", math.nan, math.nan)
@@ -335,7 +340,7 @@ def _horizon_table(results: Mapping) -> list[str]:
 
 
 def render_markdown(results: Mapping) -> str:
-    """The two tables, the targets and the recommended set, as markdown."""
+    """The four tables, the targets and the recommended set, as markdown."""
     labels = list(VARIANTS)
     lines = ["## Beyond the paper: NR variants (`nrd bench variants`)", "",
              "Regenerate (repository root; `--quick` is the CI-sized subset):", "", "```sh",

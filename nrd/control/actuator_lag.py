@@ -77,8 +77,8 @@ class ActuatorModel:
 
     ``command(t_a, c)`` records that command c takes over at autopilot time t_a;
     ``applied(t)`` is w(t) for any t (exact, piecewise-constant delayed commands);
-    ``applied_free(t0, t)`` is w(t) if no further command were sent after the
-    last one (what the prediction's "history" part needs); ``applied_at(t)`` is
+    ``history_response(t0, offsets)`` is w(t0 + s) if no further command were sent
+    after the last one (what the prediction's "history" part needs); ``applied_at(t)`` is
     w(t) also for a t before the model's time (from the states it passed
     through: what latency compensation integrates over).
     """

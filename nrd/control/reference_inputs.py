@@ -156,12 +156,9 @@ class ReferenceInputs:
         """(N, 4) u_ref at ``times`` (s, absolute, >= 0), linearly interpolated on the grid."""
         return self._interp(times)[:, :4]
 
-    def velocities_at(self, times: Sequence[float]) -> np.ndarray:
-        """(N, 3) reference velocity (NED, m/s) at ``times``, interpolated as :meth:`at`."""
-        return self._interp(times)[:, 4:]
-
     def rows_at(self, times: Sequence[float]) -> np.ndarray:
-        """(N, 7) [thrust_n, p, q, r, vn, ve, vd] at ``times``: :meth:`at` and :meth:`velocities_at` in one lookup."""
+        """(N, 7) [thrust_n, p, q, r, vn, ve, vd] at ``times``: u_ref and the reference velocity (NED, m/s),
+        interpolated as :meth:`at`."""
         return self._interp(times)
 
     def _interp(self, times: Sequence[float]) -> np.ndarray:

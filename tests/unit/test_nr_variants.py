@@ -306,7 +306,7 @@ def test_applied_at_recalls_the_input_the_model_passed_through():
         exact[t] = ref.applied(t)
     for t, w in exact.items():  # every tick is within the 64 states kept
         assert np.allclose(act.applied_at(t), w, atol=1e-12)
-    # between two ticks: between the states at them (the lag response is monotone between commands)
+    # between two ticks: interpolated between the states at them, not extrapolated
     w_mid = np.array(act.applied_at(0.255))
     lo, hi = np.array(exact[0.25]), np.array(exact[0.26])
     assert np.all(w_mid >= np.minimum(lo, hi) - 1e-9) and np.all(w_mid <= np.maximum(lo, hi) + 1e-9)
@@ -314,25 +314,21 @@ def test_applied_at_recalls_the_input_the_model_passed_through():
     assert act.applied_at(-1.0) == (16.0, 0.0, 0.0, 0.0)  # before every state: the oldest
 
 
-def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link():
+def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link(tmp_path):
     """95 ms round trip (47.5 ms each way): holding one input over the pose's age diverged (geofence);
     integrating the inputs actually applied keeps the short horizon stable."""
+    import yaml
+
     from nrd.app_config import load_app_config
     from nrd.bench.paper import bench_config
     from nrd.runner import run_sim
 
-    import tempfile
-    from pathlib import Path
-
-    import yaml
-
-    with tempfile.TemporaryDirectory() as root:
-        slow = Path(root) / "slow_link.yaml"
-        slow.write_text(yaml.safe_dump({"name": "slow_link", "link": {"uplink": {"latency_s": 0.0475},
-                                                                     "downlink": {"latency_s": 0.0475}}}))
-        s = run_sim(bench_config(load_app_config(None), 3.0), make_trajectory("circle_horizontal", period_s=3.14),
-                    "nr-plus", vehicle="x500v2_paper", scenario=f"realistic,{slow}", duration_s=8.0, seed=1,
-                    run_root=root)
+    slow = tmp_path / "slow_link.yaml"
+    slow.write_text(yaml.safe_dump({"name": "slow_link", "link": {"uplink": {"latency_s": 0.0475},
+                                                                 "downlink": {"latency_s": 0.0475}}}))
+    s = run_sim(bench_config(load_app_config(None), 3.0), make_trajectory("circle_horizontal", period_s=3.14),
+                "nr-plus", vehicle="x500v2_paper", scenario=f"realistic,{slow}", duration_s=8.0, seed=1,
+                run_root=str(tmp_path))
     assert s["outcome"] == "completed", s.get("abort_reason")
     assert s["rmse_m"] < 0.03  # nr-plus at 7.5 ms: 0.006 m; the paper's nr at 7.5 ms: 0.197 m
 
