@@ -1,6 +1,6 @@
 # nrd's default configuration: the paper's vehicle (Holybro x500 v2, Morales-Cuadrado
 # et al., ACC 2024) flown in sitl_mock.  Loaded when no --config is given.
-# Every key is validated (nrd/app_config.py): an unknown key or a value out of range is
+# Every key is validated (nrd/app/config.py): an unknown key or a value out of range is
 # an error naming this file, the key and the allowed range.  Units: SI, NED (z down).
 
 # What flies.  The mass and the thrust fit are the paper's; the limits bound the
@@ -83,7 +83,7 @@ loop:
   schedule: deadline             # deadline: fixed rate on absolute deadlines | pose: a tick per new pose (lowest latency)
   controller: nr                 # nr (the paper's) | nr-plus (nr_plus below) | px4 (position only) | px4-ff (+ feed-forward)
 
-# The safety guard, checked every tick independently of the controller (nrd/guard.py).
+# The safety guard, checked every tick independently of the controller (nrd/flight/guard.py).
 guard:
   pose_timeout_s: 0.1            # pose older than this -> PX4 holds (AUTO.LOITER), then lands
   min_pose_rate_hz: 20.0         # pose arriving slower than this -> the same

@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 from nrd import __version__
-from nrd.config import ConfigError
+from nrd.core.config import ConfigError
 
 __all__ = ["main", "build_parser"]
 
@@ -86,7 +86,7 @@ def _with_schedule(cfg, schedule):
 
 def _cmd_bench_loop(args: argparse.Namespace) -> int:
     """``nrd bench loop``: real-time loop timing per rate; exit 1 if a mission did not complete."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.bench.loop import LOOP_RATES_HZ, bench_loop, format_loop
 
     if args.quick and args.traj is not None:
@@ -101,7 +101,7 @@ def _cmd_bench_loop(args: argparse.Namespace) -> int:
 
 def _cmd_bench_sim(args: argparse.Namespace) -> int:
     """``nrd bench sim``: lockstep real-time factor (+ --profile); exit 1 if a mission did not complete."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.bench.sim import QUICK, bench_sim, format_sim
 
     cfg = load_app_config(args.config)
@@ -118,7 +118,7 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
 
 def _cmd_bench_sweep(args: argparse.Namespace) -> int:
     """``nrd bench sweep``: one-factor-at-a-time sensitivity in a process pool; files in --out."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.bench.sweep import bench_sweep, format_sweep
 
     out = _out_dir(args.out)
@@ -325,7 +325,7 @@ def _cmd_trajectories(args: argparse.Namespace) -> int:
 
 def _mission_inputs(args: argparse.Namespace):
     """(config, trajectory) from the common flags, with every check before anything starts."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.trajectories import make_trajectory
 
     cfg = _with_schedule(load_app_config(args.config), args.schedule)
@@ -387,7 +387,7 @@ def _make_viewer(args: argparse.Namespace, cfg, traj):
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from nrd.runner import run_sim
+    from nrd.app.runner import run_sim
     from nrd.viz.rerun_view import parse_rerun_args
 
     parse_rerun_args(args.rerun)  # a bad --rerun is one error line before anything starts
@@ -401,7 +401,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     from nrd.link.connection import parse_connection
-    from nrd.runner import run_fly
+    from nrd.app.runner import run_fly
 
     from nrd.viz.rerun_view import parse_rerun_args
 
@@ -417,8 +417,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    """``nrd report RUN_DIR``: PNG plots and report.md of a recorded flight (nrd.report)."""
-    from nrd.report import write_report
+    """``nrd report RUN_DIR``: PNG plots and report.md of a recorded flight (nrd.records.report)."""
+    from nrd.records.report import write_report
 
     out = None if args.out is None else _out_dir(args.out)
     result = write_report(args.run_dir, out)
@@ -431,8 +431,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     """``nrd replay RUN_DIR --rerun ...``: a recorded flight into rerun with its original timing."""
-    from nrd.app_config import load_app_config
-    from nrd.replay import replay
+    from nrd.app.config import load_app_config
+    from nrd.records.replay import replay
     from nrd.viz.rerun_view import parse_rerun_args
 
     mode, target = parse_rerun_args(args.rerun)
@@ -448,7 +448,7 @@ def _cmd_kill(args: argparse.Namespace) -> int:
     import os
     import signal as _signal
 
-    from nrd.runner import _pid_file
+    from nrd.app.runner import _pid_file
 
     if args.connect is None:
         pid_file = _pid_file()
@@ -459,7 +459,7 @@ def _cmd_kill(args: argparse.Namespace) -> int:
         os.kill(pid, _signal.SIGUSR1)
         print(f"nrd kill: force-disarm requested from daemon pid {pid}")
         return 0
-    from nrd.killswitch import force_disarm
+    from nrd.app.killswitch import force_disarm
 
     result = force_disarm(args.connect, timeout_s=args.timeout)
     print(f"nrd kill: force-disarm over {args.connect}: {result}")
@@ -467,7 +467,7 @@ def _cmd_kill(args: argparse.Namespace) -> int:
 
 
 def _add_mission_flags(p: argparse.ArgumentParser) -> None:
-    from nrd.setpoints import CONTROLLERS
+    from nrd.controllers.setpoints import CONTROLLERS
     from nrd.trajectories import list_trajectories, trajectory_aliases
 
     names = list_trajectories() + sorted(trajectory_aliases())

@@ -13,7 +13,7 @@ import asyncio
 import signal
 import sys
 
-from nrd.config import ConfigError
+from nrd.core.config import ConfigError
 
 __all__ = ["main"]
 

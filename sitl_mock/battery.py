@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from nrd.config import bounded
+from nrd.core.config import bounded
 
 __all__ = ["BatteryParams", "BatteryState", "battery_step", "initial_battery", "open_circuit_voltage_per_cell"]
 

@@ -44,8 +44,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from nrd.config import bounded, one_of
-from nrd.px4_modes import (
+from nrd.core.config import bounded, one_of
+from nrd.link.px4_modes import (
     BASE_MODE_ARMED,
     BASE_MODE_AUTO,
     BASE_MODE_CUSTOM,

@@ -41,8 +41,8 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from nrd.config import bounded, check_ranges
-from nrd.frames import euler_from_quat, quat_from_euler, quat_multiply
+from nrd.core.config import bounded, check_ranges
+from nrd.core.frames import euler_from_quat, quat_from_euler, quat_multiply
 
 from sitl_mock.physics import PhysicsState
 

@@ -1,7 +1,7 @@
 """Rigid-body quadrotor physics: pure functions of (state, motor command, wind, dt, vehicle).
 
 Equations (world NED, body FRD, quaternion (w, x, y, z) rotating body -> world as in
-:mod:`nrd.frames`; ``R = R(q)``):
+:mod:`nrd.core.frames`; ``R = R(q)``):
 
 * ``p' = v``;  ``m v' = m g e_z + R (F_rotor + F_drag)``;  ``F_rotor = (0, 0, -sum f_i)``;
   ``F_drag,k = -(c1_k a_k + c2_k |a_k| a_k)``, ``a = R^T (v - wind)`` (air-relative, body axes).
@@ -9,7 +9,7 @@ Equations (world NED, body FRD, quaternion (w, x, y, z) rotating body -> world a
 * ``I omega' = tau - omega x I omega - k_w omega``, ``tau = sum (-py_i f_i, px_i f_i, km_i f_i)``
   (rotor position x thrust along -z, plus the KM reaction torques; PX4 CA_ROTORi_*).
 * Rotor ``i`` thrust ``f_i = F(u_i) / 4`` with ``F`` the vehicle's COLLECTIVE thrust model
-  (:mod:`nrd.thrust_models`, via ``ThrustModel.force_from_throttle``).
+  (:mod:`nrd.core.thrust_models`, via ``ThrustModel.force_from_throttle``).
 * Motor lag on the normalized actuator state, first order with separate time constants:
   ``u_i' = (c_i - u_i) / tau``, ``tau = tau_up`` if ``c_i > u_i`` else ``tau_down``
   (the Gazebo motor plugin's filter).  For the Gazebo ``w = w_min + span u`` maps this is the
@@ -26,9 +26,9 @@ Equations (world NED, body FRD, quaternion (w, x, y, z) rotating body -> world a
   its horizontal velocity and rates.
 
 Plain floats and ``math`` only (no numpy): one 2 ms step costs tens of microseconds.
-The rotation matrix is ``nrd.frames.rotmat_rows_from_quat``; the quaternion kinematics
+The rotation matrix is ``nrd.core.frames.rotmat_rows_from_quat``; the quaternion kinematics
 ``q (x) (0, omega)`` is expanded inline (tests/unit/test_sitl_physics.py checks it
-against ``nrd.frames.quat_multiply``).  Run ``python -m
+against ``nrd.core.frames.quat_multiply``).  Run ``python -m
 sitl_mock.physics`` for the per-step cost.
 """
 
@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Sequence
 
-from nrd.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler, rotmat_rows_from_quat
+from nrd.core.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler, rotmat_rows_from_quat
 
 from sitl_mock.vehicle import VehicleModel
 
@@ -261,7 +261,7 @@ def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground
 
     def deriv(vx, vy, vz, qw, qx, qy, qz, p, q, r, wr):
         thrust, tx, ty, tz = wr
-        # R(q), body -> world (scalar nrd.frames.rotmat_from_quat)
+        # R(q), body -> world (scalar nrd.core.frames.rotmat_from_quat)
         yy, zz, xx = qy * qy, qz * qz, qx * qx
         xy, xz, yz = qx * qy, qx * qz, qy * qz
         wx_, wy_, wz_ = qw * qx, qw * qy, qw * qz

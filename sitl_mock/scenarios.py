@@ -30,7 +30,7 @@ from typing import Any, Mapping, Optional
 
 import yaml
 
-from nrd.config import ConfigError, bounded, from_mapping, one_of
+from nrd.core.config import ConfigError, bounded, from_mapping, one_of
 from nrd.link.impairment import ImpairmentConfig
 from sitl_mock.battery import BatteryParams
 from sitl_mock.commander import CommanderParams

@@ -26,7 +26,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from nrd.link.codec import MavCodec
-from nrd.px4_modes import MainMode
+from nrd.link.px4_modes import MainMode
 from sitl_mock import telemetry as tm
 from sitl_mock.battery import battery_step, initial_battery
 from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from nrd.frames import euler_from_quat
+from nrd.core.frames import euler_from_quat
 
 __all__ = ["heartbeat", "attitude", "attitude_quaternion", "local_position_ned", "odometry",
            "extended_sys_state", "sys_status", "battery_status", "rc_channels", "highres_imu", "statustext_chunks",

@@ -3,7 +3,7 @@
 A :class:`VehicleModel` holds the rigid body (mass, principal inertia in body FRD),
 the rotor geometry in PX4's control-allocation terms (``CA_ROTORi_PX/PY/KM``,
 quad-X order 0 front-right, 1 rear-left, 2 front-left, 3 rear-right), the
-COLLECTIVE thrust model of :mod:`nrd.thrust_models` (rotor ``i`` at actuator
+COLLECTIVE thrust model of :mod:`nrd.core.thrust_models` (rotor ``i`` at actuator
 state ``u_i`` gives ``F(u_i) / 4``, ``F`` the force with all rotors at ``u_i``),
 first-order motor time constants and body-axis drag.
 
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import sitl_mock
-from nrd.config import ConfigError, bounded, check_ranges, load_yaml
-from nrd.frames import GRAVITY_MPS2
-from nrd.thrust_models import ThrustModel, ThrustModelConfig
+from nrd.core.config import ConfigError, bounded, check_ranges, load_yaml
+from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
 
 __all__ = ["VehicleModel", "VEHICLES_DIR", "load_vehicle", "list_vehicles"]
 
@@ -46,7 +46,7 @@ _TUPLE_LENGTHS = {
 class VehicleModel:
     """A quad-X rotorcraft: rigid body, rotors, thrust model, motor lag, drag.
 
-    Derived (not fields): ``thrust`` (the built :class:`nrd.thrust_models.ThrustModel`),
+    Derived (not fields): ``thrust`` (the built :class:`nrd.core.thrust_models.ThrustModel`),
     ``hover_throttle`` (``F(u) = m g``), ``max_thrust_n`` (``F(1)``), ``weight_n`` (``m g``).
     """
 
@@ -64,7 +64,7 @@ class VehicleModel:
     rotor_km: tuple[float, float, float, float] = bounded(
         _MISSING, -1.0, 1.0, unit="N m/N", doc="reaction torque per newton of rotor thrust, + = CCW rotor (PX4 CA_ROTORi_KM)"
     )
-    thrust_model: ThrustModelConfig = dataclasses.field(metadata={"doc": "collective thrust model (nrd.thrust_models)"})
+    thrust_model: ThrustModelConfig = dataclasses.field(metadata={"doc": "collective thrust model (nrd.core.thrust_models)"})
     motor_tau_up_s: float = bounded(_MISSING, 0.0, 1.0, lo_open=True, unit="s", doc="motor time constant, spinning up")
     motor_tau_down_s: float = bounded(_MISSING, 0.0, 1.0, lo_open=True, unit="s", doc="motor time constant, spinning down")
     drag_linear_n_per_mps: tuple[float, float, float] = bounded(
@@ -125,7 +125,7 @@ class VehicleModel:
 
     @property
     def weight_n(self) -> float:
-        """``m g``, N (g = nrd.frames.GRAVITY_MPS2)."""
+        """``m g``, N (g = nrd.core.frames.GRAVITY_MPS2)."""
         return self.mass_kg * GRAVITY_MPS2
 
 

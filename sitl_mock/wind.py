@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from nrd.config import ConfigError, bounded, check_ranges
+from nrd.core.config import ConfigError, bounded, check_ranges
 
 __all__ = ["WindModel", "WindState", "initial_wind_state", "wind_step"]
 

@@ -65,7 +65,7 @@ def _time_nr_plus_steps(n: int, warmup: int, seed: int) -> list[float]:
     """One :meth:`nrd.control.nr_plus.NRPlusController.step` with the recommended set (``nr_plus`` defaults):
     latency compensation, actuator history, reference input profile (tabulated), drag, nonlinear RK4 with
     the exact Jacobian, integral, barriers -- on the horizontal circle with the same perturbed states."""
-    from nrd.app_config import NRPlusConfig
+    from nrd.app.config import NRPlusConfig
     from nrd.control.nr_plus import Measurement, NRPlusController
     from nrd.control.reference_inputs import ReferenceInputs
     from nrd.trajectories import make_trajectory

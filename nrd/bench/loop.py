@@ -1,9 +1,9 @@
 """``nrd bench loop``: timing of the real-time control loop at several tick rates.
 
-Each rate flies one real-time mission (:func:`nrd.runner.run_fly` with no
+Each rate flies one real-time mission (:func:`nrd.app.runner.run_fly` with no
 connection string: UDP on 127.0.0.1 against the built-in sitl_mock process) with
 ``loop.rate_hz`` set to that rate and everything else from the config.  From the
-run's ``ticks.csv`` (rows of the streaming phases, :data:`nrd.mission.Phase.STREAMING`)
+run's ``ticks.csv`` (rows of the streaming phases, :data:`nrd.flight.mission.Phase.STREAMING`)
 it reports, as median / p99 / max (:func:`nrd.bench.stats.summarize`):
 
 * ``jitter_ms`` -- deadline jitter, wake-up time minus the absolute deadline;
@@ -109,7 +109,7 @@ def check_targets(rows: Sequence[Mapping], targets=LOOP_TARGETS) -> list[dict]:
 
 
 def _run_rate(cfg, traj, rate_hz: float, duration_s: Optional[float], run_root: Path, on_progress) -> dict:
-    from nrd.runner import run_fly
+    from nrd.app.runner import run_fly
 
     cfg_r = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=float(rate_hz)))
     summary = run_fly(cfg_r, traj, cfg.loop.controller, connect=None, duration_s=duration_s, run_root=run_root,
@@ -130,7 +130,7 @@ def bench_loop(cfg=None, rates: Sequence[float] = LOOP_RATES_HZ, *, duration_s: 
     ``run_root`` None: the flight logs go to a temporary directory that is removed
     (``log_dir`` then names a deleted directory).
     """
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.trajectories import make_trajectory
 
     cfg = cfg if cfg is not None else load_app_config(None)

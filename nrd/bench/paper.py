@@ -5,7 +5,7 @@ Rows: the five trajectories of the Newton-Raphson flow paper at its periods
 and short at 3.14 s) -- the "Results to beat" table of
 ``/work/shared/notes/NR_FLOW.md``.  Each row is flown with ``nr``, ``px4``
 (position setpoints only, the paper's baseline) and ``px4-ff`` (plus velocity
-and acceleration feed-forward) by :func:`nrd.runner.run_sim` on the
+and acceleration feed-forward) by :func:`nrd.app.runner.run_sim` on the
 ``x500v2_paper`` vehicle in one scenario (default ``realistic``).
 
 Fairness rules, the same for every run:
@@ -47,7 +47,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = [
     "PaperRow", "PAPER_ROWS", "QUICK_ROW_KEYS", "CONTROLLERS", "TARGET_RATIO", "GUARD_MAX_TRACKING_ERROR_M",
@@ -194,9 +194,9 @@ def read_track(ticks_csv: str | Path) -> dict[str, list[float]]:
 
 
 def _run_one(job: Mapping[str, Any]) -> dict:
-    """Worker: fly one (row, controller) with :func:`nrd.runner.run_sim`; summary subset and the track."""
-    from nrd.app_config import load_app_config
-    from nrd.runner import run_sim
+    """Worker: fly one (row, controller) with :func:`nrd.app.runner.run_sim`; summary subset and the track."""
+    from nrd.app.config import load_app_config
+    from nrd.app.runner import run_sim
     from nrd.trajectories import make_trajectory
 
     cfg = bench_config(load_app_config(job["config_path"]), job["transient_s"])
@@ -262,8 +262,8 @@ def run_paper_bench(settings: BenchSettings, out_dir: str | Path, *, workers: Op
     once the plots are drawn.  Config, scenario and trajectories are checked
     before any run starts (a bad one raises ConfigError / ValueError).
     """
-    from nrd.app_config import load_app_config
-    from nrd.preflight import PreflightError, preflight
+    from nrd.app.config import load_app_config
+    from nrd.flight.preflight import PreflightError, preflight
     from nrd.trajectories import make_trajectory
     from sitl_mock.scenarios import load_scenarios
     from sitl_mock.vehicle import load_vehicle

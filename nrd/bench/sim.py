@@ -1,6 +1,6 @@
 """``nrd bench sim``: the lockstep real-time factor, and where the time goes.
 
-One run = :func:`nrd.runner.run_sim` of a whole mission (wait for the
+One run = :func:`nrd.app.runner.run_sim` of a whole mission (wait for the
 autopilot, take-off, settle, ``duration_s`` of tracking, return, land) on the
 benchmark scenario ``realistic``.  Real-time factor
 
@@ -16,7 +16,7 @@ own time (``tottime``) of every function by the file it lives in
 (:func:`categorize`): sitl_mock physics, sitl_mock PX4 controllers, the rest of
 sitl_mock, the MAVLink codec (pymavlink and ``nrd.link.codec``), the rest of
 nrd's link, the daemon (loop, mission, guard, vehicle state, setpoints, log), the
-controller core, shared math (``nrd.frames``, ``nrd.thrust_models``), numpy, and
+controller core, shared math (``nrd.core.frames``, ``nrd.core.thrust_models``), numpy, and
 the rest (Python's own library, asyncio).  cProfile's overhead inflates cheap,
 frequently called functions, so shares are indicative, not exact.
 
@@ -55,7 +55,7 @@ CATEGORIES = (
     ("MAVLink codec (pymavlink, nrd.link.codec)", ("pymavlink/", "nrd/link/codec.py")),
     ("nrd link (session, impairments, memory link)", ("nrd/link/",)),
     ("controller core (nrd.control, trajectories)", ("nrd/control/", "nrd/trajectories/")),
-    ("shared math (nrd.frames, nrd.thrust_models)", ("nrd/frames.py", "nrd/thrust_models.py")),
+    ("shared math (nrd.core.frames, nrd.core.thrust_models)", ("nrd/core/frames.py", "nrd/core/thrust_models.py")),
     ("nrd daemon (loop, mission, guard, state, setpoints, log)", ("nrd/",)),
     ("numpy", ("numpy/",)),
 )
@@ -114,7 +114,7 @@ def _short(filename: str) -> str:
 
 
 def _one_run(cfg, traj, duration_s, scenario, seed, run_root) -> dict:
-    from nrd.runner import run_sim
+    from nrd.app.runner import run_sim
 
     t0 = time.perf_counter()
     s = run_sim(cfg, traj, cfg.loop.controller, scenario=scenario, duration_s=duration_s, seed=seed,
@@ -128,7 +128,7 @@ def bench_sim(cfg=None, *, traj_name: str = "lemniscate", duration_s: float = 30
               scenario: Optional[str] = "realistic", seed: int = 1, profile: bool = False,
               run_root: Optional[str | Path] = None, on_progress: Optional[Callable[[str], None]] = None) -> dict:
     """Median lockstep RTF over ``repeat`` whole missions (+ a cProfile breakdown); module docstring."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.trajectories import make_trajectory
 
     if repeat < 1:

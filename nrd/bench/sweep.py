@@ -20,7 +20,7 @@ Scenario factors are a small YAML file (:func:`write_scenario`) composed after t
 base scenario (``load_scenarios("realistic,<file>")``: later keys override).  Each
 setting flies the two trajectories of :data:`TRAJECTORIES` (horizontal circle at
 3.14 s, vertical tall lemniscate at 6.28 s) with ``nr``, in lockstep
-(:func:`nrd.runner.run_sim`), every run with the same seed, in a process pool.
+(:func:`nrd.app.runner.run_sim`), every run with the same seed, in a process pool.
 A setting equal to the default reuses the default run.  The guard's
 ``max_tracking_error_m`` is raised to :data:`GUARD_TRACKING_ERROR_M` (as in
 ``nrd bench paper``) so a poor setting shows its error instead of an early abort;
@@ -152,7 +152,7 @@ class _Job:
 
 
 def _base_cfg(config: Optional[str]):
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
 
     cfg = load_app_config(config)
     return dataclasses.replace(cfg, guard=dataclasses.replace(cfg.guard, max_tracking_error_m=GUARD_TRACKING_ERROR_M))
@@ -160,7 +160,7 @@ def _base_cfg(config: Optional[str]):
 
 def _run_job(job: _Job) -> dict:
     """One lockstep run in a worker process; never raises (an error is a result)."""
-    from nrd.runner import run_sim
+    from nrd.app.runner import run_sim
     from nrd.trajectories import make_trajectory
 
     t0 = time.perf_counter()

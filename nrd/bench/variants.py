@@ -1,6 +1,6 @@
 """``nrd bench variants``: the NR variants beyond the paper against the paper-faithful ``nr`` (issue #7).
 
-Four tables, every run in lockstep against sitl_mock (:func:`nrd.runner.run_sim`)
+Four tables, every run in lockstep against sitl_mock (:func:`nrd.app.runner.run_sim`)
 on the paper's vehicle, same seed, same window (20 s tracking, first 5 s cut),
 the guard's tracking bound raised to 3 m as in ``nrd bench paper``:
 
@@ -126,8 +126,8 @@ def _worker(job: Mapping[str, Any]) -> dict:
     """One lockstep flight; never raises (an error is a result)."""
     import yaml
 
-    from nrd.app_config import load_app_config
-    from nrd.runner import run_sim
+    from nrd.app.config import load_app_config
+    from nrd.app.runner import run_sim
     from nrd.trajectories import make_trajectory
 
     t0 = time.perf_counter()
@@ -189,7 +189,7 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
                  out_dir: str | Path = "bench_out/variants", log_root: Optional[str] = None, command: str = "",
                  on_progress: Optional[Callable[[str], None]] = None) -> dict:
     """Fly every job in a process pool; write ``results.json`` and ``variants.md``; the results."""
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
 
     cfg = load_app_config(config)  # a bad config fails here, before any flight
     out = Path(out_dir)

@@ -22,7 +22,7 @@ import math
 from typing import Sequence
 
 from nrd.control.barriers import box_limited_rate
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["DisturbanceObserver"]
 
@@ -50,7 +50,7 @@ class DisturbanceObserver:
         self.d_hat = [0.0, 0.0, 0.0]
 
     def model_acceleration(self, v, roll: float, pitch: float, yaw: float, thrust_n: float) -> list[float]:
-        """a_m = g e3 - (F/m) R e3 - (D/m) v (Z-Y-X body z axis as :func:`nrd.frames.body_z_ned_from_euler`)."""
+        """a_m = g e3 - (F/m) R e3 - (D/m) v (Z-Y-X body z axis as :func:`nrd.core.frames.body_z_ned_from_euler`)."""
         sf, cf, st, ct, sp, cp = (math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch),
                                   math.sin(yaw), math.cos(yaw))
         a = thrust_n * self.inv_m

@@ -38,7 +38,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from nrd.control.model import C_OUTPUT, N_INPUT, N_STATE
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["linear_model", "discretize", "LinearPredictor"]
 

@@ -14,7 +14,7 @@ Point-mass-with-attitude dynamics (NED, z down, gravity +g along z):
     v' = g e3 - (F / m) R(roll, pitch, yaw) e3          (thrust along -body z)
     (roll', pitch', yaw')^T = W(roll, pitch) (p, q, r)^T (Z-Y-X kinematics)
 
-with ``R e3`` and ``W`` from :mod:`nrd.frames`.
+with ``R e3`` and ``W`` from :mod:`nrd.core.frames`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2, body_z_ned_from_euler, euler_rates_from_body_rates_matrix
+from nrd.core.frames import GRAVITY_MPS2, body_z_ned_from_euler, euler_rates_from_body_rates_matrix
 
 __all__ = ["N_STATE", "N_INPUT", "N_OUTPUT", "C_OUTPUT", "point_mass_dynamics", "point_mass_jacobians"]
 

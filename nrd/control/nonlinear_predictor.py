@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["NonlinearPredictor", "rk4_outputs"]
 

@@ -8,7 +8,7 @@ u = [thrust_n, p, q, r] (N, rad/s FRD).  alpha is per channel
 [thrust, p, q, r]; eta is the integral-CBF correction of :mod:`nrd.control.barriers`
 that keeps thrust and rates inside their limits.  The yaw component of the
 error is the shortest angle.  Conversion of thrust to a throttle happens only at
-the output, in :mod:`nrd.thrust_models`.
+the output, in :mod:`nrd.core.thrust_models`.
 
 Paper defaults: alpha 30 on every channel, T = 0.8 s, gamma 1, rates within
 +-0.8 rad/s, 100 Hz.  Thrust limits 0.5..27 N are the authors' code's, for their
@@ -23,13 +23,13 @@ from typing import Sequence
 
 import numpy as np
 
-from nrd.config import bounded, one_of
+from nrd.core.config import bounded, one_of
 from nrd.control.barriers import Barrier, box_limited_rate, icbf_correction
 from nrd.control.linear_predictor import LinearPredictor
 from nrd.control.model import point_mass_dynamics
 from nrd.control.nonlinear_predictor import NonlinearPredictor
 from nrd.control.yaw import yaw_error
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["NRConfig", "NRStep", "NRController", "make_predictor"]
 

@@ -58,7 +58,7 @@ from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.nr_flow import NRConfig, NRStep
 from nrd.control.profile_predictor import make_profile_predictor
 from nrd.control.yaw import yaw_error
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["NRPlusController", "Measurement", "propagate_state", "limit_profile"]
 
@@ -70,7 +70,7 @@ _PROPAGATE_STEP_S = 0.025
 class Measurement:
     """What the controller knows of the vehicle this tick."""
 
-    x: Sequence[float]  #: state vector of the pose (nrd.vehicle.VehicleState.state_vector)
+    x: Sequence[float]  #: state vector of the pose (nrd.telemetry.state.VehicleState.state_vector)
     t_pose_s: float  #: time the pose describes, controller clock (s)
     t_arrive_s: float  #: when this tick's command reaches the autopilot, controller clock (s)
 
@@ -82,7 +82,7 @@ def propagate_state(x: Sequence[float], u, duration_s: float, mass_kg: float,
     ``u``: the input [thrust_n, p, q, r], held; or a function of the elapsed time s
     (0 <= s <= duration_s) giving it, evaluated at each RK4 stage's time.
     Body z axis in NED: R e3 = (cos psi sin th cos ph + sin psi sin ph, sin psi sin th cos ph - cos psi sin ph,
-    cos th cos ph) (Z-Y-X); Euler rates W(ph, th) (p, q, r) as :func:`nrd.frames.euler_rates_from_body_rates_matrix`.
+    cos th cos ph) (Z-Y-X); Euler rates W(ph, th) (p, q, r) as :func:`nrd.core.frames.euler_rates_from_body_rates_matrix`.
     """
     x = [float(v) for v in x[:9]]
     if not duration_s > 0.0:

@@ -34,7 +34,7 @@ from scipy.linalg import expm
 from nrd.control.linear_predictor import discretize, linear_model
 from nrd.control.model import C_OUTPUT
 from nrd.control.nonlinear_predictor import _solve4, rk4_outputs
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["ProfileNonlinearPredictor", "ProfileLinearPredictor", "horizon_steps", "make_profile_predictor"]
 

@@ -26,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories.flatness import flat_inputs_batch
 
 __all__ = ["ReferenceInputs", "linear_flat_inputs"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from nrd.frames import wrap_pi
+from nrd.core.frames import wrap_pi
 
 __all__ = ["yaw_error", "YawUnwrapper"]
 

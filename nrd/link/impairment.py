@@ -35,14 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nrd.config import ConfigError, bounded, check_ranges, one_of
+from nrd.core.config import ConfigError, bounded, check_ranges, one_of
 
 __all__ = ["ImpairmentConfig", "Impairment", "ImpairmentCounters"]
 
 
 @dataclass(frozen=True)
 class ImpairmentConfig:
-    """One direction of a link's impairments (YAML section via nrd.config.from_mapping)."""
+    """One direction of a link's impairments (YAML section via nrd.core.config.from_mapping)."""
 
     latency_s: float = bounded(0.0, 0.0, 10.0, unit="s", doc="constant one-way delay")
     jitter_s: float = bounded(0.0, 0.0, 10.0, unit="s", doc="gaussian std or uniform half-width of the delay")

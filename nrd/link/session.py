@@ -8,14 +8,14 @@ wall time over UDP/serial and on simulated time in lockstep with sitl_mock.
 What it does (PX4_MAVLINK.md; MAVLink command and heartbeat protocols):
 
 * decodes with the :class:`~nrd.link.codec.MavCodec` and feeds every message to the
-  :class:`~nrd.vehicle.VehicleState` (which learns the target from the autopilot's
+  :class:`~nrd.telemetry.state.VehicleState` (which learns the target from the autopilot's
   HEARTBEAT);
 * sends our HEARTBEAT (type MAV_TYPE_ONBOARD_CONTROLLER 18, autopilot
   MAV_AUTOPILOT_INVALID 8, base_mode 0, custom_mode 0, system_status ACTIVE 4) on an
   absolute ``1 / heartbeat_hz`` grid from the first tick ("a companion should send
   its own at 1 Hz or more");
 * once the target is known: TIMESYNC requests at ``timesync_hz``
-  (:class:`~nrd.timesync.TimeSync`; PX4's own requests are answered only if
+  (:class:`~nrd.link.timesync.TimeSync`; PX4's own requests are answered only if
   ``answer_timesync``), and one MAV_CMD_SET_MESSAGE_INTERVAL (511; param1 message id,
   param2 interval us, -1 = stop) per entry of ``stream_rates_hz``.  ACCEPTED ends a
   request; TEMPORARILY_REJECTED is retried every ``stream_retry_s`` up to
@@ -44,8 +44,8 @@ from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Protocol
 
 from nrd.link.codec import MavCodec, message_class
-from nrd.timesync import TimeSync
-from nrd.vehicle import MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER, VehicleState
+from nrd.link.timesync import TimeSync
+from nrd.telemetry.state import MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER, VehicleState
 
 __all__ = [
     "CommandHandle",

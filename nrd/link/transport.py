@@ -47,7 +47,7 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Callable, Optional, Union
 
-from nrd.config import bounded, check_ranges
+from nrd.core.config import bounded, check_ranges
 
 from .connection import ConnectionSpec, parse_connection
 

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from nrd.config import bounded, check_ranges, from_mapping
+from nrd.core.config import bounded, check_ranges, from_mapping
 from nrd.trajectories.base import Trajectory
 from nrd.trajectories.sampling import analysis_window, period_label, sample_trajectory
 

@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import _checks
 from nrd.trajectories.base import RefSample
 

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import _checks
 from nrd.trajectories.base import Trajectory
 from nrd.trajectories.ramp import RampedTrajectory

@@ -41,8 +41,8 @@ from typing import Optional, Sequence
 import numpy as np
 from scipy.linalg import solve_banded
 
-from nrd.config import ConfigError, bounded, load_yaml, one_of
-from nrd.frames import ned_from_enu, yaw_ned_from_enu
+from nrd.core.config import ConfigError, bounded, load_yaml, one_of
+from nrd.core.frames import ned_from_enu, yaw_ned_from_enu
 from nrd.trajectories import _checks
 from nrd.trajectories.base import RefSample
 

@@ -34,7 +34,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from nrd.frames import quat_from_euler
+from nrd.core.frames import quat_from_euler
 
 __all__ = ["RerunView", "parse_rerun_args", "ENTITY_PATHS", "MODES", "TIMELINE"]
 

@@ -1,7 +1,7 @@
 """PX4's multicopter quaternion attitude controller (mc_att_control AttitudeControl), pure.
 
 Rule (q: body FRD -> NED attitude, qd: setpoint; all products Hamilton, from
-:mod:`nrd.frames`):
+:mod:`nrd.core.frames`):
 
 1. Reduced attitude first: ``q_tilt`` = shortest rotation (world frame) taking the
    current body z axis ``e_z = R(q) e3`` onto the desired ``e_z,d = R(qd) e3``;
@@ -23,8 +23,8 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from nrd.frames import quat_multiply_tuple as quat_multiply
-from nrd.frames import rotmat_rows_from_quat
+from nrd.core.frames import quat_multiply_tuple as quat_multiply
+from nrd.core.frames import rotmat_rows_from_quat
 
 from sitl_mock.px4.params import Px4Params
 

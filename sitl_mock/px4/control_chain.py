@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-from nrd.frames import euler_from_quat
+from nrd.core.frames import euler_from_quat
 from sitl_mock.commander import LAND, LOITER, OFFBOARD, POSCTL, RTL, TAKEOFF
 from sitl_mock.px4.allocation import Allocator
 from sitl_mock.px4.attitude_control import AttitudeController

@@ -9,7 +9,7 @@ read back from PX4 SITL (/work/shared/px4_reference/README.md §2) are marked
 encodes them as INT32, the rest as REAL32 (:meth:`Px4Params.param_type`).
 
 YAML section ``px4`` (lower-case names) overrides the defaults; unknown keys and
-out-of-range values are errors naming the file and key (:mod:`nrd.config`).
+out-of-range values are errors naming the file and key (:mod:`nrd.core.config`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
-from nrd.config import ConfigError, bounded, check_ranges, from_mapping, load_yaml
+from nrd.core.config import ConfigError, bounded, check_ranges, from_mapping, load_yaml
 
 __all__ = ["Px4Params", "load_px4_params", "MAV_PARAM_TYPE_INT32", "MAV_PARAM_TYPE_REAL32"]
 

@@ -4,7 +4,7 @@ This is the BASELINE nrd is compared against: PX4 fed a position setpoint, or
 position + velocity + acceleration feed-forward (SET_POSITION_TARGET_LOCAL_NED ->
 trajectory_setpoint).  Setpoint components that are NaN are not controlled, as in
 PX4 (``addIfNotNan``: a NaN setpoint takes the controller's term, a NaN term
-leaves the setpoint).  World NED, g = nrd.frames.GRAVITY_MPS2.
+leaves the setpoint).  World NED, g = nrd.core.frames.GRAVITY_MPS2.
 
 Per update (dt = time since the last local-position update):
 
@@ -44,7 +44,7 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from nrd.frames import GRAVITY_MPS2, quat_from_rotmat
+from nrd.core.frames import GRAVITY_MPS2, quat_from_rotmat
 
 from sitl_mock.px4.params import Px4Params
 

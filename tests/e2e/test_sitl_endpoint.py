@@ -16,7 +16,7 @@ from pymavlink import mavutil
 
 from nrd.link import MavCodec
 from nrd.link.transport import SerialTransport
-from nrd.px4_modes import decode_custom_mode, mode_name
+from nrd.link.px4_modes import decode_custom_mode, mode_name
 from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock

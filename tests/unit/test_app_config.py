@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from nrd.app_config import (
+from nrd.app.config import (
     CONFIGS_DIR,
     DEFAULT_CONFIG,
     AppConfig,
@@ -21,8 +21,8 @@ from nrd.app_config import (
     list_app_configs,
     load_app_config,
 )
-from nrd.config import ConfigError, to_mapping
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.config import ConfigError, to_mapping
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import check_feasibility, make_trajectory
 
 SHIPPED = ("sim", "x500v2", "sih")

@@ -124,12 +124,12 @@ def test_tick_stats_no_samples(tmp_path):
     ("/work/main/sitl_mock/px4/allocation.py", "sitl_mock PX4 controllers"),
     ("/work/main/sitl_mock/estimator.py", "sitl_mock other"),
     ("/x/site-packages/pymavlink/dialects/v20/common.py", "MAVLink codec"),
-    ("/work/main/nrd/link/codec.py", "MAVLink codec"),
-    ("/work/main/nrd/link/session.py", "nrd link"),
-    ("/work/main/nrd/daemon.py", "nrd daemon"),
-    ("/work/main/nrd/flightlog.py", "nrd daemon"),
-    ("/work/main/nrd/control/nr_flow.py", "controller core"),
-    ("/work/main/nrd/frames.py", "shared math"),
+    ("nrd/link/codec.py", "MAVLink codec"),
+    ("nrd/link/session.py", "nrd link"),
+    ("nrd/daemon.py", "nrd daemon"),
+    ("nrd/records/flightlog.py", "nrd daemon"),
+    ("nrd/control/nr_flow.py", "controller core"),
+    ("nrd/core/frames.py", "shared math"),
     ("/x/site-packages/numpy/core/fromnumeric.py", "numpy"),
     ("/usr/lib/python3.11/asyncio/events.py", OTHER),
     ("~", OTHER),
@@ -185,7 +185,7 @@ def test_controller_factor_is_not_a_scenario():
 
 
 def test_factor_defaults_match_the_shipped_files():
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from sitl_mock.scenarios import load_scenarios
 
     sim = yaml.safe_load((REPO / "configs" / "sim.yaml").read_text())

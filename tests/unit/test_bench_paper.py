@@ -228,7 +228,7 @@ def test_docs_link_plots_relative_to_the_docs_file(tmp_path):
 
 
 def test_bench_config_overrides_only_guard_acceptance_and_window():
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
 
     cfg = load_app_config(None)
     b = bench_config(cfg, 3.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from nrd.clock import SimClock, WallClock
+from nrd.core.clock import SimClock, WallClock
 
 
 def test_simclock_runs_the_world_to_the_deadline():

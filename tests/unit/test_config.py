@@ -1,4 +1,4 @@
-"""Tests of nrd.config: keys, ranges, types, nesting, YAML loading, round trips."""
+"""Tests of nrd.core.config: keys, ranges, types, nesting, YAML loading, round trips."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from nrd.config import ConfigError, bounded, from_mapping, load_yaml, one_of, to_mapping
+from nrd.core.config import ConfigError, bounded, from_mapping, load_yaml, one_of, to_mapping
 
 # Dataclasses at module level: typing.get_type_hints resolves names from module globals.
 

@@ -10,9 +10,9 @@ import math
 
 import pytest
 
-from nrd.app_config import load_app_config
-from nrd.preflight import PreflightError
-from nrd.runner import run_sim
+from nrd.app.config import load_app_config
+from nrd.flight.preflight import PreflightError
+from nrd.app.runner import run_sim
 from nrd.trajectories import list_trajectories, make_trajectory
 from sitl_mock.scenarios import load_scenarios
 

@@ -13,8 +13,8 @@ from datetime import datetime
 import numpy as np
 import pytest
 
-import nrd.flightlog as flightlog
-from nrd.flightlog import FlightLog, FlightLogError, axis_rmse, make_run_dir, rmse_m, summarize_samples
+import nrd.records.flightlog as flightlog
+from nrd.records.flightlog import FlightLog, FlightLogError, axis_rmse, make_run_dir, rmse_m, summarize_samples
 
 COLUMNS = ("t_s", "phase", "px", "u_thrust_n")
 

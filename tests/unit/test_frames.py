@@ -1,4 +1,4 @@
-"""Property and known-value tests of nrd.frames.
+"""Property and known-value tests of nrd.core.frames.
 
 Expected values come from independent constructions written here: elementary
 rotation matrices, Rodrigues' formula, axis-angle quaternions, physical axes of
@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.linalg import expm
 
-from nrd import frames as fr
+from nrd.core import frames as fr
 
 TOL = 1e-9
 

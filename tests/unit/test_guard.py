@@ -1,7 +1,7 @@
 """The safety guard: every trigger at its closed-form boundary (the bound itself passes, the
 next float beyond it fires), latching by severity, command validation (a hypothesis
 property against an independent oracle).  A small fake vehicle stands in for
-nrd.vehicle.VehicleState: ``age(name, t) = t - last receive time``."""
+nrd.telemetry.state.VehicleState: ``age(name, t) = t - last receive time``."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.config import ConfigError
-from nrd.guard import ACTIONS, INACTIVE_PHASES, SEVERITY, Guard, GuardConfig, GuardEvent
+from nrd.core.config import ConfigError
+from nrd.flight.guard import ACTIONS, INACTIVE_PHASES, SEVERITY, Guard, GuardConfig, GuardEvent
 
 T = 0.1  # check time: with receive times of 0.0 the ages are exactly 0.1 s (binary 0.1 - 0.0)
 UP = math.inf
@@ -421,7 +421,7 @@ def test_position_target_fields():
 
 
 def test_real_vehicle_state_has_the_interface_the_guard_reads():
-    vehicle = pytest.importorskip("nrd.vehicle")
+    vehicle = pytest.importorskip("nrd.telemetry.state")
     clock = SimpleNamespace(now=lambda: 5.0)
     state = vehicle.VehicleState(clock)
     for name in ("pose", "heartbeat", "battery", "rc"):

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 
 from nrd.control.linear_predictor import LinearPredictor, discretize, linear_model
 from nrd.control.nonlinear_predictor import NonlinearPredictor
-from nrd.frames import GRAVITY_MPS2 as G
+from nrd.core.frames import GRAVITY_MPS2 as G
 
 MASS = 1.69
 T = 0.8

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from nrd.config import ConfigError, from_mapping
+from nrd.core.config import ConfigError, from_mapping
 from nrd.link.codec import MavCodec
 from nrd.link.impairment import Impairment, ImpairmentConfig
 

@@ -6,7 +6,7 @@ import termios
 
 import pytest
 
-from nrd.config import ConfigError, from_mapping
+from nrd.core.config import ConfigError, from_mapping
 from nrd.link.connection import STANDARD_BAUDS, parse_connection
 from nrd.link.transport import (
     PtyTransport,

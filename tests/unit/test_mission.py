@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from nrd.mission import Mission, MissionTimes, Phase
+from nrd.flight.mission import Mission, MissionTimes, Phase
 from nrd.trajectories import make_trajectory
 
 
@@ -106,7 +106,7 @@ def test_full_mission_to_disarm_with_a_cooperative_vehicle():
 
 def test_reference_is_continuous_across_phases():
     m, _ = _mission({})
-    from nrd.mission import MissionReference
+    from nrd.flight.mission import MissionReference
 
     ref = MissionReference(make_trajectory("circle_horizontal"), 10.0, (0.0, 0.0, 0.0), 0.0, m.times)
     import numpy as np

@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from nrd.control.model import point_mass_dynamics, point_mass_jacobians
 from nrd.control.nonlinear_predictor import NonlinearPredictor
-from nrd.frames import GRAVITY_MPS2 as G
-from nrd.frames import euler_from_quat, quat_from_euler, rotmat_from_quat
+from nrd.core.frames import GRAVITY_MPS2 as G
+from nrd.core.frames import euler_from_quat, quat_from_euler, rotmat_from_quat
 
 MASS = 1.69
 T = 0.8

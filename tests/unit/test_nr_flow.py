@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from nrd.config import ConfigError, from_mapping
+from nrd.core.config import ConfigError, from_mapping
 from nrd.control.model import point_mass_dynamics
 from nrd.control.nr_flow import NRConfig, NRController
-from nrd.frames import GRAVITY_MPS2 as G
+from nrd.core.frames import GRAVITY_MPS2 as G
 
 MASS = 1.69
 
@@ -131,7 +131,7 @@ def test_reset_validates():
 def test_paper_config_file_is_the_default():
     from pathlib import Path
 
-    from nrd.config import load_yaml
+    from nrd.core.config import load_yaml
 
     path = Path(__file__).resolve().parents[2] / "configs" / "controller_paper.yaml"
     assert load_yaml(path, NRConfig, section="controller") == NRConfig()

@@ -9,15 +9,15 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from nrd.app_config import NR_PLUS_DEFAULTS, load_app_config
+from nrd.app.config import NR_PLUS_DEFAULTS, load_app_config
 from nrd.bench.variants import BEGIN, END, VARIANTS, _jobs, evaluate_targets, existing_block, splice_block
 from nrd.control.disturbance import DisturbanceObserver
-from nrd.frames import GRAVITY_MPS2
-from nrd.preflight import preflight
-from nrd.runner import run_sim
-from nrd.setpoints import NRPlusSetpoints
-from nrd.thrust_models import make_thrust_model
-from nrd.timesync import TimeSync, one_way_latency_s, pose_time_s
+from nrd.core.frames import GRAVITY_MPS2
+from nrd.flight.preflight import preflight
+from nrd.app.runner import run_sim
+from nrd.controllers.setpoints import NRPlusSetpoints
+from nrd.core.thrust_models import make_thrust_model
+from nrd.link.timesync import TimeSync, one_way_latency_s, pose_time_s
 from nrd.trajectories import make_trajectory
 
 CFG = load_app_config(None)
@@ -134,7 +134,7 @@ def test_fopdt_fit_recovers_a_known_response_and_the_sih_rate_loop_matches_the_r
 
 
 def test_the_horizon_sweep_flies_both_controllers_and_tables_every_horizon():
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.bench.variants import HORIZONS, render_markdown, variant_config
 
     cfg = load_app_config(None)

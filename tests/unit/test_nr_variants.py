@@ -20,7 +20,7 @@ from nrd.control.nr_flow import NRConfig, NRController
 from nrd.control.nr_plus import Measurement, NRPlusController, limit_profile, propagate_state
 from nrd.control.profile_predictor import ProfileLinearPredictor, ProfileNonlinearPredictor, horizon_steps
 from nrd.control.reference_inputs import ReferenceInputs, linear_flat_inputs
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import make_trajectory
 from nrd.trajectories.flatness import flat_inputs
 
@@ -319,9 +319,9 @@ def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link(tmp_path):
     integrating the inputs actually applied keeps the short horizon stable."""
     import yaml
 
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.bench.paper import bench_config
-    from nrd.runner import run_sim
+    from nrd.app.runner import run_sim
 
     slow = tmp_path / "slow_link.yaml"
     slow.write_text(yaml.safe_dump({"name": "slow_link", "link": {"uplink": {"latency_s": 0.0475},
@@ -366,8 +366,8 @@ def test_lag_aware_prediction_removes_the_lag_error_on_a_lagged_plant():
 
 
 def test_the_paper_controller_has_no_variants_and_uses_the_paper_code():
-    from nrd.setpoints import NRPlusSetpoints, NRSetpoints, make_setpoints
-    from nrd.thrust_models import make_thrust_model
+    from nrd.controllers.setpoints import NRPlusSetpoints, NRSetpoints, make_setpoints
+    from nrd.core.thrust_models import make_thrust_model
 
     tm = make_thrust_model("x500v2_paper")
     assert NRConfig().variants == ()
@@ -378,8 +378,8 @@ def test_the_paper_controller_has_no_variants_and_uses_the_paper_code():
 
 
 def test_nr_plus_config_section_is_validated(tmp_path):
-    from nrd.app_config import load_app_config
-    from nrd.config import ConfigError
+    from nrd.app.config import load_app_config
+    from nrd.core.config import ConfigError
 
     base = (load_app_config("sim").__class__)  # noqa: F841 - the loader is what is tested
     src = open("configs/sim.yaml", encoding="utf-8").read()

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.frames import quat_from_euler, quat_multiply, quat_normalize, rotmat_from_quat
+from nrd.core.frames import quat_from_euler, quat_multiply, quat_normalize, rotmat_from_quat
 from sitl_mock.px4.attitude_control import AttitudeController, shortest_rotation_quat
 from sitl_mock.px4.params import Px4Params
 

@@ -3,7 +3,7 @@
 The expected values below are written out independently of the module: PX4 main's
 ``*_params.yaml`` defaults (mc_rate_control, mc_att_control, mc_pos_control,
 vehicle_angular_velocity) and the parameters the reference recording read back from
-PX4 SITL (/work/shared/px4_reference/README.md section 2).
+PX4 SITL (tests/data/px4_reference/README.md section 2).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from nrd.config import ConfigError
+from nrd.core.config import ConfigError
 from sitl_mock.px4.params import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32, Px4Params, load_px4_params
 
 PX4_DEFAULTS = {

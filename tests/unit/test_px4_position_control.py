@@ -17,7 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.frames import GRAVITY_MPS2, euler_from_quat, rotmat_from_quat
+from nrd.core.frames import GRAVITY_MPS2, euler_from_quat, rotmat_from_quat
 from sitl_mock.px4.params import Px4Params
 from sitl_mock.px4.position_control import (
     NAN,

@@ -11,7 +11,7 @@ import pytest
 
 from nrd.cli import main
 from nrd.daemon import LOG_COLUMNS
-from nrd.report import (
+from nrd.records.report import (
     DEFAULT_RATE_LIMIT_RADPS,
     PLOT_FILES,
     ReportError,
@@ -27,8 +27,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """A real 3 s hover in lockstep; transient 1 s so the summary holds an RMSE."""
-    from nrd.app_config import load_app_config
-    from nrd.runner import run_sim
+    from nrd.app.config import load_app_config
+    from nrd.app.runner import run_sim
     from nrd.trajectories import make_trajectory
 
     cfg = load_app_config(None)

@@ -13,8 +13,8 @@ pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
 
 from nrd.cli import main  # noqa: E402
-from nrd.frames import euler_from_quat, quat_from_euler, quat_multiply  # noqa: E402
-from nrd.replay import body_rates_from_euler, load_flight_log  # noqa: E402
+from nrd.core.frames import euler_from_quat, quat_from_euler, quat_multiply  # noqa: E402
+from nrd.records.replay import body_rates_from_euler, load_flight_log  # noqa: E402
 from nrd.viz.rerun_view import ENTITY_PATHS, parse_rerun_args  # noqa: E402
 
 
@@ -32,8 +32,8 @@ def _rows_per_entity(path) -> dict:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory):
-    from nrd.app_config import load_app_config
-    from nrd.runner import run_sim
+    from nrd.app.config import load_app_config
+    from nrd.app.runner import run_sim
     from nrd.trajectories import make_trajectory
 
     root = tmp_path_factory.mktemp("runs")

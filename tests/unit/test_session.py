@@ -13,7 +13,7 @@ import pytest
 
 from nrd.link.codec import MavCodec
 from nrd.link.session import DEFAULT_STREAM_RATES_HZ, MavSession
-from nrd.vehicle import VehicleState
+from nrd.telemetry.state import VehicleState
 from sitl_mock.lockstep import Lockstep
 from sitl_mock.sim import SitlMock
 

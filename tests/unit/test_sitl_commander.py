@@ -2,7 +2,7 @@
 
 import pytest
 
-from nrd.px4_modes import custom_mode
+from nrd.link.px4_modes import custom_mode
 from sitl_mock.commander import (FORCE_MAGIC, LANDED, LOITER, MAV_RESULT, MAV_STATE, OFFBOARD, RTL, Ack, Commander,
                                  CommanderParams, Text)
 

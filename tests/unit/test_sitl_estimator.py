@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from nrd.config import ConfigError, from_mapping
-from nrd.frames import euler_from_quat, quat_conjugate, quat_from_euler, quat_multiply
+from nrd.core.config import ConfigError, from_mapping
+from nrd.core.frames import euler_from_quat, quat_conjugate, quat_from_euler, quat_multiply
 from sitl_mock.estimator import Estimate, Estimator, EstimatorConfig
 from sitl_mock.physics import PhysicsState
 

@@ -3,9 +3,9 @@
 References used here, none of them the module's own code: closed forms (free fall,
 constant torque, first-order lag, damped spin), invariants (energy, world angular
 momentum), a second integrator (scipy DOP853 at rtol 1e-12 on the equations written out
-below with numpy, nrd.frames and np.cross), PX4 SIH's force/torque formulas typed in
+below with numpy, nrd.core.frames and np.cross), PX4 SIH's force/torque formulas typed in
 from sih.cpp, and rotor forces computed by hand from the airframe numbers in
-/work/shared/notes/PX4_MAVLINK.md.
+PX4_MAVLINK.md (project notes).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from nrd.frames import euler_from_quat, quat_from_euler, quat_multiply, rotmat_from_quat
+from nrd.core.frames import euler_from_quat, quat_from_euler, quat_multiply, rotmat_from_quat
 from sitl_mock import physics
 from sitl_mock.physics import MAX_STEP_S, PhysicsState, initial_state, rotor_wrench_frd, specific_force_frd, step
 from sitl_mock.vehicle import list_vehicles, load_vehicle
@@ -251,7 +251,7 @@ def test_torque_free_rotation_conserves_world_angular_momentum(models):
 
 
 def reference_ode(m, cmd, wind, per_rotor_force):
-    """The rigid body + motor lag ODE with numpy, nrd.frames and np.cross (state: p, v, q, w, u)."""
+    """The rigid body + motor lag ODE with numpy, nrd.core.frames and np.cross (state: p, v, q, w, u)."""
     inertia = np.array(m.inertia_kgm2)
     pos = [np.array([m.rotor_px_m[i], m.rotor_py_m[i], 0.0]) for i in range(4)]
     c1, c2 = np.array(m.drag_linear_n_per_mps), np.array(m.drag_quadratic_n_per_mps2)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from nrd.config import ConfigError
+from nrd.core.config import ConfigError
 from sitl_mock.scenarios import Scenario, list_scenarios, load_scenarios
 
 

@@ -1,6 +1,6 @@
 """sitl_mock.vehicle: shipped YAMLs, numbers against the airframe sources, validation errors.
 
-Expected numbers are typed in from /work/shared/notes/PX4_MAVLINK.md, the Gazebo model
+Expected numbers are typed in from PX4_MAVLINK.md (project notes), the Gazebo model
 files and PX4 SIH's parameters (cited in each YAML), not read from the module.
 """
 
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from nrd.config import ConfigError
-from nrd.thrust_models import ThrustModelConfig
+from nrd.core.config import ConfigError
+from nrd.core.thrust_models import ThrustModelConfig
 from sitl_mock.vehicle import VEHICLES_DIR, VehicleModel, list_vehicles, load_vehicle
 
 G = 9.80665

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from nrd.config import ConfigError, from_mapping
+from nrd.core.config import ConfigError, from_mapping
 from sitl_mock.wind import WindModel, WindState, initial_wind_state, wind_step
 
 MEAN = (3.0, -2.0, 0.2)

@@ -1,4 +1,4 @@
-"""Tests of nrd.thrust_models against closed forms written out here.
+"""Tests of nrd.core.thrust_models against closed forms written out here.
 
 Constants are typed in from the airframe notes (PX4_MAVLINK.md) and the paper's
 fit, not read from the module, so a wrong constant in the code fails a test.
@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.config import ConfigError, from_mapping, load_yaml, to_mapping
-from nrd.thrust_models import (
+from nrd.core.config import ConfigError, from_mapping, load_yaml, to_mapping
+from nrd.core.thrust_models import (
     THRUST_MODEL_NAMES,
     GazeboIrisParams,
     RotorKw2Params,

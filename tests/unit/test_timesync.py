@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.timesync import MAX_RTT_S, TimeSync, ns_from_s
+from nrd.link.timesync import MAX_RTT_S, TimeSync, ns_from_s
 
 
 def exchange(ts: TimeSync, t0: float, D: float, a: float, b: float, p: float = 0.0):

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from nrd.config import ConfigError
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.config import ConfigError
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import VehicleLimits, WaypointTrajectory, check_feasibility, make_trajectory
 
 LIMITS = dict(

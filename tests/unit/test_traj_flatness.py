@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from nrd.frames import GRAVITY_MPS2, body_z_ned_from_euler, euler_from_rotmat, rotmat_from_euler, wrap_pi
+from nrd.core.frames import GRAVITY_MPS2, body_z_ned_from_euler, euler_from_rotmat, rotmat_from_euler, wrap_pi
 from nrd.trajectories import RefSample, flat_inputs, flat_inputs_batch, flat_thrust_rate, make_trajectory
 
 E3 = np.array([0.0, 0.0, 1.0])

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.config import ConfigError
+from nrd.core.config import ConfigError
 from nrd.trajectories import Trajectory, WaypointTrajectory, load_waypoints, waypoint_times_from_speed
 
 TIMES = [0.0, 1.5, 2.5, 4.0, 6.0]

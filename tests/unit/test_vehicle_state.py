@@ -13,9 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nrd.frames import quat_multiply
+from nrd.core.frames import quat_multiply
 from nrd.link.codec import MavCodec, message_class
-from nrd.vehicle import AGE_NAMES, Pose, VehicleState
+from nrd.telemetry.state import AGE_NAMES, Pose, VehicleState
 
 NAN, INF = float("nan"), float("inf")
 PX4 = (1, 1)

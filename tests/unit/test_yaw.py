@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from nrd.control.yaw import YawUnwrapper, yaw_error
-from nrd.frames import wrap_pi
+from nrd.core.frames import wrap_pi
 
 angles = st.floats(-1e3, 1e3)
 

@@ -15,7 +15,7 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
 * **Pose.**  ODOMETRY (331) with ``frame_id`` MAV_FRAME_LOCAL_NED (1).  The
   velocity frame is ``child_frame_id``: LOCAL_NED (1) as current PX4 sends it
   (recording: frame 1 / child 1), BODY_FRD (12) as PX4 <= 1.13 sent it, rotated
-  to NED with ``v_ned = R(q) v_frd`` (:func:`nrd.frames.rotmat_rows_from_quat`).
+  to NED with ``v_ned = R(q) v_frd`` (:func:`nrd.core.frames.rotmat_rows_from_quat`).
   Other frames are rejected.  ``quality == -1`` (common.xml: odometry failed) is
   rejected.  Without ODOMETRY for ``odometry_preferred_s``, a pose is made on each
   LOCAL_POSITION_NED from it and the latest ATTITUDE_QUATERNION (received within
@@ -26,7 +26,7 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
   (reordered/duplicated datagrams) is dropped unless the estimator's
   ``reset_counter`` changed or the cached pose is older than 1 s (autopilot reboot).
   ``t_sample_s`` is the autopilot's stamp: ``time_usec * 1e-6`` or ``time_boot_ms * 1e-3``.
-* **HEARTBEAT** (PX4): ``custom_mode = main << 16 | sub << 24`` (:mod:`nrd.px4_modes`),
+* **HEARTBEAT** (PX4): ``custom_mode = main << 16 | sub << 24`` (:mod:`nrd.link.px4_modes`),
   ``armed = base_mode & 128``, ``system_status`` (3 STANDBY, 4 ACTIVE, 5 CRITICAL).
 * **EXTENDED_SYS_STATE** ``landed_state`` (1 on ground, 2 in air, 3 takeoff, 4 landing).
 * **Battery**: SYS_STATUS (voltage_battery mV, UINT16_MAX unknown; current_battery
@@ -52,8 +52,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Optional, Protocol
 
-from nrd.frames import euler_from_quat, quat_normalize, rotmat_rows_from_quat
-from nrd.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
+from nrd.core.frames import euler_from_quat, quat_normalize, rotmat_rows_from_quat
+from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
 
 __all__ = [
     "Battery",
@@ -583,7 +583,7 @@ class VehicleState:
         return None if self.heartbeat is None else self.heartbeat.mode_name
 
     def state_vector(self) -> list[float]:
-        """[x, y, z, vx, vy, vz (NED), roll, pitch, yaw (Z-Y-X, nrd.frames)] of the cached pose, for NRController."""
+        """[x, y, z, vx, vy, vz (NED), roll, pitch, yaw (Z-Y-X, nrd.core.frames)] of the cached pose, for NRController."""
         pose = self.pose
         if pose is None:
             raise RuntimeError("no pose received yet (check vehicle.pose / age('pose') first)")

@@ -1,14 +1,14 @@
 """Read a recorded flight log back and replay it into a :class:`nrd.viz.RerunView`.
 
 A run directory holds ``ticks.csv`` (header = :data:`nrd.daemon.LOG_COLUMNS`),
-``events.jsonl`` and ``summary.json`` (:mod:`nrd.flightlog`).  Replay keeps the
+``events.jsonl`` and ``summary.json`` (:mod:`nrd.records.flightlog`).  Replay keeps the
 original timestamps on the ``flight_time`` timeline; ``save`` writes as fast as
 possible, ``spawn``/``connect`` are paced by the recorded time divided by ``speed``.
 
 Measured body rates are not in ``ticks.csv``; replay derives them from the
 logged Z-Y-X Euler angles: (p, q, r) = W(roll, pitch)^-1 d(roll, pitch, yaw)/dt
-(:func:`nrd.frames.euler_rates_from_body_rates_matrix`), central differences
-with yaw unwrapped by :func:`nrd.frames.wrap_pi`.
+(:func:`nrd.core.frames.euler_rates_from_body_rates_matrix`), central differences
+with yaw unwrapped by :func:`nrd.core.frames.wrap_pi`.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from typing import Callable, Optional
 import numpy as np
 
 from nrd.daemon import LOG_COLUMNS
-from nrd.flightlog import EVENTS_FILE, SUMMARY_FILE, TICKS_FILE
-from nrd.frames import euler_rates_from_body_rates_matrix, wrap_pi
+from nrd.records.flightlog import EVENTS_FILE, SUMMARY_FILE, TICKS_FILE
+from nrd.core.frames import euler_rates_from_body_rates_matrix, wrap_pi
 
 __all__ = ["FlightLogReadError", "load_flight_log", "replay", "body_rates_from_euler"]
 
@@ -129,7 +129,7 @@ def replay(run_dir, mode: str, target: Optional[str] = None, *, speed: float = 1
 
     ``config``: an AppConfig for the geofence and limits drawn (default configs/sim.yaml).
     """
-    from nrd.app_config import load_app_config
+    from nrd.app.config import load_app_config
     from nrd.viz.rerun_view import RerunView
 
     if not speed > 0 or not math.isfinite(speed):

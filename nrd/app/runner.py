@@ -1,9 +1,9 @@
 """The imperative shell: wire a daemon to a link and a clock, for ``nrd fly`` and ``nrd sim``.
 
-* :func:`run_sim` -- lockstep: sitl_mock in-process on a :class:`nrd.clock.SimClock`,
+* :func:`run_sim` -- lockstep: sitl_mock in-process on a :class:`nrd.core.clock.SimClock`,
   joined by an in-memory link carrying the real MAVLink bytes through the
   scenario's impairments.  Faster than real time.
-* :func:`run_fly` -- real time on a :class:`nrd.clock.WallClock` over a real
+* :func:`run_fly` -- real time on a :class:`nrd.core.clock.WallClock` over a real
   transport (UDP or serial, pymavlink-style connection string).  With no
   connection string it starts the built-in sitl_mock as a separate process on
   127.0.0.1 (an ephemeral port) and flies against it, like PX4 SITL.
@@ -24,10 +24,10 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from nrd.clock import SimClock, WallClock
+from nrd.core.clock import SimClock, WallClock
 from nrd.daemon import LOG_COLUMNS, Daemon
 from nrd.link.codec import MavCodec
-from nrd.preflight import preflight
+from nrd.flight.preflight import preflight
 
 __all__ = ["run_sim", "run_fly", "COMPANION_IDS"]
 
@@ -46,7 +46,7 @@ def _session(cfg, clock, vehicle, send_bytes):
 
 
 def _open_log(traj_name: str, controller: str, run_root, clock):
-    from nrd.flightlog import FlightLog, make_run_dir
+    from nrd.records.flightlog import FlightLog, make_run_dir
 
     run_dir = make_run_dir(run_root or "runs", f"{traj_name}-{controller}")
     return FlightLog(run_dir, LOG_COLUMNS, clock)
@@ -57,7 +57,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
             viewer=None) -> dict:
     """Fly one mission in lockstep with sitl_mock; the summary dict (``viewer``: a live view, closed at the end)."""
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
-    from nrd.vehicle import VehicleState
+    from nrd.telemetry.state import VehicleState
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.sim import SitlMock
 
@@ -101,7 +101,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
 async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer=None):
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     from nrd.link.transport import make_transport
-    from nrd.vehicle import VehicleState
+    from nrd.telemetry.state import VehicleState
 
     clock = WallClock()
     state = VehicleState(clock)

@@ -4,16 +4,16 @@ Each tick (``loop.rate_hz``, 100 Hz default):
 
 1. the link session sends what is due (HEARTBEAT, TIMESYNC, stream requests,
    command retries); received bytes were already fed to it by the transport;
-2. the mission advances (:mod:`nrd.mission`);
+2. the mission advances (:mod:`nrd.flight.mission`);
 3. the safety guard checks the vehicle, independently of the controller
-   (:mod:`nrd.guard`); an event switches the mission to its safe path;
+   (:mod:`nrd.flight.guard`); an event switches the mission to its safe path;
 4. while the mission streams, the controller computes the setpoint
-   (:mod:`nrd.setpoints`), the guard validates it (never sends NaN or
+   (:mod:`nrd.controllers.setpoints`), the guard validates it (never sends NaN or
    out-of-range), and it is sent;
 5. one row goes to the flight log.
 
 Tracking error: the received pose against the reference at the time that pose
-describes (:func:`nrd.timesync.pose_time_s`: its stamp via TIMESYNC, or its
+describes (:func:`nrd.link.timesync.pose_time_s`: its stamp via TIMESYNC, or its
 receive time minus half the round trip), as a motion-capture log compares them.
 
 Measured per tick: compute time (tick start to setpoint written), deadline
@@ -30,10 +30,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from nrd.frames import euler_from_quat
-from nrd.mission import Mission, MissionTimes, Phase
-from nrd.setpoints import make_setpoints
-from nrd.timesync import pose_time_s
+from nrd.core.frames import euler_from_quat
+from nrd.flight.mission import Mission, MissionTimes, Phase
+from nrd.controllers.setpoints import make_setpoints
+from nrd.link.timesync import pose_time_s
 
 __all__ = ["Daemon", "LOG_COLUMNS"]
 
@@ -198,7 +198,7 @@ class Daemon:
             note = f" ({mission.abort_reason})" if mission.abort_reason and mission.phase in ("done", "land", "hold") else ""
             self.on_progress(f"[{t:7.2f} s] {mission.phase}{note}")
         ref = mission.reference
-        # the reference at the time the pose describes (TIMESYNC; nrd.timesync.pose_time_s): the tracking
+        # the reference at the time the pose describes (TIMESYNC; nrd.link.timesync.pose_time_s): the tracking
         # error compares like with like, as a motion-capture log does (not the pose with r(now))
         t_ref = min(pose_time_s(v.pose, getattr(self.session, "timesync", None)), t) if v.pose is not None else t
         r_now = ref.sample(max(t_ref, 0.0)) if ref is not None and mission.phase in Phase.AIRBORNE else None
@@ -303,7 +303,7 @@ class Daemon:
                     self.cbf_ticks += 1
 
     def _summary(self, sim_s: float, wall_s: float) -> dict:
-        from nrd.flightlog import rmse_m, summarize_samples
+        from nrd.records.flightlog import rmse_m, summarize_samples
 
         transient = self.cfg.mission.transient_s
         rows = np.array(self.track_rows) if self.track_rows else np.zeros((0, 7))

@@ -1,6 +1,6 @@
 """``nrd report RUN_DIR``: PNG plots and a Markdown summary of one recorded flight.
 
-Input: a run directory written by :class:`nrd.flightlog.FlightLog` --
+Input: a run directory written by :class:`nrd.records.flightlog.FlightLog` --
 ``ticks.csv`` (required; header = :data:`nrd.daemon.LOG_COLUMNS`),
 ``events.jsonl`` and ``summary.json`` (optional: a crashed run may lack them).
 Output (next to the log, or in ``out_dir``), rendered headless with
@@ -32,7 +32,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from nrd.flightlog import EVENTS_FILE, SUMMARY_FILE, TICKS_FILE
+from nrd.records.flightlog import EVENTS_FILE, SUMMARY_FILE, TICKS_FILE
 
 __all__ = ["ReportError", "FlightRecord", "read_run", "write_report", "rate_limits", "phase_spans",
            "DEFAULT_RATE_LIMIT_RADPS", "PLOT_FILES", "REPORT_FILE"]

@@ -219,7 +219,7 @@ class Mission:
         self._abort_now(t, None)
 
     def guard_event(self, t: float, event, vehicle) -> None:
-        """Apply a GuardEvent (kind, reason, action) from nrd.guard."""
+        """Apply a GuardEvent (kind, reason, action) from nrd.flight.guard."""
         self._fail(t, f"{event.kind}: {event.reason}", event.action)
         self._abort_now(t, vehicle, event.action)
 
@@ -354,6 +354,6 @@ def _on_ground(vehicle) -> bool:
 
 
 def _yaw(pose) -> float:
-    from nrd.frames import euler_from_quat
+    from nrd.core.frames import euler_from_quat
 
     return euler_from_quat(pose.quat_wxyz)[2]

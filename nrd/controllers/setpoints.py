@@ -3,11 +3,11 @@
 * ``nr`` -- the Newton-Raphson flow controller (:mod:`nrd.control.nr_flow`): body
   rates and collective thrust, SET_ATTITUDE_TARGET (82) with type_mask 128
   (attitude ignored; all three rates valid, as PX4 requires), thrust converted
-  from newtons to PX4's normalized throttle only here (:mod:`nrd.thrust_models`).
+  from newtons to PX4's normalized throttle only here (:mod:`nrd.core.thrust_models`).
 * ``nr-plus`` -- the NR flow with the variants beyond the paper
   (:mod:`nrd.control.nr_plus`: input-profile, actuator-lag-aware and
   latency-compensated prediction, offset rejection), configured by the
-  ``nr_plus`` section (:class:`nrd.app_config.NRPlusConfig`) on top of
+  ``nr_plus`` section (:class:`nrd.app.config.NRPlusConfig`) on top of
   ``controller``; the same message.  ``nr`` with variants switched on in
   ``controller`` runs through the same code.
 * ``px4`` -- the paper's baseline: SET_POSITION_TARGET_LOCAL_NED (84), LOCAL_NED,
@@ -29,8 +29,8 @@ from typing import Optional
 from nrd.control.nr_flow import NRConfig, NRController, NRStep
 from nrd.control.nr_plus import Measurement, NRPlusController
 from nrd.control.reference_inputs import ReferenceInputs
-from nrd.frames import GRAVITY_MPS2
-from nrd.timesync import one_way_latency_s, pose_time_s
+from nrd.core.frames import GRAVITY_MPS2
+from nrd.link.timesync import one_way_latency_s, pose_time_s
 
 __all__ = ["Setpoint", "NRSetpoints", "PX4Setpoints", "make_setpoints", "CONTROLLERS"]
 
@@ -92,7 +92,7 @@ class NRPlusSetpoints(NRSetpoints):
     """NR flow with variants (:mod:`nrd.control.nr_plus`).
 
     Timing (latency compensation): the one-way link latency is half the
-    TIMESYNC round trip (:attr:`nrd.timesync.TimeSync.link_rtt_s`;
+    TIMESYNC round trip (:attr:`nrd.link.timesync.TimeSync.link_rtt_s`;
     ``latency_default_s`` before the first reply); the pose's time is its
     autopilot stamp mapped by the TIMESYNC offset when that has converged,
     else its receive time minus the one-way latency; the command reaches PX4
@@ -106,7 +106,7 @@ class NRPlusSetpoints(NRSetpoints):
         self.thrust_model = thrust_model
         self.controller = NRPlusController(config)
         self.horizon_s = config.horizon_s
-        self.timesync = None  # nrd.timesync.TimeSync, set by the daemon
+        self.timesync = None  # nrd.link.timesync.TimeSync, set by the daemon
         self._engaged = False
         self._reference = None
         self._inputs: Optional[ReferenceInputs] = None
@@ -127,7 +127,7 @@ class NRPlusSetpoints(NRSetpoints):
         traj = getattr(reference, "traj", None)
         if traj is None or not c.infeasible_horizon_s > 0.0 or self.feasibility_checked:
             return
-        from nrd.preflight import controller_limits_report
+        from nrd.flight.preflight import controller_limits_report
 
         self.feasibility_checked = True
         report = controller_limits_report(c, traj)
@@ -185,14 +185,14 @@ class PX4Setpoints:
 
 def make_setpoints(name: str, nr_config: NRConfig, thrust_model, nr_plus_config: Optional[NRConfig] = None):
     """The setpoint source for ``--controller name``; ``nr-plus`` flies ``nr_plus_config``
-    (default: ``nr_config`` with the recommended variants, :func:`nrd.app_config.nr_plus_defaults`)."""
+    (default: ``nr_config`` with the recommended variants, :func:`nrd.app.config.nr_plus_defaults`)."""
     if name == "nr":
         if nr_config.variants:
             return NRPlusSetpoints(nr_config, thrust_model, name="nr")
         return NRSetpoints(nr_config, thrust_model)
     if name == "nr-plus":
         if nr_plus_config is None:
-            from nrd.app_config import NRPlusConfig
+            from nrd.app.config import NRPlusConfig
 
             nr_plus_config = NRPlusConfig().apply(nr_config)
         return NRPlusSetpoints(nr_plus_config, thrust_model)

@@ -1,6 +1,6 @@
 """The safety guard: checked every tick, independently of the controller.  Pure.
 
-``Guard.check(t, vehicle, ...)`` reads a :class:`nrd.vehicle.VehicleState` (ages at
+``Guard.check(t, vehicle, ...)`` reads a :class:`nrd.telemetry.state.VehicleState` (ages at
 ``t``: ``vehicle.age(name, t)``, ``vehicle.rate_hz('pose', t)``) and the loop's own
 health, and latches at most one :class:`GuardEvent` per tick.  Triggers (kind -> action):
 
@@ -52,7 +52,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
-from nrd.config import ConfigError, bounded, check_ranges
+from nrd.core.config import ConfigError, bounded, check_ranges
 
 __all__ = [
     "GuardConfig",

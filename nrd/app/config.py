@@ -6,12 +6,12 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
     controller: NRConfig        the NR flow controller (nrd.control.nr_flow)
     nr_plus:    NRPlusConfig    what ``--controller nr-plus`` changes on top of ``controller``
     loop:       LoopConfig      tick rate and which controller streams
-    guard:      GuardConfig     the safety guard's bounds (nrd.guard)
+    guard:      GuardConfig     the safety guard's bounds (nrd.flight.guard)
     mission:    MissionConfig   phase durations of the mission
     link:       LinkSettings    connection string, stream rates, heartbeat, commands
     sim:        SimSettings     sitl_mock's vehicle / scenario for ``nrd sim`` and ``nrd fly`` without --connect
 
-Cross-checks (:class:`AppConfig`), each a :class:`nrd.config.ConfigError` naming the key:
+Cross-checks (:class:`AppConfig`), each a :class:`nrd.core.config.ConfigError` naming the key:
 
 * ``controller.thrust_max_n`` must not exceed the vehicle thrust model's force at
   throttle 1, nor ``controller.thrust_min_n`` lie below its force at the lowest
@@ -38,12 +38,12 @@ import typing
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
-from nrd.config import ConfigError, bounded, check_ranges, load_yaml, one_of
+from nrd.core.config import ConfigError, bounded, check_ranges, load_yaml, one_of
 from nrd.control.nr_flow import NRConfig
-from nrd.guard import Guard, GuardConfig
+from nrd.flight.guard import Guard, GuardConfig
 from nrd.link.codec import message_names
 from nrd.link.connection import DEFAULT_CONNECTION, parse_connection
-from nrd.thrust_models import ThrustModel, ThrustModelConfig
+from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
 
 __all__ = [
     "AppConfig",
@@ -63,7 +63,7 @@ __all__ = [
 ]
 
 #: ``configs/`` of the repository (editable install), beside the package
-CONFIGS_DIR = Path(__file__).resolve().parents[1] / "configs"
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 #: the default configuration: the paper's x500 v2 flown in sitl_mock
 DEFAULT_CONFIG = CONFIGS_DIR / "sim.yaml"
 #: PX4's default ODOMETRY / LOCAL_POSITION_NED rate on the onboard link (PX4_MAVLINK.md)
@@ -413,7 +413,7 @@ class AppConfig:
         if abs(m_c - m_v) > 0.01 * m_v:
             out.append(f"controller.mass_kg {m_c:g} kg differs from vehicle.mass_kg {m_v:g} kg "
                        f"({100.0 * (m_c - m_v) / m_v:+.1f} %): the NR predictor's model is off (expect a hover offset)")
-        return out  # a trajectory beyond the controller's own limits is reported per mission (nrd.preflight)
+        return out  # a trajectory beyond the controller's own limits is reported per mission (nrd.flight.preflight)
 
 
 def list_app_configs() -> list[str]:

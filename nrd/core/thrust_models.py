@@ -35,8 +35,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
 
-from nrd.config import ConfigError, bounded, from_mapping
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.config import ConfigError, bounded, from_mapping
+from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = [
     "THRUST_MODEL_NAMES",
@@ -86,7 +86,7 @@ def _finite(value: float, what: str) -> float:
     return x
 
 
-# --- parameters (validated by nrd.config) --------------------------------------------
+# --- parameters (validated by nrd.core.config) --------------------------------------------
 
 
 def _check_declared_ranges(obj: Any) -> None:
@@ -110,7 +110,7 @@ def _check_declared_ranges(obj: Any) -> None:
 
 
 def _required(lo: float, hi: float | None = None, *, lo_open: bool = False, unit: str = "", doc: str = "") -> Any:
-    """A field like :func:`nrd.config.bounded` but without a default: the YAML must give it."""
+    """A field like :func:`nrd.core.config.bounded` but without a default: the YAML must give it."""
     return dataclasses.field(metadata={"range": (lo, hi, lo_open, False), "unit": unit, "doc": doc})
 
 

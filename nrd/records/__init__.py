@@ -1,0 +1,2 @@
+"""Flight records: the flight log (``flightlog``), replay into rerun (``replay``) and
+headless reports (``report``)."""

@@ -1,0 +1,1 @@
+"""What the autopilot tells us: the vehicle-state cache (``state``)."""
