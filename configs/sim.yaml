@@ -32,7 +32,7 @@ controller:
   dt_max_s: 0.05                 # cap on the measured tick interval in the Euler step
   tilt_limit_deg: 0.0            # optional tilt barrier (0 = off, as in the paper)
   # the variants beyond the paper (nrd/control/nr_plus.py), all off: this section is the paper's
-  # controller exactly.  Switch one on to fly `nr` with it; `--controller nr-plus` uses nr_plus below.
+  # controller exactly.  Switch one on and fly `--controller nr-variants` (`nr` refuses them); `--controller nr-plus` uses nr_plus below.
   input_profile: false           # predict with the reference's own input profile (flatness) + feed-forward
   enhanced_feedforward: false    # add J^-1 (r'(t+T) - drho/dt) to the flow (the "enhanced" NR)
   lag_compensation: false        # actuator dead time + first-order lag in the prediction
@@ -81,7 +81,7 @@ nr_plus:
 loop:
   rate_hz: 100.0                 # paper: 100 Hz (allowed 10..500)
   schedule: deadline             # deadline: fixed rate on absolute deadlines | pose: a tick per new pose (lowest latency)
-  controller: nr                 # nr (the paper's) | nr-plus (nr_plus below) | px4 (position only) | px4-ff (+ feed-forward)
+  controller: nr                 # nr (the paper's) | nr-plus (nr_plus below) | nr-variants | px4 | px4-ff (nrd.controllers.registry)
 
 # The safety guard, checked every tick independently of the controller (nrd/flight/guard.py).
 guard:
@@ -90,7 +90,9 @@ guard:
   geofence_min_ned_m: [-3.0, -3.0, -3.0]  # box corner, NED: 3 m up at most
   geofence_max_ned_m: [3.0, 3.0, 0.3]     # box corner, NED: 0.3 m below the origin (the ground)
   max_tracking_error_m: 1.0      # |p - r(t)| above this -> abort and land
-  max_consecutive_overruns: 5    # more late ticks in a row than this -> abort and land
+  max_command_gap_s: 0.25        # last setpoint sent older than this -> abort and land (PX4 COM_OF_LOSS_T is 1 s)
+  min_rate_fraction: 0.5         # setpoints sent per rate_window_s below this fraction of loop.rate_hz -> abort and land
+  rate_window_s: 1.0             # window of that achieved-rate check (late ticks alone never abort: nrd.flight.guard)
   heartbeat_timeout_s: 3.0       # autopilot HEARTBEAT (1 Hz) older than this -> exit safely
   battery_low_pct: 20.0          # remaining charge below this -> return to the start and land
   rc_offboard_channel: 5         # RC channel of the offboard switch (1-based)
@@ -137,3 +139,8 @@ sim:
   scenario: null                 # configs/scenarios names (comma-separated) or paths; null = nominal
   physics_rate_hz: 500.0         # physics and PX4 rate-loop rate (250..1000)
   seed: null                     # random seed; null = the scenario's
+
+# Where the pose comes from (nrd/pose): the authoritative source; the controller and the guard use
+# only its poses (another attached source's are kept apart, e.g. to compare mocap with PX4).
+pose:
+  source: px4                    # px4: PX4's ODOMETRY (LOCAL_POSITION_NED + ATTITUDE_QUATERNION fallback)

@@ -467,7 +467,7 @@ def _cmd_kill(args: argparse.Namespace) -> int:
 
 
 def _add_mission_flags(p: argparse.ArgumentParser) -> None:
-    from nrd.controllers.setpoints import CONTROLLERS
+    from nrd.controllers.registry import CONTROLLER_NAMES, controller_help
     from nrd.trajectories import list_trajectories, trajectory_aliases
 
     names = list_trajectories() + sorted(trajectory_aliases())
@@ -476,9 +476,9 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
     p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default from config)")
     p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
-    p.add_argument("--controller", default=None, choices=CONTROLLERS,
-                   help="nr (the paper's), nr-plus (with the variants: the config's nr_plus section), px4, px4-ff "
-                        "(default: the config's loop.controller, nr in the shipped configs)")
+    p.add_argument("--controller", default=None, choices=CONTROLLER_NAMES, metavar="NAME",
+                   help="; ".join(f"{n}: {controller_help(n)}" for n in CONTROLLER_NAMES)
+                        + " (default: the config's loop.controller, nr in the shipped configs)")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
     p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")

@@ -1,6 +1,6 @@
 """``python -m sitl_mock.bench``: lockstep speed of sitl_mock with a minimal hover companion.
 
-The companion is the recording's own (../shared/px4_reference README, "How the
+The companion is the recording's own (tests/data/px4_reference/README.md, "How the
 recording was made"): 100 Hz SET_ATTITUDE_TARGET, type_mask 128, thrust =
 hover + 0.2 (z - z_sp) + 0.16 v_z over cos(roll) cos(pitch), clamped 0.1..0.85,
 z_sp ramping at 1 m/s to 2 m; rates p = -2 roll, q = -2 pitch; it streams 1 s,
@@ -17,6 +17,8 @@ import math
 import time
 
 from nrd.link.codec import MavCodec
+from nrd.link.mavlink_ids import MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE, MAV_TYPE_GCS, MavCmd
+from nrd.link.px4_modes import BASE_MODE_CUSTOM, MainMode
 from sitl_mock.lockstep import Lockstep
 from sitl_mock.sim import SitlMock
 
@@ -53,9 +55,11 @@ def hover_mission(vehicle: str = "sih_quadx", hover_s: float = 30.0, scenario=No
                                             body_roll_rate=-2.0 * roll, body_pitch_rate=-2.0 * pitch,
                                             body_yaw_rate=0.0, thrust=min(max(thrust, 0.1), 0.85)), t)
         if abs(t - 1.0 * round(t)) < 1e-9:
-            bench.companion_send(codec.pack("HEARTBEAT", type=6, autopilot=8, base_mode=0, custom_mode=0,
-                                            system_status=4, mavlink_version=3), t)
-        for when, cmd, p1, p2 in ((t_mode, 176, 1.0, 6.0), (t_arm, 400, 1.0, 0.0)):
+            bench.companion_send(codec.pack("HEARTBEAT", type=MAV_TYPE_GCS, autopilot=MAV_AUTOPILOT_INVALID,
+                                            base_mode=0, custom_mode=0, system_status=MAV_STATE_ACTIVE,
+                                            mavlink_version=3), t)
+        for when, cmd, p1, p2 in ((t_mode, MavCmd.DO_SET_MODE, float(BASE_MODE_CUSTOM), float(MainMode.OFFBOARD)),
+                                  (t_arm, MavCmd.COMPONENT_ARM_DISARM, 1.0, 0.0)):
             if abs(t - when) < 1e-9:
                 bench.companion_send(codec.pack("COMMAND_LONG", target_system=1, target_component=1, command=cmd,
                                                 confirmation=0, param1=p1, param2=p2, param3=0, param4=0, param5=0,

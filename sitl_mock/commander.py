@@ -1,7 +1,7 @@
 """PX4's commander as a pure state machine: arming, modes, offboard signal, failsafe, land detector.
 
 Every rule and timing comes from ../shared/notes/PX4_MAVLINK.md and the recording
-of real PX4 SITL in ../shared/px4_reference/ (README sections quoted as "rec. §N").
+of real PX4 SITL in tests/data/px4_reference/ (README sections quoted as "rec. §N").
 Time is passed in (PX4 boot seconds); nothing here reads a clock or does I/O.
 Outputs are plain events (:class:`Ack`, :class:`Text`) collected in ``outbox``;
 the simulator encodes them as COMMAND_ACK / STATUSTEXT.
@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from nrd.core.config import bounded, one_of
+from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavCmd, MavResult
 from nrd.link.px4_modes import (
     BASE_MODE_ARMED,
     BASE_MODE_AUTO,
@@ -63,20 +64,14 @@ __all__ = [
     "Ack",
     "Text",
     "Commander",
-    "MAV_RESULT",
     "LANDED",
     "MAV_STATE",
-    "FORCE_MAGIC",
 ]
 
-#: MAV_RESULT codes (common.xml)
-MAV_RESULT = {"ACCEPTED": 0, "TEMPORARILY_REJECTED": 1, "DENIED": 2, "UNSUPPORTED": 3, "FAILED": 4, "IN_PROGRESS": 5}
 #: MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state)
 LANDED = {"UNDEFINED": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKEOFF": 3, "LANDING": 4}
 #: MAV_STATE (HEARTBEAT.system_status)
 MAV_STATE = {"UNINIT": 0, "STANDBY": 3, "ACTIVE": 4, "CRITICAL": 5}
-#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces (PX4 commander)
-FORCE_MAGIC = 21196
 
 # MAV_SEVERITY
 SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
@@ -210,15 +205,15 @@ class Commander:
     def on_command(self, command: int, params: tuple, src: tuple[int, int], t_s: float) -> Optional[int]:
         """Handle a vehicle-state command; the MAV_RESULT, or None if not a commander command."""
         p = tuple(params) + (0.0,) * (7 - len(params))
-        if command == 400:
+        if command == MavCmd.COMPONENT_ARM_DISARM:
             result = self._arm_disarm(p, t_s)
-        elif command == 176:
+        elif command == MavCmd.DO_SET_MODE:
             result = self._set_mode(p, t_s)
-        elif command == 21:
+        elif command == MavCmd.NAV_LAND:
             result = self._nav_land(t_s)
-        elif command == 20:
+        elif command == MavCmd.NAV_RETURN_TO_LAUNCH:
             result = self._enter_override(RTL, "RTL: start return\t")
-        elif command == 22:
+        elif command == MavCmd.NAV_TAKEOFF:
             result = self._takeoff(t_s)
         else:
             return None
@@ -227,48 +222,48 @@ class Commander:
 
     def _arm_disarm(self, p, t_s: float) -> int:
         arm = p[0] >= 0.5
-        force = int(round(p[1])) == FORCE_MAGIC
+        force = int(round(p[1])) == FORCE_DISARM_MAGIC
         if arm:
             if self._forced_arm_result is not None:
                 return self._forced_arm_result
             if self.armed:
-                return MAV_RESULT["ACCEPTED"]
+                return MavResult.ACCEPTED
             if t_s < self.params.boot_standby_s or (self.nav_state == OFFBOARD and not self.signal_fresh(t_s)):
                 self.outbox.append(Text(SEV_CRITICAL, ARMING_DENIED))
-                return MAV_RESULT["TEMPORARILY_REJECTED"]
+                return MavResult.TEMPORARILY_REJECTED
             self.armed = True
             self.arm_time_s = t_s
             self.took_off = False
             self.ground_since_s = t_s
             self.landed_at_s = None
             self.outbox.append(Text(SEV_INFO, "Armed by external command\t"))
-            return MAV_RESULT["ACCEPTED"]
+            return MavResult.ACCEPTED
         if not self.armed:
-            return MAV_RESULT["ACCEPTED"]
+            return MavResult.ACCEPTED
         if self.landed_state != LANDED["ON_GROUND"] and not force:
             self.outbox.append(Text(SEV_CRITICAL, "Disarming denied: not landed\t"))
-            return MAV_RESULT["TEMPORARILY_REJECTED"]
+            return MavResult.TEMPORARILY_REJECTED
         self._disarm(t_s, "Disarmed by external command\t")
-        return MAV_RESULT["ACCEPTED"]
+        return MavResult.ACCEPTED
 
     def _set_mode(self, p, t_s: float) -> int:
         if self._forced_mode_result is not None:
             return self._forced_mode_result
         if int(p[0]) & BASE_MODE_CUSTOM == 0:
-            return MAV_RESULT["DENIED"]
+            return MavResult.DENIED
         main, sub = int(round(p[1])), int(round(p[2]))
         if main == MainMode.AUTO:
             if sub not in _AUTO_SUBS:
-                return MAV_RESULT["DENIED"]
+                return MavResult.DENIED
             target = (main, sub)
         elif main in (MainMode.OFFBOARD, MainMode.POSCTL) or main in _MANUAL_MODES:
             target = (main, 0)
         else:
-            return MAV_RESULT["DENIED"]
+            return MavResult.DENIED
         if target == OFFBOARD and self.armed and not self.signal_fresh(t_s):
-            return MAV_RESULT["TEMPORARILY_REJECTED"]
+            return MavResult.TEMPORARILY_REJECTED
         if main in _MANUAL_MODES and not self.params.rc_present:
-            return MAV_RESULT["TEMPORARILY_REJECTED"]
+            return MavResult.TEMPORARILY_REJECTED
         self.intention = target
         self.override = None
         self.failsafe = False
@@ -276,7 +271,7 @@ class Commander:
         self._resume_at_s = None
         if target == TAKEOFF:
             self.override = TAKEOFF
-        return MAV_RESULT["ACCEPTED"]
+        return MavResult.ACCEPTED
 
     def _nav_land(self, t_s: float) -> int:
         self.outbox.append(Text(SEV_INFO, "Landing at current position\t"))
@@ -289,7 +284,7 @@ class Commander:
         self.override = mode
         if text:
             self.outbox.append(Text(SEV_INFO, text))
-        return MAV_RESULT["ACCEPTED"]
+        return MavResult.ACCEPTED
 
     def takeoff_complete(self) -> None:
         """AUTO.TAKEOFF reached its altitude: PX4 continues in AUTO.LOITER."""

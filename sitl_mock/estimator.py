@@ -1,6 +1,6 @@
 """Estimator stand-in: physics truth with Gaussian noise, constant bias and delay, on PX4's publication grids.
 
-What the recording shows (/work/shared/px4_reference/README.md §1-2, PX4_MAVLINK.md
+What the recording shows (tests/data/px4_reference/README.md §1-2, PX4_MAVLINK.md
 "Timing"): PX4 SIH's estimator outputs (ODOMETRY, LOCAL_POSITION_NED) carry stamps
 on an 8 ms grid, attitude messages (ATTITUDE, ATTITUDE_QUATERNION) on SIH's 4 ms
 grid.  So each stream here publishes at integer multiples of its period

@@ -24,6 +24,8 @@ import math
 from dataclasses import dataclass
 from typing import Optional, Union
 
+from nrd.link.mavlink_ids import MAV_FRAME_LOCAL_NED
+
 __all__ = ["RateSetpoint", "AttitudeSetpoint", "PositionSetpoint", "Setpoint", "parse_attitude_target",
            "parse_position_target", "addressed_to"]
 
@@ -90,7 +92,7 @@ def parse_attitude_target(type_mask: int, q, roll_rate: float, pitch_rate: float
 def parse_position_target(coordinate_frame: int, type_mask: int, pos, vel, acc, yaw: float,
                           yaw_rate: float) -> Optional[PositionSetpoint]:
     """The setpoint a SET_POSITION_TARGET_LOCAL_NED carries, or None if dropped."""
-    if coordinate_frame != 1:
+    if coordinate_frame != MAV_FRAME_LOCAL_NED:
         return None
 
     def pick(values, first_bit):

@@ -26,6 +26,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from nrd.link.codec import MavCodec
+from nrd.link.mavlink_ids import MavCmd, MavResult
 from nrd.link.px4_modes import MainMode
 from sitl_mock import telemetry as tm
 from sitl_mock.battery import battery_step, initial_battery
@@ -44,7 +45,6 @@ from sitl_mock.wind import WindModel, initial_wind_state, wind_step
 
 __all__ = ["SitlMock"]
 
-MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 0, 3, 4
 STATUSTEXT_READY_S = 2.6
 #: AUTOPILOT_VERSION as the recorded PX4 build reports it (rec. header)
 CAPABILITIES = 59647
@@ -187,23 +187,23 @@ class SitlMock:
         self.commander.outbox.append(Ack(msg.command, result, src[0], src[1]))
 
     def _stream_command(self, command: int, p: tuple, t_s: float) -> int:
-        if command == 511:  # SET_MESSAGE_INTERVAL
+        if command == MavCmd.SET_MESSAGE_INTERVAL:
             return self.streams.set_interval(int(p[0]), float(p[1]), t_s)
-        if command == 510:  # GET_MESSAGE_INTERVAL
+        if command == MavCmd.GET_MESSAGE_INTERVAL:
             self._pending.append(("MESSAGE_INTERVAL", dict(message_id=int(p[0]),
                                                            interval_us=self.streams.interval_us(int(p[0])))))
-            return MAV_RESULT_ACCEPTED
-        if command in (512, 520):  # REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES
-            wanted = _MSG_ID_AUTOPILOT_VERSION if command == 520 else int(p[0])
+            return MavResult.ACCEPTED
+        if command in (MavCmd.REQUEST_MESSAGE, MavCmd.REQUEST_AUTOPILOT_CAPABILITIES):
+            wanted = _MSG_ID_AUTOPILOT_VERSION if command == MavCmd.REQUEST_AUTOPILOT_CAPABILITIES else int(p[0])
             if wanted == _MSG_ID_AUTOPILOT_VERSION:
                 self._pending.append(self._autopilot_version())
-                return MAV_RESULT_ACCEPTED
+                return MavResult.ACCEPTED
             name = {v: k for k, v in MSG_IDS.items()}.get(wanted)
             if name is None:
-                return MAV_RESULT_FAILED
+                return MavResult.FAILED
             self._pending.append(self._build(name))
-            return MAV_RESULT_ACCEPTED
-        return MAV_RESULT_UNSUPPORTED
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED
 
     def _autopilot_version(self):
         return ("AUTOPILOT_VERSION", dict(capabilities=CAPABILITIES, flight_sw_version=0x01080080,
@@ -325,9 +325,7 @@ class SitlMock:
                 scale[ev.motor % 4] *= ev.factor
                 self.model = dataclasses.replace(self.model, rotor_thrust_scale=tuple(scale))
             elif ev.kind in ("reject_arm", "reject_mode"):
-                from sitl_mock.commander import MAV_RESULT
-
-                code = MAV_RESULT[ev.result]
+                code = MavResult[ev.result]
                 if ev.kind == "reject_arm":
                     self.commander.force_results(arm=code, mode=self.commander._forced_mode_result)
                 else:

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from nrd.link.mavlink_ids import MavResult
+
 __all__ = ["DEFAULT_RATES_HZ", "MSG_IDS", "StreamScheduler"]
 
 #: message name -> id for every stream sitl_mock can produce
@@ -68,8 +70,6 @@ DEFAULT_RATES_HZ = {
 _ESTIMATOR_GRID = {"ODOMETRY", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD"}
 GRID_S = {name: (0.008 if name in _ESTIMATOR_GRID else 0.004) for name in MSG_IDS}
 
-MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED = 0, 4
-
 
 @dataclass
 class _Stream:
@@ -96,7 +96,7 @@ class StreamScheduler:
         """MAV_CMD_SET_MESSAGE_INTERVAL: MAV_RESULT (HEARTBEAT and unknown ids FAILED, rec. §2)."""
         name = NAME_BY_ID.get(int(msg_id))
         if name is None or name == "HEARTBEAT" or not math.isfinite(interval_us):
-            return MAV_RESULT_FAILED
+            return MavResult.FAILED
         if interval_us < 0:
             interval = 0.0
         elif interval_us == 0:
@@ -111,7 +111,7 @@ class StreamScheduler:
             if s.interval_s <= 0.0 or s.next_s > t_s + interval:
                 s.next_s = t_s
             s.interval_s = interval
-        return MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def interval_us(self, msg_id: int) -> int:
         """MESSAGE_INTERVAL.interval_us: -1 stopped/unknown, else the interval."""

@@ -15,6 +15,7 @@ import math
 from typing import Sequence
 
 from nrd.core.frames import euler_from_quat
+from nrd.link.mavlink_ids import MAV_AUTOPILOT_PX4, MAV_FRAME_LOCAL_NED, MAV_TYPE_QUADROTOR
 
 __all__ = ["heartbeat", "attitude", "attitude_quaternion", "local_position_ned", "odometry",
            "extended_sys_state", "sys_status", "battery_status", "rc_channels", "highres_imu", "statustext_chunks",
@@ -36,8 +37,8 @@ def _us(t_s: float) -> int:
 
 
 def heartbeat(base_mode: int, custom_mode: int, system_status: int):
-    return "HEARTBEAT", dict(type=2, autopilot=12, base_mode=base_mode, custom_mode=custom_mode,
-                             system_status=system_status, mavlink_version=3)
+    return "HEARTBEAT", dict(type=MAV_TYPE_QUADROTOR, autopilot=MAV_AUTOPILOT_PX4, base_mode=base_mode,
+                             custom_mode=custom_mode, system_status=system_status, mavlink_version=3)
 
 
 def attitude(e):
@@ -65,7 +66,8 @@ def odometry(e, reset_counter: int = 0):
     vx, vy, vz = e.vel_ned_mps
     p, q, r = e.omega_frd_radps
     cov = [NAN] + [0.0] * 20  # common.xml: unknown covariance = NaN in the first element
-    return "ODOMETRY", dict(time_usec=_us(e.timestamp_s), frame_id=1, child_frame_id=1, x=x, y=y, z=z, q=list(e.quat_wxyz),
+    return "ODOMETRY", dict(time_usec=_us(e.timestamp_s), frame_id=MAV_FRAME_LOCAL_NED,
+                            child_frame_id=MAV_FRAME_LOCAL_NED, x=x, y=y, z=z, q=list(e.quat_wxyz),
                             vx=vx, vy=vy, vz=vz, rollspeed=p, pitchspeed=q, yawspeed=r, pose_covariance=cov,
                             velocity_covariance=cov, reset_counter=reset_counter, estimator_type=8, quality=0)
 
@@ -158,7 +160,7 @@ def attitude_target(t_s: float, quat_wxyz, rates_frd, thrust: float, type_mask: 
 
 
 def position_target_local_ned(t_s: float, pos, vel, acc, yaw: float, yaw_rate: float):
-    return "POSITION_TARGET_LOCAL_NED", dict(time_boot_ms=_ms(t_s), coordinate_frame=1, type_mask=0,
+    return "POSITION_TARGET_LOCAL_NED", dict(time_boot_ms=_ms(t_s), coordinate_frame=MAV_FRAME_LOCAL_NED, type_mask=0,
                                              x=pos[0], y=pos[1], z=pos[2], vx=vel[0], vy=vel[1], vz=vel[2],
                                              afx=acc[0], afy=acc[1], afz=acc[2], yaw=yaw, yaw_rate=yaw_rate)
 

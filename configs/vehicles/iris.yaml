@@ -1,6 +1,6 @@
 # Gazebo-classic iris, as flown by PX4 SITL `make px4_sitl gazebo-classic_iris`.
 # Source: PX4-SITL_gazebo-classic models/iris/iris.sdf.jinja (links, inertia, rotor
-# joint poses, gazebo_motor_model parameters); /work/shared/notes/PX4_MAVLINK.md.
+# joint poses, gazebo_motor_model parameters); PX4_MAVLINK.md (project notes).
 name: iris
 # base_link 1.5 kg + /imu_link 0.015 kg + 4 rotors x 0.005 kg = 1.535 kg (the notes'
 # value; recent iris.sdf.jinja also carries a 0.01 kg gps0 link: 1.545 kg).

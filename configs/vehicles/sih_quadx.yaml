@@ -1,5 +1,5 @@
 # PX4 SIH quadrotor X (airframe 10040_sihsim_quadx), the simulator behind
-# /work/shared/px4_reference.  Sources: PX4-Autopilot src/modules/simulation/
+# tests/data/px4_reference.  Sources: PX4-Autopilot src/modules/simulation/
 # simulator_sih/sih.cpp (generate_force_and_torques, equations_of_motion) and
 # sih_params.yaml (parameter defaults; the airframe overrides none of them).
 name: sih_quadx

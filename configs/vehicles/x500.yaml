@@ -1,7 +1,7 @@
 # Gazebo (gz-sim) x500, as flown by PX4 SITL `make px4_sitl gz_x500`.
 # Sources: PX4-gazebo-models models/x500_base/model.sdf (links, inertia, rotor poses)
 # and models/x500/model.sdf (MulticopterMotorModel plugin parameters);
-# /work/shared/notes/PX4_MAVLINK.md "Reference airframes".
+# PX4_MAVLINK.md (project notes) "Reference airframes".
 name: x500
 # base_link 2.0 kg + 4 rotor links x 0.016 kg (sdf: 0.016077 each, total 2.0643 kg).
 mass_kg: 2.064

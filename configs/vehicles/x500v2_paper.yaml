@@ -1,6 +1,6 @@
 # The paper's vehicle: Holybro x500 v2 (Morales-Cuadrado et al., ACC 2024), with the
 # authors' measured throttle/force fit.  Only mass, size and the thrust fit are
-# measured (/work/shared/notes/PX4_MAVLINK.md "Reference airframes"); everything else
+# measured (PX4_MAVLINK.md (project notes) "Reference airframes"); everything else
 # is borrowed from the Gazebo x500 (configs/vehicles/x500.yaml), the simulated model
 # of the same 500 mm frame, and says so below.
 name: x500v2_paper

@@ -10,6 +10,7 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
     mission:    MissionConfig   phase durations of the mission
     link:       LinkSettings    connection string, stream rates, heartbeat, commands
     sim:        SimSettings     sitl_mock's vehicle / scenario for ``nrd sim`` and ``nrd fly`` without --connect
+    pose:       PoseSettings    which pose source is authoritative (nrd.pose.POSE_SOURCES)
 
 Cross-checks (:class:`AppConfig`), each a :class:`nrd.core.config.ConfigError` naming the key:
 
@@ -40,9 +41,11 @@ from typing import Any, Mapping, Optional
 
 from nrd.core.config import ConfigError, bounded, check_ranges, load_yaml, one_of
 from nrd.control.nr_flow import NRConfig
+from nrd.controllers.registry import CONTROLLER_NAMES, controller_names
 from nrd.flight.guard import Guard, GuardConfig
 from nrd.link.codec import message_names
 from nrd.link.connection import DEFAULT_CONNECTION, parse_connection
+from nrd.pose import DEFAULT_POSE_SOURCE, pose_source_names
 from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
 
 __all__ = [
@@ -54,6 +57,7 @@ __all__ = [
     "MissionConfig",
     "LinkSettings",
     "SimSettings",
+    "PoseSettings",
     "CONFIGS_DIR",
     "DEFAULT_CONFIG",
     "DEFAULT_STREAM_RATES_HZ",
@@ -183,8 +187,9 @@ class LoopConfig:
     """The control loop (YAML ``loop``)."""
 
     rate_hz: float = bounded(100.0, 10.0, 500.0, unit="Hz", doc="tick rate on absolute deadlines")
-    controller: str = one_of("nr", ("nr", "nr-plus", "px4", "px4-ff"),
-                             doc="what streams: NR rates (paper), NR with the variants, PX4 position, PX4 + feed-forward")
+    #: checked in __post_init__ against the registry as it is then (a controller registered at run time counts)
+    controller: str = field(default="nr", metadata={"doc": "what streams: a name of nrd.controllers.registry ("
+                                                           + ", ".join(CONTROLLER_NAMES) + ")"})
     schedule: str = one_of("deadline", ("deadline", "pose"),
                            doc="deadline: fixed rate on absolute deadlines; pose: tick on each new pose "
                                "(a watchdog tick 2 periods after the last), for the lowest pose-to-command latency")
@@ -193,9 +198,9 @@ class LoopConfig:
         check_ranges(self)
         if self.schedule not in ("deadline", "pose"):
             raise ConfigError("", "schedule", f"{self.schedule!r} is not allowed; choose one of deadline, pose")
-        if self.controller not in ("nr", "nr-plus", "px4", "px4-ff"):
+        if self.controller not in controller_names():
             raise ConfigError("", "controller",
-                              f"{self.controller!r} is not allowed; choose one of nr, nr-plus, px4, px4-ff")
+                              f"{self.controller!r} is not allowed; choose one of {', '.join(controller_names())}")
 
     @property
     def period_s(self) -> float:
@@ -315,6 +320,24 @@ class SimSettings:
 
 
 @dataclass(frozen=True)
+class PoseSettings:
+    """Where the vehicle's pose comes from (YAML ``pose``): the authoritative pose source.
+
+    ``vehicle.pose`` (what the controller and the guard use) is taken only from it; poses of
+    the other attached sources are kept apart (``vehicle.poses_by_source``).
+    """
+
+    source: str = one_of(DEFAULT_POSE_SOURCE, pose_source_names(),
+                         doc="authoritative pose source, a name of nrd.pose.POSE_SOURCES "
+                             "(px4: PX4's ODOMETRY, LOCAL_POSITION_NED + ATTITUDE_QUATERNION fallback)")
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.source, str) or self.source not in pose_source_names():
+            raise ConfigError("", "source", f"{self.source!r} is not allowed; choose one of "
+                                            f"{', '.join(pose_source_names())}")
+
+
+@dataclass(frozen=True)
 class AppConfig:
     """The daemon's configuration.  ``vehicle`` is required in YAML: a config must say what flies."""
 
@@ -326,12 +349,13 @@ class AppConfig:
     mission: MissionConfig = field(default_factory=MissionConfig)
     link: LinkSettings = field(default_factory=LinkSettings)
     sim: SimSettings = field(default_factory=SimSettings)
+    pose: PoseSettings = field(default_factory=PoseSettings)
 
     def __post_init__(self) -> None:
         for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("nr_plus", NRPlusConfig),
                           ("loop", LoopConfig),
                           ("guard", GuardConfig), ("mission", MissionConfig), ("link", LinkSettings),
-                          ("sim", SimSettings)):
+                          ("sim", SimSettings), ("pose", PoseSettings)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError("", name, f"expected {cls.__name__}, got {type(getattr(self, name)).__name__}")
         ctl, veh, guard, mission = self.controller, self.vehicle, self.guard, self.mission
@@ -393,7 +417,7 @@ class AppConfig:
     def make_guard(self) -> Guard:
         """The guard, bounding controller inputs [thrust_n, p, q, r] by the controller's limits."""
         return Guard(self.guard, thrust_range_n=(self.controller.thrust_min_n, self.controller.thrust_max_n),
-                     rate_limits_radps=self.controller.rate_limit_radps)
+                     rate_limits_radps=self.controller.rate_limit_radps, loop_rate_hz=self.loop.rate_hz)
 
     def vehicle_limits(self):
         """:class:`nrd.trajectories.VehicleLimits` for the mission's feasibility check: the vehicle's

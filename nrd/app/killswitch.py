@@ -12,11 +12,14 @@ import asyncio
 import time
 
 from nrd.link.codec import MavCodec
+from nrd.link.mavlink_ids import (FORCE_DISARM_MAGIC, MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER,
+                                  MavCmd, result_name)
 from nrd.link.transport import make_transport
 
 __all__ = ["force_disarm"]
 
-RESULTS = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED"}
+_ARM_DISARM = int(MavCmd.COMPONENT_ARM_DISARM)
+_NOT_AUTOPILOTS = (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER)  # HEARTBEAT types that are never the target
 
 
 async def _force_disarm(connect: str, timeout_s: float) -> str:
@@ -26,9 +29,10 @@ async def _force_disarm(connect: str, timeout_s: float) -> str:
     def on_bytes(data, t):
         for m in codec.feed(data, datagram=transport.datagram):
             kind = m.get_type()
-            if kind == "HEARTBEAT" and m.autopilot != 8 and m.type not in (6, 18) and state["target"] is None:
+            if (kind == "HEARTBEAT" and m.autopilot != MAV_AUTOPILOT_INVALID and m.type not in _NOT_AUTOPILOTS
+                    and state["target"] is None):
                 state["target"] = (m.get_srcSystem(), m.get_srcComponent())
-            elif kind == "COMMAND_ACK" and m.command == 400:
+            elif kind == "COMMAND_ACK" and m.command == _ARM_DISARM:
                 state["ack"] = m.result
 
     transport = make_transport(connect, on_bytes)
@@ -38,16 +42,17 @@ async def _force_disarm(connect: str, timeout_s: float) -> str:
         confirmation = 0
         while time.monotonic() < end and state["ack"] is None:
             target = state["target"] or (1, 1)
-            transport.send(codec.pack("COMMAND_LONG", target_system=target[0], target_component=target[1], command=400,
-                                      confirmation=confirmation, param1=0.0, param2=21196.0, param3=0.0, param4=0.0,
-                                      param5=0.0, param6=0.0, param7=0.0))
+            transport.send(codec.pack("COMMAND_LONG", target_system=target[0], target_component=target[1],
+                                      command=_ARM_DISARM, confirmation=confirmation, param1=0.0,
+                                      param2=float(FORCE_DISARM_MAGIC), param3=0.0, param4=0.0, param5=0.0, param6=0.0,
+                                      param7=0.0))
             confirmation = min(confirmation + 1, 255)
             await asyncio.sleep(0.2)
     finally:
         transport.close()
     if state["ack"] is None:
         return "NO ACK (is the link right? no autopilot HEARTBEAT seen)" if state["target"] is None else "NO ACK"
-    return RESULTS.get(state["ack"], str(state["ack"]))
+    return result_name(state["ack"])
 
 
 def force_disarm(connect: str, timeout_s: float = 3.0) -> str:

@@ -25,7 +25,9 @@ from pathlib import Path
 from typing import Optional
 
 from nrd.core.clock import SimClock, WallClock
-from nrd.daemon import LOG_COLUMNS, Daemon
+from nrd.controllers.registry import make_controller
+from nrd.daemon import Daemon
+from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.link.codec import MavCodec
 from nrd.flight.preflight import preflight
 
@@ -36,6 +38,7 @@ COMPANION_IDS = (1, 191)
 
 
 def _session(cfg, clock, vehicle, send_bytes):
+    """The MAVLink session; it hands its TIMESYNC to ``vehicle``'s PX4 pose source (set_link_timesync)."""
     from nrd.link.session import MavSession
 
     codec = MavCodec(*COMPANION_IDS)
@@ -43,6 +46,37 @@ def _session(cfg, clock, vehicle, send_bytes):
     return MavSession(codec, send_bytes, clock, vehicle, heartbeat_hz=ln.heartbeat_hz, timesync_hz=ln.timesync_hz,
                       stream_rates_hz=dict(ln.stream_rates_hz), command_timeout_s=ln.command_timeout_s,
                       command_retries=ln.command_retries)
+
+
+def _vehicle_state(cfg, clock):
+    """The state cache; ``pose.source`` is authoritative and attached (PX4's source is built in)."""
+    from nrd.pose import make_pose_source
+    from nrd.telemetry.state import VehicleState
+
+    name = cfg.pose.source
+    state = VehicleState(clock, pose_source=name)
+    if name not in state.sources:
+        state.add_source(make_pose_source(name, state, clock))
+    return state
+
+
+@contextlib.asynccontextmanager
+async def _pose_sources(state):
+    """Start every attached pose source (PX4's: nothing to do), stop them on the way out."""
+    started = []
+    try:
+        for source in state.sources.values():
+            await source.start()
+            started.append(source)
+        yield
+    finally:
+        for source in reversed(started):
+            await source.stop()
+
+
+async def _run_daemon(daemon, state) -> dict:
+    async with _pose_sources(state):
+        return await daemon.run()
 
 
 def _open_log(traj_name: str, controller: str, run_root, clock):
@@ -57,7 +91,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
             viewer=None) -> dict:
     """Fly one mission in lockstep with sitl_mock; the summary dict (``viewer``: a live view, closed at the end)."""
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
-    from nrd.telemetry.state import VehicleState
+    controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.sim import SitlMock
 
@@ -65,7 +99,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
                     physics_rate_hz=cfg.sim.physics_rate_hz)
     bench = Lockstep(mock)
     clock = SimClock(0.0)
-    state = VehicleState(clock)
+    state = _vehicle_state(cfg, clock)
     session = _session(cfg, clock, state, lambda data: bench.companion_send(data, clock.now()))
 
     holder = {}
@@ -79,13 +113,13 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
             holder["daemon"].notify_received()
 
     clock.world = world
-    log = _open_log(traj.name, controller, run_root, clock)
+    log = _open_log(traj.name, controller.name, run_root, clock)
     summary = None
     try:
         daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
                         on_progress=on_progress, viewer=viewer)
         holder["daemon"] = daemon
-        summary = asyncio.run(daemon.run())
+        summary = asyncio.run(_run_daemon(daemon, state))
         summary["vehicle"] = mock.nominal_model.name
         summary["scenario"] = mock.scenario.name
         summary["mode"] = "sim"
@@ -100,11 +134,11 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
 
 async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer=None):
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
+    controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
     from nrd.link.transport import make_transport
-    from nrd.telemetry.state import VehicleState
 
     clock = WallClock()
-    state = VehicleState(clock)
+    state = _vehicle_state(cfg, clock)
     holder = {}
     def on_bytes(data: bytes, t: float) -> None:
         holder["session"].on_bytes(data, t, datagram=transport.datagram)
@@ -120,7 +154,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         port = transport.local_address[1]
         mock_proc = _start_mock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                                 port, (duration_s or cfg.mission.default_duration_s) + 180.0)
-    log = _open_log(traj.name, controller, run_root, clock)
+    log = _open_log(traj.name, controller.name, run_root, clock)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -132,7 +166,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     pid_file = _pid_file()
     try:
         pid_file.write_text(str(os.getpid()))
-        summary = await daemon.run()
+        summary = await _run_daemon(daemon, state)
         summary["vehicle"] = (vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name
         summary["mode"] = "fly"
         summary["warnings"] = warnings

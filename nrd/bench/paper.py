@@ -3,7 +3,7 @@
 Rows: the five trajectories of the Newton-Raphson flow paper at its periods
 (circles 3.14 s, lemniscates 6.28 s) and its two fast lemniscates (vertical tall
 and short at 3.14 s) -- the "Results to beat" table of
-``/work/shared/notes/NR_FLOW.md``.  Each row is flown with ``nr``, ``px4``
+NR_FLOW.md (project notes).  Each row is flown with ``nr``, ``px4``
 (position setpoints only, the paper's baseline) and ``px4-ff`` (plus velocity
 and acceleration feed-forward) by :func:`nrd.app.runner.run_sim` on the
 ``x500v2_paper`` vehicle in one scenario (default ``realistic``).
@@ -47,6 +47,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
+from nrd.controllers.registry import CONTROLLER_NAMES
 from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = [
@@ -55,8 +56,9 @@ __all__ = [
     "render_table", "render_notes", "render_docs", "plot_name", "read_track",
 ]
 
-#: controllers of every row, in table order
-CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
+#: controllers of every row, in table order: every registered one (nrd.controllers.registry) but
+#: ``nr-variants``, whose runs are ``nrd bench variants``'s one-variant labels
+CONTROLLERS = tuple(n for n in CONTROLLER_NAMES if n != "nr-variants")
 #: the paper's claim: NR RMSE at most this fraction of the position-only PX4 baseline's
 TARGET_RATIO = 0.5
 #: guard bound for every benchmark run (default 1.0 m aborts px4 on the 3.14 s horizontal circle)

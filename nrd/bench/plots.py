@@ -15,10 +15,32 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["plot_row", "trajectory_plane", "COLORS"]
+__all__ = ["plot_row", "trajectory_plane", "COLORS", "controller_color"]
 
-#: one colour per controller, the same in every figure
-COLORS = {"nr": "tab:blue", "nr-plus": "tab:green", "px4": "tab:red", "px4-ff": "tab:orange"}
+#: the established controllers' colours (kept so figures stay comparable across runs)
+_FIXED_COLORS = {"nr": "tab:blue", "nr-plus": "tab:green", "nr-variants": "tab:purple", "px4": "tab:red",
+                 "px4-ff": "tab:orange"}
+#: colours for any other controller, picked by a stable hash of its name
+_SPARE_COLORS = ("tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray", "darkgoldenrod", "teal", "navy")
+
+
+def controller_color(name: str) -> str:
+    """The colour of controller ``name`` in every figure: fixed for the established ones, else deterministic
+    (CRC-32 of the name: the same in every run and process, unlike ``hash``)."""
+    import zlib
+
+    fixed = _FIXED_COLORS.get(name)
+    return fixed if fixed is not None else _SPARE_COLORS[zlib.crc32(name.encode("utf-8")) % len(_SPARE_COLORS)]
+
+
+def _registry_colors() -> dict[str, str]:
+    from nrd.controllers.registry import CONTROLLER_NAMES
+
+    return {n: controller_color(n) for n in CONTROLLER_NAMES}
+
+
+#: one colour per registered controller, the same in every figure
+COLORS = _registry_colors()
 
 
 def trajectory_plane(rx: Sequence[float], ry: Sequence[float], rz: Sequence[float]) -> str:
@@ -68,7 +90,7 @@ def plot_row(row: Mapping, tracks: Mapping[str, Mapping[str, Sequence[float]]], 
         for name, tr in tracks.items():
             if not len(tr.get("t", ())):
                 continue
-            color = COLORS.get(name)
+            color = controller_color(name)
             run = row.get("runs", {}).get(name, {})
             rmse = run.get("rmse_m")
             label = name + ("" if rmse is None else f" ({rmse:.3f} m)")

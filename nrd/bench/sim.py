@@ -15,7 +15,7 @@ time).  Target (issue 5): RTF >= 20 (:data:`RTF_TARGET`).
 own time (``tottime``) of every function by the file it lives in
 (:func:`categorize`): sitl_mock physics, sitl_mock PX4 controllers, the rest of
 sitl_mock, the MAVLink codec (pymavlink and ``nrd.link.codec``), the rest of
-nrd's link, the daemon (loop, mission, guard, vehicle state, setpoints, log), the
+nrd's link, the daemon (loop, mission, guard, vehicle state, controllers, log), the
 controller core, shared math (``nrd.core.frames``, ``nrd.core.thrust_models``), numpy, and
 the rest (Python's own library, asyncio).  cProfile's overhead inflates cheap,
 frequently called functions, so shares are indicative, not exact.
@@ -56,7 +56,7 @@ CATEGORIES = (
     ("nrd link (session, impairments, memory link)", ("nrd/link/",)),
     ("controller core (nrd.control, trajectories)", ("nrd/control/", "nrd/trajectories/")),
     ("shared math (nrd.core.frames, nrd.core.thrust_models)", ("nrd/core/frames.py", "nrd/core/thrust_models.py")),
-    ("nrd daemon (loop, mission, guard, state, setpoints, log)", ("nrd/",)),
+    ("nrd daemon (loop, mission, guard, state, controllers, log)", ("nrd/",)),
     ("numpy", ("numpy/",)),
 )
 OTHER = "python (asyncio, stdlib, builtins)"
@@ -98,11 +98,14 @@ def profile_breakdown(stats: pstats.Stats, top: int = 12) -> dict:
     return {"total_s": round(total, 3), "categories": cats, "top_files": files, "top_functions": fns}
 
 
+_REPO_ROOT = str(Path(__file__).resolve().parents[2]).replace("\\", "/") + "/"
+
+
 def _short(filename: str) -> str:
     if filename == "~":  # cProfile's name for built-in functions
         return "(built-in functions)"
     f = filename.replace("\\", "/")
-    for root in ("site-packages/", "/work/main/", "lib/python3"):
+    for root in ("site-packages/", _REPO_ROOT, "lib/python3"):
         if root in f:
             f = f.split(root, 1)[1]
             break

@@ -36,6 +36,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional
 
+from nrd.bench.paper import CONTROLLERS as BENCH_CONTROLLERS
 from nrd.bench.paper import PAPER_ROWS, VEHICLE, PaperRow, bench_config, prepare_log_root, read_track
 
 __all__ = ["VARIANTS", "ABLATIONS", "HORIZONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
@@ -44,17 +45,18 @@ BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
 END = "<!-- nrd bench variants: end -->"
 
 #: label -> (controller, which nr_plus keys to take over the paper's ``controller``, or explicit values for the
-#: options the recommended set leaves off)
+#: options the recommended set leaves off).  A label that switches a variant on flies ``nr-variants`` (``nr``
+#: refuses variants); ``+nonlinear`` and ``+horizon`` change parameters of the paper's controller: ``nr``.
 VARIANTS: dict[str, tuple[str, tuple[str, ...] | dict[str, Any]]] = {
     "nr": ("nr", ()),
     "+nonlinear": ("nr", ("predictor", "rk4_step_s")),
-    "+profile": ("nr", ("input_profile",)),
-    "+enhanced": ("nr", {"enhanced_feedforward": True}),
-    "+lag": ("nr", ("lag_compensation", "actuator_dead_s", "actuator_tau_s")),
-    "+drag": ("nr", ("drag_n_per_mps",)),
-    "+offset": ("nr", ("offset_ki_per_s", "offset_limit_m")),
-    "+observer": ("nr", {"disturbance_observer_radps": 3.0}),
-    "+latency": ("nr", ("latency_compensation", "latency_default_s")),
+    "+profile": ("nr-variants", ("input_profile",)),
+    "+enhanced": ("nr-variants", {"enhanced_feedforward": True}),
+    "+lag": ("nr-variants", ("lag_compensation", "actuator_dead_s", "actuator_tau_s")),
+    "+drag": ("nr-variants", ("drag_n_per_mps",)),
+    "+offset": ("nr-variants", ("offset_ki_per_s", "offset_limit_m")),
+    "+observer": ("nr-variants", {"disturbance_observer_radps": 3.0}),
+    "+latency": ("nr-variants", ("latency_compensation", "latency_default_s")),
     "+horizon": ("nr", ("horizon_s",)),
     "nr-plus": ("nr-plus", ()),
     "px4": ("px4", ()),
@@ -78,7 +80,8 @@ HORIZON_SWEEP_S = (0.4, 0.5, 0.6)
 HORIZON_CONTROLLERS = ("nr", "nr-plus")
 #: label -> (controller, horizon_s)
 HORIZONS: dict[str, tuple[str, float]] = {f"{c} T {t:g} s": (c, t) for c in HORIZON_CONTROLLERS for t in HORIZON_SWEEP_S}
-ROBUST_CONTROLLERS = ("nr", "nr-plus", "px4", "px4-ff")
+#: every registered controller but ``nr-variants`` (its runs are the side-by-side ``+X`` labels)
+ROBUST_CONTROLLERS = BENCH_CONTROLLERS
 #: link latency each way of the ``realistic`` scenario (configs/scenarios/realistic.yaml), s; the conditions add to it
 BASE_LINK_LATENCY_S = 0.0075
 
@@ -348,7 +351,7 @@ def render_markdown(results: Mapping) -> str:
              f"Lockstep against sitl_mock, vehicle `{results['vehicle']}`, scenario `realistic` unless said, seed "
              f"{results['seed']}, {results['duration_s']:g} s tracking with the first {results['transient_s']:g} s cut; "
              "RMSE in m of the received pose against the reference at the pose's own time.  `nr` is the paper's "
-             "controller exactly; `+X` is `nr` with one variant switched on (its numbers from `nr_plus`; "
+             "controller exactly; `+X` is it with one variant switched on (`nr-variants`; its numbers from `nr_plus`; "
              "`+enhanced`: the flow plus J^-1 (r'(t+T) - d rho/dt); `+observer`: a 3 rad/s acceleration-disturbance "
              "observer; `+horizon`: T = nr_plus's horizon); "
              "`nr-plus` is all of them (`--controller nr-plus`, the `nr_plus` section of the config).", "",

@@ -31,7 +31,7 @@ from nrd.control.nonlinear_predictor import NonlinearPredictor
 from nrd.control.yaw import yaw_error
 from nrd.core.frames import GRAVITY_MPS2
 
-__all__ = ["NRConfig", "NRStep", "NRController", "make_predictor"]
+__all__ = ["NRConfig", "NRStep", "NRController", "make_predictor", "hover_input", "box_limited_euler", "wrap_yaw"]
 
 
 @dataclass(frozen=True)
@@ -143,6 +143,31 @@ class NRStep:
     dt_s: float
 
 
+def hover_input(config: NRConfig) -> tuple[float, float, float, float]:
+    """u at hover for ``config``: thrust m g, zero rates (clipped into the thrust limits)."""
+    f = min(max(config.mass_kg * GRAVITY_MPS2, config.thrust_min_n), config.thrust_max_n)
+    return (f, 0.0, 0.0, 0.0)
+
+
+def box_limited_euler(u: Sequence[float], direction: Sequence[float], lower: Sequence[float],
+                      upper: Sequence[float], gamma: float, alpha: Sequence[float],
+                      dt: float) -> tuple[tuple[float, ...], list[float]]:
+    """One forward-Euler step of the NR flow under the box I-CBF: (new u, limited direction).
+
+    ``limited`` = :func:`nrd.control.barriers.box_limited_rate` of ``direction``;
+    new u_i = u_i + alpha_i dt limited_i, clipped into [lower_i, upper_i] when u_i
+    already lies there (a rounding guard only: the barrier keeps it there).  ``dt > 0``.
+    """
+    limited = box_limited_rate(u, direction, lower, upper, gamma, alpha, dt)
+    new_u = []
+    for ui, vi, ai, lo, hi in zip(u, limited, alpha, lower, upper):
+        v = ui + ai * dt * vi
+        if lo <= ui <= hi:  # rounding guard only: the barrier already keeps v in [lo, hi]
+            v = lo if v < lo else (hi if v > hi else v)
+        new_u.append(v)
+    return tuple(new_u), limited
+
+
 def make_predictor(config: NRConfig):
     """The predictor named by ``config.predictor``."""
     if config.predictor == "linear":
@@ -171,8 +196,7 @@ class NRController:
 
     def hover_input(self) -> tuple[float, float, float, float]:
         """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
-        f = min(max(self.config.mass_kg * GRAVITY_MPS2, self.lower[0]), self.upper[0])
-        return (f, 0.0, 0.0, 0.0)
+        return hover_input(self.config)
 
     def reset(self, u0: Sequence[float] | None = None) -> None:
         """Set the controller state (default: hover input)."""
@@ -192,7 +216,7 @@ class NRController:
         is integrated then).
         """
         dt = dt_s if dt_s < self.config.dt_max_s else self.config.dt_max_s
-        rho, err, nr = self.predictor.predict_and_solve(x, u, r_future, _wrap)
+        rho, err, nr = self.predictor.predict_and_solve(x, u, r_future, wrap_yaw)
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(x)}, reference {list(r_future)}, dt {dt_s}")
         if dt <= 0.0:
@@ -201,15 +225,9 @@ class NRController:
         direction = nr
         if self.barriers:
             direction = self._general_barriers(u, x, nr)
-        limited = box_limited_rate(u, direction, self.lower, self.upper, self.config.gamma, alpha, dt)
-        new_u = []
-        for ui, vi, ai, lo, hi in zip(u, limited, alpha, self.lower, self.upper):
-            v = ui + ai * dt * vi
-            if lo <= ui <= hi:  # rounding guard only: the barrier already keeps v in [lo, hi]
-                v = lo if v < lo else (hi if v > hi else v)
-            new_u.append(v)
+        new_u, limited = box_limited_euler(u, direction, self.lower, self.upper, self.config.gamma, alpha, dt)
         eta = tuple(0.0 if v is n else v - n for v, n in zip(limited, nr))
-        return NRStep(tuple(new_u), tuple(nr), eta, tuple(rho), tuple(err), dt)
+        return NRStep(new_u, tuple(nr), eta, tuple(rho), tuple(err), dt)
 
     def step(self, x: Sequence[float], r_future: Sequence[float], dt_s: float) -> NRStep:
         """:meth:`update` from the stored input, storing the result."""
@@ -229,5 +247,6 @@ class NRController:
         return (udot / alpha).tolist()
 
 
-def _wrap(a: float) -> float:
+def wrap_yaw(a: float) -> float:
+    """An angle as the shortest signed angle in [-pi, pi) (the predictors' yaw-error wrap)."""
     return yaw_error(a, 0.0)

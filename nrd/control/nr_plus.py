@@ -55,7 +55,7 @@ import numpy as np
 from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
 from nrd.control.barriers import box_limited_rate
 from nrd.control.disturbance import DisturbanceObserver
-from nrd.control.nr_flow import NRConfig, NRStep
+from nrd.control.nr_flow import NRConfig, NRStep, box_limited_euler, hover_input, wrap_yaw
 from nrd.control.profile_predictor import make_profile_predictor
 from nrd.control.yaw import yaw_error
 from nrd.core.frames import GRAVITY_MPS2
@@ -172,8 +172,8 @@ class NRPlusController:
         self._t_last: Optional[float] = None
 
     def hover_input(self) -> tuple[float, float, float, float]:
-        f = min(max(self.config.mass_kg * GRAVITY_MPS2, self.lower[0]), self.upper[0])
-        return (f, 0.0, 0.0, 0.0)
+        """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
+        return hover_input(self.config)
 
     def reset(self, u0: Optional[Sequence[float]] = None, t_s: float = -math.inf) -> None:
         """Input to ``u0`` (default hover), integral to 0, actuator model at rest at u0 from ``t_s``."""
@@ -288,9 +288,9 @@ class NRPlusController:
                 acc_extra = [[a0 + d[0], a1 + d[1], a2 + d[2]] for a0, a1, a2 in acc_extra]
         if c.enhanced_feedforward:
             rate = [ref.output_rate_at(t_a + T)[i] for i, T in enumerate(self.horizons_s)]
-            rho, err, nr, enh = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra, rate)
+            rho, err, nr, enh = self.predictor.predict_and_solve(x, u, base, self.gain, target, wrap_yaw, acc_extra, rate)
         else:
-            rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, _wrap, acc_extra)
+            rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, wrap_yaw, acc_extra)
             enh = None
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
@@ -300,17 +300,11 @@ class NRPlusController:
         direction = [n + f / a for n, f, a in zip(nr, ff, alpha)]
         if enh is not None:  # udot = J^-1 (alpha e + r'(t+T) - J_x f): the unscaled direction gains enh / alpha
             direction = [d + v / a for d, v, a in zip(direction, enh, alpha)]
-        limited = box_limited_rate(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
-        new_u = []
-        for ui, vi, ai, lo, hi in zip(u, limited, alpha, self.lower, self.upper):
-            v = ui + ai * dt * vi
-            if lo <= ui <= hi:
-                v = lo if v < lo else (hi if v > hi else v)
-            new_u.append(v)
+        new_u, limited = box_limited_euler(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
         eta = tuple(0.0 if v is d else v - d for v, d in zip(limited, direction))
         if self.integrate:
             self._integrate(meas, ref, dt, any(e != 0.0 for e in eta))
-        self.u = tuple(new_u)
+        self.u = new_u
         self.actuator.applied(t_a)  # the model's state to t_a (done already by the lag prediction when on)
         self.actuator.command(t_a, self.u)  # without lag_compensation: applied from t_a on (LagParams.none)
         self._t_last = t_a
@@ -349,7 +343,3 @@ def _lag_map(grid: Sequence[float], tau_s: float) -> np.ndarray:
             L[j, k] = w
             prev_c = c
     return L
-
-
-def _wrap(a: float) -> float:
-    return yaw_error(a, 0.0)

@@ -13,11 +13,17 @@ import asyncio
 import time
 from typing import Callable, Optional, Protocol
 
-__all__ = ["Clock", "WallClock", "SimClock"]
+__all__ = ["SupportsNow", "Clock", "WallClock", "SimClock"]
 
 
-class Clock(Protocol):
+class SupportsNow(Protocol):
+    """Anything with ``now()`` in seconds: what pure modules that only read the time accept."""
+
     def now(self) -> float: ...
+
+
+class Clock(SupportsNow, Protocol):
+    """A clock the daemon can sleep on: wall time or simulated time."""
 
     async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
         """Return at ``t``, or earlier as soon as ``wake`` is set (it is then cleared)."""

@@ -70,10 +70,14 @@ def check_ranges(obj: Any) -> None:
     """Check the declared ranges of a dataclass built directly in code (not from YAML).
 
     Call from ``__post_init__``; raises :class:`ConfigError` (a ValueError) naming
-    ``Class.field``, the value and the allowed range.
+    ``Class.field``, the value and the allowed range (or, for a :func:`one_of`
+    field, the allowed values).
     """
     cls = type(obj).__name__
     for f in dataclasses.fields(obj):
+        choices = f.metadata.get("choices")
+        if choices:
+            _check_choice(getattr(obj, f.name), choices, "", f"{cls}.{f.name}")
         rng = f.metadata.get("range")
         if rng is None:
             continue
@@ -89,6 +93,11 @@ def check_ranges(obj: Any) -> None:
 def one_of(default: str, choices: typing.Iterable[str], *, doc: str = "") -> Any:
     """A string field restricted to ``choices``."""
     return dataclasses.field(default=default, metadata={"choices": tuple(choices), "doc": doc})
+
+
+def _check_choice(value: Any, choices: tuple, source: str, key: str) -> None:
+    if value not in choices:
+        raise ConfigError(source, key, f"{value!r} is not allowed; choose one of {', '.join(choices)}")
 
 
 def _range_text(rng) -> str:
@@ -201,8 +210,8 @@ def _convert(value: Any, tp: Any, meta: Mapping, source: str, key: str) -> Any:
         if not isinstance(value, str):
             raise ConfigError(source, key, f"expected a string, got {_describe(value)}")
         choices = meta.get("choices")
-        if choices and value not in choices:
-            raise ConfigError(source, key, f"{value!r} is not allowed; choose one of {', '.join(choices)}")
+        if choices:
+            _check_choice(value, choices, source, key)
         return value
     raise TypeError(f"unsupported config field type {tp!r} at {key}")
 

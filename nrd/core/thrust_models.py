@@ -35,8 +35,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
 
-from nrd.core.config import ConfigError, bounded, from_mapping
+from nrd.core.config import ConfigError, bounded, check_ranges, from_mapping
 from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.numeric import all_finite
 
 __all__ = [
     "THRUST_MODEL_NAMES",
@@ -81,32 +82,12 @@ class ThrustForce(NamedTuple):
 def _finite(value: float, what: str) -> float:
     """``float(value)``, or ValueError naming ``what`` if it is NaN or infinite."""
     x = float(value)
-    if not math.isfinite(x):
+    if not all_finite(x):
         raise ValueError(f"{what} must be a finite number, got {x!r}; check the controller output upstream")
     return x
 
 
 # --- parameters (validated by nrd.core.config) --------------------------------------------
-
-
-def _check_declared_ranges(obj: Any) -> None:
-    """Re-check the ``bounded`` ranges for a dataclass built directly (not via from_mapping)."""
-    for f in dataclasses.fields(obj):
-        rng = f.metadata.get("range")
-        if rng is None:
-            continue
-        value = getattr(obj, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError("", f.name, f"expected a number, got {type(value).__name__} {value!r}")
-        lo, hi, lo_open, hi_open = rng
-        ok = math.isfinite(value)
-        ok = ok and (lo is None or (value > lo if lo_open else value >= lo))
-        ok = ok and (hi is None or (value < hi if hi_open else value <= hi))
-        if not ok:
-            parts = [f"{'>' if lo_open else '>='} {lo:g}"] if lo is not None else []
-            parts += [f"{'<' if hi_open else '<='} {hi:g}"] if hi is not None else []
-            unit = f" {f.metadata['unit']}" if f.metadata.get("unit") else ""
-            raise ConfigError("", f.name, f"{value!r}{unit} is out of range; allowed: {' and '.join(parts)}{unit}")
 
 
 def _required(lo: float, hi: float | None = None, *, lo_open: bool = False, unit: str = "", doc: str = "") -> Any:
@@ -127,7 +108,7 @@ class RotorKw2Params:
     w_max_radps: float = _required(0.0, lo_open=True, unit="rad/s", doc="rotor speed at throttle 1")
 
     def __post_init__(self) -> None:
-        _check_declared_ranges(self)
+        check_ranges(self)
         if isinstance(self.n_rotors, float) or not isinstance(self.n_rotors, int):
             raise ConfigError("", "n_rotors", f"expected a whole number, got {self.n_rotors!r}")
         if not self.w_max_radps > self.w_min_radps:
@@ -173,7 +154,7 @@ class LinearParams:
     max_force_n: float = bounded(20.0, 0.0, lo_open=True, unit="N", doc="total thrust at throttle 1")
 
     def __post_init__(self) -> None:
-        _check_declared_ranges(self)
+        check_ranges(self)
 
 
 @dataclass(frozen=True)
@@ -186,7 +167,7 @@ class X500v2PaperParams:
     c: float = bounded(0.0252576, 0.0, 1.0, hi_open=True, doc="throttle at zero force")
 
     def __post_init__(self) -> None:
-        _check_declared_ranges(self)
+        check_ranges(self)
         if self.a_per_n == 0.0 and self.b_per_sqrt_n == 0.0:
             raise ConfigError(
                 "",

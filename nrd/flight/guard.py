@@ -20,8 +20,11 @@ tracking_error abort_land        |p - r(t)| > ``max_tracking_error_m`` (NaN or
                                  None: not applicable this tick; inf triggers).
 bad_command    abort_land        raised by the loop with :meth:`Guard.trigger` when
                                  :meth:`Guard.validate_command` returns a reason.
-overruns       abort_land        more than ``max_consecutive_overruns`` loop
-                                 overruns in a row (a tick on time resets the count).
+command_gap    abort_land        the last setpoint sent is older than
+                                 ``max_command_gap_s`` (loop health, below).
+low_rate       abort_land        fewer setpoints sent in the last
+                                 ``rate_window_s`` than ``min_rate_fraction`` of the
+                                 loop rate (loop health, below).
 rc_override    stop_commanding   RC present and channel ``rc_offboard_channel``
                                  below ``rc_switch_threshold_us``: the pilot took over.
 rc_lost        abort_land        ``rc_required`` and no valid RC_CHANNELS for more
@@ -36,12 +39,31 @@ battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
 kill           force_disarm      :meth:`Guard.kill` (``nrd kill`` or a signal).
 ============== ================= ===============================================
 
+Loop health.  What PX4 needs from the loop is a fresh setpoint: it holds the last
+one it received and declares offboard loss when the newest is older than
+COM_OF_LOSS_T (1.0 s default; recorded: failsafe 1.1 s after the last setpoint,
+PX4_MAVLINK.md).  What the NR flow needs is its rate: it integrates with the
+measured (capped) tick interval, so single late ticks cost accuracy, not
+stability.  So a late tick (an overrun) is counted (:attr:`Guard.overruns`,
+``consecutive_overruns``, in the summary) but never aborts by itself; the guard
+aborts when (a) the setpoint stream has a gap: the last setpoint sent
+(:meth:`Guard.note_setpoint`) is older than ``max_command_gap_s`` (default 0.25 s,
+a quarter of COM_OF_LOSS_T: nrd lands on its own terms well before PX4's failsafe
+would), or (b) the achieved control rate, setpoints sent in the last
+``rate_window_s`` (1 s) counting the one due now, falls below ``min_rate_fraction`` (0.5) of the loop rate.
+Neither fires on scheduler noise (a 30 ms stall is one gap of 30 ms and, at
+100 Hz, a rate of 97 Hz over the window); both fire within a quarter second of a
+loop that has stopped or halved.
+
 Latching: the first event wins unless a more severe one arrives, severity
 force_disarm > stop_commanding > exit_safely > px4_hold_land > abort_land >
 return_land.  :meth:`Guard.check` returns an event only when the latched
 event changes (the first one, or an escalation); the event in force is
 :attr:`Guard.latched`, and :attr:`Guard.history` keeps the first occurrence of
-every kind seen (for the log and the summary).  In the phases of
+every kind seen, and :attr:`Guard.events` every event that became the latched one,
+in order (the summary's ``guard_events``).  The guard is the one keeper of these
+and of the loop-overrun counts (:attr:`Guard.overruns` in total,
+:attr:`Guard.consecutive_overruns` in a row).  In the phases of
 :data:`INACTIVE_PHASES` (before the link is up, after the end) ``check`` does
 nothing: the mission's own preflight (see :meth:`Guard.preflight`) applies there.
 """
@@ -49,10 +71,12 @@ nothing: the mission's own preflight (see :meth:`Guard.preflight`) applies there
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 from nrd.core.config import ConfigError, bounded, check_ranges
+from nrd.core.numeric import all_finite
 
 __all__ = [
     "GuardConfig",
@@ -62,7 +86,6 @@ __all__ = [
     "SEVERITY",
     "INACTIVE_PHASES",
     "severity",
-    "guard_for",
 ]
 
 #: kind -> action (the issue's table, plus the two extensions rc_lost and mode_lost)
@@ -71,7 +94,8 @@ ACTIONS: dict[str, str] = {
     "geofence": "abort_land",
     "tracking_error": "abort_land",
     "bad_command": "abort_land",
-    "overruns": "abort_land",
+    "command_gap": "abort_land",
+    "low_rate": "abort_land",
     "rc_override": "stop_commanding",
     "rc_lost": "abort_land",
     "mode_lost": "stop_commanding",
@@ -124,7 +148,11 @@ class GuardConfig:
     geofence_max_ned_m: tuple[float, float, float] = bounded((3.0, 3.0, 0.3), unit="m",
                                                              doc="box corner, NED (z max = lowest point)")
     max_tracking_error_m: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="m", doc="|p - r(t)| above this -> abort")
-    max_consecutive_overruns: int = bounded(5, 1, 10000, doc="more overrunning ticks in a row than this -> abort")
+    max_command_gap_s: float = bounded(0.25, 0.02, 0.9, unit="s",
+                                       doc="last setpoint sent older than this -> abort (below PX4's COM_OF_LOSS_T, 1 s)")
+    min_rate_fraction: float = bounded(0.5, 0.05, 1.0, hi_open=True,
+                                       doc="setpoints sent in rate_window_s below this fraction of the loop rate -> abort")
+    rate_window_s: float = bounded(1.0, 0.1, 10.0, unit="s", doc="window of the achieved-rate check")
     heartbeat_timeout_s: float = bounded(3.0, 1.5, 60.0, unit="s",
                                          doc="autopilot HEARTBEAT older than this -> exit safely (PX4 sends 1 Hz)")
     battery_low_pct: float = bounded(20.0, 0.0, 100.0, unit="%", doc="remaining charge below this -> return and land")
@@ -140,7 +168,7 @@ class GuardConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        for name in ("max_consecutive_overruns", "rc_offboard_channel"):
+        for name in ("rc_offboard_channel",):
             v = getattr(self, name)
             if isinstance(v, (float, bool)) or not isinstance(v, int):
                 raise ConfigError("", name, f"expected a whole number, got {v!r}")
@@ -184,13 +212,6 @@ class GuardEvent:
         return {"t_s": self.t, "kind": self.kind, "reason": self.reason, "action": self.action, "phase": self.phase}
 
 
-def _finite(v: Any) -> bool:
-    try:
-        return math.isfinite(float(v))
-    except (TypeError, ValueError):
-        return False
-
-
 def _rc_values(rc: Any) -> Optional[Sequence[Any]]:
     """Channel values (us) of the vehicle's ``rc_channels`` record."""
     if rc is None:
@@ -209,11 +230,18 @@ class Guard:
 
     def __init__(self, config: GuardConfig | None = None, *,
                  thrust_range_n: tuple[float, float] = (0.0, math.inf),
-                 rate_limits_radps: Sequence[float] | None = None):
+                 rate_limits_radps: Sequence[float] | None = None, loop_rate_hz: float = 100.0):
         """``thrust_range_n`` and ``rate_limits_radps`` bound controller inputs
         [thrust_n, p, q, r] given to :meth:`validate_command` as a sequence
-        (default: thrust >= 0 N, rates within ``max_command_rate_radps``)."""
+        (default: thrust >= 0 N, rates within ``max_command_rate_radps``);
+        ``loop_rate_hz`` is the rate the achieved-rate check compares with."""
         self.config = config or GuardConfig()
+        if not (isinstance(loop_rate_hz, (int, float)) and math.isfinite(loop_rate_hz) and loop_rate_hz > 0.0):
+            raise ValueError(f"loop_rate_hz must be a positive number, got {loop_rate_hz!r}")
+        self.loop_rate_hz = float(loop_rate_hz)
+        self._sent: deque[float] = deque(maxlen=int(math.ceil(self.loop_rate_hz * self.config.rate_window_s * 2)) + 8)
+        self._first_sent_t: Optional[float] = None
+        self._last_sent_t: Optional[float] = None
         lo, hi = (float(v) for v in thrust_range_n)
         if not lo <= hi:
             raise ValueError(f"thrust_range_n must be (low, high) with low <= high, got {thrust_range_n!r}")
@@ -224,31 +252,70 @@ class Guard:
             raise ValueError(f"rate_limits_radps must be 3 positive numbers, got {rate_limits_radps!r}")
         self.latched: Optional[GuardEvent] = None
         self.history: list[GuardEvent] = []
+        self.events: list[GuardEvent] = []
         self.consecutive_overruns = 0
+        self.overruns = 0
 
     # --- latching ----------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Forget the latched event, the history and the overrun count (a new flight)."""
+        """Forget the latched event, the history, the events and the overrun counts (a new flight)."""
         self.latched = None
         self.history = []
+        self.events = []
         self.consecutive_overruns = 0
+        self.overruns = 0
+        self._sent.clear()
+        self._first_sent_t = self._last_sent_t = None
 
     def trigger(self, t: float, kind: str, reason: str, *, phase: str = "") -> Optional[GuardEvent]:
-        """Raise ``kind``; returns the event if it became the latched one (first, or more severe)."""
+        """Raise ``kind``; returns the event if it became the latched one (first, or more severe).
+
+        A kill always latches again (every request must send the force-disarm again)."""
         if kind not in ACTIONS:
             raise ValueError(f"unknown guard event kind {kind!r}; known: {', '.join(ACTIONS)}")
         ev = GuardEvent(float(t), kind, reason, ACTIONS[kind], phase)
         if not any(h.kind == kind for h in self.history):
             self.history.append(ev)
-        if self.latched is None or ev.severity > self.latched.severity:
+        if self.latched is None or ev.severity > self.latched.severity or kind == "kill":
             self.latched = ev
+            self.events.append(ev)
             return ev
         return None
 
-    def kill(self, t: float, reason: str = "force disarm requested", *, phase: str = "") -> Optional[GuardEvent]:
-        """``nrd kill`` / a signal: force-disarm (the most severe action; always latches)."""
+    def kill(self, t: float, reason: str = "force disarm requested", *, phase: str = "") -> GuardEvent:
+        """``nrd kill`` / a signal: force-disarm (the most severe action; always latches and returns)."""
         return self.trigger(t, "kill", reason, phase=phase)
+
+    def note_setpoint(self, t: float) -> None:
+        """A setpoint left for the autopilot at ``t`` (the loop-health rules read these)."""
+        t = float(t)
+        if self._first_sent_t is None:
+            self._first_sent_t = t
+        self._last_sent_t = t
+        self._sent.append(t)
+
+    def _loop_health(self, t: float) -> list[tuple[str, str]]:
+        """command_gap / low_rate findings at ``t`` (class docstring); nothing before the first setpoint."""
+        if self._last_sent_t is None:
+            return []
+        c = self.config
+        out = []
+        gap = t - self._last_sent_t
+        if gap > c.max_command_gap_s:
+            out.append(("command_gap", (f"no setpoint sent for {gap * 1000.0:.0f} ms (bound "
+                                        f"{c.max_command_gap_s * 1000.0:.0f} ms; PX4 fails over at COM_OF_LOSS_T)")))
+        window = c.rate_window_s
+        sent = self._sent
+        while sent and sent[0] <= t - window:
+            sent.popleft()
+        if t - window >= self._first_sent_t:  # a full window of streaming behind us
+            rate = (len(sent) + 1) / window  # the sends in (t - window, t), and the one this tick makes
+            need = c.min_rate_fraction * self.loop_rate_hz
+            if rate < need:
+                out.append(("low_rate", (f"{rate:.0f} setpoints/s sent over the last {window:g} s, below "
+                                         f"{need:.0f} ({c.min_rate_fraction:g} of the {self.loop_rate_hz:g} Hz loop)")))
+        return out
 
     # --- the per-tick check ---------------------------------------------------------------------
 
@@ -263,6 +330,7 @@ class Guard:
         if phase in INACTIVE_PHASES:
             return None
         self.consecutive_overruns = self.consecutive_overruns + 1 if overrun else 0
+        self.overruns += bool(overrun)
         found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard)
         result = None
         for kind, reason in found:
@@ -275,7 +343,7 @@ class Guard:
                  expect_offboard: bool = False) -> list[tuple[str, str]]:
         """Every rule that fires on ``vehicle`` at ``t``, as (kind, reason), most severe first.
 
-        Reads the overrun count as updated by :meth:`check`; changes nothing.
+        Prunes the window of sent setpoints to ``t``; otherwise changes nothing.
         """
         c = self.config
         out: list[tuple[str, str]] = []
@@ -310,14 +378,12 @@ class Guard:
             e = float(tracking_error_m)
             if not math.isnan(e) and e > c.max_tracking_error_m:
                 out.append(("tracking_error", f"tracking error {e:.3f} m exceeds {c.max_tracking_error_m:g} m"))
-        # loop health
-        if self.consecutive_overruns > c.max_consecutive_overruns:
-            out.append(("overruns", (f"{self.consecutive_overruns} consecutive loop overruns "
-                                     f"(more than {c.max_consecutive_overruns})")))
+        # loop health: the setpoint stream PX4 sees (class docstring)
+        out += self._loop_health(t)
         # battery
         batt = getattr(vehicle, "battery", None)
         pct = getattr(batt, "remaining_pct", None) if batt is not None else None
-        if pct is not None and _finite(pct) and float(pct) >= 0.0 and float(pct) < c.battery_low_pct:
+        if pct is not None and all_finite(pct) and float(pct) >= 0.0 and float(pct) < c.battery_low_pct:
             out.append(("battery_low", f"battery at {float(pct):g} %, below {c.battery_low_pct:g} %"))
         out.sort(key=lambda kr: -severity(ACTIONS[kr[0]]))  # stable: rule order among equals
         return out
@@ -336,7 +402,7 @@ class Guard:
             return f"pose arrives at {rate:.1f} Hz, below {c.min_pose_rate_hz:g} Hz"
         for name in ("pos_ned_m", "vel_ned_mps", "quat_wxyz"):
             values = getattr(pose, name, None)
-            if values is not None and not all(_finite(v) for v in values):
+            if values is not None and not all_finite(*values):
                 return f"pose {name} is not finite: {list(values)}"
         return None
 
@@ -351,7 +417,7 @@ class Guard:
         if i >= len(values):
             return None
         v = values[i]
-        if not _finite(v) or float(v) <= 0.0 or float(v) >= _RC_UNUSED:
+        if not all_finite(v) or float(v) <= 0.0 or float(v) >= _RC_UNUSED:
             return None
         return float(v)
 
@@ -374,7 +440,7 @@ class Guard:
                 problems.append(f"geofence: the vehicle stands outside it: {fence}")
         batt = getattr(vehicle, "battery", None)
         pct = getattr(batt, "remaining_pct", None) if batt is not None else None
-        if pct is not None and _finite(pct) and 0.0 <= float(pct) < c.battery_low_pct:
+        if pct is not None and all_finite(pct) and 0.0 <= float(pct) < c.battery_low_pct:
             problems.append(f"battery: {float(pct):g} %, below {c.battery_low_pct:g} %")
         rc_us = self._rc_switch_us(t, vehicle)
         if rc_us is None and c.rc_required:
@@ -432,20 +498,20 @@ class Guard:
             if mask & _ATT_ATTITUDE_IGNORE and mask & bit:
                 return f"type_mask {mask} ignores {name}: PX4 then drops the whole rate setpoint (send all three)"
         thrust = f.get("thrust")
-        if not _finite(thrust):
+        if not all_finite(thrust):
             return f"non-finite thrust {thrust!r}"
         thrust = float(thrust)
         if not c.min_command_throttle <= thrust <= 1.0:
             return f"thrust {thrust:.6g} outside [{c.min_command_throttle:g}, 1] (normalized)"
         for name in ("body_roll_rate", "body_pitch_rate", "body_yaw_rate"):
             v = f.get(name, 0.0)
-            if not _finite(v):
+            if not all_finite(v):
                 return f"non-finite {name} {v!r}"
             if abs(float(v)) > c.max_command_rate_radps:
                 return f"{name} {float(v):.6g} rad/s outside +-{c.max_command_rate_radps:g} rad/s"
         for name in ("q", "thrust_body"):
             vals = f.get(name)
-            if vals is not None and not all(_finite(v) for v in vals):
+            if vals is not None and not all_finite(*vals):
                 return f"non-finite {name} {list(vals)}"
         if not mask & _ATT_ATTITUDE_IGNORE:
             q = f.get("q")
@@ -458,7 +524,7 @@ class Guard:
         for name, bit in _POS_BITS:
             if mask & bit or name not in f:
                 continue
-            if not _finite(f[name]):
+            if not all_finite(f[name]):
                 return f"non-finite {name} {f[name]!r} (not ignored by type_mask {mask})"
         if not mask & 7 and all(k in f for k in ("x", "y", "z")):
             fence = self.config.fence_violation((f["x"], f["y"], f["z"]))
@@ -474,11 +540,9 @@ class Guard:
         return self.latched.action if self.latched is not None else None
 
     def summary(self) -> dict:
-        """{'latched': event dict or None, 'events': [first occurrence of every kind]}."""
+        """{'latched': event dict or None, 'events': [every latched event, in order],
+        'first_of_each_kind': [first occurrence of every kind], 'overruns': total}."""
         return {"latched": self.latched.to_dict() if self.latched else None,
-                "events": [e.to_dict() for e in self.history]}
-
-
-def guard_for(config: GuardConfig, thrust_range_n: Iterable[float], rate_limits_radps: Iterable[float]) -> Guard:
-    """A guard bounding controller inputs by a controller's limits (e.g. NRConfig.lower/upper)."""
-    return Guard(config, thrust_range_n=tuple(thrust_range_n), rate_limits_radps=tuple(rate_limits_radps))
+                "events": [e.to_dict() for e in self.events],
+                "first_of_each_kind": [e.to_dict() for e in self.history],
+                "overruns": self.overruns}

@@ -32,17 +32,16 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavCmd, MavResult, result_name
+from nrd.link.px4_modes import BASE_MODE_CUSTOM, AutoSubMode, MainMode
 from nrd.trajectories.base import RefSample
 from nrd.trajectories.transition import QuinticTransition
 from nrd.trajectories.waypoints import WaypointTrajectory
 
-__all__ = ["Phase", "MissionTimes", "MissionReference", "Mission", "FORCE_DISARM"]
+__all__ = ["Phase", "MissionTimes", "MissionReference", "Mission"]
 
-FORCE_DISARM = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 (PX4 commander)
-ACCEPTED, IN_PROGRESS = 0, 5
-RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                5: "IN_PROGRESS", 6: "CANCELLED"}
-ON_GROUND = 1
+_OFFBOARD = (float(BASE_MODE_CUSTOM), float(MainMode.OFFBOARD), 0.0)  # DO_SET_MODE params 1-3
+_AUTO_LOITER = (float(BASE_MODE_CUSTOM), float(MainMode.AUTO), float(AutoSubMode.LOITER))
 
 
 class Phase:
@@ -200,10 +199,10 @@ class Mission:
         if h is None:
             return None
         result = getattr(h, "result", None)
-        if result is not None and result != IN_PROGRESS:
-            if result == ACCEPTED:
+        if result is not None and result != MavResult.IN_PROGRESS:
+            if result == MavResult.ACCEPTED:
                 return True
-            self._fail(t, f"PX4 refused {what}: {RESULT_NAMES.get(result, result)}", "exit")
+            self._fail(t, f"PX4 refused {what}: {result_name(result)}", "exit")
             return False
         if getattr(h, "done", False) or t - self.t_phase > self.times.command_timeout_s:
             reason = getattr(h, "failed_reason", None) or f"no COMMAND_ACK within {self.times.command_timeout_s:g} s"
@@ -227,7 +226,7 @@ class Mission:
         action = action or self.abort_action
         airborne = self.phase in Phase.AIRBORNE
         if action == "force_disarm":
-            self._pending = self.send_command(400, 0.0, float(FORCE_DISARM))
+            self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, float(FORCE_DISARM_MAGIC))
             self._go(t, Phase.DONE, "force disarm sent")
             self._pending = None
             return
@@ -236,14 +235,14 @@ class Mission:
             return
         if action == "exit_safely":
             if airborne:
-                self.send_command(21)  # best effort: ask PX4 to land
+                self.send_command(MavCmd.NAV_LAND)  # best effort: ask PX4 to land
             self._go(t, Phase.DONE, "autopilot lost")
             return
         if not airborne:
             if self.phase in (Phase.LAND, Phase.WAIT_LANDED, Phase.PX4_CONTROL):
                 return
             if self.phase in (Phase.OFFBOARD, Phase.ARM):
-                self.send_command(400, 0.0, 0.0)  # may be armed on the ground: disarm (PX4 accepts it landed)
+                self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, 0.0)  # may be armed on the ground: disarm (PX4 accepts it landed)
             self._go(t, Phase.DONE, "not airborne: nothing to land")
             return
         pose = vehicle.pose if vehicle is not None else None
@@ -252,7 +251,7 @@ class Mission:
             self._go(t, Phase.RETURN, "battery low: returning")
             return
         if action == "px4_hold_land":
-            self._pending = self.send_command(176, 1.0, 4.0, 3.0)  # AUTO.LOITER: PX4 holds on its own estimate
+            self._pending = self.send_command(MavCmd.DO_SET_MODE, *_AUTO_LOITER)  # AUTO.LOITER: PX4 holds on its own estimate
             self._go(t, Phase.HOLD, "pose stale: PX4 holds")
             return
         if action == "abort_land":
@@ -265,7 +264,7 @@ class Mission:
 
     def _land(self, t: float) -> None:
         self._go(t, Phase.LAND)
-        self._pending = self.send_command(21, 0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan"))
+        self._pending = self.send_command(MavCmd.NAV_LAND, 0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan"))
 
     # --- the tick ----------------------------------------------------------------------------
 
@@ -295,14 +294,14 @@ class Mission:
         elif ph == Phase.STREAM:
             if t - self.t_phase >= tm.stream_before_offboard_s:
                 self._go(t, Phase.OFFBOARD)
-                self._pending = self.send_command(176, 1.0, 6.0, 0.0)
+                self._pending = self.send_command(MavCmd.DO_SET_MODE, *_OFFBOARD)
         elif ph == Phase.OFFBOARD:
             ok = self._command_done(t, "the switch to OFFBOARD")
             if ok is False:
                 self._go(t, Phase.DONE)
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.mode_name == "OFFBOARD":
                 self._go(t, Phase.ARM)
-                self._pending = self.send_command(400, 1.0, 0.0)
+                self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 1.0, 0.0)
         elif ph == Phase.ARM:
             ok = self._command_done(t, "arming")
             if ok is False:
@@ -335,7 +334,7 @@ class Mission:
                 self._go(t, Phase.DONE, "landed and disarmed")
             elif _on_ground(vehicle) and not self._disarm_sent:
                 self._disarm_sent = True
-                self._pending = self.send_command(400, 0.0, 0.0)
+                self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, 0.0)
             elif t - self.t_phase > tm.land_timeout_s:
                 self._fail(t, f"not landed within {tm.land_timeout_s:g} s", "exit")
                 self._go(t, Phase.DONE)

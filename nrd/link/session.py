@@ -8,8 +8,11 @@ wall time over UDP/serial and on simulated time in lockstep with sitl_mock.
 What it does (PX4_MAVLINK.md; MAVLink command and heartbeat protocols):
 
 * decodes with the :class:`~nrd.link.codec.MavCodec` and feeds every message to the
-  :class:`~nrd.telemetry.state.VehicleState` (which learns the target from the autopilot's
-  HEARTBEAT);
+  vehicle-state cache (:class:`VehicleLike`; nrd's is :class:`nrd.telemetry.state.VehicleState`,
+  which learns the target from the autopilot's HEARTBEAT and routes the pose messages to
+  its PX4 pose source, :mod:`nrd.pose.px4_odometry`); gives that cache the link's
+  TIMESYNC estimator (``set_link_timesync``, if it has one) for the PX4 pose-time mapping.
+  The session is below telemetry: it imports nothing from nrd.telemetry;
 * sends our HEARTBEAT (type MAV_TYPE_ONBOARD_CONTROLLER 18, autopilot
   MAV_AUTOPILOT_INVALID 8, base_mode 0, custom_mode 0, system_status ACTIVE 4) on an
   absolute ``1 / heartbeat_hz`` grid from the first tick ("a companion should send
@@ -33,6 +36,16 @@ What it does (PX4_MAVLINK.md; MAVLink command and heartbeat protocols):
   A COMMAND_LONG addressed to our own sysid/compid (not broadcast) is answered
   UNSUPPORTED (3); the ones PX4 broadcasts (gimbal, gripper) are ignored, as the
   recording shows none needs an answer.
+
+Events (:meth:`MavSession.drain_events`, for the flight log's events.jsonl): ``(t, kind, fields)``
+with kind ``target_acquired`` (sysid, compid, autopilot, type), ``command_result`` (every final
+COMMAND_ACK: command, command_name, result, result_name, latency_s, attempts, retries),
+``command_in_progress`` (the first IN_PROGRESS ACK), ``command_failed`` (no final ACK after all
+attempts or IN_PROGRESS timed out: command, command_name, reason, attempts),
+``command_superseded``, ``stream_accepted``, ``stream_refused`` (SET_MESSAGE_INTERVAL refused:
+name, result, result_name, reason), ``stream_no_ack``, ``relink`` (gap_s), ``timesync_converged``
+(offset_s, rtt_s) and ``timesync_reset``.  At most ``max_undrained_events`` wait to be drained;
+beyond that the oldest is dropped and counted (``counters['events_dropped']``).
 """
 
 from __future__ import annotations
@@ -43,29 +56,25 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Optional, Protocol
 
+from nrd.core.clock import SupportsNow
 from nrd.link.codec import MavCodec, message_class
+from nrd.link.mavlink_ids import (MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE, MAV_TYPE_ONBOARD_CONTROLLER, MavCmd,
+                                  MavResult, result_name)
 from nrd.link.timesync import TimeSync
-from nrd.telemetry.state import MAV_AUTOPILOT_INVALID, MAV_TYPE_ONBOARD_CONTROLLER, VehicleState
 
 __all__ = [
     "CommandHandle",
     "MavSession",
     "StreamRequest",
+    "VehicleLike",
     "DEFAULT_STREAM_RATES_HZ",
-    "MAV_CMD_SET_MESSAGE_INTERVAL",
-    "MAV_RESULT",
-    "MAV_RESULT_NAMES",
+    "DEFAULT_MAX_UNDRAINED_EVENTS",
 ]
 
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_STATE_ACTIVE = 4
+#: HEARTBEAT.mavlink_version (MAVLink 2)
 MAVLINK_VERSION = 3
-
-#: MAV_RESULT (common.xml)
-MAV_RESULT = {"ACCEPTED": 0, "TEMPORARILY_REJECTED": 1, "DENIED": 2, "UNSUPPORTED": 3, "FAILED": 4,
-              "IN_PROGRESS": 5, "CANCELLED": 6}
-MAV_RESULT_NAMES = {v: k for k, v in MAV_RESULT.items()}
-_ACCEPTED, _TEMP_REJECTED, _UNSUPPORTED, _IN_PROGRESS = 0, 1, 3, 5
+#: events waiting for drain_events at most (the daemon drains every tick)
+DEFAULT_MAX_UNDRAINED_EVENTS = 1000
 
 #: streams the daemon needs: ODOMETRY at the control rate (PX4 >= 1.14: NED pose + velocity),
 #: ATTITUDE_QUATERNION for the LOCAL_POSITION_NED fallback, landed state and battery for the guard
@@ -74,12 +83,23 @@ DEFAULT_STREAM_RATES_HZ: Mapping[str, float] = MappingProxyType(
     {"ODOMETRY": 100.0, "ATTITUDE_QUATERNION": 50.0, "EXTENDED_SYS_STATE": 5.0, "SYS_STATUS": 5.0})
 
 
-class SupportsNow(Protocol):
-    def now(self) -> float: ...
+class VehicleLike(Protocol):
+    """What the session needs of the vehicle-state cache (nrd.telemetry.state.VehicleState is one)."""
+
+    heartbeat: Any  #: the target's latest HEARTBEAT record (``t_recv``), None before the first
+    counters: Mapping[str, int]
+
+    @property
+    def target(self) -> Optional[tuple[int, int]]: ...
+
+    def update(self, msg: Any, t_recv: float) -> bool: ...
 
 
-def _result_name(result: Optional[int]) -> str:
-    return "NONE" if result is None else MAV_RESULT_NAMES.get(result, f"RESULT({result})")
+def _command_name(command: int) -> str:
+    try:
+        return MavCmd(command).name
+    except ValueError:
+        return f"MAV_CMD({command})"
 
 
 @dataclass
@@ -113,7 +133,7 @@ class CommandHandle:
 
     @property
     def accepted(self) -> bool:
-        return self.result == _ACCEPTED
+        return self.result == MavResult.ACCEPTED
 
     @property
     def confirmation(self) -> int:
@@ -121,7 +141,7 @@ class CommandHandle:
 
     @property
     def result_name(self) -> str:
-        return "NO_ACK" if self.failed_reason is not None and self.result is None else _result_name(self.result)
+        return "NO_ACK" if self.failed_reason is not None and self.result is None else result_name(self.result)
 
     @property
     def latency_s(self) -> Optional[float]:
@@ -178,7 +198,7 @@ class MavSession:
         codec: MavCodec,
         send_bytes: Callable[[bytes], Any],
         clock: SupportsNow,
-        vehicle: VehicleState,
+        vehicle: VehicleLike,
         *,
         heartbeat_hz: float = 1.0,
         timesync_hz: float = 10.0,
@@ -191,6 +211,7 @@ class MavSession:
         relink_after_s: float = 3.0,
         answer_timesync: bool = False,
         timesync: Optional[TimeSync] = None,
+        max_undrained_events: int = DEFAULT_MAX_UNDRAINED_EVENTS,
     ) -> None:
         if not heartbeat_hz >= 1.0:
             raise ValueError(f"heartbeat_hz must be >= 1 (PX4 expects a companion HEARTBEAT at 1 Hz or more), "
@@ -200,6 +221,8 @@ class MavSession:
         if not command_timeout_s > 0.0 or command_retries < 0:
             raise ValueError(f"need command_timeout_s > 0 and command_retries >= 0, got {command_timeout_s}, "
                              f"{command_retries}")
+        if int(max_undrained_events) < 1:
+            raise ValueError(f"max_undrained_events must be >= 1, got {max_undrained_events}")
         self.codec = codec
         self.send_bytes = send_bytes
         self.clock = clock
@@ -213,6 +236,11 @@ class MavSession:
         self.timesync = timesync if timesync is not None else TimeSync(answer_requests=answer_timesync)
         if answer_timesync:
             self.timesync.answer_requests = True
+        bind = getattr(vehicle, "set_link_timesync", None)
+        if callable(bind):
+            bind(self.timesync)  # the PX4 pose source maps its stamps with this link's TIMESYNC
+        self._timesync_converged = False
+        self._timesync_resets = 0
         self._hb = _Schedule(heartbeat_hz)
         self._ts = _Schedule(timesync_hz)
         self.streams: dict[str, StreamRequest] = {}
@@ -225,8 +253,8 @@ class MavSession:
         self.pending: list[CommandHandle] = []  #: sent, waiting for their final ACK
         self.queued: list[CommandHandle] = []  #: waiting for an earlier command with the same id
         self.commands: deque[CommandHandle] = deque(maxlen=256)  #: recent commands, oldest first
-        self.events: deque[tuple[float, str, dict]] = deque(maxlen=1000)
-        self._new_events: list[tuple[float, str, dict]] = []
+        self.events: deque[tuple[float, str, dict]] = deque(maxlen=1000)  #: recent events, oldest first
+        self._new_events: deque[tuple[float, str, dict]] = deque(maxlen=int(max_undrained_events))
         self._c = {
             "heartbeats_sent": 0,
             "timesync_sent": 0,
@@ -239,6 +267,8 @@ class MavSession:
             "commands_received": 0,
             "send_errors": 0,
             "messages_received": 0,
+            "events": 0,
+            "events_dropped": 0,
         }
 
     # ------------------------------------------------------------------ events / counters
@@ -246,11 +276,18 @@ class MavSession:
     def _event(self, t: float, kind: str, **fields: Any) -> None:
         ev = (t, kind, fields)
         self.events.append(ev)
+        if len(self._new_events) == self._new_events.maxlen:
+            self._c["events_dropped"] += 1  # the oldest undrained event goes
         self._new_events.append(ev)
+        self._c["events"] += 1
 
     def drain_events(self) -> list[tuple[float, str, dict]]:
-        """Session events since the last call (stream accepted/refused, command failed, relink): (t, kind, fields)."""
-        out, self._new_events = self._new_events, []
+        """Session events since the last call, oldest first: (t, kind, fields) (module docstring).
+
+        At most ``max_undrained_events`` wait; older ones were dropped (``counters['events_dropped']``).
+        """
+        out = list(self._new_events)
+        self._new_events.clear()
         return out
 
     @property
@@ -303,6 +340,8 @@ class MavSession:
             for old in [h for h in self.pending + self.queued if h.command == int(command_id)]:
                 old.failed_reason = f"MAV_CMD {old.command}: superseded by a newer command with the same id"
                 (self.pending if old in self.pending else self.queued).remove(old)
+                self._event(t, "command_superseded", command=old.command, command_name=_command_name(old.command),
+                            attempts=old.attempts)
         return self._issue(int(command_id), params, t, timeout_s, retries)
 
     def _issue(self, command_id: int, params, t: float, timeout_s=None, retries=None) -> CommandHandle:
@@ -355,6 +394,7 @@ class MavSession:
         self._c["messages_received"] += 1
         kind = msg.get_type()
         v = self.vehicle
+        had_target = v.target is not None
         if kind == "HEARTBEAT" and v.heartbeat is not None and v.target == (msg.get_srcSystem(), msg.get_srcComponent()):
             gap = t - v.heartbeat.t_recv
             if gap > self.relink_after_s:
@@ -363,6 +403,9 @@ class MavSession:
         target = v.target
         if target is None:
             return
+        if not had_target:
+            self._event(t, "target_acquired", sysid=target[0], compid=target[1],
+                        autopilot=int(getattr(msg, "autopilot", -1)), type=int(getattr(msg, "type", -1)))
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "COMMAND_ACK":
             if src == target:
@@ -372,11 +415,13 @@ class MavSession:
                 reply = self.timesync.on_timesync(msg.tc1, msg.ts1, t)
                 if reply is not None:
                     self._emit(self.codec.pack("TIMESYNC", **reply))
+                self._timesync_events(t)
         elif kind == "COMMAND_LONG":
             self._c["commands_received"] += 1
             if (msg.target_system, msg.target_component) == (self.codec.source_system, self.codec.source_component):
-                self._emit(self.codec.pack("COMMAND_ACK", command=msg.command, result=_UNSUPPORTED, progress=0,
-                                           result_param2=0, target_system=src[0], target_component=src[1]))
+                self._emit(self.codec.pack("COMMAND_ACK", command=msg.command, result=int(MavResult.UNSUPPORTED),
+                                           progress=0, result_param2=0, target_system=src[0],
+                                           target_component=src[1]))
 
     def _on_ack(self, msg, t: float) -> None:
         ts, tc = int(getattr(msg, "target_system", 0)), int(getattr(msg, "target_component", 0))
@@ -390,15 +435,32 @@ class MavSession:
         else:
             self._c["acks_unmatched"] += 1
             return
-        if result == _IN_PROGRESS:
+        if result == MavResult.IN_PROGRESS:
+            if not h.in_progress:
+                self._event(t, "command_in_progress", command=h.command, command_name=_command_name(h.command),
+                            progress=int(getattr(msg, "progress", 0)))
             h.in_progress, h.progress, h.t_progress = True, int(getattr(msg, "progress", 0)), t
             return
         h.result, h.t_ack = result, t
         h.result_param2 = int(getattr(msg, "result_param2", 0))
         self._finished(h, t)
         self._c["commands_acked"] += 1
-        if result != _ACCEPTED:
+        if result != MavResult.ACCEPTED:
             self._c["commands_refused"] += 1
+        self._event(t, "command_result", command=h.command, command_name=_command_name(h.command), result=result,
+                    result_name=result_name(result), latency_s=h.latency_s, attempts=h.attempts,
+                    retries=h.confirmation)
+
+    def _timesync_events(self, t: float) -> None:
+        ts = self.timesync
+        resets = int(ts.counters.get("resets", 0))
+        if resets != self._timesync_resets:
+            self._timesync_resets = resets
+            self._event(t, "timesync_reset", resets=resets)
+        if ts.converged != self._timesync_converged:
+            self._timesync_converged = ts.converged
+            if ts.converged:
+                self._event(t, "timesync_converged", offset_s=ts.offset_s, rtt_s=ts.rtt_s)
 
     def _relink(self, t: float, gap: float) -> None:
         for sr in self.streams.values():
@@ -442,7 +504,8 @@ class MavSession:
         h.failed_reason = reason
         self._finished(h, t)
         self._c["commands_timed_out"] += 1
-        self._event(t, "command_failed", command=h.command, reason=reason)
+        self._event(t, "command_failed", command=h.command, command_name=_command_name(h.command), reason=reason,
+                    attempts=h.attempts)
 
     def _streams_tick(self, t: float) -> None:
         for sr in self.streams.values():
@@ -451,22 +514,23 @@ class MavSession:
                 if not h.done:
                     continue
                 sr.result = h.result
-                if h.result == _ACCEPTED:
+                if h.result == MavResult.ACCEPTED:
                     sr.state, sr.reason = "accepted", None
                     self._event(t, "stream_accepted", name=sr.name, rate_hz=sr.rate_hz)
                 elif h.result is None:  # no ACK at all: keep asking, the uplink may come back
                     sr.state, sr.t_next, sr.reason = "retry", t + self.stream_retry_s, h.failed_reason
                     self._event(t, "stream_no_ack", name=sr.name, attempts=sr.attempts)
-                elif h.result == _TEMP_REJECTED and sr.attempts < self.max_stream_attempts:
+                elif h.result == MavResult.TEMPORARILY_REJECTED and sr.attempts < self.max_stream_attempts:
                     sr.state, sr.t_next = "retry", t + self.stream_retry_s
                     sr.reason = f"TEMPORARILY_REJECTED (request {sr.attempts} of {self.max_stream_attempts})"
                 else:
                     sr.state = "refused"
                     sr.reason = (f"SET_MESSAGE_INTERVAL {sr.name} ({sr.msg_id}) at {sr.rate_hz} Hz refused: "
-                                 f"{_result_name(h.result)} after {sr.attempts} request(s)")
-                    self._event(t, "stream_refused", name=sr.name, result=h.result, reason=sr.reason)
+                                 f"{result_name(h.result)} after {sr.attempts} request(s)")
+                    self._event(t, "stream_refused", name=sr.name, result=h.result, result_name=result_name(h.result),
+                                reason=sr.reason)
             if sr.state in ("pending", "retry") and t >= sr.t_next:
-                sr.handle = self._issue(MAV_CMD_SET_MESSAGE_INTERVAL, (sr.msg_id, sr.interval_us, 0, 0, 0, 0, 0), t)
+                sr.handle = self._issue(int(MavCmd.SET_MESSAGE_INTERVAL), (sr.msg_id, sr.interval_us, 0, 0, 0, 0, 0), t)
                 sr.attempts += 1
                 sr.state = "requested"
 

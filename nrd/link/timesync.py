@@ -208,6 +208,9 @@ def pose_time_s(pose, timesync: Optional["TimeSync"], default_one_way_s: float =
     before that, the receive time minus the one-way link latency (half the
     median TIMESYNC round trip, :attr:`TimeSync.link_rtt_s`, or
     ``default_one_way_s`` with no reply yet).  Never later than the receive time.
+
+    This is the PX4 pose source's clock mapping (:mod:`nrd.pose.px4_odometry`); for a
+    pose of whichever source is configured use ``VehicleState.pose_time_s(pose)``.
     """
     if timesync is not None and timesync.converged:
         return min(timesync.local_from_remote(pose.t_sample_s), pose.t_recv)

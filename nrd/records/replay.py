@@ -1,6 +1,6 @@
 """Read a recorded flight log back and replay it into a :class:`nrd.viz.RerunView`.
 
-A run directory holds ``ticks.csv`` (header = :data:`nrd.daemon.LOG_COLUMNS`),
+A run directory holds ``ticks.csv`` (header = :data:`nrd.records.ticks_schema.LOG_COLUMNS`),
 ``events.jsonl`` and ``summary.json`` (:mod:`nrd.records.flightlog`).  Replay keeps the
 original timestamps on the ``flight_time`` timeline; ``save`` writes as fast as
 possible, ``spawn``/``connect`` are paced by the recorded time divided by ``speed``.
@@ -22,7 +22,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from nrd.daemon import LOG_COLUMNS
+from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.records.flightlog import EVENTS_FILE, SUMMARY_FILE, TICKS_FILE
 from nrd.core.frames import euler_rates_from_body_rates_matrix, wrap_pi
 

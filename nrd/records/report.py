@@ -1,7 +1,7 @@
 """``nrd report RUN_DIR``: PNG plots and a Markdown summary of one recorded flight.
 
 Input: a run directory written by :class:`nrd.records.flightlog.FlightLog` --
-``ticks.csv`` (required; header = :data:`nrd.daemon.LOG_COLUMNS`),
+``ticks.csv`` (required; header = :data:`nrd.records.ticks_schema.LOG_COLUMNS`),
 ``events.jsonl`` and ``summary.json`` (optional: a crashed run may lack them).
 Output (next to the log, or in ``out_dir``), rendered headless with
 matplotlib's Agg canvas (no display, no pyplot global state):
@@ -67,7 +67,7 @@ class FlightRecord:
 
 
 def _log_columns() -> tuple[str, ...]:
-    from nrd.daemon import LOG_COLUMNS
+    from nrd.records.ticks_schema import LOG_COLUMNS
 
     return tuple(LOG_COLUMNS)
 

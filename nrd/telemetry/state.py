@@ -12,20 +12,23 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
   ONBOARD_CONTROLLER (18).  After that only the target's own frames update the
   state (a GCS, another companion or a second vehicle on the link are ignored and
   counted); before it, nothing but HEARTBEAT and STATUSTEXT is used.
-* **Pose.**  ODOMETRY (331) with ``frame_id`` MAV_FRAME_LOCAL_NED (1).  The
-  velocity frame is ``child_frame_id``: LOCAL_NED (1) as current PX4 sends it
-  (recording: frame 1 / child 1), BODY_FRD (12) as PX4 <= 1.13 sent it, rotated
-  to NED with ``v_ned = R(q) v_frd`` (:func:`nrd.core.frames.rotmat_rows_from_quat`).
-  Other frames are rejected.  ``quality == -1`` (common.xml: odometry failed) is
-  rejected.  Without ODOMETRY for ``odometry_preferred_s``, a pose is made on each
-  LOCAL_POSITION_NED from it and the latest ATTITUDE_QUATERNION (received within
-  ``fallback_max_skew_s``).  A pose with a NaN/inf value, a quaternion whose norm is
-  not within 10 % of 1, or implausible magnitudes (|p| > 1e5 m, |v| > 1e3 m/s,
-  |omega| > 1e3 rad/s) is rejected and counted, never cached; the quaternion is
-  normalised (w >= 0).  A sample not newer than the cached one of the same source
-  (reordered/duplicated datagrams) is dropped unless the estimator's
-  ``reset_counter`` changed or the cached pose is older than 1 s (autopilot reboot).
-  ``t_sample_s`` is the autopilot's stamp: ``time_usec * 1e-6`` or ``time_boot_ms * 1e-3``.
+* **Pose** (the seam: :mod:`nrd.pose.source`).  Poses come from pose sources and
+  enter through ONE method, :meth:`VehicleState.accept_pose`, which applies the
+  accept rules of :func:`nrd.pose.source.check_pose` to every source alike (NaN/inf,
+  shape, quaternion norm within 10 % of 1, plausible magnitudes; a sample not newer
+  than the last of its ``(provider, source)`` stream dropped unless its
+  ``reset_counter`` changed or that one is 1 s old; quaternion normalised, w >= 0);
+  a rejected pose is counted, never cached.  ``pose`` (and its ``age``/``rate_hz``,
+  ``counters['poses']``) comes only from the authoritative source (``pose_source``,
+  the config's ``pose.source``); a valid pose of another attached source is kept in
+  ``poses_by_source[name]`` (as is the authoritative one) and counted in
+  ``counters['other_source_poses']``, never mixed in.  PX4's pose is built in: the
+  :class:`nrd.pose.px4_odometry.Px4PoseSource` (ODOMETRY, else
+  LOCAL_POSITION_NED + ATTITUDE_QUATERNION; its frame, quality and fallback rules
+  are in that module) is attached at construction and the autopilot's ODOMETRY,
+  LOCAL_POSITION_NED and ATTITUDE_QUATERNION are routed to it.  Another source is
+  attached with :meth:`VehicleState.add_source`; :meth:`VehicleState.pose_time_s`
+  maps a pose's stamp to the daemon clock through the source that made it.
 * **HEARTBEAT** (PX4): ``custom_mode = main << 16 | sub << 24`` (:mod:`nrd.link.px4_modes`),
   ``armed = base_mode & 128``, ``system_status`` (3 STANDBY, 4 ACTIVE, 5 CRITICAL).
 * **EXTENDED_SYS_STATE** ``landed_state`` (1 on ground, 2 in air, 3 takeoff, 4 landing).
@@ -43,6 +46,9 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
   new text reuses its id, when another id arrives from the same sender, or
   ``statustext_timeout_s`` after its last chunk.
   ``text`` has PX4's trailing TAB(s) stripped for display; ``raw`` keeps them.
+  Completed texts wait for :meth:`VehicleState.drain_statustexts` in a queue of at
+  most ``max_undrained_statustexts``; beyond that the oldest is dropped and counted
+  (``counters['statustexts_dropped']``).
 """
 
 from __future__ import annotations
@@ -50,10 +56,16 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Optional, Protocol
+from typing import Any, NamedTuple, Optional
 
-from nrd.core.frames import euler_from_quat, quat_normalize, rotmat_rows_from_quat
+from nrd.core.clock import SupportsNow
+from nrd.core.frames import euler_from_quat
+from nrd.link.mavlink_ids import (MAV_AUTOPILOT_INVALID, MAV_AUTOPILOT_PX4, MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED,
+                                  MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER)
 from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
+from nrd.pose import DEFAULT_POSE_SOURCE
+from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSource
+from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose
 
 __all__ = [
     "Battery",
@@ -71,14 +83,12 @@ __all__ = [
     "MAV_FRAME_LOCAL_NED",
     "MAV_FRAME_BODY_FRD",
     "LANDED_STATE_NAMES",
+    "SOURCE_ODOMETRY",
+    "SOURCE_FALLBACK",
 ]
 
-MAV_AUTOPILOT_PX4 = 12
-MAV_AUTOPILOT_INVALID = 8
-MAV_TYPE_GCS = 6
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_FRD = 12
+# MAV_AUTOPILOT_*, MAV_TYPE_*, MAV_FRAME_* come from nrd.link.mavlink_ids (re-exported here);
+# Pose from nrd.pose.source, SOURCE_ODOMETRY / SOURCE_FALLBACK from nrd.pose.px4_odometry.
 UINT16_MAX = 65535
 STATUSTEXT_LEN = 50
 
@@ -88,42 +98,11 @@ LANDED_STATE_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF",
 #: names accepted by :meth:`VehicleState.age` and :meth:`VehicleState.rate_hz`
 AGE_NAMES = ("pose", "attitude", "heartbeat", "landed", "battery", "rc", "statustext")
 
-SOURCE_ODOMETRY = "ODOMETRY"
-SOURCE_FALLBACK = "LOCAL_POSITION_NED+ATTITUDE_QUATERNION"
-
-_MAX_POS_M = 1e5
-_MAX_VEL_MPS = 1e3
-_MAX_OMEGA_RADPS = 1e3
-_QUAT_NORM_TOL = 0.1
-_REORDER_HOLD_S = 1.0
-
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-
-
-class SupportsNow(Protocol):
-    def now(self) -> float: ...
+#: messages the cache handles itself (a pose source cannot claim them)
+_OWN_MESSAGES = ("HEARTBEAT", "STATUSTEXT", "EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS", "RC_CHANNELS")
 
 
 # --------------------------------------------------------------------------- records
-
-
-@dataclass(frozen=True, slots=True)
-class Pose:
-    """One pose sample: NED position/velocity, body FRD -> NED attitude, FRD body rates."""
-
-    t_recv: float  #: receive time, injected clock (s)
-    t_sample_s: float  #: autopilot time of the sample (s): time_usec * 1e-6 or time_boot_ms * 1e-3
-    pos_ned_m: Vec3
-    vel_ned_mps: Vec3
-    quat_wxyz: Quat  #: unit, w >= 0, rotates body FRD vectors into NED
-    omega_frd_radps: Vec3
-    source: str  #: 'ODOMETRY' or 'LOCAL_POSITION_NED+ATTITUDE_QUATERNION'
-    reset_counter: int = 0  #: ODOMETRY.reset_counter (estimator resets)
-
-    @property
-    def t(self) -> float:
-        return self.t_recv
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,46 +212,51 @@ class _TextAssembly:
 # --------------------------------------------------------------------------- the cache
 
 
-def _finite(*values: float) -> bool:
-    for v in values:
-        if not math.isfinite(v):
-            return False
-    return True
-
-
 class VehicleState:
-    """Cache of the autopilot's state; see the module docstring for the rules."""
+    """Cache of the autopilot's state; see the module docstring for the rules.
+
+    ``pose_source`` names the authoritative pose source (:data:`nrd.pose.POSE_SOURCES`);
+    ``odometry_preferred_s`` and ``fallback_max_skew_s`` configure the built-in PX4 source.
+    """
 
     def __init__(
         self,
         clock: SupportsNow,
         *,
+        pose_source: str = DEFAULT_POSE_SOURCE,
         odometry_preferred_s: float = 0.5,
         fallback_max_skew_s: float = 0.1,
         statustext_timeout_s: float = 1.0,
         max_statustexts: int = 200,
+        max_undrained_statustexts: int = 1000,
         rate_window_s: float = 1.0,
     ) -> None:
+        if not isinstance(pose_source, str) or not pose_source:
+            raise ValueError(f"pose_source must name a pose source, got {pose_source!r}")
+        if int(max_undrained_statustexts) < 1:
+            raise ValueError(f"max_undrained_statustexts must be >= 1, got {max_undrained_statustexts}")
         self.clock = clock
-        self.odometry_preferred_s = float(odometry_preferred_s)
-        self.fallback_max_skew_s = float(fallback_max_skew_s)
+        self.pose_source = pose_source  #: name of the authoritative pose source
         self.statustext_timeout_s = float(statustext_timeout_s)
         self.rate_window_s = float(rate_window_s)
         self.target_system: Optional[int] = None
         self.target_component: Optional[int] = None
-        self.pose: Optional[Pose] = None
+        self.pose: Optional[Pose] = None  #: the latest pose of the authoritative source
+        #: the latest accepted pose of every attached source (the authoritative one too), by source name
+        self.poses_by_source: dict[str, Pose] = {}
+        #: per source: accepted poses and each rejection reason (nrd.pose.source.REJECT_REASONS), counted
+        self.counters_by_source: dict[str, dict[str, int]] = {}
+        self.sources: dict[str, PoseSource] = {}  #: attached pose sources, by name
         self.heartbeat: Optional[Heartbeat] = None
         self.landed_state: Optional[LandedState] = None
         self.battery: Optional[Battery] = None
         self.rc_channels: Optional[RcChannels] = None
         #: the latest ``max_statustexts`` texts, oldest first
         self.statustexts: deque[StatusText] = deque(maxlen=int(max_statustexts))
-        self._new_texts: list[StatusText] = []
+        self._new_texts: deque[StatusText] = deque(maxlen=int(max_undrained_statustexts))
         self._texts_open: dict[tuple[int, int, int], _TextAssembly] = {}
         self._closed: dict[tuple[int, int, int], tuple[float, dict]] = {}  # recently closed: (t_last, chunks)
-        self._last_odometry_t: float = -math.inf
-        self._last_sample: dict[str, tuple[float, float, int]] = {}  # source -> (t_sample, t_recv, reset)
-        self._attitude: Optional[tuple[float, float, Quat, Vec3]] = None  # (t_recv, t_sample, q, omega) from AQ
+        self._last_sample: dict[tuple[str, str], StreamMark] = {}  # (provider, stream) -> last accepted
         self._t: dict[str, float] = {name: -math.inf for name in AGE_NAMES}
         self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
         self.counters: dict[str, int] = {
@@ -282,26 +266,107 @@ class VehicleState:
             "ignored_no_target": 0,
             "foreign_heartbeats": 0,
             "malformed": 0,
-            "poses": 0,
+            "poses": 0,  # accepted poses of the authoritative source (the pose_* counters below: its rejections)
             "pose_rejected_nonfinite": 0,
+            "pose_rejected_shape": 0,
             "pose_rejected_quat": 0,
             "pose_rejected_range": 0,
             "pose_rejected_frame": 0,
             "pose_rejected_failed": 0,
+            "pose_rejected_unknown_source": 0,  # a pose whose provider is not attached (any source)
             "pose_out_of_order": 0,
             "attitude_rejected": 0,
+            "other_source_poses": 0,  # accepted poses of the other sources (poses_by_source)
+            "other_source_poses_rejected": 0,  # their rejections (reasons in counters_by_source)
             "statustexts": 0,
             "statustext_chunks": 0,
+            "statustexts_dropped": 0,  # completed texts lost because nobody drained them
         }
         self._handlers = {
-            "ODOMETRY": self._on_odometry,
-            "LOCAL_POSITION_NED": self._on_local_position,
-            "ATTITUDE_QUATERNION": self._on_attitude_quaternion,
             "EXTENDED_SYS_STATE": self._on_extended_sys_state,
             "SYS_STATUS": self._on_sys_status,
             "BATTERY_STATUS": self._on_battery_status,
             "RC_CHANNELS": self._on_rc_channels,
         }
+        self.add_source(Px4PoseSource(self, clock, counters=self.counters, odometry_preferred_s=odometry_preferred_s,
+                                      fallback_max_skew_s=fallback_max_skew_s))
+
+    # ------------------------------------------------------------------ pose sources
+
+    def add_source(self, source: PoseSource) -> None:
+        """Attach a pose source: its poses are accepted from now on (``pose`` only if it is
+        ``pose_source``); a message-fed source (``message_types``) gets those messages from the autopilot."""
+        name = getattr(source, "name", None)
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"a pose source needs a name, got {name!r}")
+        if name in self.sources:
+            raise ValueError(f"a pose source named {name!r} is already attached")
+        kinds = tuple(getattr(source, "message_types", ()) or ())
+        if kinds:
+            if not isinstance(source, MessagePoseSource):
+                raise ValueError(f"pose source {name!r} lists message_types but has no on_message")
+            for kind in kinds:
+                if kind in _OWN_MESSAGES or kind in self._handlers:
+                    raise ValueError(f"pose source {name!r} claims {kind}, which is already handled")
+        self.sources[name] = source
+        self.counters_by_source[name] = {ACCEPTED: 0}
+        for kind in kinds:
+            self._handlers[kind] = source.on_message
+
+    def set_link_timesync(self, timesync: Any) -> None:
+        """The autopilot link's TIMESYNC estimator, for the message-fed sources' clock mapping (the session
+        calls this)."""
+        for source in self.sources.values():
+            if getattr(source, "message_types", ()) and hasattr(source, "timesync"):
+                source.timesync = timesync
+
+    def accept_pose(self, pose: Pose) -> bool:
+        """THE way a pose enters the cache, from any source (module docstring, :func:`nrd.pose.source.check_pose`).
+
+        True if it was kept: as ``pose`` when ``pose.provider`` is the authoritative source, else only in
+        ``poses_by_source``.  False if rejected (counted).
+        """
+        c = self.counters
+        provider = getattr(pose, "provider", "")
+        if provider not in self.sources:
+            c["pose_rejected_unknown_source"] += 1
+            return False
+        key = (provider, pose.source)
+        cleaned, verdict = check_pose(pose, self._last_sample.get(key))
+        per = self.counters_by_source[provider]
+        per[verdict] = per.get(verdict, 0) + 1
+        authoritative = provider == self.pose_source
+        if cleaned is None:
+            c[verdict if authoritative else "other_source_poses_rejected"] += 1
+            return False
+        self._last_sample[key] = StreamMark(cleaned.t_sample_s, cleaned.t_recv, cleaned.reset_counter)
+        self.poses_by_source[provider] = cleaned
+        if authoritative:
+            self.pose = cleaned
+            c["poses"] += 1
+            self._stamp("pose", cleaned.t_recv)
+            self._stamp("attitude", cleaned.t_recv)
+        else:
+            c["other_source_poses"] += 1
+        return True
+
+    def note_attitude(self, provider: str, t_recv: float) -> None:
+        """An attitude-only sample of ``provider`` (PX4's ATTITUDE_QUATERNION while the fallback is its pose):
+        refreshes ``age('attitude')`` if ``provider`` is the authoritative source."""
+        if provider == self.pose_source:
+            self._stamp("attitude", float(t_recv))
+
+    def pose_time_s(self, pose: Optional[Pose] = None, default_latency_s: float = 0.0) -> float:
+        """The daemon-clock time ``pose`` (default: ``self.pose``) describes, mapped by the source that made it
+        (PX4: TIMESYNC, :func:`nrd.link.timesync.pose_time_s`); never later than its receive time."""
+        pose = self.pose if pose is None else pose
+        if pose is None:
+            raise RuntimeError("no pose received yet (check vehicle.pose / age('pose') first)")
+        source = self.sources.get(pose.provider)
+        if source is None:
+            raise ValueError(f"pose from {pose.provider!r}, which is not an attached pose source "
+                             f"({', '.join(self.sources)})")
+        return min(float(source.pose_time_s(pose, default_latency_s)), pose.t_recv)
 
     # ------------------------------------------------------------------ input
 
@@ -370,85 +435,6 @@ class VehicleState:
                                    bool(base & BASE_MODE_ARMED))
         self._stamp("heartbeat", t_recv)
         return True
-
-    # --- pose ------------------------------------------------------------
-
-    def _accept_pose(self, pose_args: tuple, source: str, reset: int) -> bool:
-        """Validate and cache a pose; ``pose_args`` = (t_recv, t_sample, p, v, q, w)."""
-        c = self.counters
-        t_recv, t_sample, p, v, q, w = pose_args
-        if not _finite(t_sample, *p, *v, *q, *w):
-            c["pose_rejected_nonfinite"] += 1
-            return False
-        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        if abs(n - 1.0) > _QUAT_NORM_TOL:
-            c["pose_rejected_quat"] += 1
-            return False
-        if (max(abs(p[0]), abs(p[1]), abs(p[2])) > _MAX_POS_M or max(abs(v[0]), abs(v[1]), abs(v[2])) > _MAX_VEL_MPS
-                or max(abs(w[0]), abs(w[1]), abs(w[2])) > _MAX_OMEGA_RADPS):
-            c["pose_rejected_range"] += 1
-            return False
-        last = self._last_sample.get(source)
-        if last is not None and t_sample <= last[0] and reset == last[2] and t_recv - last[1] < _REORDER_HOLD_S:
-            c["pose_out_of_order"] += 1
-            return False
-        self._last_sample[source] = (t_sample, t_recv, reset)
-        qn = quat_normalize(q)
-        self.pose = Pose(t_recv, t_sample, p, v, (float(qn[0]), float(qn[1]), float(qn[2]), float(qn[3])), w, source,
-                         reset)
-        c["poses"] += 1
-        self._stamp("pose", t_recv)
-        self._stamp("attitude", t_recv)
-        return True
-
-    def _on_odometry(self, msg, t_recv: float) -> bool:
-        c = self.counters
-        frame, child = int(msg.frame_id), int(msg.child_frame_id)
-        if frame != MAV_FRAME_LOCAL_NED or child not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD):
-            c["pose_rejected_frame"] += 1
-            return False
-        if int(msg.quality) == -1:
-            c["pose_rejected_failed"] += 1
-            return False
-        q = tuple(float(x) for x in msg.q)
-        if len(q) != 4:
-            c["pose_rejected_quat"] += 1
-            return False
-        p = (float(msg.x), float(msg.y), float(msg.z))
-        v = (float(msg.vx), float(msg.vy), float(msg.vz))
-        w = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
-        if child == MAV_FRAME_BODY_FRD and _finite(*q, *v):
-            n = math.sqrt(sum(x * x for x in q))
-            if n > 0.0:
-                r = rotmat_rows_from_quat(q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-                v = (r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
-                     r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
-                     r[6] * v[0] + r[7] * v[1] + r[8] * v[2])
-        ok = self._accept_pose((t_recv, int(msg.time_usec) * 1e-6, p, v, q, w), SOURCE_ODOMETRY, int(msg.reset_counter))
-        if ok:
-            self._last_odometry_t = t_recv
-        return ok
-
-    def _on_attitude_quaternion(self, msg, t_recv: float) -> bool:
-        q = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
-        w = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
-        if not _finite(*q, *w) or abs(math.sqrt(sum(x * x for x in q)) - 1.0) > _QUAT_NORM_TOL:
-            self.counters["attitude_rejected"] += 1
-            return False
-        self._attitude = (t_recv, int(msg.time_boot_ms) * 1e-3, q, w)
-        if t_recv - self._last_odometry_t > self.odometry_preferred_s:
-            self._stamp("attitude", t_recv)
-        return True
-
-    def _on_local_position(self, msg, t_recv: float) -> bool:
-        if t_recv - self._last_odometry_t <= self.odometry_preferred_s:
-            return False  # ODOMETRY is flowing: it is the pose source
-        att = self._attitude
-        if att is None or abs(t_recv - att[0]) > self.fallback_max_skew_s:
-            return False
-        p = (float(msg.x), float(msg.y), float(msg.z))
-        v = (float(msg.vx), float(msg.vy), float(msg.vz))
-        return self._accept_pose((t_recv, int(msg.time_boot_ms) * 1e-3, p, v, att[2], att[3]), SOURCE_FALLBACK, 0)
 
     # --- status ------------------------------------------------------------
 
@@ -531,6 +517,8 @@ class VehicleState:
         whole = seqs == list(range(len(seqs))) and (asm.last_seq is None or asm.last_seq == seqs[-1])
         st = StatusText(asm.t_last, asm.severity, raw.rstrip("\t"), raw, key[2], (key[0], key[1]), whole)
         self.statustexts.append(st)
+        if len(self._new_texts) == self._new_texts.maxlen:
+            self.counters["statustexts_dropped"] += 1  # the oldest undrained text goes
         self._new_texts.append(st)
         self.counters["statustexts"] += 1
         self._stamp("statustext", asm.t_last)
@@ -540,10 +528,14 @@ class VehicleState:
             self._close_text(key)
 
     def drain_statustexts(self, t: Optional[float] = None) -> list[StatusText]:
-        """Texts completed since the last call (for the flight log); closes timed-out ones at ``t``."""
+        """Texts completed since the last call, oldest first (for the flight log); closes timed-out ones at ``t``.
+
+        At most ``max_undrained_statustexts`` wait; older ones were dropped (``counters['statustexts_dropped']``).
+        """
         if t is not None and self._texts_open:
             self._expire_texts(float(t))
-        out, self._new_texts = self._new_texts, []
+        out = list(self._new_texts)
+        self._new_texts.clear()
         return out
 
     # ------------------------------------------------------------------ queries

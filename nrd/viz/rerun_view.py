@@ -35,6 +35,7 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 from nrd.core.frames import quat_from_euler
+from nrd.core.numeric import all_finite
 
 __all__ = ["RerunView", "parse_rerun_args", "ENTITY_PATHS", "MODES", "TIMELINE"]
 
@@ -96,14 +97,10 @@ def _f(row: Mapping[str, Any], key: str) -> float:
         return math.nan
 
 
-def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
-
-
 class RerunView:
     """Streams one flight into rerun; ``on_tick(t, row)``, ``on_event(t, kind, fields)``, ``close()``.
 
-    ``row`` holds the flight-log columns (:data:`nrd.daemon.LOG_COLUMNS`) and, when
+    ``row`` holds the flight-log columns (:data:`nrd.records.ticks_schema.LOG_COLUMNS`) and, when
     known, the measured body rates ``p_meas, q_meas, r_meas`` (rad/s).
     ``traj``: the trajectory whose path is drawn once (sampled over ``path_duration_s``,
     else its period/duration, else 30 s), or None with ``reference_path`` (N x 3, NED).
@@ -258,15 +255,15 @@ class RerunView:
         if g == 0:
             p = (_f(row, "px"), _f(row, "py"), _f(row, "pz"))
             att = (_f(row, "roll"), _f(row, "pitch"), _f(row, "yaw"))
-            if _finite(*p, *att):
+            if all_finite(*p, *att):
                 w, x, y, z = quat_from_euler(*att)
                 rec.log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=[x, y, z, w])))
                 self._trail.append(p)
             r = (_f(row, "rx"), _f(row, "ry"), _f(row, "rz"))
-            if _finite(*r):
+            if all_finite(*r):
                 rec.log("world/reference", rr.Points3D([r]))
             rho = (_f(row, "rho_x"), _f(row, "rho_y"), _f(row, "rho_z"))
-            if _finite(*rho):
+            if all_finite(*rho):
                 rec.log("world/prediction", rr.Points3D([rho]))
         elif g == 1:
             for a in "xyz":

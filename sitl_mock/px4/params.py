@@ -4,7 +4,7 @@ Every field is a PX4 parameter: the field name is the PX4 name in lower case
 (``mc_rollrate_p`` is ``MC_ROLLRATE_P``), the default is PX4's default on current
 ``main`` (the module's ``*_params.yaml``; ranges are PX4's min/max where it
 declares them) unless a comment says otherwise.  Values the reference recording
-read back from PX4 SITL (/work/shared/px4_reference/README.md §2) are marked
+read back from PX4 SITL (tests/data/px4_reference/README.md §2) are marked
 "rec. §2".  Integer (enum/boolean) parameters are ``int`` fields; PARAM_VALUE
 encodes them as INT32, the rest as REAL32 (:meth:`Px4Params.param_type`).
 

@@ -1,7 +1,9 @@
 """Ground truth from the PX4 SITL recordings, derived from the data at test time.
 
-The recordings live in ``<repo>/../shared/px4_reference`` (or ``$NRD_PX4_REFERENCE``):
-``tlogs/*.tlog`` (every frame of one PX4 run: 8-byte big-endian UNIX microseconds,
+The recordings live in the repository, ``tests/data/px4_reference`` (override:
+``$NRD_PX4_REFERENCE``): ``tlogs/*.tlog.xz`` (xz-compressed; plain ``.tlog`` and
+``.tlog.gz`` are read too, decompressed transparently and cached per process;
+every frame of one PX4 run: 8-byte big-endian UNIX microseconds,
 low two bits = link, 0 from PX4 / 1 sent by the companion, then one raw MAVLink 2
 frame) and ``events.json`` (the recorder's labelled log: scenario labels, its own
 measurements).  Frames are decoded by pymavlink's parser only: the
@@ -11,9 +13,9 @@ identical).  Ids in neither (8, 290, 291, 380, 410, 411, 514) are counted, not d
 
 Numbers (times, rates, codes) come from the tlogs; events.json is used only for
 the scenario *labels* (matched by wall time to the frame they describe) and as a
-second, independent derivation the tests compare against.  When the data is
-missing every function skips the calling test with the reason (``pytest.skip``),
-unless ``NRD_REQUIRE_PX4_REFERENCE=1``, which turns absence into an error.
+second, independent derivation the tests compare against.  Missing data is an
+error, never a skip: every function raises :class:`ReferenceDataMissing` naming
+the file it looked for and how to restore it.
 
 Clocks: ``t_wall`` is the tlog stamp (companion receive/send time, UNIX s);
 ``t_px4`` is PX4 boot time (s), mapped by :class:`PX4Clock`.  All durations in the
@@ -24,7 +26,9 @@ from __future__ import annotations
 
 import bisect
 import functools
+import gzip
 import json
+import lzma
 import math
 import os
 import struct
@@ -34,24 +38,24 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
-import pytest
 
 try:  # superset of common: decodes CURRENT_MODE (436) that PX4 streams
     from pymavlink.dialects.v20 import development as mavlink_dialect
 except ImportError:  # pragma: no cover - older pymavlink
     from pymavlink.dialects.v20 import common as mavlink_dialect
 
-from nrd.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2
 
 from .companion import px4_mode_name
 
 __all__ = [
+    "DEFAULT_DATA_DIR",
     "ENV_DATA",
-    "ENV_REQUIRE",
     "TOLERANCES",
     "Frame",
     "PX4Clock",
     "Recording",
+    "ReferenceDataMissing",
     "ack_results",
     "auto_disarm_preflight",
     "data_dir",
@@ -74,7 +78,6 @@ __all__ = [
     "recording_for",
     "recordings",
     "request_replies",
-    "requires_reference",
     "scenario_matches",
     "statustexts",
     "step_metrics",
@@ -82,14 +85,19 @@ __all__ = [
     "stream_rates_idle",
     "stream_stamp_intervals_idle",
     "timesync_replies",
+    "tlog_bytes",
+    "tlog_paths",
     "valid_rate_setpoint",
     "within",
     "xcorr_lag",
 ]
 
 ENV_DATA = "NRD_PX4_REFERENCE"
-ENV_REQUIRE = "NRD_REQUIRE_PX4_REFERENCE"
 _REPO = Path(__file__).resolve().parents[2]
+#: The recordings committed with the tests (README.md, events.json, tlogs/*.tlog.xz).
+DEFAULT_DATA_DIR = _REPO / "tests" / "data" / "px4_reference"
+#: Accepted encodings of a data file, plain first (it wins when several exist).
+_SUFFIXES = ("", ".xz", ".gz")
 
 #: Tolerance policy for comparing sitl_mock with these facts (README.md explains it).
 #: Discrete facts (ACK codes, texts incl. TAB and chunking, mode / landed_state
@@ -123,45 +131,90 @@ def within(kind: str, value: float, reference: float) -> bool:
 
 
 def data_dir() -> Path:
-    """$NRD_PX4_REFERENCE, else <repo>/../shared/px4_reference."""
+    """$NRD_PX4_REFERENCE, else tests/data/px4_reference in this repository."""
     env = os.environ.get(ENV_DATA)
-    return Path(env) if env else _REPO.parent / "shared" / "px4_reference"
+    return Path(env).expanduser() if env else DEFAULT_DATA_DIR
 
 
-def missing_reason() -> str | None:
-    """Why the recordings cannot be used (None if they can)."""
-    d = data_dir()
-    if not (d / "events.json").is_file():
-        return f"PX4 reference data not found: {d / 'events.json'} (set ${ENV_DATA})"
-    if not any((d / "tlogs").glob("*.tlog")):
-        return f"PX4 reference data not found: no {d / 'tlogs'}/*.tlog (set ${ENV_DATA})"
+class ReferenceDataMissing(FileNotFoundError):
+    """A PX4 reference file is not where the tests look for it (a test error, not a skip)."""
+
+
+def _restore_hint() -> str:
+    if os.environ.get(ENV_DATA):
+        return (f"${ENV_DATA} is set to {os.environ[ENV_DATA]!r}: point it at a directory with "
+                f"events.json and tlogs/*.tlog[.xz|.gz], or unset it to use {DEFAULT_DATA_DIR}")
+    return ("the recordings are committed in tests/data/px4_reference: restore them with "
+            "`git restore --source=HEAD -- tests/data/px4_reference` (see tests/conformance/README.md), "
+            f"or set ${ENV_DATA} to a copy")
+
+
+def _missing(what: str) -> ReferenceDataMissing:
+    return ReferenceDataMissing(f"PX4 reference data not found: {what}; {_restore_hint()}")
+
+
+def _find(path: Path) -> Path | None:
+    """``path`` itself, else ``path.xz``, else ``path.gz`` (None if none exists)."""
+    for suffix in _SUFFIXES:
+        p = path.with_name(path.name + suffix)
+        if p.is_file():
+            return p
     return None
 
 
-def _required() -> bool:
-    return os.environ.get(ENV_REQUIRE, "") not in ("", "0")
+def tlog_paths() -> dict[str, Path]:
+    """Every tlog in data_dir()/tlogs by stem: ``<stem>.tlog``, else ``.tlog.xz``, else ``.tlog.gz``."""
+    d = data_dir() / "tlogs"
+    found: dict[str, Path] = {}
+    for suffix in reversed(_SUFFIXES):  # plain last, so it wins
+        for p in d.glob(f"*.tlog{suffix}"):
+            found[p.name[: len(p.name) - len(suffix) - len(".tlog")]] = p
+    return dict(sorted(found.items()))
 
 
-def _missing(reason: str):
-    if _required():
-        raise FileNotFoundError(f"{reason} and ${ENV_REQUIRE} is set")
-    pytest.skip(reason)
+def missing_reason() -> str | None:
+    """What is missing from the data directory, with how to restore it (None if complete)."""
+    d = data_dir()
+    if _find(d / "events.json") is None:
+        return str(_missing(f"{d / 'events.json'}[.xz|.gz]"))
+    if not tlog_paths():
+        return str(_missing(f"no {d / 'tlogs'}/*.tlog[.xz|.gz]"))
+    return None
 
 
-#: Marker for tests that need the recordings (skips with the reason when absent).
-requires_reference = pytest.mark.skipif(
-    missing_reason() is not None and not _required(), reason=str(missing_reason())
-)
+def _check() -> None:
+    reason = missing_reason()
+    if reason:
+        raise ReferenceDataMissing(reason)
+
+
+@functools.lru_cache(maxsize=None)
+def _read(path: str) -> bytes:
+    """File contents, xz / gzip decompressed by suffix (cached: several tests read each tlog)."""
+    p = Path(path)
+    if not p.is_file():
+        raise _missing(str(p))
+    data = p.read_bytes()
+    if p.suffix == ".xz":
+        return lzma.decompress(data)
+    if p.suffix == ".gz":
+        return gzip.decompress(data)
+    return data
+
+
+def tlog_bytes(stem: str) -> bytes:
+    """The raw bytes of ``tlogs/<stem>.tlog`` (decompressed; cached per process)."""
+    path = tlog_paths().get(stem)
+    if path is None:
+        raise _missing(f"{data_dir() / 'tlogs' / stem}.tlog[.xz|.gz]")
+    return _read(str(path.resolve()))
 
 
 @functools.lru_cache(maxsize=None)
 def events() -> tuple[dict, ...]:
     """events.json: the recorder's labelled log (scenario labels, its measurements)."""
-    reason = missing_reason()
-    if reason:
-        _missing(reason)
-    with open(data_dir() / "events.json", encoding="utf-8") as f:
-        return tuple(json.load(f))
+    _check()
+    return tuple(json.loads(_read(str(_find(data_dir() / "events.json").resolve())).decode("utf-8")))
 
 
 def _stem_of_group(group: str) -> str:
@@ -248,8 +301,11 @@ class Recording:
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self.stem = self.path.stem
-        data = self.path.read_bytes()
+        name = self.path.name
+        for suffix in (".xz", ".gz"):
+            name = name.removesuffix(suffix)
+        self.stem = name.removesuffix(".tlog")
+        data = _read(str(self.path.resolve()))
         mav = mavlink_dialect.MAVLink(None)
         mav.robust_parsing = True
         raw: list[tuple[float, bool, Any]] = []
@@ -356,22 +412,18 @@ class Recording:
 
 @functools.lru_cache(maxsize=None)
 def recording(stem: str) -> Recording:
-    """The decoded tlog ``tlogs/<stem>.tlog`` (cached for the session)."""
-    reason = missing_reason()
-    if reason:
-        _missing(reason)
-    path = data_dir() / "tlogs" / f"{stem}.tlog"
-    if not path.is_file():
-        _missing(f"PX4 reference tlog not found: {path}")
+    """The decoded tlog ``tlogs/<stem>.tlog[.xz|.gz]`` (cached for the session)."""
+    _check()
+    path = tlog_paths().get(stem)
+    if path is None:
+        raise _missing(f"{data_dir() / 'tlogs' / stem}.tlog[.xz|.gz]")
     return Recording(path)
 
 
 def recordings() -> dict[str, Recording]:
     """Every tlog in the data directory, by stem."""
-    reason = missing_reason()
-    if reason:
-        _missing(reason)
-    return {p.stem: recording(p.stem) for p in sorted((data_dir() / "tlogs").glob("*.tlog"))}
+    _check()
+    return {stem: recording(stem) for stem in tlog_paths()}
 
 
 def px4_frames(stem: str, t0_px4: float = -math.inf, t1_px4: float = math.inf) -> list[tuple[float, bytes]]:

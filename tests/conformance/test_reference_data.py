@@ -1,6 +1,6 @@
 """The extraction of ground truth from the PX4 recordings, and the companion harness.
 
-Expected numbers are typed in from ../shared/px4_reference/README.md (the
+Expected numbers are typed in from tests/data/px4_reference/README.md (the
 recorder's write-up) or compared against events.json (the recorder's own
 measurements, made independently of this code), never taken from reference.py.
 Wall-clock README figures are converted with PX4's 0.991 real-time factor where
@@ -10,8 +10,11 @@ defined here, and against a replay of the recorded PX4 frames.
 
 from __future__ import annotations
 
+import gzip
+import lzma
 import math
 import statistics
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +32,6 @@ from .companion import (
     px4_mode_name,
 )
 
-needs_data = ref.requires_reference
 RTF = 0.991  # PX4 s per wall s (README: 0.990-0.992)
 
 
@@ -40,7 +42,6 @@ def _events(kind):
 # =========================================================================== extraction
 
 
-@needs_data
 def test_frame_totals_match_readme_and_recorder_summary():
     tot = ref.frame_totals()
     assert (tot["frames"], tot["from_px4"], tot["sent"], tot["bad"]) == (145_289, 130_378, 14_911, 0)
@@ -55,7 +56,6 @@ def test_frame_totals_match_readme_and_recorder_summary():
         assert per["bad"] == e["observed"]["bad_data"] == 0
 
 
-@needs_data
 def test_px4_clock_agrees_with_recorder_and_is_causal():
     # the recorder's px4_boot_s (its own estimate) for discrete events, outside the G3 stall
     diffs = []
@@ -77,7 +77,6 @@ def test_px4_clock_agrees_with_recorder_and_is_causal():
     assert 55 < w1 - w0 < 65
 
 
-@needs_data
 def test_timesync_replies_are_an_independent_clock_check():
     ts = ref.timesync_replies()
     rep = [r for r in ts["replies"] if r["stem"].startswith("s01")]
@@ -92,7 +91,6 @@ def test_timesync_replies_are_an_independent_clock_check():
     assert ts["companion_answers"] == 49 and ts["texts_during_answers"] == 0
 
 
-@needs_data
 def test_idle_stream_rates():
     hz = ref.stream_rates_idle()
     readme = {"ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50, "HIGHRES_IMU": 50,
@@ -109,7 +107,6 @@ def test_idle_stream_rates():
             assert hz[name] == pytest.approx(s["hz_px4"], rel=0.015, abs=0.02), name
 
 
-@needs_data
 def test_idle_stamps_sit_on_the_4ms_grid():
     iv = ref.stream_stamp_intervals_idle()
     for name, hist in iv.items():
@@ -135,7 +132,6 @@ EXPECTED_ACKS = [
 ]
 
 
-@needs_data
 def test_ack_codes_per_scenario_match_readme():
     got = [(a["scenario"], a["command"], a["params"][0], a["params"][1], a["target"], a["result"])
            for a in ref.ack_results() if a["label"] != "flight stream config"]
@@ -144,7 +140,6 @@ def test_ack_codes_per_scenario_match_readme():
     assert len(config) == 12 and all(a["result"] == 0 for a in config)  # 4 x 511 in each of G4, G5, G6
 
 
-@needs_data
 def test_ack_results_agree_with_recorder_and_are_prompt():
     cmds = _events("command")
     acks = ref.ack_results()
@@ -160,7 +155,6 @@ def test_ack_results_agree_with_recorder_and_are_prompt():
             assert 0.001 < a["latency_s"] < 0.016, e["sent"]["label"]
 
 
-@needs_data
 def test_message_interval_effects():
     eff = {(e["msg_id"], e["interval_us"]): e for e in ref.message_interval_effects()}
     assert eff[(331, 10000)]["hz_after"] == pytest.approx(100.2, abs=0.5)
@@ -172,7 +166,6 @@ def test_message_interval_effects():
     assert eff[(105, 0)]["hz_after"] == pytest.approx(50.0, abs=0.3)
 
 
-@needs_data
 def test_request_replies():
     rr = ref.request_replies()
     by_target = [(r["command"], r["target"], r["reply"]) for r in rr]
@@ -182,7 +175,6 @@ def test_request_replies():
     assert rr[1]["fields"]["capabilities"] == 59647
 
 
-@needs_data
 def test_parameters_read_back():
     p = ref.parameters()
     readme = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_FAIL_ACT_T": 5.0, "COM_DISARM_LAND": 2.0,
@@ -194,7 +186,6 @@ def test_parameters_read_back():
     assert isinstance(p["SYS_AUTOSTART"], int) and isinstance(p["COM_OF_LOSS_T"], float)
 
 
-@needs_data
 def test_mode_names_match_recorder():
     for e in _events("hb_change"):
         hb = e["observed"]["after"]
@@ -206,7 +197,6 @@ def test_mode_names_match_recorder():
         assert px4_mode_name(int(o["intended_custom_mode_hex"], 16)) == o["intended_mode"]
 
 
-@needs_data
 def test_mode_timeline_matches_recorder_changes():
     changes = [c for stem in ref.recordings() for c in ref._mode_changes(stem)]
     hb_ev, cm_ev = _events("hb_change"), _events("current_mode_change")
@@ -233,7 +223,6 @@ def test_mode_timeline_matches_recorder_changes():
     assert all(c["mode"] in ("OFFBOARD", "AUTO.RTL", "AUTO.LAND") for c in ref.mode_timeline("9"))
 
 
-@needs_data
 def test_heartbeat_fields_per_state():
     hb = ref.heartbeat_fields()
     assert hb["constant"] == {"type": [2], "autopilot": [12], "mavlink_version": [3]}
@@ -247,7 +236,6 @@ def test_heartbeat_fields_per_state():
     assert px4_mode_name(50593792) == "AUTO.LOITER"  # 0x03040000
 
 
-@needs_data
 def test_statustexts_chunking_and_tabs():
     texts = ref.statustexts()
     ev = _events("statustext")
@@ -269,7 +257,6 @@ def test_statustexts_chunking_and_tabs():
         assert ids == list(range(len(ids))), stem
 
 
-@needs_data
 def test_failsafe_timing():
     fs = {f["scenario"]: f for f in ref.failsafe_timing()}
     assert set(fs) == {"6", "7b", "9c", "9d"}
@@ -299,7 +286,6 @@ def test_failsafe_timing():
     assert fs["9d"]["invalid_setpoints"] == 250
 
 
-@needs_data
 def test_land_timing():
     lands = ref.land_timing()
     assert [l["scenario"] for l in lands] == ["7c", "9"]
@@ -321,7 +307,6 @@ def test_land_timing():
         assert l["vz_peak"] == pytest.approx(m["max_descent_speed_mps"], abs=0.01)
 
 
-@needs_data
 def test_disarm_in_air():
     d = ref.disarm_in_air()
     n, f = d["normal"], d["forced"]
@@ -338,7 +323,6 @@ def test_disarm_in_air():
     assert f["peak_descent_mps"] == pytest.approx(3.8, abs=0.1)
 
 
-@needs_data
 def test_auto_disarm_preflight_and_offboard_entry():
     a = ref.auto_disarm_preflight()
     prflt = ref.parameters()["COM_DISARM_PRFLT"]
@@ -356,7 +340,6 @@ def test_auto_disarm_preflight_and_offboard_entry():
     assert entries["4"]["arm_result"] == 1  # no offboard signal
 
 
-@needs_data
 def test_rate_step_response():
     r = ref.rate_step_response()
     pulses = r["pulses"]
@@ -379,7 +362,6 @@ def test_rate_step_response():
         assert fit["gain"] == pytest.approx(m["fopdt_px4_clock_ATTITUDE"]["gain"], abs=0.03)
 
 
-@needs_data
 def test_hover_thrust():
     h = ref.hover_thrust()
     assert h["hover_thrust"] == pytest.approx(0.4901, abs=0.0005)  # README s.11
@@ -395,7 +377,6 @@ def test_hover_thrust():
     assert s5["horizontal_drift_m"] == pytest.approx(0.37, abs=0.03)
 
 
-@needs_data
 def test_scenario_labels_and_lookup():
     assert ref.scenario_matches("7b", "7") and ref.scenario_matches("4-recover", "4")
     assert not ref.scenario_matches("10", "1") and not ref.scenario_matches("11", "1")
@@ -405,20 +386,52 @@ def test_scenario_labels_and_lookup():
         ref.recording_for("99")
 
 
-def test_missing_data_skips_with_reason(monkeypatch, tmp_path):
+def test_reference_data_is_in_the_repository(monkeypatch):
+    monkeypatch.delenv(ref.ENV_DATA, raising=False)
+    assert ref.data_dir() == ref.DEFAULT_DATA_DIR
+    assert ref.DEFAULT_DATA_DIR.relative_to(Path(__file__).resolve().parents[2]).as_posix() == "tests/data/px4_reference"
+    assert ref.missing_reason() is None
+    assert set(ref.tlog_paths()) == {_stem_of(e["group"]) for e in ref.events()}
+
+
+def _stem_of(group):
+    return group.split("_", 1)[1]
+
+
+def test_missing_data_is_an_error_naming_the_file(monkeypatch, tmp_path):
     monkeypatch.setenv(ref.ENV_DATA, str(tmp_path / "nowhere"))
-    monkeypatch.delenv(ref.ENV_REQUIRE, raising=False)
     reason = ref.missing_reason()
-    assert reason and "nowhere" in reason and ref.ENV_DATA in reason
+    assert reason and str(tmp_path / "nowhere" / "events.json") in reason and ref.ENV_DATA in reason
     ref.events.cache_clear()
     try:
-        with pytest.raises(pytest.skip.Exception, match="not found"):
+        with pytest.raises(ref.ReferenceDataMissing, match="events.json"):
             ref.events()
-        monkeypatch.setenv(ref.ENV_REQUIRE, "1")
-        with pytest.raises(FileNotFoundError):
-            ref.events()
+        with pytest.raises(FileNotFoundError, match="nowhere"):
+            ref.recordings()
     finally:
         ref.events.cache_clear()
+    monkeypatch.delenv(ref.ENV_DATA)
+    with pytest.raises(ref.ReferenceDataMissing, match=r"s99_none\.tlog.*git restore"):
+        ref.tlog_bytes("s99_none")
+
+
+def test_override_directory_may_hold_plain_or_compressed_files(monkeypatch, tmp_path):
+    stem = "s04_offboard_without_setpoints"
+    raw = ref.tlog_bytes(stem)
+    events = (ref.DEFAULT_DATA_DIR / "events.json").read_bytes()
+    (tmp_path / "tlogs").mkdir()
+    (tmp_path / "tlogs" / f"{stem}.tlog").write_bytes(raw)
+    (tmp_path / "tlogs" / "s03_arm_default_mode.tlog.gz").write_bytes(gzip.compress(ref.tlog_bytes("s03_arm_default_mode")))
+    (tmp_path / "events.json.xz").write_bytes(lzma.compress(events))
+    monkeypatch.setenv(ref.ENV_DATA, str(tmp_path))
+    assert ref.missing_reason() is None
+    assert set(ref.tlog_paths()) == {stem, "s03_arm_default_mode"}
+    assert ref.tlog_bytes(stem) == raw
+    assert ref.tlog_bytes("s03_arm_default_mode") == ref._read(str(ref.DEFAULT_DATA_DIR / "tlogs" / "s03_arm_default_mode.tlog.xz"))
+    plain = ref.Recording(tmp_path / "tlogs" / f"{stem}.tlog")
+    packed = ref.Recording(ref.DEFAULT_DATA_DIR / "tlogs" / f"{stem}.tlog.xz")
+    assert plain.stem == packed.stem == stem
+    assert (plain.n_frames, plain.n_sent, plain.n_bad) == (packed.n_frames, packed.n_sent, packed.n_bad)
 
 
 # =========================================================================== metric helpers
@@ -693,7 +706,6 @@ class ReplayAutopilot:
         return out
 
 
-@needs_data
 def test_harness_decodes_recorded_px4_frames_like_the_reference():
     rec = ref.recording_for("3")
     frames = ref.px4_frames(rec.stem)

@@ -19,8 +19,6 @@ from sitl_mock.streams import DEFAULT_RATES_HZ
 from . import reference as ref
 from .companion import ScriptedCompanion
 
-pytestmark = ref.requires_reference
-
 BOOT_READY_S = 5.5  # after STANDBY (rec. §1: 4.3-5.3 s)
 
 

@@ -23,7 +23,7 @@ def _nrd(*args, timeout=120, **kw):
 @pytest.mark.parametrize("traj,duration,bound", [("hover", 6, 0.02), ("lemniscate", 10, 0.2)])
 def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound):
     r = _nrd("fly", "--traj", traj, "--duration", str(duration), "--json", "--log-root", str(tmp_path))
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["rmse_m"] is not None and s["rmse_m"] < bound
@@ -35,7 +35,7 @@ def test_fly_nr_plus_over_udp(tmp_path):
     """nr-plus in real time: TIMESYNC-based latency compensation, the table of reference inputs, the same guard."""
     r = _nrd("fly", "--traj", "lemniscate", "--duration", "10", "--controller", "nr-plus", "--json",
              "--log-root", str(tmp_path))
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["controller"] == "nr-plus" and s["rmse_m"] < 0.03  # nr: ~0.05 m on this row
@@ -45,7 +45,7 @@ def test_fly_nr_plus_over_udp(tmp_path):
 def test_fly_pose_scheduled_over_udp(tmp_path):
     """--schedule pose: a tick per new pose; the command follows the pose by well under a period."""
     r = _nrd("fly", "--traj", "hover", "--duration", "6", "--schedule", "pose", "--json", "--log-root", str(tmp_path))
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["latency_ms"]["median"] < 5.0  # loose: a sanity bound, not a benchmark (nrd bench loop measures it)
@@ -76,7 +76,7 @@ def test_fly_over_a_serial_pty(tmp_path):
         assert path.startswith("/dev/")
         r = _nrd("fly", "--traj", "hover", "--duration", "5", "--connect", f"{path}:921600", "--json",
                  "--log-root", str(tmp_path))
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 0, r.stderr + r.stdout[-3000:]
         s = json.loads(r.stdout)
         assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     finally:

@@ -18,7 +18,7 @@ from nrd.bench.loop import LOOP_TARGETS, check_targets, tick_stats
 from nrd.bench.sim import OTHER, categorize, profile_breakdown, rtf_target
 from nrd.bench.sweep import FACTORS, factor_defaults, plan_settings, render_table, scenario_overrides, write_scenario
 from nrd.cli import main
-from nrd.daemon import LOG_COLUMNS
+from nrd.records.ticks_schema import LOG_COLUMNS
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -120,9 +120,9 @@ def test_tick_stats_no_samples(tmp_path):
 
 
 @pytest.mark.parametrize("filename,needle", [
-    ("/work/main/sitl_mock/physics.py", "sitl_mock physics"),
-    ("/work/main/sitl_mock/px4/allocation.py", "sitl_mock PX4 controllers"),
-    ("/work/main/sitl_mock/estimator.py", "sitl_mock other"),
+    ("/srv/checkout/sitl_mock/physics.py", "sitl_mock physics"),
+    ("/srv/checkout/sitl_mock/px4/allocation.py", "sitl_mock PX4 controllers"),
+    ("/srv/checkout/sitl_mock/estimator.py", "sitl_mock other"),
     ("/x/site-packages/pymavlink/dialects/v20/common.py", "MAVLink codec"),
     ("nrd/link/codec.py", "MAVLink codec"),
     ("nrd/link/session.py", "nrd link"),

@@ -11,7 +11,7 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from nrd.core.config import ConfigError, bounded, from_mapping, load_yaml, one_of, to_mapping
+from nrd.core.config import ConfigError, bounded, check_ranges, from_mapping, load_yaml, one_of, to_mapping
 
 # Dataclasses at module level: typing.get_type_hints resolves names from module globals.
 
@@ -223,6 +223,36 @@ def test_literal_choices():
     # True == 1 in Python, but a YAML boolean is not the number 1
     e = err(Controller, {"level": True})
     assert e.key == "level" and "True is not allowed; choose one of 1, 2" in e.problem
+
+
+@dataclass(frozen=True)
+class CheckedInCode:
+    """Built in code (not from YAML): check_ranges runs from __post_init__."""
+
+    gain: float = bounded(1.0, 0.0, 10.0)
+    predictor: str = one_of("linear", ("linear", "nonlinear"))
+
+    def __post_init__(self):
+        check_ranges(self)
+
+
+def test_check_ranges_checks_one_of_fields():
+    assert CheckedInCode(predictor="nonlinear").predictor == "nonlinear"
+    with pytest.raises(ConfigError) as exc:
+        CheckedInCode(predictor="neural")
+    assert exc.value.key == "CheckedInCode.predictor"
+    assert exc.value.problem == "'neural' is not allowed; choose one of linear, nonlinear"
+    with pytest.raises(ConfigError) as exc:  # the same style as the bounded check next to it
+        CheckedInCode(gain=11.0)
+    assert exc.value.key == "CheckedInCode.gain" and "out of range" in exc.value.problem
+
+
+@given(st.text().filter(lambda v: v not in ("linear", "nonlinear")))
+def test_check_ranges_rejects_any_string_outside_the_choices(value):
+    with pytest.raises(ConfigError) as exc:
+        CheckedInCode(predictor=value)
+    assert exc.value.key == "CheckedInCode.predictor"
+    assert exc.value.problem == f"{value!r} is not allowed; choose one of linear, nonlinear"
 
 
 # --- Optional, unions, nesting --------------------------------------------------------------------

@@ -149,21 +149,78 @@ def test_tracking_error_bound_passes_above_fires_nan_is_not_applicable():
     assert (ev.kind, ev.action) == ("tracking_error", "abort_land")
 
 
-# --- overruns -----------------------------------------------------------------------------------
+# --- loop health: the setpoint stream, not late ticks ------------------------------------------
 
 
-def test_overruns_fire_after_more_than_the_maximum_in_a_row_and_reset():
-    g = fresh_guard(max_consecutive_overruns=5)
+def _fresh(v, t):
+    """Telemetry just received at ``t``: only the loop-health rules can fire."""
+    for name in v.last:
+        v.last[name] = t
+    return v
+
+
+def _stream(g, v, times, *, overrun=False):
+    """Tick at each time: check, then send a setpoint (what the daemon does); the events raised."""
+    out = []
+    for t in times:
+        _fresh(v, t)
+        ev = g.check(t, v, phase="track", overrun=overrun)
+        if ev is not None:
+            out.append(ev)
+        g.note_setpoint(t)
+    return out
+
+
+def test_late_ticks_alone_never_abort():
+    """Scheduler noise: 100 overrunning ticks in a row at a 95 Hz effective rate (the old rule aborted at 6)."""
+    g = fresh_guard()
     v = FakeVehicle()
-    for _ in range(5):
-        assert g.check(T, v, phase="track", overrun=True) is None
-    assert g.consecutive_overruns == 5
-    assert g.check(T, v, phase="track", overrun=False) is None
-    assert g.consecutive_overruns == 0
-    for _ in range(5):
-        assert g.check(T, v, phase="track", overrun=True) is None
-    ev = g.check(T, v, phase="track", overrun=True)  # the 6th in a row
-    assert (ev.kind, ev.action) == ("overruns", "abort_land") and "6 consecutive" in ev.reason
+    assert _stream(g, v, [k / 95.0 for k in range(300)], overrun=True) == []
+    assert g.overruns == 300 and g.consecutive_overruns == 300 and g.latched is None
+
+
+def test_command_gap_at_the_bound_passes_just_over_fires():
+    g = fresh_guard(max_command_gap_s=0.25)
+    v = FakeVehicle()
+    _stream(g, v, [0.0])
+    assert g.check(0.25, _fresh(v, 0.25), phase="track") is None  # exactly the bound: passes
+    t = math.nextafter(0.25, UP)
+    ev = g.check(t, _fresh(v, t), phase="track")
+    assert (ev.kind, ev.action) == ("command_gap", "abort_land") and "250 ms" in ev.reason
+
+
+def test_no_gap_rule_before_the_first_setpoint():
+    g = fresh_guard()
+    assert g.check(5.0, _fresh(FakeVehicle(), 5.0), phase="stream") is None
+
+
+def test_achieved_rate_below_the_fraction_fires_only_with_a_full_window():
+    g = fresh_guard(min_rate_fraction=0.5, rate_window_s=1.0)  # loop 100 Hz: at least 50 setpoints in 1 s
+    v = FakeVehicle()
+    # 40 Hz from the start: no verdict until a full window has passed since the first setpoint
+    times = [k / 40.0 for k in range(39)]  # up to 0.95 s
+    assert _stream(g, v, times) == []
+    ev = _stream(g, v, [1.0, 1.025])[0]
+    assert ev.kind == "low_rate" and "39 setpoints/s" in ev.reason  # 0.025 .. 0.95 s and the one due at 1.0
+
+
+def test_achieved_rate_at_the_fraction_passes_one_less_fires():
+    """Binary-exact times: 64 setpoints/s against a 0.64 x 100 Hz bound passes; a missing one fires."""
+    g = fresh_guard(min_rate_fraction=0.64, rate_window_s=1.0)
+    v = FakeVehicle()
+    assert _stream(g, v, [k / 64.0 for k in range(256)]) == []
+    times = [k / 64.0 for k in range(256, 320) if k != 300]  # one setpoint lost
+    ev = _stream(g, v, times)
+    assert [e.kind for e in ev] == ["low_rate"] and "63 setpoints/s" in ev[0].reason
+
+
+def test_a_stalled_loop_is_caught_within_the_gap_bound():
+    """100 Hz, then a 300 ms stall (a blocked event loop): command_gap at the first tick after it."""
+    g = fresh_guard()
+    v = FakeVehicle()
+    assert _stream(g, v, [k * 0.01 for k in range(200)]) == []
+    ev = g.check(1.99 + 0.3, _fresh(v, 2.29), phase="track", overrun=True)
+    assert ev.kind == "command_gap"
 
 
 # --- RC -----------------------------------------------------------------------------------------
@@ -430,3 +487,41 @@ def test_real_vehicle_state_has_the_interface_the_guard_reads():
     ev = fresh_guard().check(5.0, state, phase="stream")
     assert ev.kind == "heartbeat_lost"  # never heard from the autopilot
     assert [k for k, _ in fresh_guard().findings(5.0, state)] == ["heartbeat_lost", "pose_stale"]
+
+
+# --- the guard as the one record of guard events and overruns ----------------------------------
+
+
+def test_events_keep_every_latched_event_in_order_and_only_those():
+    g = fresh_guard()
+    v = FakeVehicle(remaining_pct=5.0)  # battery_low: return_land (severity 1)
+    first = g.check(T, v, phase="track")
+    assert first.kind == "battery_low"
+    assert g.check(T, v, phase="track") is None  # the same again: no new event
+    assert g.trigger(T, "bad_command", "thrust NaN").kind == "bad_command"  # abort_land (2) escalates
+    assert g.trigger(T, "geofence", "outside") is None  # same severity: not latched, not an event
+    assert [e.kind for e in g.events] == ["battery_low", "bad_command"]
+    assert [e.kind for e in g.history] == ["battery_low", "bad_command", "geofence"]  # first of each kind
+    s = g.summary()
+    assert [e["kind"] for e in s["events"]] == ["battery_low", "bad_command"]
+    assert s["latched"]["kind"] == "bad_command"
+
+
+def test_every_kill_request_latches_and_is_returned():
+    g = fresh_guard()
+    a, b = g.kill(T), g.kill(T + 0.01)
+    assert a is not None and b is not None and b.t == pytest.approx(T + 0.01)
+    assert [e.kind for e in g.events] == ["kill", "kill"] and g.action == "force_disarm"
+
+
+def test_overruns_total_counts_every_overrun_in_the_active_phases():
+    g = fresh_guard()
+    v = FakeVehicle()
+    pattern = [True, True, False, True, False, False, True]
+    for o in pattern:
+        g.check(T, v, phase="track", overrun=o)
+        g.note_setpoint(T)
+    g.check(T, v, phase="done", overrun=True)  # inactive phase: not checked, not counted
+    assert g.overruns == sum(pattern) and g.consecutive_overruns == 1
+    g.reset()
+    assert g.overruns == 0 and g.events == [] and g.latched is None

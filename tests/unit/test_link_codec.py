@@ -3,10 +3,8 @@ garbage, corruption, sequence gaps, signing, and the PX4 SITL recordings."""
 
 from __future__ import annotations
 
-import glob
 import hashlib
 import math
-import os
 import statistics
 import struct
 import time
@@ -20,7 +18,6 @@ from nrd.link import codec as codec_mod
 from nrd.link.codec import MavCodec, mavlink, message_class, signing_timestamp_from_unix
 
 NAN = float("nan")
-REFERENCE = "/work/shared/px4_reference/tlogs"
 
 # ---------------------------------------------------------------- independent MAVLink 2 framing
 # From the MAVLink 2 serialization spec: CRC-16/MCRF4XX (reflected 0x1021, init 0xFFFF),
@@ -584,9 +581,15 @@ def test_encode_decode_cost(capsys):
 
 
 # ---------------------------------------------------------------- PX4 SITL recordings
-def _tlog_streams(path):
-    """(from PX4, sent by the companion) byte streams of a tlog, framed independently of the codec."""
-    data = open(path, "rb").read()
+def _tlog_streams(stem):
+    """(from PX4, sent by the companion) byte streams of a tlog, framed independently of the codec.
+
+    The recordings are tests/data/px4_reference/tlogs/*.tlog.xz (tests/conformance/README.md);
+    reference.tlog_bytes decompresses them (cached) and raises, naming the file, if one is missing.
+    """
+    from tests.conformance import reference as ref
+
+    data = ref.tlog_bytes(stem)
     streams = {0: [], 1: []}
     i = 0
     while i < len(data):
@@ -604,8 +607,8 @@ def _tlog_streams(path):
 MISSING_FROM_COMMON = {8, 290, 291, 380, 410, 411, 436, 441, 514}
 
 
-def _check_recording(path):
-    from_px4, sent = _tlog_streams(path)
+def _check_recording(stem):
+    from_px4, sent = _tlog_streams(stem)
     rx = MavCodec(255, 190, deliver_unknown=True)
     blob = b"".join(from_px4)
     out = []
@@ -629,13 +632,15 @@ def _check_recording(path):
     return len(from_px4)
 
 
-@pytest.mark.skipif(not os.path.isdir(REFERENCE), reason="PX4 reference recordings not available")
 def test_px4_recording_decodes_cleanly():
-    assert _check_recording(os.path.join(REFERENCE, "s04_offboard_without_setpoints.tlog")) > 3000
+    assert _check_recording("s04_offboard_without_setpoints") > 3000
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.path.isdir(REFERENCE), reason="PX4 reference recordings not available")
 def test_all_px4_recordings_decode_cleanly():
-    total = sum(_check_recording(p) for p in sorted(glob.glob(os.path.join(REFERENCE, "*.tlog"))))
+    from tests.conformance import reference as ref
+
+    stems = ref.tlog_paths()
+    assert len(stems) == 6, f"expected the 6 PX4 recordings in {ref.data_dir() / 'tlogs'}, found {sorted(stems)}"
+    total = sum(_check_recording(stem) for stem in stems)
     assert total == 130_378  # README: frames from PX4

@@ -15,7 +15,7 @@ from nrd.control.disturbance import DisturbanceObserver
 from nrd.core.frames import GRAVITY_MPS2
 from nrd.flight.preflight import preflight
 from nrd.app.runner import run_sim
-from nrd.controllers.setpoints import NRPlusSetpoints
+from nrd.controllers.nr_plus import NRPlusController
 from nrd.core.thrust_models import make_thrust_model
 from nrd.link.timesync import TimeSync, one_way_latency_s, pose_time_s
 from nrd.trajectories import make_trajectory
@@ -40,13 +40,15 @@ def test_a_rate_infeasible_reference_is_flown_with_the_fallback_horizon_and_said
     cfg = dataclasses.replace(CFG, vehicle=dataclasses.replace(CFG.vehicle, max_acc_mps2=9.81, max_rate_radps=3.84))
     warnings = preflight(cfg, traj, 20.0)
     assert any("fallback horizon 0.8 s" in w and "scales its reference input profile" in w for w in warnings)
-    sp = NRPlusSetpoints(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
+    sp = NRPlusController(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
     sp._choose_horizon(SimpleNamespace(traj=traj))
     assert sp.horizon_s == 0.8 and sp.controller.horizons_s == pytest.approx((0.8,) * 4)
-    assert "3.12 rad/s" in sp.notes[0] and "\n" not in sp.notes[0]
-    ok = NRPlusSetpoints(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
+    notes = sp.drain_notes()
+    assert len(notes) == 1 and "3.12 rad/s" in notes[0] and "\n" not in notes[0]
+    assert sp.drain_notes() == [] and sp.describe()["controller_notes"] == notes  # said once, kept for the summary
+    ok = NRPlusController(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
     ok._choose_horizon(SimpleNamespace(traj=make_trajectory("lemniscate")))
-    assert ok.horizon_s == pytest.approx(NR_PLUS_DEFAULTS["horizon_s"]) and ok.notes == []
+    assert ok.horizon_s == pytest.approx(NR_PLUS_DEFAULTS["horizon_s"]) and ok.drain_notes() == []
 
 
 def test_disturbance_observer_converges_to_a_constant_disturbance():

@@ -366,15 +366,19 @@ def test_lag_aware_prediction_removes_the_lag_error_on_a_lagged_plant():
 
 
 def test_the_paper_controller_has_no_variants_and_uses_the_paper_code():
-    from nrd.controllers.setpoints import NRPlusSetpoints, NRSetpoints, make_setpoints
-    from nrd.core.thrust_models import make_thrust_model
+    from nrd.app.config import load_app_config
+    from nrd.control.nr_flow import NRController as PaperFlow
+    from nrd.control.nr_plus import NRPlusController as PlusFlow
+    from nrd.controllers.registry import make_controller
 
-    tm = make_thrust_model("x500v2_paper")
-    assert NRConfig().variants == ()
-    sp = make_setpoints("nr", NRConfig(), tm)
-    assert type(sp) is NRSetpoints
-    assert isinstance(make_setpoints("nr", dataclasses.replace(NRConfig(), input_profile=True), tm), NRPlusSetpoints)
-    assert isinstance(make_setpoints("nr-plus", NRConfig(), tm), NRPlusSetpoints)
+    cfg = load_app_config(None)
+    assert NRConfig().variants == () and cfg.controller.variants == ()
+    nr = make_controller("nr", cfg)
+    assert type(nr.controller) is PaperFlow and nr.name == "nr"
+    assert type(make_controller("nr-variants", cfg).controller) is PaperFlow  # nothing switched on: the paper's code
+    on = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, input_profile=True))
+    assert type(make_controller("nr-variants", on).controller) is PlusFlow
+    assert type(make_controller("nr-plus", cfg).controller) is PlusFlow
 
 
 def test_nr_plus_config_section_is_validated(tmp_path):

@@ -26,7 +26,7 @@ import math
 import numpy as np
 import pytest
 
-from nrd.frames import euler_from_quat
+from nrd.core.frames import euler_from_quat
 from sitl_mock.estimator import Estimator
 from sitl_mock.physics import initial_state, step
 from sitl_mock.px4.allocation import Allocator
@@ -221,7 +221,7 @@ def test_yaw_rate_response_matches_px4_sitl():
     assert 0.4 <= coast <= 0.8
 
 
-# --- against the raw recording (needs ../shared/px4_reference) -----------------------------------------
+# --- against the raw recording (tests/data/px4_reference, via tests/conformance/reference.py) ---------
 
 
 def _recorded_pulses():

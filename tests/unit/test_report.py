@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from nrd.cli import main
-from nrd.daemon import LOG_COLUMNS
+from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.records.report import (
     DEFAULT_RATE_LIMIT_RADPS,
     PLOT_FILES,

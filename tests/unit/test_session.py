@@ -350,6 +350,76 @@ def test_default_streams():
     assert DEFAULT_STREAM_RATES_HZ["ODOMETRY"] == 100.0
 
 
+def test_session_events_for_the_flight_log():
+    s, wire, clock = make_session(stream_rates_hz={"HEARTBEAT": 2.0}, command_timeout_s=0.5, command_retries=1,
+                                  timesync_hz=10.0)
+    s.on_bytes(px4_heartbeat(), 50.0)
+    ((t, kind, f),) = s.drain_events()
+    assert (t, kind, f) == (50.0, "target_acquired", {"sysid": 1, "compid": 1, "autopilot": 12, "type": 2})
+    # SET_MESSAGE_INTERVAL HEARTBEAT: FAILED (PX4's answer) -> the final ACK and the refusal
+    s.tick(50.0)
+    s.on_bytes(ack(511, 4), 50.004)
+    s.tick(50.01)
+    (_, k1, res), (_, k2, ref) = [e for e in s.drain_events() if e[1] != "timesync_converged"]
+    assert (k1, res["command"], res["command_name"], res["result"], res["result_name"]) == (
+        "command_result", 511, "SET_MESSAGE_INTERVAL", 4, "FAILED")
+    assert res["latency_s"] == pytest.approx(0.004) and (res["attempts"], res["retries"]) == (1, 0)
+    assert (k2, ref["name"], ref["result"], ref["result_name"]) == ("stream_refused", "HEARTBEAT", 4, "FAILED")
+    assert "refused: FAILED after 1 request(s)" in ref["reason"]
+    # a command answered after one resend: latency from the first send, retries 1
+    clock.t = 50.1
+    h = s.command(176, 1, 6)
+    s.tick(50.6)
+    s.on_bytes(ack(176, 0), 50.65)
+    (_, kind, f), = s.drain_events()
+    assert (kind, f["command_name"], f["result_name"], f["attempts"], f["retries"]) == (
+        "command_result", "DO_SET_MODE", "ACCEPTED", 2, 1)
+    assert f["latency_s"] == pytest.approx(0.55) == h.latency_s
+    # IN_PROGRESS once, then the final ACK
+    clock.t = 51.0
+    s.command(21)
+    s.on_bytes(ack(21, 5, progress=10), 51.01)
+    s.on_bytes(ack(21, 5, progress=20), 51.02)
+    s.on_bytes(ack(21, 0), 51.03)
+    assert [(e[1], e[2].get("progress"), e[2].get("result_name")) for e in s.drain_events()] == [
+        ("command_in_progress", 10, None), ("command_result", None, "ACCEPTED")]
+    # no ACK at all: failed with the attempts; a superseded command is said too
+    clock.t = 52.0
+    s.command(400, 1)
+    s.tick(52.5)
+    s.tick(53.0)
+    (_, kind, f), = s.drain_events()
+    assert (kind, f["command_name"], f["attempts"]) == ("command_failed", "COMPONENT_ARM_DISARM", 2)
+    s.command(400, 1)
+    s.command(400, 0, 21196, supersede=True)
+    (_, kind, f), = s.drain_events()
+    assert (kind, f["command"], f["attempts"]) == ("command_superseded", 400, 1)
+    # TIMESYNC converging is an event (once)
+    for k in range(8):
+        t = 54.0 + 0.1 * k
+        s.tick(t)
+        for _, req in wire.messages("TIMESYNC"):
+            s.on_bytes(px4_frame("TIMESYNC", tc1=round((t + 0.001 - 43.0) * 1e9), ts1=req.ts1), t + 0.002)
+    conv = [e for e in s.drain_events() if e[1] == "timesync_converged"]
+    assert len(conv) == 1 and conv[0][2]["offset_s"] == pytest.approx(-43.0, abs=1e-6)
+
+
+def test_undrained_events_are_bounded_and_the_drops_counted():
+    s, wire, clock = make_session(stream_rates_hz={}, max_undrained_events=5)
+    s.on_bytes(px4_heartbeat(), 50.0)  # target_acquired: event 1
+    for k in range(7):  # events 2..8: command results
+        s.command(176, 1, k)
+        s.on_bytes(ack(176, 0), 50.0)
+    got = s.drain_events()
+    assert len(got) == 5 and [e[1] for e in got] == ["command_result"] * 5
+    assert [int(s.commands[i].params[1]) for i in range(2, 7)] == list(range(2, 7))  # the newest five, in order
+    assert s.counters["events"] == 8 and s.counters["events_dropped"] == 3
+    assert s.drain_events() == [] and isinstance(got, list)
+    assert len(s.events) == 8  # the recent-events ring keeps its own (larger) window
+    with pytest.raises(ValueError, match="max_undrained_events"):
+        make_session(max_undrained_events=0)
+
+
 # --------------------------------------------------------------------------- lockstep with sitl_mock
 
 #: our clock runs OFFSET s ahead of PX4 boot time (a companion that booted earlier)

@@ -2,9 +2,9 @@
 
 import pytest
 
+from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavResult
 from nrd.link.px4_modes import custom_mode
-from sitl_mock.commander import (FORCE_MAGIC, LANDED, LOITER, MAV_RESULT, MAV_STATE, OFFBOARD, RTL, Ack, Commander,
-                                 CommanderParams, Text)
+from sitl_mock.commander import LANDED, LOITER, MAV_STATE, OFFBOARD, RTL, Ack, Commander, CommanderParams, Text
 
 SRC = (255, 190)
 
@@ -36,7 +36,7 @@ def test_boot_state_matches_recording():
 
 def test_arm_before_standby_is_temporarily_rejected():
     c = Commander()
-    assert c.on_command(400, (1,), SRC, 1.3) == MAV_RESULT["TEMPORARILY_REJECTED"]
+    assert c.on_command(400, (1,), SRC, 1.3) == MavResult.TEMPORARILY_REJECTED
     assert "Arming denied: Resolve system health failures first\t" in texts(c)
     assert not c.armed
 
@@ -57,7 +57,7 @@ def test_offboard_without_signal_accepted_disarmed_but_arming_refused():
     assert c.on_command(176, (1, 6, 0), SRC, 6.0) == 0
     assert c.nav_state == OFFBOARD and c.base_mode == 1
     assert c.system_status(6.0) == MAV_STATE["UNINIT"]  # rec. §4b
-    assert c.on_command(400, (1,), SRC, 6.1) == MAV_RESULT["TEMPORARILY_REJECTED"]
+    assert c.on_command(400, (1,), SRC, 6.1) == MavResult.TEMPORARILY_REJECTED
     c.on_offboard_signal(6.2)
     assert c.system_status(6.2) == MAV_STATE["STANDBY"]
     assert c.on_command(400, (1,), SRC, 6.3) == 0 and c.base_mode == 129
@@ -111,9 +111,9 @@ def test_nav_land_detect_and_disarm_then_back_to_offboard():
 
 def test_disarm_in_air_needs_force():
     c = _flying_offboard()
-    assert c.on_command(400, (0, 0), SRC, 8.0) == MAV_RESULT["TEMPORARILY_REJECTED"]
+    assert c.on_command(400, (0, 0), SRC, 8.0) == MavResult.TEMPORARILY_REJECTED
     assert "Disarming denied: not landed\t" in texts(c) and c.armed
-    assert c.on_command(400, (0, FORCE_MAGIC), SRC, 8.01) == 0
+    assert c.on_command(400, (0, FORCE_DISARM_MAGIC), SRC, 8.01) == 0
     assert not c.armed and "Disarmed by external command\t" in texts(c)
     assert c.nav_state == OFFBOARD
     run(c, 8.01, 8.4, on_ground=False, signal=True)
@@ -125,14 +125,14 @@ def test_disarm_in_air_needs_force():
 def test_mode_rules():
     c = Commander()
     assert c.on_command(176, (1, 4, 6), SRC, 6.0) == 0 and c.custom_mode == custom_mode(4, 6)
-    assert c.on_command(176, (1, 9, 0), SRC, 6.0) == MAV_RESULT["DENIED"]
-    assert c.on_command(176, (0, 6, 0), SRC, 6.0) == MAV_RESULT["DENIED"]
-    assert c.on_command(176, (1, 1, 0), SRC, 6.0) == MAV_RESULT["TEMPORARILY_REJECTED"]  # manual needs RC
+    assert c.on_command(176, (1, 9, 0), SRC, 6.0) == MavResult.DENIED
+    assert c.on_command(176, (0, 6, 0), SRC, 6.0) == MavResult.DENIED
+    assert c.on_command(176, (1, 1, 0), SRC, 6.0) == MavResult.TEMPORARILY_REJECTED  # manual needs RC
     assert Commander(CommanderParams(rc_present=True)).on_command(176, (1, 1, 0), SRC, 6.0) == 0
     assert c.on_command(31999, (), SRC, 6.0) is None  # not a commander command: the caller answers UNSUPPORTED
     armed = _flying_offboard()
     run(armed, 8.0, 10.0, on_ground=False)  # stale signal -> failsafe
-    assert armed.on_command(176, (1, 6, 0), SRC, 10.0) == MAV_RESULT["TEMPORARILY_REJECTED"]
+    assert armed.on_command(176, (1, 6, 0), SRC, 10.0) == MavResult.TEMPORARILY_REJECTED
 
 
 @pytest.mark.parametrize("action,mode", [("land", (4, 6)), ("hold", (4, 3)), ("position", (3, 0))])
@@ -148,8 +148,8 @@ def test_configurable_loss_action(action, mode):
 
 def test_forced_rejections_for_scenarios():
     c = Commander()
-    c.force_results(arm=MAV_RESULT["DENIED"], mode=MAV_RESULT["TEMPORARILY_REJECTED"])
-    assert c.on_command(400, (1,), SRC, 10.0) == MAV_RESULT["DENIED"]
-    assert c.on_command(176, (1, 6, 0), SRC, 10.0) == MAV_RESULT["TEMPORARILY_REJECTED"]
+    c.force_results(arm=MavResult.DENIED, mode=MavResult.TEMPORARILY_REJECTED)
+    assert c.on_command(400, (1,), SRC, 10.0) == MavResult.DENIED
+    assert c.on_command(176, (1, 6, 0), SRC, 10.0) == MavResult.TEMPORARILY_REJECTED
     events = c.drain()
     assert acks(events) == [2, 1] and all(e.target_system == 255 for e in events if isinstance(e, Ack))

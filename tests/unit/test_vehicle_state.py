@@ -512,6 +512,16 @@ def test_drain_statustexts_closes_timed_out_texts(vs):
     assert st_.raw == ARMING_DENIED[:50]
 
 
+def test_undrained_statustexts_are_bounded_and_the_drops_counted(clock):
+    v = VehicleState(clock, max_undrained_statustexts=3)
+    for k in range(5):
+        v.update(statustext(f"text {k}".encode(), k + 1, 0), 1.0 + k)
+    got = v.drain_statustexts()
+    assert isinstance(got, list) and [t.text for t in got] == ["text 2", "text 3", "text 4"]  # the newest, in order
+    assert v.counters["statustexts_dropped"] == 2 and v.counters["statustexts"] == 5
+    assert v.drain_statustexts() == [] and len(v.statustexts) == 5
+
+
 # --------------------------------------------------------------------------- odd input
 
 

@@ -1,0 +1,41 @@
+"""summary.json of one flight: what was flown, how well, how it ended.  Pure: reads a finished daemon.
+
+Fields: the trajectory, controller (name, its :meth:`describe` fields) and the
+barrier box of the config's ``controller`` section (what ``nrd report`` draws);
+the metrics (:class:`nrd.daemon.metrics.FlightMetrics`: RMSE, timing, input
+ranges); the guard's record (latched events in order, overrun count); the
+mission's outcome; the vehicle's last landed and armed state; the link counters;
+where the log is; simulated time and the real-time factor.
+"""
+
+from __future__ import annotations
+
+__all__ = ["flight_summary"]
+
+
+def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
+    cfg, mission, vehicle, guard = daemon.cfg, daemon.mission, daemon.vehicle, daemon.guard
+    hb = vehicle.heartbeat
+    landed = vehicle.landed_state
+    ctl = cfg.controller
+    return {
+        "traj": getattr(daemon.traj, "name", str(daemon.traj)),
+        "controller": daemon.controller_name,
+        "rate_limit_radps": list(ctl.rate_limit_radps),
+        "thrust_limits_n": [ctl.thrust_min_n, ctl.thrust_max_n],
+        "vehicle": cfg.vehicle.name,
+        "duration_s": daemon.times.duration_s,
+        **daemon.controller.describe(),
+        **daemon.metrics.summary(cfg.mission.transient_s),
+        "overruns": guard.overruns,
+        "outcome": mission.outcome or "aborted",
+        "abort_reason": mission.abort_reason,
+        "guard_events": [{"t_s": round(e.t, 3), "kind": e.kind, "reason": e.reason, "action": e.action}
+                         for e in guard.events],
+        "landed": landed is not None and bool(landed.on_ground),
+        "disarmed": hb is not None and not hb.armed,
+        "link": daemon.session.counters,
+        "log_dir": str(daemon.log.run_dir),
+        "sim_time_s": round(sim_s, 3),
+        "realtime_factor": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+    }
