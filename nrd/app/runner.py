@@ -22,10 +22,11 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 from nrd.core.clock import SimClock, WallClock
 from nrd.controllers.registry import make_controller
+from nrd.app.signals import SignalEscalation
 from nrd.daemon import Daemon
 from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.link.codec import MavCodec
@@ -88,8 +89,12 @@ def _open_log(traj_name: str, controller: str, run_root, clock):
 
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
             duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None, on_progress=None,
-            viewer=None) -> dict:
-    """Fly one mission in lockstep with sitl_mock; the summary dict (``viewer``: a live view, closed at the end)."""
+            viewer=None, signals: Sequence[tuple[float, str]] = ()) -> dict:
+    """Fly one mission in lockstep with sitl_mock; the summary dict (``viewer``: a live view, closed at the end).
+
+    ``signals``: (sim time s, 'SIGINT' | 'SIGTERM' | 'SIGUSR1') delivered through the same escalation as
+    real signals (:class:`nrd.app.signals.SignalEscalation`), for testing the operator's paths in lockstep.
+    """
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
     from sitl_mock.lockstep import Lockstep
@@ -103,8 +108,11 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     session = _session(cfg, clock, state, lambda data: bench.companion_send(data, clock.now()))
 
     holder = {}
+    pending = sorted((float(ts), name) for ts, name in signals)
 
     def world(t: float) -> None:
+        while pending and pending[0][0] <= t and "signals" in holder:
+            holder["signals"](pending.pop(0)[1])
         bench.run_until(t)
         got = bench.companion_receive(t)
         for t_arrive, data in got:
@@ -119,11 +127,10 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
         daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
                         on_progress=on_progress, viewer=viewer)
         holder["daemon"] = daemon
+        holder["signals"] = SignalEscalation(daemon)
+        daemon.summary_extra = {"vehicle": mock.nominal_model.name, "scenario": mock.scenario.name, "mode": "sim",
+                                "warnings": warnings}
         summary = asyncio.run(_run_daemon(daemon, state))
-        summary["vehicle"] = mock.nominal_model.name
-        summary["scenario"] = mock.scenario.name
-        summary["mode"] = "sim"
-        summary["warnings"] = warnings
         log.write_summary(summary)
     finally:
         log.close()
@@ -135,6 +142,12 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
 async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer=None):
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
     controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
+    if connect is None:  # the embedded mock's own inputs, checked here: a clear error now, not a mock that dies
+        from sitl_mock.scenarios import load_scenarios
+        from sitl_mock.vehicle import load_vehicle
+
+        load_vehicle(vehicle or cfg.sim.vehicle)
+        load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
     from nrd.link.transport import make_transport
 
     clock = WallClock()
@@ -149,30 +162,36 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     session = _session(cfg, clock, state, lambda data: transport.send(data))
     holder["session"] = session
     await transport.open()
-    mock_proc = None
-    if connect is None:
-        port = transport.local_address[1]
-        mock_proc = _start_mock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
-                                port, (duration_s or cfg.mission.default_duration_s) + 180.0)
     log = _open_log(traj.name, controller.name, run_root, clock)
+    mock = None
+    if connect is None:
+        mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
+                            transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
+                            log.run_dir / MOCK_LOG_FILE)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
                     on_progress=on_progress, viewer=viewer)
     holder["daemon"] = daemon
-    for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
-        loop.add_signal_handler(sig, daemon.request_stop, f"{name} received")
-    loop.add_signal_handler(signal.SIGUSR1, daemon.request_kill)
+    daemon.summary_extra = {
+        "vehicle": (vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name, "mode": "fly",
+        "warnings": warnings,
+        "connect": connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"}
+    escalate = SignalEscalation(daemon)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+        loop.add_signal_handler(sig, escalate, sig.name)
     pid_file = _pid_file()
+    watch = asyncio.create_task(mock.watch(daemon)) if mock is not None else None
     try:
         pid_file.write_text(str(os.getpid()))
         summary = await _run_daemon(daemon, state)
-        summary["vehicle"] = (vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name
-        summary["mode"] = "fly"
-        summary["warnings"] = warnings
-        summary["connect"] = connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"
+        if mock is not None and mock.failure is not None:
+            summary["abort_reason"] = summary.get("abort_reason") or mock.failure
+            summary["embedded_mock"] = mock.failure
         log.write_summary(summary)
     finally:
+        if watch is not None:
+            watch.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             loop.remove_signal_handler(sig)
         with contextlib.suppress(OSError):
@@ -181,12 +200,8 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         if viewer is not None:
             viewer.close()
         transport.close()
-        if mock_proc is not None:
-            mock_proc.terminate()
-            try:
-                mock_proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                mock_proc.kill()
+        if mock is not None:
+            mock.stop()
     return summary
 
 
@@ -199,13 +214,65 @@ def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None,
                             viewer))
 
 
-def _start_mock(vehicle: str, scenario: Optional[str], port: int, duration_s: float) -> subprocess.Popen:
-    """The built-in sitl_mock on 127.0.0.1, sending to our port (PX4 SITL's convention, ephemeral ports)."""
-    cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}", "--local-port", "0",
-           "--duration", f"{duration_s:.0f}"]
-    if scenario:
-        cmd += ["--scenario", scenario]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+#: the embedded mock's stdout and stderr, in the run directory
+MOCK_LOG_FILE = "sitl_mock.log"
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Linux: SIGTERM this child when its parent dies (prctl PR_SET_PDEATHSIG), so no mock outlives nrd."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
+class EmbeddedMock:
+    """The built-in sitl_mock as a child process on 127.0.0.1, sending to our port (PX4 SITL's convention).
+
+    Its output goes to ``log_path`` (never an unread pipe, which would block it once full); it dies with
+    nrd (PR_SET_PDEATHSIG on Linux, and :meth:`stop` on every exit path); :meth:`watch` turns an early exit
+    (a bad ``--vehicle`` or ``--scenario``, a crash) into a stop of the mission with the mock's own last
+    error line, instead of a wait for a HEARTBEAT that never comes.
+    """
+
+    def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path):
+        cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}",
+               "--local-port", "0", "--duration", f"{duration_s:.0f}"]
+        if scenario:
+            cmd += ["--scenario", scenario]
+        self.log_path = Path(log_path)
+        self._log = open(self.log_path, "wb")
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+        self.failure: Optional[str] = None
+
+    def last_error(self) -> str:
+        """The last non-empty line of the mock's output (its error message), or its exit code."""
+        try:
+            lines = [ln.strip() for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            lines = []
+        rc = self.proc.poll()
+        return lines[-1] if lines else f"exit code {rc}"
+
+    async def watch(self, daemon, poll_s: float = 0.2) -> None:
+        """Until cancelled: if the mock exits, stop the mission with its error (see the class docstring)."""
+        while self.proc.poll() is None:
+            await asyncio.sleep(poll_s)
+        self.failure = f"the embedded sitl_mock exited ({self.proc.returncode}): {self.last_error()}"
+        daemon.request_stop(self.failure)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
 
 
 def _pid_file() -> Path:

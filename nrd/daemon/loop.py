@@ -92,9 +92,14 @@ class Daemon:
         self._overran = False  # the last tick overran its period (the guard counts)
         self._stop_reason: Optional[str] = None
         self._kill = False
+        self._land_reason: Optional[str] = None
         self._last_mode = None
         self._last_phase = None
         self._poses_seen = 0
+        self.summary_extra: dict = {}  # the shell's fields (vehicle, mode, connect, ...), in every checkpoint too
+        self._checkpoint_phase: Optional[str] = None
+        self._t_start = 0.0
+        self._wall_start = 0.0
 
     # --- external requests (signals) --------------------------------------------------------
 
@@ -103,6 +108,10 @@ class Daemon:
 
     def request_kill(self) -> None:
         self._kill = True
+
+    def request_land(self, reason: str) -> None:
+        """Land now (the operator's second stop signal): the guard's ``operator_land``, no hold first."""
+        self._land_reason = reason
 
     def notify_received(self) -> None:
         """Called by the shell after received bytes were fed to the session: wakes a pose-scheduled loop."""
@@ -121,8 +130,8 @@ class Daemon:
 
     async def run(self) -> dict:
         clock = self.clock
-        t_start = clock.now()
-        wall_start = time.monotonic()
+        t_start = self._t_start = clock.now()
+        wall_start = self._wall_start = time.monotonic()
         if self.schedule == "pose":
             await self._run_pose_scheduled()
         else:
@@ -131,7 +140,7 @@ class Daemon:
             await clock.sleep_until(clock.now() + self.period_s)
             self.session.tick(clock.now())
             self._drain_link(clock.now())
-        return flight_summary(self, clock.now() - t_start, time.monotonic() - wall_start)
+        return {**flight_summary(self, clock.now() - t_start, time.monotonic() - wall_start), **self.summary_extra}
 
     async def _run_deadlines(self, t_start: float) -> None:
         clock = self.clock
@@ -176,6 +185,9 @@ class Daemon:
             mission.request_stop(t, self._stop_reason)
             self._event(t, "stop", reason=self._stop_reason)
             self._stop_reason = None
+        if self._land_reason is not None:
+            self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
+            self._land_reason = None
         mission.step(t, v)
         if self.on_progress is not None and mission.phase != self._last_phase:
             self._last_phase = mission.phase
@@ -269,3 +281,14 @@ class Daemon:
             metrics.timing(compute_us, jitter_ms, latency_ms)
         if mission.phase == Phase.TRACK and r_now is not None and pose is not None:
             metrics.tracking(t - mission.reference.t_track, pose.pos_ned_m, r_now.pos_ned_m, sp)
+        if mission.phase != self._checkpoint_phase:
+            self._checkpoint(t)
+
+    def _checkpoint(self, t: float) -> None:
+        """summary.json of the flight so far, at each phase change (atomic: a SIGKILL leaves a valid one).
+
+        Written after the tick's setpoint left; the final summary replaces it (``partial`` false)."""
+        self._checkpoint_phase = self.mission.phase
+        partial = {**flight_summary(self, t - self._t_start, time.monotonic() - self._wall_start),
+                   **self.summary_extra, "partial": True, "phase": self.mission.phase}
+        self.log.write_summary(partial)

@@ -5,7 +5,8 @@ barrier box of the config's ``controller`` section (what ``nrd report`` draws);
 the metrics (:class:`nrd.daemon.metrics.FlightMetrics`: RMSE, timing, input
 ranges); the guard's record (latched events in order, overrun count); the
 mission's outcome; the vehicle's last landed and armed state; the link counters;
-where the log is; simulated time and the real-time factor.
+where the log is; simulated time and the real-time factor; ``partial`` (true in
+the checkpoints the daemon writes at each phase change, false in the final one).
 """
 
 from __future__ import annotations
@@ -38,4 +39,5 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         "log_dir": str(daemon.log.run_dir),
         "sim_time_s": round(sim_s, 3),
         "realtime_factor": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+        "partial": False,
     }

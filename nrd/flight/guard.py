@@ -36,6 +36,7 @@ heartbeat_lost exit_safely       autopilot HEARTBEAT age > ``heartbeat_timeout_s
                                  (PX4 sends it at 1 Hz).
 battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
                                  None, NaN or negative as MAVLink's -1: not checked).
+operator_land  abort_land        the operator's second stop signal (:mod:`nrd.app.signals`).
 kill           force_disarm      :meth:`Guard.kill` (``nrd kill`` or a signal).
 ============== ================= ===============================================
 
@@ -101,6 +102,7 @@ ACTIONS: dict[str, str] = {
     "mode_lost": "stop_commanding",
     "heartbeat_lost": "exit_safely",
     "battery_low": "return_land",
+    "operator_land": "abort_land",
     "kill": "force_disarm",
 }
 

@@ -54,6 +54,8 @@ def test_no_command_prints_help(capsys):
         (["sim", "--config", "/nonexistent.yaml"], "file not found"),
         (["sim", "--scenario", "no_such"], "scenario not found"),
         (["sim", "--vehicle", "no_such"], "unknown vehicle"),
+        (["fly", "--scenario", "no_such"], "scenario not found"),  # the embedded mock's input: checked before it starts
+        (["fly", "--vehicle", "no_such"], "unknown vehicle"),
         (["fly", "--connect", "tcp:1.2.3.4"], "tcp:1.2.3.4"),
         (["sim", "--traj", "circle_horizontal", "--period", "0.5"], "preflight failed"),
     ],
