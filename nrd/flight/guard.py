@@ -29,9 +29,14 @@ rc_override    stop_commanding   RC present and channel ``rc_offboard_channel``
                                  below ``rc_switch_threshold_us``: the pilot took over.
 rc_lost        abort_land        ``rc_required`` and no valid RC_CHANNELS for more
                                  than ``rc_timeout_s`` (extension).
-mode_lost      stop_commanding   ``expect_offboard`` and PX4's HEARTBEAT reports a
+mode_lost      stop_commanding   ``expect_offboard`` and ``mode_lost_heartbeats``
+                                 consecutive HEARTBEATs of the autopilot report a
                                  mode other than OFFBOARD while armed: a pilot or a
-                                 PX4 failsafe took over (extension).
+                                 PX4 failsafe took over (extension).  One HEARTBEAT is
+                                 not enough: a single spoofed or corrupt one must not
+                                 end the commanding (PX4 ignores offboard setpoints
+                                 outside OFFBOARD anyway, so streaming on for one more
+                                 HEARTBEAT period is harmless).
 heartbeat_lost exit_safely       autopilot HEARTBEAT age > ``heartbeat_timeout_s``
                                  (PX4 sends it at 1 Hz).
 battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
@@ -163,6 +168,7 @@ class GuardConfig:
                                             doc="switch channel below this = offboard off (pilot takes over)")
     rc_required: bool = False
     rc_timeout_s: float = bounded(0.5, 0.05, 10.0, unit="s", doc="RC_CHANNELS older than this = no RC")
+    mode_lost_heartbeats: int = bounded(2, 1, 10, doc="consecutive non-OFFBOARD HEARTBEATs (armed) -> stop commanding")
     max_command_rate_radps: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="rad/s",
                                             doc="|body rate| of any SET_ATTITUDE_TARGET above this is never sent")
     min_command_throttle: float = bounded(0.0, 0.0, 1.0, hi_open=True,
@@ -170,7 +176,7 @@ class GuardConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        for name in ("rc_offboard_channel",):
+        for name in ("rc_offboard_channel", "mode_lost_heartbeats"):
             v = getattr(self, name)
             if isinstance(v, (float, bool)) or not isinstance(v, int):
                 raise ConfigError("", name, f"expected a whole number, got {v!r}")
@@ -244,6 +250,8 @@ class Guard:
         self._sent: deque[float] = deque(maxlen=int(math.ceil(self.loop_rate_hz * self.config.rate_window_s * 2)) + 8)
         self._first_sent_t: Optional[float] = None
         self._last_sent_t: Optional[float] = None
+        self._hb_t: Optional[float] = None  # receive time of the last HEARTBEAT counted
+        self.mode_lost_streak = 0  # consecutive armed non-OFFBOARD HEARTBEATs
         lo, hi = (float(v) for v in thrust_range_n)
         if not lo <= hi:
             raise ValueError(f"thrust_range_n must be (low, high) with low <= high, got {thrust_range_n!r}")
@@ -269,6 +277,8 @@ class Guard:
         self.overruns = 0
         self._sent.clear()
         self._first_sent_t = self._last_sent_t = None
+        self._hb_t = None
+        self.mode_lost_streak = 0
 
     def trigger(self, t: float, kind: str, reason: str, *, phase: str = "") -> Optional[GuardEvent]:
         """Raise ``kind``; returns the event if it became the latched one (first, or more severe).
@@ -333,6 +343,11 @@ class Guard:
             return None
         self.consecutive_overruns = self.consecutive_overruns + 1 if overrun else 0
         self.overruns += bool(overrun)
+        hb = getattr(vehicle, "heartbeat", None)
+        if hb is not None and hb.t_recv != self._hb_t:  # count each HEARTBEAT once
+            self._hb_t = hb.t_recv
+            off = bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
+            self.mode_lost_streak = self.mode_lost_streak + 1 if off else 0
         found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard)
         result = None
         for kind, reason in found:
@@ -365,8 +380,10 @@ class Guard:
             out.append(("rc_lost", (f"RC is required but no valid RC_CHANNELS channel {c.rc_offboard_channel} "
                                     f"within {c.rc_timeout_s:g} s")))
         # mode
-        if expect_offboard and hb is not None and bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD":
-            out.append(("mode_lost", f"PX4 left OFFBOARD (now {hb.mode_name}): a pilot or a PX4 failsafe took over"))
+        if (expect_offboard and hb is not None and bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
+                and self.mode_lost_streak >= c.mode_lost_heartbeats):
+            out.append(("mode_lost", (f"PX4 left OFFBOARD (now {hb.mode_name}, {self.mode_lost_streak} HEARTBEATs): "
+                                      "a pilot or a PX4 failsafe took over")))
         # pose
         pose_problem = self.pose_problem(t, vehicle)
         if pose_problem is not None:

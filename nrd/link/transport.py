@@ -287,7 +287,16 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 
 
 class UdpTransport(Transport):
-    """``udpin`` (bind, reply to last sender) or ``udpout`` (send to a fixed peer)."""
+    """``udpin`` (bind, reply to the autopilot) or ``udpout`` (send to a fixed peer).
+
+    udpin's peer: until :meth:`pin_peer` is called it follows the last sender (PX4
+    SITL talks first); once the session knows the autopilot it pins the peer to the
+    address its frames come from (``pin_peer(last_addr)``), and from then on a
+    datagram from any other address is still delivered (parsed, counted as foreign)
+    but never takes the replies (a fuzzer or a second node on the port used to get
+    every setpoint: "udpin answers whoever sent last").  Each change of the peer is
+    an event (``peer``) and counted (``peer_changes``).
+    """
 
     datagram = True
 
@@ -301,6 +310,8 @@ class UdpTransport(Transport):
         self.local_port = local_port
         self._transport: Optional[asyncio.DatagramTransport] = None
         self._peer: Optional[tuple] = None
+        self._pinned = False
+        self.last_addr: Optional[tuple] = None  #: address of the datagram being delivered (udpin)
 
     async def open(self) -> None:
         if self._transport is not None or self._closed:
@@ -337,12 +348,24 @@ class UdpTransport(Transport):
         return self._transport is not None and not self._closed
 
     def _datagram(self, data: bytes, addr) -> None:
-        if self.kind == "udpin" and addr != self._peer:
-            if self._peer is not None:
-                self.counters.peer_changes += 1
-            self._peer = addr
-            self._event("peer", f"{addr[0]}:{addr[1]}")
+        self.last_addr = addr
+        if self.kind == "udpin" and addr != self._peer and not self._pinned:
+            self._set_peer(addr)
         self._received(data)
+
+    def _set_peer(self, addr) -> None:
+        if self._peer is not None:
+            self.counters.peer_changes += 1
+        self._peer = addr
+        self._event("peer", f"{addr[0]}:{addr[1]}")
+
+    def pin_peer(self, addr) -> None:
+        """udpin: reply only to ``addr`` from now on (the autopilot's address; class docstring)."""
+        if self.kind != "udpin" or addr is None:
+            return
+        self._pinned = True
+        if addr != self._peer:
+            self._set_peer(addr)
 
     def send(self, data: bytes) -> bool:
         tr = self._transport

@@ -42,7 +42,11 @@ whose norm is not within 10 % of 1 (``quat``), or implausible magnitudes
 (|p| > 1e5 m, |v| > 1e3 m/s, |omega| > 1e3 rad/s per axis: ``range``) is rejected;
 a sample not newer than the last accepted one of its stream (reordered or
 duplicated datagrams) is dropped unless its ``reset_counter`` changed or the last
-one was received 1 s or more before (the source restarted its clock); an accepted
+one was received 1 s or more before (the source restarted its clock); a sample
+whose stamp runs ahead of the last one by more than the receive times do plus
+``MAX_STAMP_LEAD_S`` (0.5 s) is rejected (``stamp``: a corrupt or spoofed stamp,
+e.g. time_usec 2^63, would otherwise be accepted and then lock out every real
+sample as "out of order"); an accepted
 pose has its quaternion normalised with w >= 0 and every value a Python float.
 """
 
@@ -69,6 +73,7 @@ __all__ = [
     "MAX_OMEGA_RADPS",
     "QUAT_NORM_TOL",
     "REORDER_HOLD_S",
+    "MAX_STAMP_LEAD_S",
 ]
 
 MAX_POS_M = 1e5
@@ -77,12 +82,14 @@ MAX_OMEGA_RADPS = 1e3
 QUAT_NORM_TOL = 0.1
 #: a stream silent this long may restart its clock (autopilot reboot): an older stamp is accepted again
 REORDER_HOLD_S = 1.0
+#: a stamp may run ahead of the receive clock by at most this much between two samples of one stream (s)
+MAX_STAMP_LEAD_S = 0.5
 
 #: the verdict of :func:`check_pose` for a pose that passed
 ACCEPTED = "accepted"
 #: the verdicts of a rejected pose: the name of the state cache's counter for each
 REJECT_REASONS = ("pose_rejected_nonfinite", "pose_rejected_shape", "pose_rejected_quat", "pose_rejected_range",
-                  "pose_out_of_order")
+                  "pose_out_of_order", "pose_rejected_stamp")
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -144,8 +151,11 @@ def check_pose(pose: Pose, last: Optional[StreamMark] = None) -> tuple[Optional[
             or max(abs(w[0]), abs(w[1]), abs(w[2])) > MAX_OMEGA_RADPS):
         return None, "pose_rejected_range"
     reset = int(pose.reset_counter)
-    if last is not None and t_sample <= last[0] and reset == last[2] and t_recv - last[1] < REORDER_HOLD_S:
-        return None, "pose_out_of_order"
+    if last is not None and reset == last[2]:
+        if t_sample <= last[0] and t_recv - last[1] < REORDER_HOLD_S:
+            return None, "pose_out_of_order"
+        if t_sample - last[0] > (t_recv - last[1]) + MAX_STAMP_LEAD_S:
+            return None, "pose_rejected_stamp"
     qn = quat_normalize(q)
     out = Pose(float(t_recv), float(t_sample), (float(p[0]), float(p[1]), float(p[2])),
                (float(v[0]), float(v[1]), float(v[2])), (float(qn[0]), float(qn[1]), float(qn[2]), float(qn[3])),

@@ -8,8 +8,12 @@ and ``rate_hz`` calls that pass no ``t``.
 Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
 
 * **Target.**  ``target_system/target_component`` come from the first HEARTBEAT
-  with ``autopilot != MAV_AUTOPILOT_INVALID (8)`` and ``type`` not GCS (6) or
-  ONBOARD_CONTROLLER (18).  After that only the target's own frames update the
+  of a PX4 autopilot (``autopilot == MAV_AUTOPILOT_PX4 (12)``, ``type`` not GCS (6)
+  or ONBOARD_CONTROLLER (18)); with a pin (``link.target_system`` and optionally
+  ``target_component``, the constructor's ``target_system``/``target_component``)
+  only that system (and component) can become the target, whatever autopilot it
+  reports, so a foreign "autopilot" on the link (another vehicle, a spoofer) is
+  counted in ``foreign_heartbeats`` and never targeted.  After that only the target's own frames update the
   state (a GCS, another companion or a second vehicle on the link are ignored and
   counted); before it, nothing but HEARTBEAT and STATUSTEXT is used.
 * **Pose** (the seam: :mod:`nrd.pose.source`).  Poses come from pose sources and
@@ -227,6 +231,8 @@ class VehicleState:
         odometry_preferred_s: float = 0.5,
         fallback_max_skew_s: float = 0.1,
         statustext_timeout_s: float = 1.0,
+        target_system: Optional[int] = None,
+        target_component: Optional[int] = None,
         max_statustexts: int = 200,
         max_undrained_statustexts: int = 1000,
         rate_window_s: float = 1.0,
@@ -239,6 +245,11 @@ class VehicleState:
         self.pose_source = pose_source  #: name of the authoritative pose source
         self.statustext_timeout_s = float(statustext_timeout_s)
         self.rate_window_s = float(rate_window_s)
+        for name, v in (("target_system", target_system), ("target_component", target_component)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 0 < v < 256):
+                raise ValueError(f"{name} must be a MAVLink id 1..255 or None, got {v!r}")
+        #: the pin (link.target_system / target_component): None = the first PX4 autopilot heartbeat
+        self.pinned_target = (target_system, target_component)
         self.target_system: Optional[int] = None
         self.target_component: Optional[int] = None
         self.pose: Optional[Pose] = None  #: the latest pose of the authoritative source
@@ -275,6 +286,7 @@ class VehicleState:
             "pose_rejected_failed": 0,
             "pose_rejected_unknown_source": 0,  # a pose whose provider is not attached (any source)
             "pose_out_of_order": 0,
+            "pose_rejected_stamp": 0,  # a stamp far ahead of the receive clock (nrd.pose.source.MAX_STAMP_LEAD_S)
             "attitude_rejected": 0,
             "other_source_poses": 0,  # accepted poses of the other sources (poses_by_source)
             "other_source_poses_rejected": 0,  # their rejections (reasons in counters_by_source)
@@ -422,6 +434,13 @@ class VehicleState:
         autopilot, vtype = int(msg.autopilot), int(msg.type)
         if self.target_system is None:
             if autopilot == MAV_AUTOPILOT_INVALID or vtype in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
+                return False
+            pin_sys, pin_comp = self.pinned_target
+            if pin_sys is None and autopilot != MAV_AUTOPILOT_PX4:  # unpinned: only a PX4 autopilot becomes it
+                self.counters["foreign_heartbeats"] += 1
+                return False
+            if (pin_sys is not None and src[0] != pin_sys) or (pin_comp is not None and src[1] != pin_comp):
+                self.counters["foreign_heartbeats"] += 1  # not the pinned autopilot
                 return False
             self.target_system, self.target_component = src
         elif src != (self.target_system, self.target_component):

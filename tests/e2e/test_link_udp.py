@@ -131,3 +131,35 @@ def test_iterator_mode_and_close():
         cli.close()
 
     run(main())
+
+
+def test_a_pinned_udpin_peer_ignores_other_senders():
+    """After pin_peer(autopilot's address) a fuzzer's datagrams are delivered but never take the replies."""
+    async def main():
+        comp = Side(255, 190)
+        events = []
+        srv = make_transport("udpin:127.0.0.1:0", comp.on_bytes, on_event=events.append)
+        await srv.open()
+        port = srv.local_address[1]
+        px4, fuzz = Side(1, 1), Side(42, 1)
+        tp = make_transport(f"udpout:127.0.0.1:{port}", px4.on_bytes)
+        tf = make_transport(f"udpout:127.0.0.1:{port}", fuzz.on_bytes)
+        await tp.open()
+        await tf.open()
+        tp.send(px4.codec.pack("HEARTBEAT", **HB))
+        await wait_for(lambda: len(comp.msgs) == 1)
+        srv.pin_peer(srv.last_addr)  # what the runner does once a frame of the target came from it
+        for _ in range(20):
+            tf.send(b"\xfd\x09garbage" + bytes(range(40)))
+            tf.send(fuzz.codec.pack("HEARTBEAT", **HB))
+        await wait_for(lambda: srv.counters.rx_chunks >= 41)
+        for i in range(10):
+            srv.send(comp.codec.pack("HEARTBEAT", **HB))
+        await wait_for(lambda: len(px4.msgs) == 10)
+        await asyncio.sleep(0.02)
+        assert fuzz.msgs == [] and srv.peer[1] == tp.local_address[1]
+        assert srv.counters.peer_changes == 0 and [e.kind for e in events] == ["opened", "peer"]
+        for t in (srv, tp, tf):
+            t.close()
+
+    run(main())

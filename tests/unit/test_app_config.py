@@ -147,6 +147,10 @@ def test_unknown_key_names_file_key_and_allowed_keys(tmp_path):
     ("vehicle", "max_tilt_deg", 90.0, "> 0 and < 90 deg"),
     ("sim", "physics_rate_hz", 100.0, ">= 250 and <= 1000 Hz"),
     ("controller", "horizon_s", 0.0, ">= 0.05 and <= 5 s"),
+    ("link", "target_system", 300, "a whole number 1..255, or null"),
+    ("link", "target_component", 0, "a whole number 1..255, or null"),
+    ("guard", "max_command_gap_s", 1.5, ">= 0.02 and <= 0.9 s"),
+    ("guard", "mode_lost_heartbeats", 0, ">= 1 and <= 10"),
 ])
 def test_out_of_range_names_file_key_and_range(tmp_path, section, key, value, allowed):
     data = default_data()

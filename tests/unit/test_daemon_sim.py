@@ -45,7 +45,7 @@ def test_lemniscate_nr_tracks_within_paper_bound(tmp_path):
     ("battery_low", "battery_low", True),       # return to the start and land
     ("rc_offboard_off", "rc_override", None),   # stop commanding at once; PX4 (the pilot) in control
     ("heartbeat_loss", "heartbeat_lost", None), # exit safely
-    ("link_outage", "mode_lost", None),         # PX4 failsafe took over: do not fight it
+    ("link_outage_long", "mode_lost", None),    # PX4 failsafe took over (confirmed): do not fight it
 ])
 def test_guard_paths_end_in_their_documented_outcome(tmp_path, scenario, guard_kind, landed):
     s = _sim("hover", 12.0, scenario=scenario, run_root=tmp_path)
@@ -54,6 +54,13 @@ def test_guard_paths_end_in_their_documented_outcome(tmp_path, scenario, guard_k
     assert load_scenarios(scenario).outcome.startswith("guard_")
     if landed is not None:
         assert s["landed"] is landed and s["disarmed"] is landed
+
+
+def test_a_short_outage_that_px4_recovers_from_by_itself_is_flown_through(tmp_path):
+    """2.5 s uplink cut: one AUTO.RTL HEARTBEAT, then PX4 back in OFFBOARD: not a confirmed takeover."""
+    s = _sim("hover", 12.0, scenario="link_outage", run_root=tmp_path)
+    assert load_scenarios("link_outage").outcome == "mission_complete"
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"] and s["guard_events"] == []
 
 
 @pytest.mark.parametrize("scenario,needle", [("arm_rejected", "refused arming"),

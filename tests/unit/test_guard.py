@@ -300,13 +300,44 @@ def test_battery_low_below_bound_only_and_unknown_ignored():
     assert (ev.kind, ev.action) == ("battery_low", "return_land")
 
 
-def test_mode_lost_only_when_offboard_expected():
+def _heartbeats(g, v, modes, t0=T):
+    """One check per HEARTBEAT (1 s apart, all other telemetry fresh); the events raised."""
+    out = []
+    for k, mode in enumerate(modes):
+        t = t0 + k
+        v.mode = mode
+        for name in v.last:
+            v.last[name] = t
+        ev = g.check(t, v, phase="track", expect_offboard=True)
+        if ev is not None:
+            out.append(ev)
+    return out
+
+
+def test_mode_lost_only_when_offboard_expected_and_confirmed():
     g = fresh_guard()
     v = FakeVehicle(mode="POSCTL")
     assert kinds(g, v) == []
-    assert kinds(g, v, expect_offboard=True) == ["mode_lost"]
     assert ACTIONS["mode_lost"] == "stop_commanding"
     assert kinds(g, FakeVehicle(mode="POSCTL", armed=False), expect_offboard=True) == []
+    ev = _heartbeats(g, v, ["POSCTL", "POSCTL"])  # two consecutive HEARTBEATs: confirmed
+    assert [e.kind for e in ev] == ["mode_lost"] and "2 HEARTBEATs" in ev[0].reason
+
+
+def test_a_single_spoofed_heartbeat_does_not_end_the_commanding():
+    """One 'AUTO.LOITER armed' HEARTBEAT between real OFFBOARD ones (the old rule stopped commanding at once)."""
+    g = fresh_guard()
+    v = FakeVehicle()
+    assert _heartbeats(g, v, ["OFFBOARD", "AUTO.LOITER", "OFFBOARD", "AUTO.LOITER", "OFFBOARD"]) == []
+    assert g.latched is None
+    # the same HEARTBEAT seen on many ticks counts once
+    v.mode = "AUTO.LOITER"
+    v.last["heartbeat"] = 10.0
+    for k in range(50):
+        t = 10.0 + 0.01 * k
+        v.last["pose"] = v.last["battery"] = t
+        assert g.check(t, v, phase="track", expect_offboard=True) is None
+    assert g.mode_lost_streak == 1
 
 
 # --- latching -----------------------------------------------------------------------------------

@@ -140,10 +140,31 @@ def test_heartbeat_decoding(clock, base, custom, status, mode, armed):
     assert v.armed is armed and v.mode_name == mode and hb.t == 5.0
 
 
-def test_non_px4_autopilot_gets_no_px4_mode_names(clock):
+def test_non_px4_autopilot_is_no_target_unless_pinned_and_gets_no_px4_mode_names(clock):
     v = VehicleState(clock)
-    v.update(heartbeat(autopilot=3, custom_mode=4), 1.0)  # ArduPilot: custom_mode is not PX4's encoding
+    assert not v.update(heartbeat(autopilot=3, custom_mode=4), 1.0)  # ArduPilot: not PX4, not pinned
+    assert v.target is None and v.counters["foreign_heartbeats"] == 1
+    v = VehicleState(clock, target_system=1)
+    v.update(heartbeat(autopilot=3, custom_mode=4), 1.0)  # pinned: taken; custom_mode is not PX4's encoding
     assert v.target == (1, 1) and v.heartbeat.mode_name == "CUSTOM(4)"
+
+
+def test_a_foreign_autopilot_before_px4_is_not_targeted_when_pinned(clock):
+    """A 'PX4' HEARTBEAT from sysid 42 arrives first: unpinned it would become the target (the old behaviour);
+    pinned to system 1 it is counted and ignored, and the real PX4 is the target."""
+    v = VehicleState(clock, target_system=1, target_component=1)
+    assert not v.update(heartbeat((42, 1)), 1.0)
+    assert not v.update(heartbeat((1, 2)), 1.05)  # right system, wrong component
+    assert v.target is None and v.counters["foreign_heartbeats"] == 2
+    assert v.update(heartbeat(PX4), 1.1) and v.target == (1, 1)
+    assert not v.update(odometry(src=(42, 1)), 1.2) and v.pose is None
+
+
+@pytest.mark.parametrize("kw", [dict(target_system=0), dict(target_system=256), dict(target_system=True),
+                                dict(target_component=1.5)])
+def test_a_bad_pin_is_refused(clock, kw):
+    with pytest.raises(ValueError, match="MAVLink id"):
+        VehicleState(clock, **kw)
 
 
 # --------------------------------------------------------------------------- ODOMETRY
@@ -250,10 +271,30 @@ def test_reordered_and_duplicate_samples_are_dropped(vs):
     assert not vs.update(odometry(t_usec=2_000_000, pos=(1.0, 0.0, 0.0)), 101.02)  # duplicate
     assert vs.pose.pos_ned_m[0] == 2.0 and vs.counters["pose_out_of_order"] == 2
     assert vs.update(odometry(t_usec=1_000_000, pos=(3.0, 0.0, 0.0), reset=1), 101.03)  # estimator reset
-    assert vs.update(odometry(t_usec=2_010_000, pos=(4.0, 0.0, 0.0), reset=1), 101.04)
+    assert vs.update(odometry(t_usec=1_010_000, pos=(4.0, 0.0, 0.0), reset=1), 101.04)
     # autopilot rebooted (its clock restarted) and nothing came for > 1 s: accepted again
     assert vs.update(odometry(t_usec=300_000, pos=(5.0, 0.0, 0.0), reset=1), 102.5)
     assert vs.pose.pos_ned_m[0] == 5.0 and vs.pose.reset_counter == 1
+
+
+def test_a_stamp_far_ahead_is_rejected_and_cannot_lock_out_real_poses(vs):
+    """One ODOMETRY with time_usec 2^63 (spoofed or corrupt) used to be accepted, and then every real sample
+    was 'out of order' for 1 s (pose stale -> land).  Now it is rejected and the stream flies on."""
+    t_us = 2_000_000
+    assert vs.update(odometry(t_usec=t_us, pos=(1.0, 0.0, 0.0)), 101.00)
+    assert not vs.update(odometry(t_usec=2 ** 63, pos=(9.0, 9.0, 9.0)), 101.005)
+    assert vs.counters["pose_rejected_stamp"] == 1
+    for k in range(1, 101):  # the next 100 real poses, 10 ms apart
+        assert vs.update(odometry(t_usec=t_us + 10_000 * k, pos=(1.0 + 0.001 * k, 0.0, 0.0)), 101.00 + 0.01 * k)
+    assert vs.counters["pose_out_of_order"] == 0 and vs.pose.pos_ned_m[0] == pytest.approx(1.1)
+
+
+def test_a_stamp_ahead_by_the_receive_gap_plus_the_bound_passes(vs):
+    """The bound: lead = (stamp gap) - (receive gap); 0.5 s passes, more fails (binary-exact values)."""
+    assert vs.update(odometry(t_usec=2_000_000), 100.0)
+    assert vs.update(odometry(t_usec=2_750_000), 100.25)  # stamp +0.75 s over a 0.25 s receive gap: lead 0.5
+    assert not vs.update(odometry(t_usec=3_500_001), 100.5)  # lead 0.500001
+    assert vs.counters["pose_rejected_stamp"] == 1
 
 
 # --------------------------------------------------------------------------- LOCAL_POSITION_NED + ATTITUDE_QUATERNION
