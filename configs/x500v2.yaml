@@ -29,6 +29,7 @@ controller:
   thrust_min_n: 0.5              # collective thrust limits, N: the authors' code for this vehicle
   thrust_max_n: 27.0             # (0.03 .. 1.63 g; the fit gives 54.04 N at full throttle)
   mass_kg: 1.69                  # mass in the predictor (may differ from vehicle.mass_kg on purpose)
+  gravity_mps2: 9.80665          # g of every prediction model (standard gravity; local g differs by < 0.3 %)
   rk4_step_s: 0.05               # RK4 step of the nonlinear predictor
   dt_max_s: 0.05                 # cap on the measured tick interval in the Euler step
   tilt_limit_deg: 0.0            # optional tilt barrier (0 = off, as in the paper)
@@ -46,6 +47,10 @@ controller:
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: clip            # clip | scale: a reference input profile beyond the barrier box
   horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw] (0 = horizon_s)
+  large_error_horizon_s: 0.0     # long horizon blended in on large errors (0 = off, as the paper; docs/stability.md)
+  large_error_on: 0.5            # NR step / barrier-box room where the long horizon starts to blend in
+  large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
+  large_error_release_s: 0.5     # time constant of the return to the base horizon
   infeasible_horizon_s: 0.0      # horizon for a reference beyond the barrier box (0 = horizon_s)
   disturbance_observer_radps: 0.0  # acceleration-disturbance observer bandwidth (0 = off)
   disturbance_limit_mps2: 3.0    # bound on the estimated disturbance
@@ -57,8 +62,8 @@ controller:
 # re-identify them on hardware (README "nr-plus") before trusting them there.
 nr_plus:
   predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
-  horizon_s: 0.3                 # T: short is stable with the input profile and the actuator model, and
-                                 # rejects wind (0.8 / 0.4 / 0.3 s: 0.023 / 0.006 / 0.005 m, vertical tall lemniscate)
+  horizon_s: 0.6                 # T: the shortest with the stated stability margin (docs/stability.md: >= 120 ms of
+                                 # unmodelled delay; 0.3 s: 48 ms); shorter rejects wind better (0.3 s: 0.005 m)
   infeasible_horizon_s: 0.8      # a reference beyond the barrier box flies with the paper's T (0.3 s diverges there)
   alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper
   gamma: 1.0                     # integral-CBF gain, as the paper
@@ -77,6 +82,10 @@ nr_plus:
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)
   horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw]; 0 = horizon_s
+  large_error_horizon_s: 0.8     # blend in the paper's 0.8 s flow while the NR step leaves the barrier box
+  large_error_on: 0.5            # NR step / barrier-box room where the 0.8 s flow starts to blend in
+  large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
+  large_error_release_s: 0.5     # time constant of the return to horizon_s once the error has settled
 
 # The control loop: one task, fixed rate, absolute deadlines.
 loop:
@@ -94,6 +103,7 @@ guard:
   max_command_gap_s: 0.25        # last setpoint sent older than this -> abort and land (PX4 COM_OF_LOSS_T is 1 s)
   min_rate_fraction: 0.5         # setpoints sent per rate_window_s below this fraction of loop.rate_hz -> abort and land
   rate_window_s: 1.0             # window of that achieved-rate check (late ticks alone never abort: nrd.flight.guard)
+  mode_lost_heartbeats: 2        # consecutive non-OFFBOARD HEARTBEATs (armed) before nrd stops commanding
   heartbeat_timeout_s: 3.0       # autopilot HEARTBEAT (1 Hz) older than this -> exit safely
   battery_low_pct: 20.0          # remaining charge below this -> return to the start and land
   rc_offboard_channel: 5         # RC channel of the offboard switch (1-based)
@@ -136,6 +146,8 @@ link:
   timesync_hz: 10.0              # TIMESYNC requests (0 = off)
   command_timeout_s: 0.5         # COMMAND_ACK wait before a re-send
   command_retries: 3             # re-sends of an unacknowledged command
+  target_system: null            # pin PX4's MAV_SYS_ID (1..255); null = the first PX4 HEARTBEAT (logged)
+  target_component: null         # pin its component (1 = autopilot); null = that system's autopilot
 
 # sitl_mock, for `nrd sim --config x500v2` (a dry run of this configuration).
 sim:

@@ -547,6 +547,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_paper_parser(bench_sub)
     _add_bench_variants_parser(bench_sub)
     _add_bench_timing_parsers(bench_sub)
+    from nrd.bench.aggressive import add_parser as _add_bench_aggressive_parser
+    _add_bench_aggressive_parser(bench_sub)  # nrd bench aggressive
+    from nrd.bench.robustness import add_parser as _add_bench_robustness_parser
+    _add_bench_robustness_parser(bench_sub)  # nrd bench robustness
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
     return parser
 

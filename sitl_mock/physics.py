@@ -3,7 +3,7 @@
 Equations (world NED, body FRD, quaternion (w, x, y, z) rotating body -> world as in
 :mod:`nrd.core.frames`; ``R = R(q)``):
 
-* ``p' = v``;  ``m v' = m g e_z + R (F_rotor + F_drag)``;  ``F_rotor = (0, 0, -sum f_i)``;
+* ``p' = v``;  ``m v' = m g e_z + R (F_rotor + F_drag) + F_ext``  (``F_ext``: a scenario push, NED);  ``F_rotor = (0, 0, -sum f_i)``;
   ``F_drag,k = -(c1_k a_k + c2_k |a_k| a_k)``, ``a = R^T (v - wind)`` (air-relative, body axes).
 * ``q' = 1/2 q (x) (0, omega)``  (body rates, Hamilton product).
 * ``I omega' = tau - omega x I omega - k_w omega``, ``tau = sum (-py_i f_i, px_i f_i, km_i f_i)``
@@ -47,6 +47,7 @@ __all__ = ["MAX_STEP_S", "PhysicsState", "initial_state", "step", "specific_forc
 MAX_STEP_S = 0.002
 
 _G = GRAVITY_MPS2
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class PhysicsState(NamedTuple):
@@ -130,8 +131,12 @@ def step(
     model: VehicleModel,
     *,
     ground_z_ned_m: float = 0.0,
+    ext_force_ned_n: Sequence[float] | None = None,
 ) -> PhysicsState:
     """State after ``dt_s`` seconds with ``motor_cmd`` (4 values, clamped to 0..1) held.
+
+    ``ext_force_ned_n``: an external force on the body (N, world NED, held over the step; a scenario's
+    ``push``), added to ``m v'``; ignored while the vehicle rests on the floor (the floor holds it).
 
     Pure: the same inputs give the same output.  ``dt_s`` longer than ``MAX_STEP_S`` is
     split into equal RK4 sub-steps.  ValueError for a non-positive or non-finite
@@ -142,10 +147,11 @@ def step(
         raise ValueError(f"dt_s must be a positive finite number of seconds, got {dt_s!r}")
     cmd = tuple(_clamp01(c) for c in _floats(motor_cmd, 4, "motor_cmd"))
     wind = _floats(wind_ned_mps, 3, "wind_ned_mps")
+    ext = _ZERO3 if ext_force_ned_n is None else _floats(ext_force_ned_n, 3, "ext_force_ned_n")
     n = 1 if h <= MAX_STEP_S else math.ceil(h / MAX_STEP_S - 1e-9)
     h /= n
     for _ in range(n):
-        state = _step_once(state, cmd, wind, h, model, ground_z_ned_m)
+        state = _step_once(state, cmd, wind, h, model, ground_z_ned_m, ext)
     return state
 
 
@@ -224,7 +230,8 @@ def _level(quat_wxyz) -> tuple[float, float, float, float]:
     return tuple(float(c) for c in quat_from_euler(0.0, 0.0, yaw))  # type: ignore[return-value]
 
 
-def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground_z: float) -> PhysicsState:
+def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground_z: float,
+               ext=_ZERO3) -> PhysicsState:
     # exact motor lag over the step (command held)
     up, down = model.motor_tau_up_s, model.motor_tau_down_s
     u0 = s.motor_u
@@ -253,6 +260,7 @@ def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground
     p, q, r = s.omega_frd_radps
 
     m_inv = 1.0 / model.mass_kg
+    ex, ey, ez = ext[0] * m_inv, ext[1] * m_inv, ext[2] * m_inv
     ixx, iyy, izz = model.inertia_kgm2
     kw = model.angular_drag_nm_per_radps
     c1x, c1y, c1z = model.drag_linear_n_per_mps
@@ -276,9 +284,9 @@ def _step_once(s: PhysicsState, cmd, wind, h: float, model: VehicleModel, ground
         fy = -(c1y + c2y * abs(by)) * by
         fz = -(c1z + c2z * abs(bz)) * bz - thrust
         return (
-            (r00 * fx + r01 * fy + r02 * fz) * m_inv,
-            (r10 * fx + r11 * fy + r12 * fz) * m_inv,
-            (r20 * fx + r21 * fy + r22 * fz) * m_inv + _G,
+            (r00 * fx + r01 * fy + r02 * fz) * m_inv + ex,
+            (r10 * fx + r11 * fy + r12 * fz) * m_inv + ey,
+            (r20 * fx + r21 * fy + r22 * fz) * m_inv + _G + ez,
             # q' = 1/2 q (x) (0, p, q, r)
             0.5 * (-qx * p - qy * q - qz * r),
             0.5 * (qw * p + qy * r - qz * q),

@@ -18,7 +18,15 @@ estimator stops publishing position/odometry), ``rc_offboard_switch``
 ``motor_efficiency`` (motor, factor), ``reject_arm`` / ``reject_mode`` (result:
 MAV_RESULT name, for the next commands), ``heartbeat_stop`` (duration_s: the
 autopilot stops sending HEARTBEAT), ``link_outage`` (duration_s, direction
-uplink|downlink|both), ``wind`` (mean_ned_mps), ``mass_scale`` (scale).
+uplink|downlink|both), ``wind`` (mean_ned_mps), ``mass_scale`` (scale), ``push`` (a force impulse on the
+TRUE body: ``impulse_ns`` N s, or ``dv_mps``, the equivalent velocity change J / m of the true mass; ``duration_s``
+0 = instantaneous, else a constant force J / duration over that window), ``pose_jump`` (``offset_ned_m``: from
+``t_s`` on, the reported position is shifted by the offset, like an estimator reset; the truth is untouched).
+
+Robustness keys (``nrd bench robustness``): ``vehicle.motor_tau_scale`` (the motor time constants scaled),
+``vehicle.drag_scale`` (linear and quadratic drag scaled), ``vehicle.actuator_dead_s`` / ``vehicle.actuator_lag_s``
+([thrust, roll, pitch, yaw]: an added dead time / first-order lag between PX4's rate-loop setpoint -- OFFBOARD's or
+its own attitude loop's -- and its rate controller, so every controller meets it).
 """
 
 from __future__ import annotations
@@ -51,7 +59,9 @@ __all__ = [
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 EVENT_KINDS = ("pose_dropout", "rc_offboard_switch", "battery_soc", "motor_efficiency", "reject_arm", "reject_mode",
-               "heartbeat_stop", "link_outage", "wind", "mass_scale")
+               "heartbeat_stop", "link_outage", "wind", "mass_scale", "push", "pose_jump")
+#: longest push (s): a push is a short impulse, not a steady force (that is ``wind``)
+PUSH_MAX_DURATION_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,14 @@ class VehicleMismatch:
 
     mass_scale: float = bounded(1.0, 0.3, 3.0)
     thrust_scale: float = bounded(1.0, 0.3, 3.0, doc="rotor thrust multiplier (thrust-curve error)")
+    motor_tau_scale: float = bounded(1.0, 0.1, 10.0, doc="motor time constants (up and down) multiplier")
+    drag_scale: float = bounded(1.0, 0.0, 10.0, doc="linear and quadratic drag multiplier")
+    actuator_dead_s: tuple[float, float, float, float] = bounded(
+        (0.0, 0.0, 0.0, 0.0), 0.0, 0.5, unit="s",
+        doc="added dead time [thrust, roll, pitch, yaw] before PX4's rate controller")
+    actuator_lag_s: tuple[float, float, float, float] = bounded(
+        (0.0, 0.0, 0.0, 0.0), 0.0, 0.5, unit="s",
+        doc="added first-order lag time constant [thrust, roll, pitch, yaw] before PX4's rate controller")
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,24 @@ class Event:
     direction: str = one_of("both", ("uplink", "downlink", "both"))
     mean_ned_mps: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -30.0, 30.0, unit="m/s")
     scale: float = bounded(1.0, 0.3, 3.0)
+    impulse_ns: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -20.0, 20.0, unit="N s",
+                                                     doc="push: impulse on the true body, NED")
+    dv_mps: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -5.0, 5.0, unit="m/s",
+                                                 doc="push: the same as a velocity change J / m (true mass), NED")
+    offset_ned_m: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -5.0, 5.0, unit="m",
+                                                       doc="pose_jump: step added to the reported position, NED")
+
+    def __post_init__(self):
+        if self.kind == "push":
+            has_j, has_dv = any(v != 0.0 for v in self.impulse_ns), any(v != 0.0 for v in self.dv_mps)
+            if has_j == has_dv:
+                raise ConfigError("", "impulse_ns", "a push needs exactly one of impulse_ns (N s) and dv_mps (m/s), "
+                                                    "non-zero, within -20..20 N s / -5..5 m/s per axis")
+            if self.duration_s > PUSH_MAX_DURATION_S:
+                raise ConfigError("", "duration_s", f"{self.duration_s:g} s: a push lasts 0..{PUSH_MAX_DURATION_S:g} s "
+                                                    "(0 = instantaneous; a steady force is wind)")
+        elif self.kind == "pose_jump" and not any(v != 0.0 for v in self.offset_ned_m):
+            raise ConfigError("", "offset_ned_m", "a pose_jump needs a non-zero offset_ned_m, within -5..5 m per axis")
 
 
 @dataclass(frozen=True)

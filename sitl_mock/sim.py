@@ -70,7 +70,8 @@ class SitlMock:
         self.px4 = px4_params or self.scenario.px4
         self.commander = Commander(dataclasses.replace(self.scenario.commander, rc_present=self.scenario.rc.present),
                                    px4=self.px4)
-        self.chain = ControlChain(self.model, self.px4, self.dt_s)
+        self.chain = ControlChain(self.model, self.px4, self.dt_s, dead_s=self.scenario.vehicle.actuator_dead_s,
+                                  lag_s=self.scenario.vehicle.actuator_lag_s)
         self.estimator = Estimator(self.scenario.estimator, self.rng)
         self.codec = MavCodec(self.system_id, self.component_id, signing_key=signing_key)  # MAVLink 2 signing optional
         self.streams = StreamScheduler(defaults=self._stream_defaults(stream_rates_hz))
@@ -93,6 +94,8 @@ class SitlMock:
         self._uplink_blocked_until = -math.inf
         self._downlink_blocked_until = -math.inf
         self._forced_until = -math.inf
+        self._push_force_ned_n: Optional[tuple] = None  # a push in progress: (force N NED, ticks left)
+        self._push_ticks_left = 0
         self.estimator.update(0.0, self.state)
         self.estimate = self.estimator.sample(0.0, "odometry")
         self.attitude_estimate = self.estimator.sample(0.0, "attitude")
@@ -102,11 +105,16 @@ class SitlMock:
 
     def _mismatched(self, m: VehicleModel) -> VehicleModel:
         v = self.scenario.vehicle
-        if v.mass_scale == 1.0 and v.thrust_scale == 1.0:
+        if v.mass_scale == 1.0 and v.thrust_scale == 1.0 and v.motor_tau_scale == 1.0 and v.drag_scale == 1.0:
             return m
         return dataclasses.replace(m, mass_kg=m.mass_kg * v.mass_scale,
                                    inertia_kgm2=tuple(i * v.mass_scale for i in m.inertia_kgm2),
-                                   rotor_thrust_scale=tuple(s * v.thrust_scale for s in m.rotor_thrust_scale))
+                                   rotor_thrust_scale=tuple(s * v.thrust_scale for s in m.rotor_thrust_scale),
+                                   motor_tau_up_s=m.motor_tau_up_s * v.motor_tau_scale,
+                                   motor_tau_down_s=m.motor_tau_down_s * v.motor_tau_scale,
+                                   drag_linear_n_per_mps=tuple(c * v.drag_scale for c in m.drag_linear_n_per_mps),
+                                   drag_quadratic_n_per_mps2=tuple(c * v.drag_scale
+                                                                   for c in m.drag_quadratic_n_per_mps2))
 
     def _stream_defaults(self, overrides: Optional[dict]) -> dict:
         rates = dict(DEFAULT_RATES_HZ)
@@ -274,7 +282,11 @@ class SitlMock:
             cmdr.takeoff_complete()
         self.accel_frd = specific_force_frd(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.model)
         self.wind = wind_step(self.wind, self.dt_s, self.rng)
-        self.state = physics_step(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.dt_s, self.model)
+        push = None
+        if self._push_ticks_left > 0:
+            push, self._push_ticks_left = self._push_force_ned_n, self._push_ticks_left - 1
+        self.state = physics_step(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.dt_s, self.model,
+                                  ext_force_ned_n=push)
         self._battery_tick()
         self.estimator.update(t, self.state, self.chain.rate_state.gyro.rate)  # ATTITUDE rates: PX4's filtered gyro
         self.estimate = self.estimator.sample(t, "odometry")
@@ -337,9 +349,29 @@ class SitlMock:
             elif ev.kind == "mass_scale":
                 m = self.model
                 self.model = dataclasses.replace(m, mass_kg=self.nominal_model.mass_kg * ev.scale)
+            elif ev.kind == "push":
+                self._push(ev)
+            elif ev.kind == "pose_jump":
+                c = self.estimator.config
+                self.estimator.config = dataclasses.replace(
+                    c, pos_bias_m=tuple(b + o for b, o in zip(c.pos_bias_m, ev.offset_ned_m)))
         if t >= self._forced_until:
             self.commander.force_results(None, None)
             self._forced_until = math.inf
+
+    def _push(self, ev) -> None:
+        """A force impulse J on the true body: instantaneous (Δv = J / m) or J / (n dt) over n whole ticks."""
+        m = self.model.mass_kg
+        j = tuple(float(v) for v in ev.impulse_ns) if any(v != 0.0 for v in ev.impulse_ns) \
+            else tuple(float(v) * m for v in ev.dv_mps)
+        if ev.duration_s <= 0.0:
+            if not self.state.on_ground:  # resting on the floor, the floor takes it
+                v = self.state.vel_ned_mps
+                self.state = self.state._replace(vel_ned_mps=tuple(a + b / m for a, b in zip(v, j)))
+            return
+        n = max(1, round(ev.duration_s / self.dt_s))
+        self._push_force_ned_n = tuple(b / (n * self.dt_s) for b in j)
+        self._push_ticks_left = n
 
     # --- telemetry -------------------------------------------------------------------------
 

@@ -41,6 +41,7 @@ from typing import Any, Mapping, Optional
 
 from nrd.core.config import ConfigError, bounded, check_ranges, load_yaml, one_of
 from nrd.control.nr_flow import NRConfig
+from nrd.control.nr_plus import NR_PLUS_DEFAULTS
 from nrd.controllers.registry import CONTROLLER_NAMES, controller_names
 from nrd.flight.guard import Guard, GuardConfig
 from nrd.link.codec import message_names
@@ -127,35 +128,7 @@ class VehicleConfig:
         return self.thrust_model.build()
 
 
-#: The recommended variant set (issue #7; measured in docs/benchmarks.md, ``nrd bench variants``):
-#: what ``--controller nr-plus`` changes in ``controller``.  Keys are NRConfig's.
-NR_PLUS_DEFAULTS: dict[str, Any] = {
-    "predictor": "nonlinear",
-    # with the input profile and the actuator model in the prediction a short horizon is stable and rejects
-    # disturbances (wind) far better: T 0.8 / 0.6 / 0.4 / 0.3 s gave 0.023 / 0.012 / 0.006 / 0.005 m on the
-    # vertical tall lemniscate (realistic); the rate-infeasible fast tall lemniscate diverges below 0.8 s
-    "horizon_s": 0.3,
-    "infeasible_horizon_s": 0.8,
-    "alpha": (30.0, 30.0, 30.0, 30.0),
-    "gamma": 1.0,
-    "rk4_step_s": 0.2,  # RK4 steps of at most 0.2 s (0.1 s gives the same RMSE at twice the cost)
-    "input_profile": True,
-    "enhanced_feedforward": False,  # the issue's "enhanced" NR: measured in nrd bench variants (+enhanced), not better
-    "lag_compensation": True,
-    # x500v2_paper (the default vehicle): `nrd bench identify --vehicle x500v2_paper` (PX4's inner loop with its
-    # default gains as sitl_mock runs it; true body rate; thrust = sum of the rotor thrusts)
-    "actuator_dead_s": (0.0, 0.007, 0.007, 0.103),
-    "actuator_tau_s": (0.013, 0.019, 0.019, 0.107),
-    "offset_ki_per_s": (0.5, 0.5, 0.5, 0.0),
-    "offset_limit_m": 0.5,
-    "disturbance_observer_radps": 0.0,
-    "disturbance_limit_mps2": 3.0,
-    "latency_compensation": True,
-    "latency_default_s": 0.0,
-    "profile_limit": "scale",  # clip made the fast tall lemniscate 0.48 m (nr 0.23); scale keeps the shape
-    "drag_n_per_mps": (0.248, 0.248, 0.0),  # x500 rotor drag linearized at hover (configs/vehicles/x500v2_paper.yaml)
-    "horizons_s": (0.0, 0.0, 0.0, 0.0),
-}
+#: The recommended variant set: :data:`nrd.control.nr_plus.NR_PLUS_DEFAULTS` (the library's; keys are NRConfig's).
 
 
 def _nr_plus_fields() -> list:
@@ -243,10 +216,21 @@ class LinkSettings:
     timesync_hz: float = bounded(10.0, 0.0, 100.0, unit="Hz", doc="TIMESYNC requests (0 = off)")
     command_timeout_s: float = bounded(0.5, 0.05, 10.0, unit="s", doc="COMMAND_ACK wait before a retry")
     command_retries: int = bounded(3, 0, 20, doc="re-sends of an unacknowledged command")
+    target_system: Optional[int] = field(default=None, metadata={
+        "doc": "pin the autopilot's MAVLink system id (PX4 MAV_SYS_ID, 1..255); null = the first PX4 HEARTBEAT"})
+    target_component: Optional[int] = field(default=None, metadata={
+        "doc": "pin its component id (1 = MAV_COMP_ID_AUTOPILOT1); null = that system's first autopilot component"})
 
     def __post_init__(self) -> None:
         check_ranges(self)
         _whole(self, "command_retries")
+        for key in ("target_system", "target_component"):
+            v = getattr(self, key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255):
+                raise ConfigError("", key, f"{v!r} is not a MAVLink id; allowed: a whole number 1..255, or null")
+        if self.target_component is not None and self.target_system is None:
+            raise ConfigError("", "target_component", "set link.target_system too (a component is pinned within a "
+                              "system), or leave both null")
         if self.connect is not None:
             if not isinstance(self.connect, str):
                 raise ConfigError("", "connect", f"expected a connection string or null, got {self.connect!r}")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import os
 import signal
 import subprocess
@@ -55,7 +56,8 @@ def _vehicle_state(cfg, clock):
     from nrd.telemetry.state import VehicleState
 
     name = cfg.pose.source
-    state = VehicleState(clock, pose_source=name)
+    state = VehicleState(clock, pose_source=name, target_system=cfg.link.target_system,
+                         target_component=cfg.link.target_component)
     if name not in state.sources:
         state.add_source(make_pose_source(name, state, clock))
     return state
@@ -154,11 +156,21 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     state = _vehicle_state(cfg, clock)
     holder = {}
     def on_bytes(data: bytes, t: float) -> None:
-        holder["session"].on_bytes(data, t, datagram=transport.datagram)
+        msgs = holder["session"].on_bytes(data, t, datagram=transport.datagram)
+        target = state.target
+        if target is not None and getattr(transport, "kind", "") == "udpin":  # reply to the autopilot only
+            for m in msgs:
+                if (m.get_srcSystem(), m.get_srcComponent()) == target:
+                    transport.pin_peer(transport.last_addr)
+                    break
         if "daemon" in holder:
             holder["daemon"].notify_received()
 
-    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now)
+    def on_transport_event(ev) -> None:  # opened, peer, lost, reopened, ...: into events.jsonl once the log is open
+        if "daemon" in holder:
+            holder["daemon"].log.event(ev.t, "transport", event=ev.kind, detail=ev.detail, attempt=ev.attempt)
+
+    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_transport_event)
     session = _session(cfg, clock, state, lambda data: transport.send(data))
     holder["session"] = session
     await transport.open()
@@ -185,6 +197,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     try:
         pid_file.write_text(str(os.getpid()))
         summary = await _run_daemon(daemon, state)
+        summary["transport"] = dataclasses.asdict(transport.counters)
         if mock is not None and mock.failure is not None:
             summary["abort_reason"] = summary.get("abort_reason") or mock.failure
             summary["embedded_mock"] = mock.failure

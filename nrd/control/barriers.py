@@ -45,7 +45,27 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
-__all__ = ["box_barrier", "box_limited_rate", "Barrier", "icbf_correction", "TiltBarrier"]
+__all__ = ["box_barrier", "box_limited_rate", "Barrier", "icbf_correction", "TiltBarrier", "barrier_box_report"]
+
+
+def barrier_box_report(config, traj, duration_s: float | None = None):
+    """A trajectory against a controller's barrier box: its flat thrust within [thrust_min_n, thrust_max_n]
+    and its flat body angular speed |w| within the smallest rate limit, under the config's mass and gravity.
+
+    ``config``: an :class:`nrd.control.nr_flow.NRConfig` (or anything with mass_kg, thrust_min_n,
+    thrust_max_n, rate_limit_radps and optionally gravity_mps2); ``traj``: an ``nrd.trajectories``
+    trajectory.  Returns a :class:`nrd.trajectories.FeasibilityReport` (``.ok``, ``.describe()``);
+    speed, acceleration and tilt are not the barriers' business (left unlimited here).
+    """
+    from nrd.core.frames import GRAVITY_MPS2
+    from nrd.trajectories import VehicleLimits, check_feasibility
+
+    c = config
+    limits = VehicleLimits(mass_kg=c.mass_kg, max_speed_mps=1e3, max_acc_mps2=1e3, max_tilt_deg=89.0,
+                           thrust_min_n=c.thrust_min_n, thrust_max_n=c.thrust_max_n,
+                           max_rate_radps=min(c.rate_limit_radps))
+    return check_feasibility(traj, limits, t_end_s=duration_s,
+                             gravity_mps2=float(getattr(c, "gravity_mps2", GRAVITY_MPS2)))
 
 
 def box_limited_rate(u: Sequence[float], udot_nr: Sequence[float], lo: Sequence[float], hi: Sequence[float],

@@ -30,9 +30,26 @@ J = d rho / du = C B~ is constant; in closed form
 
 and is inverted once.  At hover (F = m g) the gravity term cancels: the
 prediction of a hovering vehicle is its current position.
+
+Heading alignment (beyond the paper's yaw-0 linearization; what the controllers use,
+:func:`nrd.control.nr_flow.make_predictor`; the class default is off: the bare yaw-0 model).  With
+the Z-Y-X angles, ``R e3 = Rz(yaw) (sin pitch cos roll, -sin roll, cos pitch cos roll)``:
+roll and pitch tilt the thrust in the vehicle's HEADING frame, so the coupling
+above (vx' = -g pitch, vy' = g roll) holds at any yaw for the horizontal position
+and velocity expressed in that frame.  Each prediction therefore rotates p_xy and
+v_xy by -yaw (the state's current yaw, x[8]), predicts there, and rotates the
+predicted position back: rho_xy = Rz(yaw) rho_h,xy, d rho/du = diag(Rz(yaw), 1, 1) J
+and J^-1 e = J_h^-1 diag(Rz(yaw)^T, 1, 1) e.  The heading is held over the horizon
+(the yaw the vehicle turns through within T is the model's error, second order
+like the small angles).  At yaw 0 (cos 1.0, sin 0.0) every product is by 1.0 or
+0.0 and every sum adds 0.0: the numbers are the paper's yaw-0 predictor's bit for
+bit (``==``; tested).  Without it (``heading_aligned=False``) a vehicle facing
+east or south steers its tilt into the wrong axis and diverges within seconds.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from scipy.linalg import expm
@@ -77,7 +94,7 @@ class LinearPredictor:
 
     kind = "linear"
 
-    def __init__(self, mass_kg: float, horizon_s: float, g: float = GRAVITY_MPS2):
+    def __init__(self, mass_kg: float, horizon_s: float, g: float = GRAVITY_MPS2, heading_aligned: bool = False):
         if not mass_kg > 0.0:
             raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
         if not horizon_s > 0.0:
@@ -85,6 +102,9 @@ class LinearPredictor:
         self.mass_kg = float(mass_kg)
         self.horizon_s = float(horizon_s)
         self.g = float(g)
+        #: predict in the vehicle's heading frame (module docstring); False: the paper's yaw-0 model at every yaw
+        #: (the controllers pass True, nrd.control.nr_flow.make_predictor)
+        self.heading_aligned = bool(heading_aligned)
         self.A, self.B, self.c = linear_model(mass_kg, g)
         self.A_tilde, self.B_tilde, self.d_tilde = discretize(self.A, self.B, self.c, horizon_s)
         self.CA = C_OUTPUT @ self.A_tilde
@@ -101,25 +121,49 @@ class LinearPredictor:
         ]
         self._j_inv_rows = [[float(v) for v in row] for row in self.J_inv]
 
-    def predict(self, x, u) -> list[float]:
-        """rho(x, u) as a list [px, py, pz, yaw] at t + T (x, u sequences of floats)."""
+    def _heading_state(self, x):
+        """(cos, sin of the heading the prediction is made in, x with p_xy and v_xy rotated into it by -yaw):
+        the state's yaw; (1, 0, x itself) when not aligned."""
+        if not self.heading_aligned:
+            return 1.0, 0.0, x
+        yaw = x[8]
+        c, s = math.cos(yaw), math.sin(yaw)
+        x0, x1, x3, x4 = x[0], x[1], x[3], x[4]
+        return c, s, (c * x0 + s * x1, c * x1 - s * x0, x[2], c * x3 + s * x4, c * x4 - s * x3, x[5], x[6], x[7], x[8])
+
+    def _rows_at(self, x, u) -> list[float]:
+        """C A~ x + C B~ u + C d~ on the non-zero entries (x in the prediction's frame)."""
         out = []
         for ca, cb, d in self._rows:
-            s = d
+            acc = d
             for j, v in ca:
-                s += v * x[j]
+                acc += v * x[j]
             for j, v in cb:
-                s += v * u[j]
-            out.append(s)
+                acc += v * u[j]
+            out.append(acc)
         return out
 
+    def predict(self, x, u) -> list[float]:
+        """rho(x, u) as a list [px, py, pz, yaw] at t + T (x, u sequences of floats; NED)."""
+        c, s, xh = self._heading_state(x)
+        rho = self._rows_at(xh, u)
+        rho[0], rho[1] = c * rho[0] - s * rho[1], c * rho[1] + s * rho[0]
+        return rho
+
     def predict_and_solve(self, x, u, r_future, wrap_yaw_error) -> tuple[list[float], list[float], list[float]]:
-        """(rho, e, J^-1 e) with e = r(t+T) - rho and the yaw component wrapped."""
-        rho = self.predict(x, u)
+        """(rho, e, J^-1 e) with e = r(t+T) - rho (NED) and the yaw component wrapped."""
+        c, s, xh = self._heading_state(x)
+        rho = self._rows_at(xh, u)
+        rho[0], rho[1] = c * rho[0] - s * rho[1], c * rho[1] + s * rho[0]
         e = [r_future[0] - rho[0], r_future[1] - rho[1], r_future[2] - rho[2], wrap_yaw_error(r_future[3] - rho[3])]
-        step = [row[0] * e[0] + row[1] * e[1] + row[2] * e[2] + row[3] * e[3] for row in self._j_inv_rows]
+        eh = (c * e[0] + s * e[1], c * e[1] - s * e[0], e[2], e[3])  # the error in the heading frame
+        step = [row[0] * eh[0] + row[1] * eh[1] + row[2] * eh[2] + row[3] * eh[3] for row in self._j_inv_rows]
         return rho, e, step
 
     def jacobian(self, x=None, u=None) -> np.ndarray:
-        """d rho / du = C B~ (constant)."""
-        return self.J.copy()
+        """d rho / du: C B~ (constant) rotated into the heading of ``x`` (yaw 0 when ``x`` is None)."""
+        if x is None:
+            return self.J.copy()
+        c, s, _ = self._heading_state(x)
+        rot = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        return rot @ self.J

@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from nrd.core.config import bounded, one_of
+from nrd.core.config import ConfigError, bounded, one_of
 from nrd.control.barriers import Barrier, box_limited_rate, icbf_correction
 from nrd.control.linear_predictor import LinearPredictor
 from nrd.control.model import point_mass_dynamics
@@ -48,6 +48,8 @@ class NRConfig:
     thrust_min_n: float = bounded(0.5, 0.0, 1000.0, unit="N")
     thrust_max_n: float = bounded(27.0, 0.0, 1000.0, lo_open=True, unit="N")
     mass_kg: float = bounded(1.69, 0.01, 100.0, unit="kg", doc="vehicle mass used by the predictor")
+    gravity_mps2: float = bounded(GRAVITY_MPS2, 1.0, 30.0, unit="m/s^2",
+                                  doc="gravity g of every prediction model (default: standard gravity)")
     rk4_step_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="RK4 step of the nonlinear predictor")
     dt_max_s: float = bounded(0.05, 0.001, 1.0, unit="s", doc="cap on the measured tick interval")
     tilt_limit_deg: float = bounded(0.0, 0.0, 80.0, unit="deg", doc="optional tilt I-CBF (0 = off)")
@@ -76,17 +78,32 @@ class NRConfig:
                                           doc="horizon for a reference beyond the rate/thrust limits (0 = horizon_s)")
     horizons_s: tuple[float, float, float, float] = bounded((0.0, 0.0, 0.0, 0.0), 0.0, 5.0, unit="s",
                                                             doc="per-channel horizon [x, y, z, yaw] (0 = horizon_s)")
+    # --- large-error horizon schedule (nrd.control.nr_plus, docs/stability.md); 0 = off (the paper has none)
+    large_error_horizon_s: float = bounded(0.0, 0.0, 5.0, unit="s",
+                                           doc="long horizon blended in while the NR step leaves the barrier box (0 = off)")
+    large_error_on: float = bounded(0.5, 0.0, 10.0, doc="NR step / box room at which the long horizon starts to blend in")
+    large_error_full: float = bounded(1.0, 0.0, 10.0, lo_open=True,
+                                      doc="NR step / box room at which the long horizon takes over fully")
+    large_error_release_s: float = bounded(0.5, 0.0, 60.0, unit="s",
+                                           doc="time constant of the blend's return to the base horizon")
 
     def __post_init__(self):
+        g = self.gravity_mps2
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not 1.0 <= g <= 30.0:
+            raise ConfigError("", "gravity_mps2", f"{g!r} m/s^2 is outside the allowed range [1, 30] m/s^2 "
+                                                  f"(standard gravity {GRAVITY_MPS2})")
         if self.thrust_min_n >= self.thrust_max_n:
             raise ValueError(f"thrust_min_n ({self.thrust_min_n} N) must be below thrust_max_n ({self.thrust_max_n} N)")
+        if self.large_error_horizon_s > 0.0 and not self.large_error_on < self.large_error_full:
+            raise ValueError(f"large_error_on ({self.large_error_on}) must be below large_error_full "
+                             f"({self.large_error_full})")
         if self.predictor == "nonlinear" and self.rk4_step_s > self.horizon_s:
             raise ValueError(f"rk4_step_s ({self.rk4_step_s} s) must not exceed horizon_s ({self.horizon_s} s)")
         if self.variants:
             from nrd.control.profile_predictor import horizon_steps
 
             horizon_steps(self.channel_horizons_s, self.rk4_step_s)  # ValueError if a horizon is not whole steps
-        hover = self.mass_kg * GRAVITY_MPS2
+        hover = self.mass_kg * self.gravity_mps2
         if not self.thrust_min_n < hover < self.thrust_max_n:
             raise ValueError(
                 f"hover thrust m*g = {hover:.2f} N for mass_kg {self.mass_kg} lies outside "
@@ -113,6 +130,8 @@ class NRConfig:
             on.append("drag")
         if self.disturbance_observer_radps > 0.0:
             on.append("disturbance_observer")
+        if self.large_error_horizon_s > 0.0:
+            on.append("large_error_horizon_s")  # named as its key (nrd.controllers.nr maps other names to keys)
         return tuple(on)
 
     @property
@@ -145,7 +164,7 @@ class NRStep:
 
 def hover_input(config: NRConfig) -> tuple[float, float, float, float]:
     """u at hover for ``config``: thrust m g, zero rates (clipped into the thrust limits)."""
-    f = min(max(config.mass_kg * GRAVITY_MPS2, config.thrust_min_n), config.thrust_max_n)
+    f = min(max(config.mass_kg * config.gravity_mps2, config.thrust_min_n), config.thrust_max_n)
     return (f, 0.0, 0.0, 0.0)
 
 
@@ -169,10 +188,12 @@ def box_limited_euler(u: Sequence[float], direction: Sequence[float], lower: Seq
 
 
 def make_predictor(config: NRConfig):
-    """The predictor named by ``config.predictor``."""
+    """The predictor named by ``config.predictor`` under ``config.gravity_mps2``; the linear one heading-aligned
+    (:mod:`nrd.control.linear_predictor`: the paper's at yaw 0, bit for bit)."""
+    g = config.gravity_mps2
     if config.predictor == "linear":
-        return LinearPredictor(config.mass_kg, config.horizon_s)
-    return NonlinearPredictor(config.mass_kg, config.horizon_s, config.rk4_step_s)
+        return LinearPredictor(config.mass_kg, config.horizon_s, g, heading_aligned=True)
+    return NonlinearPredictor(config.mass_kg, config.horizon_s, config.rk4_step_s, g)
 
 
 class NRController:
@@ -241,7 +262,7 @@ class NRController:
         ua = np.asarray(u, dtype=float)
         alpha = np.asarray(self.alpha)
         udot = alpha * np.asarray(nr, dtype=float)
-        xdot = point_mass_dynamics(xa, ua, self.config.mass_kg)
+        xdot = point_mass_dynamics(xa, ua, self.config.mass_kg, self.config.gravity_mps2)
         for b in self.barriers:
             udot = udot + icbf_correction(b, xa, ua, xdot, udot, self.gamma_general)
         return (udot / alpha).tolist()

@@ -42,6 +42,12 @@ reaches PX4 (t_a = t without latency compensation):
 
 With every option off this module is not used: ``nr`` is the paper's
 :class:`nrd.control.nr_flow.NRController` exactly.
+
+:class:`NRPlus` is the whole of ``--controller nr-plus`` as a library object: the
+flow above, the reference's input table (:class:`nrd.control.reference_inputs.ReferenceInputs`)
+and the feasibility fallback (a trajectory beyond the barrier box,
+:func:`nrd.control.barriers.barrier_box_report`, flies with ``infeasible_horizon_s``);
+:func:`nr_plus_config` is the recommended set (``NR_PLUS_DEFAULTS``) on a base config.
 """
 
 from __future__ import annotations
@@ -53,14 +59,67 @@ from typing import Optional, Sequence
 import numpy as np
 
 from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
-from nrd.control.barriers import box_limited_rate
+from nrd.control.barriers import barrier_box_report, box_limited_rate
 from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.nr_flow import NRConfig, NRStep, box_limited_euler, hover_input, wrap_yaw
 from nrd.control.profile_predictor import make_profile_predictor
+from nrd.control.reference_inputs import ReferenceInputs
 from nrd.control.yaw import yaw_error
 from nrd.core.frames import GRAVITY_MPS2
 
-__all__ = ["NRPlusController", "Measurement", "propagate_state", "limit_profile"]
+__all__ = ["NRPlus", "NRPlusController", "Measurement", "NR_PLUS_DEFAULTS", "nr_plus_config", "propagate_state",
+           "limit_profile"]
+
+#: The recommended variant set (issue #7; measured in docs/benchmarks.md, ``nrd bench variants``): what
+#: ``--controller nr-plus`` changes in ``controller`` (YAML ``nr_plus``, :class:`nrd.app.config.NRPlusConfig`).
+#: Keys are NRConfig's.
+NR_PLUS_DEFAULTS: dict = {
+    "predictor": "nonlinear",
+    # with the input profile and the actuator model in the prediction a short horizon is stable and rejects
+    # disturbances (wind) far better: T 0.8 / 0.6 / 0.4 / 0.3 s gave 0.023 / 0.012 / 0.006 / 0.005 m on the
+    # vertical tall lemniscate (realistic); the rate-infeasible fast tall lemniscate diverges below 0.8 s.
+    # 0.6 s from the linearised spectrum (nrd.control.stability, docs/stability.md): the shortest horizon whose
+    # x/y loop tolerates 1.5 x 80 ms of unmodelled delay (0.3 s: 48 ms) and is stable on every case of the
+    # robustness matrix (lag and dead time x0.5 / x2, drag x0 / x3, mass +-20 %, thrust +-15 %)
+    "horizon_s": 0.6,
+    "infeasible_horizon_s": 0.8,
+    "alpha": (30.0, 30.0, 30.0, 30.0),
+    "gamma": 1.0,
+    "rk4_step_s": 0.2,  # RK4 steps of at most 0.2 s (0.1 s gives the same RMSE at twice the cost)
+    "input_profile": True,
+    "enhanced_feedforward": False,  # the issue's "enhanced" NR: measured in nrd bench variants (+enhanced), not better
+    "lag_compensation": True,
+    # x500v2_paper (the default vehicle): `nrd bench identify --vehicle x500v2_paper` (PX4's inner loop with its
+    # default gains as sitl_mock runs it; true body rate; thrust = sum of the rotor thrusts)
+    "actuator_dead_s": (0.0, 0.007, 0.007, 0.103),
+    "actuator_tau_s": (0.013, 0.019, 0.019, 0.107),
+    "offset_ki_per_s": (0.5, 0.5, 0.5, 0.0),
+    "offset_limit_m": 0.5,
+    "disturbance_observer_radps": 0.0,
+    "disturbance_limit_mps2": 3.0,
+    "latency_compensation": True,
+    "latency_default_s": 0.0,
+    "profile_limit": "scale",  # clip made the fast tall lemniscate 0.48 m (nr 0.23); scale keeps the shape
+    "drag_n_per_mps": (0.248, 0.248, 0.0),  # x500 rotor drag linearized at hover (configs/vehicles/x500v2_paper.yaml)
+    "horizons_s": (0.0, 0.0, 0.0, 0.0),
+    # large errors / saturation (docs/stability.md): blend in the paper's 0.8 s flow while the base flow's Newton
+    # step leaves the barrier box (0.3 s diverged from a 0.2 m step, a 2 m/s kick, an un-ramped start)
+    "large_error_horizon_s": 0.8,
+    "large_error_on": 0.5,
+    "large_error_full": 1.0,
+    "large_error_release_s": 0.5,
+}
+
+
+def nr_plus_config(base: Optional[NRConfig] = None, **overrides) -> NRConfig:
+    """``base`` (default NRConfig(): the paper's vehicle, mass and limits) with the recommended variant set
+    (:data:`NR_PLUS_DEFAULTS`) and then ``overrides`` (NRConfig keys): what ``--controller nr-plus`` flies."""
+    import dataclasses
+
+    return dataclasses.replace(base if base is not None else NRConfig(), **{**NR_PLUS_DEFAULTS, **overrides})
+
+#: the offset integral waits while the large-error blend is above this (the transient is not an offset)
+_BLEND_FREEZE = 0.1
 
 #: RK4 step of the latency compensation (s): the applied input changes within a tick
 _PROPAGATE_STEP_S = 0.025
@@ -68,11 +127,27 @@ _PROPAGATE_STEP_S = 0.025
 
 @dataclass(frozen=True)
 class Measurement:
-    """What the controller knows of the vehicle this tick."""
+    """What the controller knows of the vehicle this tick, on the controller's clock.
+
+    The two times carry the two latencies separately: ``t_pose_s = t - pose age`` (how old
+    the pose is when the tick runs at t: estimator and downlink) and ``t_arrive_s = t +
+    command delay`` (how long this tick's command takes to reach the autopilot: the
+    uplink's one-way latency).  :meth:`from_ages` builds it from the two ages.
+    """
 
     x: Sequence[float]  #: state vector of the pose (nrd.telemetry.state.VehicleState.state_vector)
-    t_pose_s: float  #: time the pose describes, controller clock (s)
-    t_arrive_s: float  #: when this tick's command reaches the autopilot, controller clock (s)
+    t_pose_s: float  #: time the pose describes = tick time - pose age (s)
+    t_arrive_s: float  #: when this tick's command reaches the autopilot = tick time + command delay (s)
+
+    @classmethod
+    def from_ages(cls, x: Sequence[float], t_s: float, pose_age_s: float = 0.0,
+                  command_delay_s: float = 0.0) -> "Measurement":
+        """The measurement of a tick at ``t_s`` whose pose is ``pose_age_s`` old and whose command reaches the
+        autopilot ``command_delay_s`` later (both >= 0, finite; ValueError naming the bad one otherwise)."""
+        for name, v in (("t_s", t_s), ("pose_age_s", pose_age_s), ("command_delay_s", command_delay_s)):
+            if not math.isfinite(v) or (name != "t_s" and v < 0.0):
+                raise ValueError(f"{name} must be finite{'' if name == 't_s' else ' and >= 0'} (s), got {v!r}")
+        return cls(x, t_s - pose_age_s, t_s + command_delay_s)
 
 
 def propagate_state(x: Sequence[float], u, duration_s: float, mass_kg: float,
@@ -139,7 +214,8 @@ class NRPlusController:
 
     def __init__(self, config: NRConfig):
         self.config = c = config
-        self.predictor = make_profile_predictor(c.predictor, c.mass_kg, c.channel_horizons_s, c.rk4_step_s)
+        self.predictor = make_profile_predictor(c.predictor, c.mass_kg, c.channel_horizons_s, c.rk4_step_s,
+                                                c.gravity_mps2)
         self.grid = self.predictor.grid_s
         self.horizons_s = self.predictor.horizons_s
         self.alpha = tuple(float(a) for a in c.alpha)
@@ -163,13 +239,28 @@ class NRPlusController:
         self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
         self.observer = DisturbanceObserver(c.disturbance_observer_radps, c.mass_kg, c.drag_n_per_mps,
-                                            c.disturbance_limit_mps2) if c.disturbance_observer_radps > 0.0 else None
+                                            c.disturbance_limit_mps2, c.gravity_mps2) \
+            if c.disturbance_observer_radps > 0.0 else None
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
         self.actuator = ActuatorModel(self.lag, self.u)
         self._t_last: Optional[float] = None
+        #: large-error schedule (docs/stability.md): the flow at large_error_horizon_s, sharing u, z and the
+        #: actuator model; ``blend`` is its weight in the direction (0: the base horizon alone)
+        self.blend = 0.0
+        self._large = False
+        self._long: Optional[NRPlusController] = None
+        if c.large_error_horizon_s > max(self.horizons_s):
+            import dataclasses
+
+            self._long = NRPlusController(dataclasses.replace(c, horizon_s=c.large_error_horizon_s,
+                                                              horizons_s=(0.0, 0.0, 0.0, 0.0), large_error_horizon_s=0.0))
+            self._long.actuator = self.actuator
+            self._long.observer = None  # one observer update a tick (the base flow's); its estimate is not shared
+            hover = self.hover_input()[0]
+            self._room = (min(c.thrust_max_n - hover, hover - c.thrust_min_n), *c.rate_limit_radps)
 
     def hover_input(self) -> tuple[float, float, float, float]:
         """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
@@ -183,6 +274,8 @@ class NRPlusController:
         if self.observer is not None:
             self.observer.reset()
         self._t_last = None
+        self.blend = 0.0
+        self._large = False
 
     # ------------------------------------------------------------------ pieces
 
@@ -266,10 +359,35 @@ class NRPlusController:
         t_a = meas.t_arrive_s
         if self._t_last is None:
             self.actuator.reset(u, t_a)
+        rho, err, nr, enh, ff = self._solve(meas, ref, dt, u)
+        if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
+            raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
+        if dt <= 0.0:
+            return NRStep(tuple(u), tuple(nr), (0.0,) * 4, tuple(rho), tuple(err), 0.0)
+        alpha = self.alpha
+        direction = [n + f / a for n, f, a in zip(nr, ff, alpha)]
+        if enh is not None:  # udot = J^-1 (alpha e + r'(t+T) - J_x f): the unscaled direction gains enh / alpha
+            direction = [d + v / a for d, v, a in zip(direction, enh, alpha)]
+        if self._long is not None:
+            direction = self._schedule(meas, ref, dt, u, nr, direction)
+        new_u, limited = box_limited_euler(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
+        eta = tuple(0.0 if v is d else v - d for v, d in zip(limited, direction))
+        if self.integrate:  # frozen while the barrier acts or the large-error schedule is engaged
+            self._integrate(meas, ref, dt, self._large or self.blend > _BLEND_FREEZE or any(e != 0.0 for e in eta))
+        self.u = new_u
+        self.actuator.applied(t_a)  # the model's state to t_a (done already by the lag prediction when on)
+        self.actuator.command(t_a, self.u)  # without lag_compensation: applied from t_a on (LagParams.none)
+        self._t_last = t_a
+        return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
+
+    def _solve(self, meas: Measurement, ref, dt: float, u):
+        """(rho, e, J^-1 e, the enhanced term or None, the profile's slope u_ref') of this flow at input ``u``."""
+        c = self.config
+        t_a = meas.t_arrive_s
         x = [float(v) for v in meas.x[:9]]
         if c.latency_compensation and t_a > meas.t_pose_s:
             t_p, applied_at = meas.t_pose_s, self.actuator.applied_at
-            x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg,
+            x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg, c.gravity_mps2,
                                 max_step_s=_PROPAGATE_STEP_S)
         profile = c.input_profile and dt > 0.0
         U, V = self._reference_rows(t_a, ref, dt, profile)
@@ -292,23 +410,38 @@ class NRPlusController:
         else:
             rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, wrap_yaw, acc_extra)
             enh = None
-        if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
-            raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
-        if dt <= 0.0:
-            return NRStep(tuple(u), tuple(nr), (0.0,) * 4, tuple(rho), tuple(err), 0.0)
-        alpha = self.alpha
-        direction = [n + f / a for n, f, a in zip(nr, ff, alpha)]
-        if enh is not None:  # udot = J^-1 (alpha e + r'(t+T) - J_x f): the unscaled direction gains enh / alpha
-            direction = [d + v / a for d, v, a in zip(direction, enh, alpha)]
-        new_u, limited = box_limited_euler(u, direction, self.lower, self.upper, c.gamma, alpha, dt)
-        eta = tuple(0.0 if v is d else v - d for v, d in zip(limited, direction))
-        if self.integrate:
-            self._integrate(meas, ref, dt, any(e != 0.0 for e in eta))
-        self.u = new_u
-        self.actuator.applied(t_a)  # the model's state to t_a (done already by the lag prediction when on)
-        self.actuator.command(t_a, self.u)  # without lag_compensation: applied from t_a on (LagParams.none)
-        self._t_last = t_a
-        return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
+        return rho, err, nr, enh, ff
+
+    def _schedule(self, meas: Measurement, ref, dt: float, u, nr, direction) -> list[float]:
+        """The large-error horizon schedule (docs/stability.md): the direction blended with the long-horizon flow's.
+
+        s = max_i |(J^-1 e)_i| / room_i is the base flow's Newton step against the barrier box (room: the rate
+        limits; for thrust the smaller margin of m g to its limits).  Its linear analysis holds only while the NR
+        fixed point u + J^-1 e stays inside the box; the long horizon's J grows as T^3, so its step fits.  Weight
+        lam = clip((s - on) / (full - on), 0, 1), taken at once when it rises, released with the time constant
+        ``large_error_release_s`` (hysteresis: the base horizon returns only after the error has settled).
+        """
+        c = self.config
+        s = max(abs(n) / r for n, r in zip(nr, self._room))
+        target = min(1.0, max(0.0, (s - c.large_error_on) / (c.large_error_full - c.large_error_on)))
+        self._large = target > 0.0  # a transient: the offset integral waits (it is for steady offsets)
+        if target >= self.blend:
+            self.blend = target
+        else:
+            keep = math.exp(-dt / c.large_error_release_s) if c.large_error_release_s > 0.0 else 0.0
+            self.blend = target + (self.blend - target) * keep
+            if self.blend < 1e-4:
+                self.blend = 0.0
+        lam = self.blend
+        if lam == 0.0:
+            return direction
+        long = self._long
+        long.z = self.z
+        _, _, nr_l, enh_l, ff_l = long._solve(meas, ref, dt, u)
+        d_long = [n + f / a for n, f, a in zip(nr_l, ff_l, long.alpha)]
+        if enh_l is not None:
+            d_long = [d + v / a for d, v, a in zip(d_long, enh_l, long.alpha)]
+        return [(1.0 - lam) * d + lam * dl for d, dl in zip(direction, d_long)]
 
     def _observe(self, meas: Measurement, dt: float) -> list[float]:
         """d_hat after this pose (nrd.control.disturbance), with the thrust applied at the pose's time."""
@@ -328,6 +461,96 @@ class NRPlusController:
         ones = (1.0, 1.0, 1.0, 1.0)
         limited = box_limited_rate(self.z, rate, (-lim,) * 4, (lim,) * 4, 1.0 / dt, ones, dt)
         self.z = [zi + dt * v for zi, v in zip(self.z, limited)]
+
+
+class NRPlus:
+    """nr-plus as a library object (``--controller nr-plus`` without the daemon): build it from a config and a
+    plain trajectory, call :meth:`step` with the state and the time.
+
+    * ``config``: an :class:`NRConfig` (default :func:`nr_plus_config`: the recommended set on the paper's vehicle);
+    * ``reference``: anything with ``sample(t) -> RefSample`` (``nrd.trajectories.make_trajectory(...)``), or an
+      object whose ``traj`` attribute is the tracked trajectory (the daemon's mission reference);
+    * feasibility: the tracked trajectory is checked once against the barrier box (thrust limits, the smallest
+      rate limit, :func:`nrd.control.barriers.barrier_box_report`); beyond it, with ``infeasible_horizon_s`` set,
+      the flow is rebuilt at that horizon and :attr:`notes` says why.  A plain trajectory is checked too.
+    * :meth:`step` takes the pose age and the command delay separately (:meth:`Measurement.from_ages`); they
+      count only with ``latency_compensation`` (without it both are taken as 0, the paper's assumption).
+    """
+
+    def __init__(self, config: Optional[NRConfig] = None, reference=None):
+        self.config = config if config is not None else nr_plus_config()
+        self.flow = NRPlusController(self.config)  #: the NR flow with the variants (replaced by the fallback)
+        self.horizon_s = self.config.horizon_s  #: the horizon flown (infeasible_horizon_s after the fallback)
+        self.notes: list[str] = []  #: what the controller decided on its own, in words
+        self.feasibility_checked = False
+        self.reference = None
+        self.inputs: Optional[ReferenceInputs] = None
+        self._engaged = False
+        if reference is not None:
+            self.set_reference(reference)
+
+    def set_reference(self, reference) -> None:
+        """Track ``reference`` from now on: its input table is (re)built; the first trajectory seen is checked
+        against the barrier box (:meth:`choose_horizon`)."""
+        self.choose_horizon(reference)
+        c = self.config
+        self.reference = reference
+        self.inputs = ReferenceInputs(reference, c.mass_kg, c.predictor, drag_n_per_mps=c.drag_n_per_mps,
+                                      gravity_mps2=c.gravity_mps2)
+
+    def choose_horizon(self, reference) -> None:
+        """Feasibility fallback: a tracked trajectory beyond the barrier box flies with ``infeasible_horizon_s``
+        (the short horizons are validated on feasible references only).  Checked once, on the first tracked
+        trajectory: ``reference.traj`` when the reference has one (None: not yet tracking, nothing checked),
+        else the reference itself."""
+        c = self.config
+        traj = reference.traj if hasattr(reference, "traj") else reference
+        if traj is None or not hasattr(traj, "sample") or not c.infeasible_horizon_s > 0.0 \
+                or self.feasibility_checked:
+            return
+        self.feasibility_checked = True
+        report = barrier_box_report(c, traj)
+        if not report.ok and c.infeasible_horizon_s != c.horizon_s:
+            import dataclasses
+
+            slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0))
+            self.flow = NRPlusController(slow)
+            self.horizon_s = slow.horizon_s
+            why = "; ".join(report.describe().splitlines())
+            self.notes.append(f"reference beyond the barrier limits ({why}): horizon "
+                              f"{slow.horizon_s:g} s instead of {c.horizon_s:g} s")
+
+    @property
+    def u(self) -> tuple[float, float, float, float]:
+        """The current input [thrust_n, p, q, r] (N, rad/s FRD)."""
+        return self.flow.u
+
+    def reset(self) -> None:
+        """The next :meth:`step` starts afresh: input at hover, integral and actuator model at rest there.
+        The horizon chosen for the reference is kept."""
+        self._engaged = False
+
+    def step_measurement(self, meas: Measurement, dt_s: float) -> NRStep:
+        """One tick from a :class:`Measurement` (the daemon's path; :meth:`step` builds one)."""
+        if self.inputs is None:
+            raise ValueError("no reference: pass one to NRPlus(config, reference) or call set_reference first")
+        if not self._engaged:
+            self.flow.reset(t_s=meas.t_arrive_s)
+            self._engaged = True
+        return self.flow.step(meas, self.inputs, dt_s)
+
+    def step(self, x: Sequence[float], t_s: float, dt_s: float, pose_age_s: float = 0.0,
+             command_delay_s: float = 0.0) -> NRStep:
+        """The command for the tick at ``t_s`` (s, the reference's clock) after ``dt_s`` (s) from the last.
+
+        ``x`` = [px, py, pz, vx, vy, vz, roll, pitch, yaw] (NED, m, m/s, Z-Y-X rad) of a pose ``pose_age_s``
+        old; the command reaches the autopilot ``command_delay_s`` after ``t_s``.  Returns the
+        :class:`NRStep` (``u`` = [thrust_n, p, q, r]); ValueError on non-finite numbers."""
+        if self.config.latency_compensation:
+            meas = Measurement.from_ages(x, t_s, pose_age_s, command_delay_s)
+        else:
+            meas = Measurement.from_ages(x, t_s)
+        return self.step_measurement(meas, dt_s)
 
 
 def _lag_map(grid: Sequence[float], tau_s: float) -> np.ndarray:

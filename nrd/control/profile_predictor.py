@@ -20,7 +20,12 @@ Each output channel i may have its own horizon T_i = n_i h (rho_i = y_i(t + T_i)
 * :class:`ProfileLinearPredictor` -- the paper's linear model, exactly:
   ``y(T) = C e^{AT} x + C d~(T) + int_0^T C e^{A(T-s)} B u_eff(s) ds``, the
   integral by Simpson's rule on the same grid (exact for a held input: the
-  impulse response C e^{A tau} B is a polynomial of degree 2 in tau).
+  impulse response C e^{A tau} B is a polynomial of degree 2 in tau).  With
+  ``heading_aligned`` (what :func:`make_profile_predictor`, i.e. nr-plus, uses)
+  it predicts in the heading frame as :class:`nrd.control.linear_predictor.LinearPredictor`
+  (horizontal position, velocity and extra acceleration rotated by -yaw of the
+  state; the prediction, its Jacobian rows and rates rotated back; the identity
+  at yaw 0); without it (the class default) it is the yaw-0 model at every yaw.
 """
 
 from __future__ import annotations
@@ -109,8 +114,10 @@ class ProfileLinearPredictor(_ProfilePredictor):
 
     kind = "linear"
 
-    def __init__(self, mass_kg: float, horizons_s: Sequence[float], step_s: float = 0.05, g: float = GRAVITY_MPS2):
+    def __init__(self, mass_kg: float, horizons_s: Sequence[float], step_s: float = 0.05, g: float = GRAVITY_MPS2,
+                 heading_aligned: bool = False):
         super().__init__(mass_kg, horizons_s, step_s, g)
+        self.heading_aligned = bool(heading_aligned)
         A, B, c = linear_model(mass_kg, g)
         n_grid = len(self.grid_s)
         self._CA = np.zeros((4, 9))
@@ -138,28 +145,38 @@ class ProfileLinearPredictor(_ProfilePredictor):
                     self._Waccv[i, j] = w
 
     def predict_with_jacobian(self, x, u, base, gain, acc_extra=None, rates=None):
-        xa = np.asarray(x[:9], dtype=float)
+        xa = np.array(x[:9], dtype=float)
+        c, s = (math.cos(xa[8]), math.sin(xa[8])) if self.heading_aligned else (1.0, 0.0)  # module docstring
+        xa[0], xa[1] = c * xa[0] + s * xa[1], c * xa[1] - s * xa[0]
+        xa[3], xa[4] = c * xa[3] + s * xa[4], c * xa[4] - s * xa[3]
         b = np.asarray(base, dtype=float)
         k = np.asarray(gain, dtype=float)
         J = np.einsum("ijk,jk->ik", self._W, k)
         rho = self._CA @ xa + self._Cd + np.einsum("ijk,jk->i", self._W, b) + J @ np.asarray(u[:4], dtype=float)
-        if acc_extra is not None:  # position gains int_0^T (T - s) a(s) ds (Simpson)
-            rho[:3] += np.einsum("ij,ji->i", self._Wacc, np.asarray(acc_extra, dtype=float)[: self._Wacc.shape[1], :3])
+        if acc_extra is not None:
+            acc_extra = np.array(acc_extra, dtype=float)[: self._Wacc.shape[1], :3]
+            acc_extra[:, 0], acc_extra[:, 1] = (c * acc_extra[:, 0] + s * acc_extra[:, 1],
+                                                c * acc_extra[:, 1] - s * acc_extra[:, 0])
+            rho[:3] += np.einsum("ij,ji->i", self._Wacc, acc_extra)  # position gains int_0^T (T - s) a(s) ds
         if rates is not None:  # output velocities at T_i: the same integrals with C A (the velocity rows)
             ua = np.asarray(u[:4], dtype=float)
             ydot = self._CAv @ xa + self._Cdv + np.einsum("ijk,jk->i", self._Wv, b + k * ua)
             j3 = 2 * self.n_steps[3]
             ydot[3] += b[j3, 3] + k[j3, 3] * ua[3]  # C B u(T): yaw' = r
             if acc_extra is not None:
-                ydot[:3] += np.einsum("ij,ji->i", self._Waccv, np.asarray(acc_extra, dtype=float)[: self._Waccv.shape[1], :3])
+                ydot[:3] += np.einsum("ij,ji->i", self._Waccv, acc_extra[: self._Waccv.shape[1]])
+            ydot[0], ydot[1] = c * ydot[0] - s * ydot[1], c * ydot[1] + s * ydot[0]
             rates[:] = ydot.tolist()
+        rho[0], rho[1] = c * rho[0] - s * rho[1], c * rho[1] + s * rho[0]
+        J[0], J[1] = c * J[0] - s * J[1], c * J[1] + s * J[0]
         return rho.tolist(), J.tolist()
 
 
-def make_profile_predictor(kind: str, mass_kg: float, horizons_s: Sequence[float], step_s: float):
-    """The input-profile predictor of model ``kind`` ('linear' or 'nonlinear')."""
+def make_profile_predictor(kind: str, mass_kg: float, horizons_s: Sequence[float], step_s: float,
+                           g: float = GRAVITY_MPS2):
+    """The input-profile predictor of model ``kind`` ('linear' or 'nonlinear') under gravity ``g``."""
     if kind == "linear":
-        return ProfileLinearPredictor(mass_kg, horizons_s, step_s)
+        return ProfileLinearPredictor(mass_kg, horizons_s, step_s, g, heading_aligned=True)
     if kind == "nonlinear":
-        return ProfileNonlinearPredictor(mass_kg, horizons_s, step_s)
+        return ProfileNonlinearPredictor(mass_kg, horizons_s, step_s, g)
     raise ValueError(f"unknown predictor {kind!r}; choose linear or nonlinear")

@@ -9,7 +9,11 @@ to a + D v / m and j + D a / m):
 * ``linear`` -- the flatness of the paper's hover linearization
   (:mod:`nrd.control.linear_predictor`: vx' = -g pitch, vy' = g roll,
   vz' = g - F/m, angles' = rates):  F = m (g - a_z), p = j_y / g, q = -j_x / g,
-  r = yaw'.  With it the linear model follows the reference exactly.
+  r = yaw', with the jerk in the reference's heading frame (rotated by -yaw: the
+  predictor is heading-aligned; the identity at yaw 0).  With it the linear model
+  follows a constant-heading reference exactly.
+
+``gravity_mps2`` is the model's g (:attr:`nrd.control.nr_flow.NRConfig.gravity_mps2`).
 
 The reference is sampled on an absolute time grid of ``grid_s`` (default
 10 ms), a chunk at a time, and linearly interpolated (error <= (w grid)^2 / 8 of
@@ -37,14 +41,17 @@ _FREE_FALL = ("the reference is in free fall (|g e3 - a| = 0): its thrust direct
               "slow the trajectory down")
 
 
-def linear_flat_inputs(acc_ned, jerk_ned, yaw_rate, mass_kg: float, g: float = GRAVITY_MPS2) -> np.ndarray:
-    """(N, 4) inputs of the hover-linear model that reproduce the reference (module docstring)."""
+def linear_flat_inputs(acc_ned, jerk_ned, yaw_rate, mass_kg: float, g: float = GRAVITY_MPS2,
+                       yaw=0.0) -> np.ndarray:
+    """(N, 4) inputs of the hover-linear model that reproduce the reference (module docstring);
+    ``yaw`` (rad, scalar or (N,)): the reference's heading, the frame of the jerk."""
     a = np.atleast_2d(np.asarray(acc_ned, dtype=float))
     j = np.atleast_2d(np.asarray(jerk_ned, dtype=float))
+    cy, sy = np.cos(yaw), np.sin(yaw)
     out = np.empty((a.shape[0], 4))
     out[:, 0] = mass_kg * (g - a[:, 2])
-    out[:, 1] = j[:, 1] / g
-    out[:, 2] = -j[:, 0] / g
+    out[:, 1] = (cy * j[:, 1] - sy * j[:, 0]) / g
+    out[:, 2] = -(cy * j[:, 0] + sy * j[:, 1]) / g
     out[:, 3] = np.asarray(yaw_rate, dtype=float)
     return out
 
@@ -53,13 +60,16 @@ class ReferenceInputs:
     """u_ref(t) of a reference (anything with ``sample(t) -> RefSample``) for one model and mass."""
 
     def __init__(self, reference, mass_kg: float, model: str = "nonlinear", grid_s: float = 0.01,
-                 drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0)):
+                 drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0), gravity_mps2: float = GRAVITY_MPS2):
         if model not in ("linear", "nonlinear"):
             raise ValueError(f"model must be 'linear' or 'nonlinear', got {model!r}")
         if not mass_kg > 0.0:
             raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
         if not grid_s > 0.0:
             raise ValueError(f"grid_s must be > 0, got {grid_s}")
+        if not (math.isfinite(gravity_mps2) and gravity_mps2 > 0.0):
+            raise ValueError(f"gravity_mps2 must be finite and > 0, got {gravity_mps2}")
+        self.g = float(gravity_mps2)
         self.reference = reference
         self.mass_kg = float(mass_kg)
         self.model = model
@@ -85,10 +95,10 @@ class ReferenceInputs:
         # linear drag m v' = ... - D v: the thrust must also supply D v, i.e. a -> a + D v / m, j -> j + D a / m
         acc_t = acc + self.drag_per_kg * vel
         jerk_t = jerk + self.drag_per_kg * acc
-        if self.model == "linear":
-            return np.column_stack([linear_flat_inputs(acc_t, jerk_t, yaw_rate, self.mass_kg), vel])
         yaw = np.array([s.yaw_rad for s in stacks], dtype=float)
-        fb = flat_inputs_batch(acc_t, jerk_t, yaw, yaw_rate, self.mass_kg)
+        if self.model == "linear":
+            return np.column_stack([linear_flat_inputs(acc_t, jerk_t, yaw_rate, self.mass_kg, self.g, yaw), vel])
+        fb = flat_inputs_batch(acc_t, jerk_t, yaw, yaw_rate, self.mass_kg, gravity_mps2=self.g)
         out = np.column_stack([fb.thrust_n, fb.rates_frd_radps])
         if not np.all(np.isfinite(out)):
             raise ValueError(_FREE_FALL)
@@ -102,9 +112,11 @@ class ReferenceInputs:
         d = self.drag_per_kg
         ax, ay, az = a[0] + d[0] * v[0], a[1] + d[1] * v[1], a[2] + d[2] * v[2]
         jx, jy, jz = j[0] + d[0] * a[0], j[1] + d[1] * a[1], j[2] + d[2] * a[2]
-        g, m, dpsi = GRAVITY_MPS2, self.mass_kg, float(s.yaw_rate_radps)
+        g, m, dpsi = self.g, self.mass_kg, float(s.yaw_rate_radps)
         if self.model == "linear":
-            return [m * (g - az), jy / g, -jx / g, dpsi, float(v[0]), float(v[1]), float(v[2])]
+            cy, sy = math.cos(s.yaw_rad), math.sin(s.yaw_rad)  # the jerk in the heading frame
+            return [m * (g - az), (cy * jy - sy * jx) / g, -(cy * jx + sy * jy) / g, dpsi,
+                    float(v[0]), float(v[1]), float(v[2])]
         ux, uy, uz = -ax, -ay, g - az
         n = math.sqrt(ux * ux + uy * uy + uz * uz)
         if not n > 1e-9:

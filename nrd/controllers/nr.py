@@ -86,7 +86,7 @@ class NRController:
         """The paper's controller takes the pose as now: it has no use for the time sync."""
 
     def idle(self, t: float, vehicle) -> Setpoint:
-        f = IDLE_THRUST_FRACTION * self.config.mass_kg * GRAVITY_MPS2
+        f = IDLE_THRUST_FRACTION * self.config.mass_kg * self.config.gravity_mps2
         cmd = self.thrust_model.throttle_from_force(max(f, self.thrust_model.min_force_n))
         self._engaged = False
         return self._rates(t, (f, 0.0, 0.0, 0.0), cmd, None)

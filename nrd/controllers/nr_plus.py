@@ -11,12 +11,17 @@ latency-compensated prediction, drag, offset rejection, ...) behind
   switches set there (one variant at a time in ``nrd bench variants``); with
   none switched on it is the paper's controller (the same code as ``nr``).
 
-Timing (latency compensation): the one-way link latency is half the TIMESYNC
-round trip (:attr:`nrd.link.timesync.TimeSync.link_rtt_s`; ``latency_default_s``
-before the first reply); the pose's time is its autopilot stamp mapped by the
-TIMESYNC offset when that has converged, else its receive time minus the
-one-way latency; the command reaches PX4 one one-way latency after it is sent.
-Without latency compensation both are taken as now (the paper's assumption).
+A thin adapter: the controller itself, its reference-input table and the
+feasibility fallback are the library's :class:`nrd.control.nr_plus.NRPlus`; this
+module feeds it the vehicle's pose and the link's timing, and turns its input into
+the message.
+
+Timing (latency compensation): the pose age is the tick time minus the pose's time
+(``vehicle.pose_time_s``: its autopilot stamp mapped by the TIMESYNC offset when that
+has converged, else its receive time minus the one-way latency); the command delay
+is the one-way link latency, half the TIMESYNC round trip
+(:attr:`nrd.link.timesync.TimeSync.link_rtt_s`; ``latency_default_s`` before the
+first reply).  Without latency compensation both are 0 (the paper's assumption).
 
 Feasibility: a tracked reference beyond the barrier box flies with
 ``infeasible_horizon_s`` (when set), decided on the first tracked tick and said
@@ -25,13 +30,10 @@ once through :meth:`NRPlusController.drain_notes`.
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Any, Optional
+from typing import Any
 
 from nrd.control.nr_flow import NRConfig
-from nrd.control.nr_plus import Measurement
-from nrd.control.nr_plus import NRPlusController as NRPlusFlow
-from nrd.control.reference_inputs import ReferenceInputs
+from nrd.control.nr_plus import Measurement, NRPlus
 from nrd.controllers.base import Setpoint
 from nrd.controllers.nr import NRController
 from nrd.link.timesync import one_way_latency_s
@@ -46,68 +48,68 @@ class NRPlusController(NRController):
         self.name = name
         self.config = config
         self.thrust_model = thrust_model
-        self.controller = NRPlusFlow(config)
-        self.horizon_s = config.horizon_s
+        self.plus = NRPlus(config)  #: the library object: flow, reference inputs, feasibility fallback
         self.timesync = None  # nrd.link.timesync.TimeSync (bind_timesync)
-        self._engaged = False
-        self._reference = None
-        self._inputs: Optional[ReferenceInputs] = None
-        self.feasibility_checked = False
-        self.notes: list[str] = []  # what the controller decided on its own (all so far)
+        self.notes: list[str] = self.plus.notes  # what the controller decided on its own (all so far)
         self._drained = 0
+
+    @property
+    def controller(self):
+        """The NR flow flown now (:class:`nrd.control.nr_plus.NRPlusController`; the fallback's after it)."""
+        return self.plus.flow
+
+    @property
+    def horizon_s(self) -> float:
+        return self.plus.horizon_s
+
+    @property
+    def feasibility_checked(self) -> bool:
+        return self.plus.feasibility_checked
+
+    @property
+    def _engaged(self) -> bool:  # idle() (the base adapter) disengages: the library object restarts
+        return self.plus._engaged
+
+    @_engaged.setter
+    def _engaged(self, value: bool) -> None:
+        self.plus._engaged = bool(value)
 
     def bind_timesync(self, timesync: Any) -> None:
         """The link's time sync: pose ages and the round trip for latency compensation."""
         self.timesync = timesync
 
-    def timing(self, t: float, vehicle) -> tuple[float, float]:
-        """(t_pose, t_arrive) in the controller's clock (module docstring): the pose's time mapped by its own
-        source (``vehicle.pose_time_s``), the command's arrival one uplink latency (TIMESYNC) after ``t``."""
+    def ages(self, t: float, vehicle) -> tuple[float, float]:
+        """(pose age, command delay) in s at tick time ``t`` (module docstring): ``t`` minus the pose's time
+        mapped by its own source (``vehicle.pose_time_s``, never after ``t``), and the uplink's one-way latency
+        (TIMESYNC).  (0, 0) without latency compensation or pose."""
         pose = vehicle.pose
         if not self.config.latency_compensation or pose is None:
-            return t, t
+            return 0.0, 0.0
         one_way = one_way_latency_s(self.timesync, self.config.latency_default_s)
-        return min(vehicle.pose_time_s(pose, self.config.latency_default_s), t), t + one_way
+        return t - min(vehicle.pose_time_s(pose, self.config.latency_default_s), t), one_way
 
     def _choose_horizon(self, reference) -> None:
-        """Feasibility handling: a tracked trajectory beyond the barrier box flies with ``infeasible_horizon_s``
-        (the short horizons are validated on feasible references only; the preflight warning says so)."""
-        c = self.config
-        traj = getattr(reference, "traj", None)
-        if traj is None or not c.infeasible_horizon_s > 0.0 or self.feasibility_checked:
-            return
-        from nrd.flight.preflight import controller_limits_report
-
-        self.feasibility_checked = True
-        report = controller_limits_report(c, traj)
-        if not report.ok and c.infeasible_horizon_s != c.horizon_s:
-            slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0))
-            self.controller = NRPlusFlow(slow)
-            self.horizon_s = slow.horizon_s
-            why = "; ".join(report.describe().splitlines())
-            self.notes.append(f"reference beyond the barrier limits ({why}): horizon "
-                              f"{slow.horizon_s:g} s instead of {c.horizon_s:g} s")
+        """Feasibility handling (:meth:`nrd.control.nr_plus.NRPlus.choose_horizon`): a tracked trajectory beyond
+        the barrier box flies with ``infeasible_horizon_s`` (the preflight warning says so)."""
+        self.plus.choose_horizon(reference)
 
     def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
-        t_pose, t_a = self.timing(t, vehicle)
-        if not self._engaged:
-            self._choose_horizon(reference)
-            self.controller.reset(t_s=t_a)
-            self._engaged = True
-        if reference is not self._reference:
-            self._reference = reference
-            self._inputs = ReferenceInputs(reference, self.config.mass_kg, self.config.predictor,
-                                           drag_n_per_mps=self.config.drag_n_per_mps)
-        step = self.controller.step(Measurement(vehicle.state_vector(), t_pose, t_a), self._inputs, dt)
+        pose_age, delay = self.ages(t, vehicle)
+        meas = Measurement.from_ages(vehicle.state_vector(), t, pose_age, delay)
+        if not self.plus._engaged:
+            self.plus.choose_horizon(reference)
+        if reference is not self.plus.reference:
+            self.plus.set_reference(reference)
+        step = self.plus.step_measurement(meas, dt)
         cmd = self.thrust_model.throttle_from_force(step.u[0])
         sp = self._rates(t, step.u, cmd, step)
-        sp.r_future = tuple(reference.sample(t_a + self.horizon_s).output)
+        sp.r_future = tuple(reference.sample(meas.t_arrive_s + self.horizon_s).output)
         return sp
 
     def reset(self) -> None:
         """The next :meth:`track` starts afresh: input at hover, integral and actuator model at rest.
         The horizon chosen for the reference (feasibility) is kept: it was said once, before take-off."""
-        self._engaged = False
+        self.plus.reset()
 
     def describe(self) -> dict:
         out = super().describe()

@@ -87,6 +87,9 @@ class MissionReference:
         first = traj.sample(0.0)
         self.start_ned_m = np.array(first.pos_ned_m, dtype=float)
         self.start_yaw = float(first.yaw_rad)
+        z3 = np.zeros(3)
+        # SETTLE holds the start at rest: an un-ramped trajectory (ramp_s = 0) starts moving only when TRACK does
+        self._settle = RefSample(self.start_ned_m.copy(), z3, z3, z3, z3, self.start_yaw, 0.0, 0.0)
         self.t_takeoff = t_takeoff
         self.t_settle = t_takeoff + times.takeoff_duration_s
         self.t_track = self.t_settle + times.settle_s
@@ -127,7 +130,7 @@ class MissionReference:
         if t < self.t_settle:
             return self.takeoff.sample(max(0.0, t - self.t_takeoff))
         if t < self.t_track:
-            return self.traj.sample(0.0)
+            return self._settle
         if t < self.t_return:
             return self.traj.sample(t - self.t_track)
         return self.back.sample(t - self.t_return)

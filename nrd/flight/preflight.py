@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nrd.trajectories import VehicleLimits, check_feasibility
+from nrd.control.barriers import barrier_box_report
+from nrd.trajectories import check_feasibility
 
 __all__ = ["PreflightError", "preflight", "controller_limits_report"]
 
@@ -26,12 +27,9 @@ class PreflightError(ValueError):
 
 
 def controller_limits_report(controller, traj, duration_s: float | None = None):
-    """The trajectory against the controller's own barrier box (thrust limits, the smallest rate limit on |w|)."""
-    c = controller
-    limits = VehicleLimits(mass_kg=c.mass_kg, max_speed_mps=1e3, max_acc_mps2=1e3, max_tilt_deg=89.0,
-                           thrust_min_n=c.thrust_min_n, thrust_max_n=c.thrust_max_n,
-                           max_rate_radps=min(c.rate_limit_radps))
-    return check_feasibility(traj, limits, t_end_s=duration_s)
+    """The trajectory against the controller's own barrier box (thrust limits, the smallest rate limit on |w|):
+    :func:`nrd.control.barriers.barrier_box_report` (the pure check; nr-plus's fallback uses it too)."""
+    return barrier_box_report(controller, traj, duration_s)
 
 
 def preflight(cfg, traj, duration_s: float) -> list[str]:

@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from nrd.core.config import bounded, check_ranges, from_mapping
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories.base import Trajectory
 from nrd.trajectories.sampling import analysis_window, period_label, sample_trajectory
 
@@ -112,13 +113,15 @@ def _peak(values: np.ndarray, t: np.ndarray, lowest: bool = False) -> tuple[floa
 
 
 def check_feasibility(
-    traj: Trajectory, limits: VehicleLimits, t_end_s: float | None = None, dt_s: float = 0.005
+    traj: Trajectory, limits: VehicleLimits, t_end_s: float | None = None, dt_s: float = 0.005,
+    gravity_mps2: float = GRAVITY_MPS2,
 ) -> FeasibilityReport:
-    """Sample ``traj`` every ``dt_s`` over its window and compare each quantity with ``limits``."""
+    """Sample ``traj`` every ``dt_s`` over its window and compare each quantity with ``limits``
+    (flat inputs under gravity ``gravity_mps2``)."""
     if not isinstance(limits, VehicleLimits):
         raise ValueError(f"limits must be a VehicleLimits, got {type(limits).__name__}")
     t0, t1 = analysis_window(traj, t_end_s)
-    s = sample_trajectory(traj, t0, t1, dt_s)
+    s = sample_trajectory(traj, t0, t1, dt_s, gravity_mps2)
     m = limits.mass_kg
     specs = (
         ("speed", "speed", "m/s", s.speed_mps, limits.max_speed_mps, False),

@@ -64,8 +64,10 @@ class FlatBatch:
     tilt_rad: np.ndarray
 
 
-def flat_inputs_batch(acc_ned_mps2, jerk_ned_mps3, yaw_rad, yaw_rate_radps, mass_kg: float) -> FlatBatch:
-    """Vectorized flatness map (module docstring) for arrays acc, jerk (N, 3) and yaw, yaw rate (N,)."""
+def flat_inputs_batch(acc_ned_mps2, jerk_ned_mps3, yaw_rad, yaw_rate_radps, mass_kg: float,
+                      gravity_mps2: float = GRAVITY_MPS2) -> FlatBatch:
+    """Vectorized flatness map (module docstring) for arrays acc, jerk (N, 3) and yaw, yaw rate (N,);
+    ``gravity_mps2``: the model's g (default standard gravity)."""
     m = _checks.positive(mass_kg, "mass_kg", "kg")
     a = np.atleast_2d(np.asarray(acc_ned_mps2, dtype=float))
     j = np.atleast_2d(np.asarray(jerk_ned_mps3, dtype=float))
@@ -77,7 +79,7 @@ def flat_inputs_batch(acc_ned_mps2, jerk_ned_mps3, yaw_rad, yaw_rate_radps, mass
             f"got {a.shape}, {j.shape}, {psi.shape}, {dpsi.shape}"
         )
     u = -a
-    u[:, 2] += GRAVITY_MPS2
+    u[:, 2] += gravity_mps2
     n = np.linalg.norm(u, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         n_safe = np.where(n > _FREE_FALL_MPS2, n, np.nan)

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import _checks
 from nrd.trajectories.base import Trajectory
 from nrd.trajectories.flatness import FlatBatch, flat_inputs_batch
@@ -58,8 +59,9 @@ def analysis_window(traj: Trajectory, t_end_s: float | None = None, *, after_ram
     return (min(ramp, end) if after_ramp else 0.0), end
 
 
-def sample_trajectory(traj: Trajectory, t0_s: float, t1_s: float, dt_s: float = 0.005) -> SampledTrajectory:
-    """Sample ``traj`` on ``t0, t0 + dt, ..., t1`` (t1 included)."""
+def sample_trajectory(traj: Trajectory, t0_s: float, t1_s: float, dt_s: float = 0.005,
+                      gravity_mps2: float = GRAVITY_MPS2) -> SampledTrajectory:
+    """Sample ``traj`` on ``t0, t0 + dt, ..., t1`` (t1 included); flat inputs under gravity ``gravity_mps2``."""
     dt = _checks.positive(dt_s, "dt_s", "s")
     t0 = _checks.non_negative(t0_s, "t0_s", "s")
     t1 = _checks.finite(t1_s, "t1_s")
@@ -76,7 +78,8 @@ def sample_trajectory(traj: Trajectory, t0_s: float, t1_s: float, dt_s: float = 
         stack = np.array([f(float(ti)) for ti in t])
     else:
         stack = np.array([traj.sample(float(ti)).stack() for ti in t])
-    flat = flat_inputs_batch(stack[:, 2, :3], stack[:, 3, :3], stack[:, 0, 3], stack[:, 1, 3], 1.0)
+    flat = flat_inputs_batch(stack[:, 2, :3], stack[:, 3, :3], stack[:, 0, 3], stack[:, 1, 3], 1.0,
+                             gravity_mps2=gravity_mps2)
     return SampledTrajectory(t, stack, flat)
 
 

@@ -17,12 +17,17 @@
 * Hover thrust: PX4's hover-thrust estimator (MPC_USE_HTE, on by default) learns
   the real hover throttle in flight; the mock uses the vehicle's converged
   value, ``model.hover_throttle``, from take-off.
+* Actuator mismatch (scenario ``vehicle.actuator_dead_s`` / ``actuator_lag_s``, [thrust, roll, pitch, yaw]):
+  the rate-loop setpoint (thrust and body rates, whichever loop made it) reaches the rate controller
+  through an added dead time (whole ticks, ``round(d / dt)``) and then a first-order lag (exact
+  discretization ``y += (1 - e^{-dt/tau}) (x - y)``); 0 = none (the default: the setpoint as is).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Optional
+from collections import deque
+from typing import Optional, Sequence
 
 from nrd.core.frames import euler_from_quat
 from sitl_mock.commander import LAND, LOITER, OFFBOARD, POSCTL, RTL, TAKEOFF
@@ -43,8 +48,14 @@ RTL_LAND_RADIUS_M = 1.0
 class ControlChain:
     """Stateful cascade (controller memories) driven by the simulator once per tick."""
 
-    def __init__(self, model: VehicleModel, params: Px4Params, dt_s: float):
+    def __init__(self, model: VehicleModel, params: Px4Params, dt_s: float, *,
+                 dead_s: Sequence[float] = (0.0, 0.0, 0.0, 0.0), lag_s: Sequence[float] = (0.0, 0.0, 0.0, 0.0)):
         self.params = params
+        self._dead_ticks = tuple(max(0, round(float(d) / dt_s)) for d in dead_s)
+        self._lag_a = tuple(1.0 - math.exp(-dt_s / float(tau)) if tau > 0.0 else 1.0 for tau in lag_s)
+        self._mismatch = any(self._dead_ticks) or any(a != 1.0 for a in self._lag_a)
+        self._sp_history: deque = deque(maxlen=max(self._dead_ticks) + 1)
+        self._sp_lagged: Optional[list] = None
         self.dt_s = dt_s
         self.allocator = Allocator(model, params.mc_airmode)
         self.rate_loop = RateLoop(params, self.allocator, dt_s)
@@ -126,9 +137,27 @@ class ControlChain:
                 self.rate_sp = self.attitude.rate_setpoint(estimate.quat_wxyz, self.quat_sp, self.yawspeed_sp)
         if not armed:
             self.pos_state = self.position.initial_state()
-        self.rate_state, motors = self.rate_loop.step(self.rate_state, truth.omega_frd_radps, self.rate_sp,
-                                                      self.thrust_sp, armed=armed, landed=landed)
+        rate_sp, thrust_sp = self._actuator_mismatch(self.rate_sp, self.thrust_sp)
+        self.rate_state, motors = self.rate_loop.step(self.rate_state, truth.omega_frd_radps, rate_sp,
+                                                      thrust_sp, armed=armed, landed=landed)
         return motors
+
+    def _actuator_mismatch(self, rate_sp, thrust_sp):
+        """(rates, thrust) after the added dead time and lag per channel (module docstring)."""
+        if not self._mismatch:
+            return rate_sp, thrust_sp
+        now = (float(thrust_sp), *(float(v) for v in rate_sp))
+        hist = self._sp_history
+        if not hist:
+            hist.extend([now] * hist.maxlen)  # before the first setpoint: as if held
+        hist.append(now)
+        delayed = [hist[-1 - n][c] for c, n in enumerate(self._dead_ticks)]
+        if self._sp_lagged is None:
+            self._sp_lagged = list(delayed)
+        y = self._sp_lagged
+        for c, a in enumerate(self._lag_a):
+            y[c] += a * (delayed[c] - y[c])
+        return (y[1], y[2], y[3]), y[0]
 
     # --- echoes for ATTITUDE_TARGET / POSITION_TARGET_LOCAL_NED --------------------------------
 

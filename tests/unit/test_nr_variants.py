@@ -330,7 +330,7 @@ def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link(tmp_path):
                 "nr-plus", vehicle="x500v2_paper", scenario=f"realistic,{slow}", duration_s=8.0, seed=1,
                 run_root=str(tmp_path))
     assert s["outcome"] == "completed", s.get("abort_reason")
-    assert s["rmse_m"] < 0.03  # nr-plus at 7.5 ms: 0.006 m; the paper's nr at 7.5 ms: 0.197 m
+    assert s["rmse_m"] < 0.06  # 0.3 x nr; nr-plus (T 0.6 s) at 47.5 ms: 0.040 m (T 0.3 s: 0.006 m at 7.5 ms); nr at 7.5 ms: 0.197 m
 
 
 def test_lag_aware_prediction_removes_the_lag_error_on_a_lagged_plant():

@@ -1,0 +1,292 @@
+"""Time-domain check of :mod:`nrd.control.stability`: nrd's own controller on nrd's own point-mass model.
+
+:func:`simulate` flies an :class:`nrd.control.nr_plus.NRPlusController` (or the paper's
+:class:`nrd.control.nr_flow.NRController`) in-process against
+
+* the point-mass-with-attitude model of :mod:`nrd.control.model` with linear drag
+  ``-D v / m_p`` and a thrust gain (the thrust produced is ``k F``), RK4 at ``substeps``
+  per tick, and
+* an actuator: :class:`nrd.control.actuator_lag.ActuatorModel` with the *plant's* dead time
+  and lag, fed each command ``cmd_delay_s`` after the controller sent it (latency the
+  controller is not told about); the pose the controller sees is ``pose_delay_s`` old
+  (whole ticks) but stamped as fresh.
+
+No I/O, no processes: the issue's robustness matrix in seconds.  The result holds the
+error norm per tick and the summary numbers (max error, settle time, RMSE after settling).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+from nrd.control.actuator_lag import ActuatorModel, LagParams
+from nrd.control.nr_flow import NRConfig, NRController
+from nrd.control.nr_plus import Measurement, NRPlusController
+from nrd.control.reference_inputs import ReferenceInputs
+from nrd.core.frames import GRAVITY_MPS2
+from nrd.trajectories import make_trajectory
+
+__all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "growth_rate_per_s"]
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The simulated vehicle (what the controller may or may not know)."""
+
+    dead_s: tuple[float, float, float, float]
+    tau_s: tuple[float, float, float, float]
+    drag_n_per_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass_kg: float = 1.69
+    thrust_gain: float = 1.0  #: thrust produced / thrust commanded (thrust-curve error)
+
+
+@dataclass
+class SimResult:
+    t: np.ndarray
+    err: np.ndarray  #: |p - r| per tick (m)
+    diverged: bool
+    max_err_m: float
+    settle_s: float  #: first time after which |e| stays below settle_tol_m (inf: never)
+    rmse_after_m: float  #: RMSE over the last ``tail_s`` seconds
+    sat_frac: float  #: fraction of ticks with an active rate barrier
+    peak_rate_radps: float
+    extra: dict = field(default_factory=dict)
+
+
+def nr_plus_config(**over) -> NRConfig:
+    """nr-plus as ``--controller nr-plus`` flies it on the default vehicle (NR_PLUS_DEFAULTS on NRConfig())."""
+    from nrd.app.config import NR_PLUS_DEFAULTS
+
+    kw = dict(NR_PLUS_DEFAULTS)
+    kw.update(over)
+    return dataclasses.replace(NRConfig(), **kw)
+
+
+def nominal_plant(cfg: NRConfig, **over) -> Plant:
+    """The plant the config believes in (its lag, drag and mass)."""
+    p = Plant(tuple(cfg.actuator_dead_s), tuple(cfg.actuator_tau_s), tuple(cfg.drag_n_per_mps), cfg.mass_kg)
+    return dataclasses.replace(p, **over)
+
+
+def _f(x, u, m, kd, kg, g=GRAVITY_MPS2):
+    F, p, q, r = u
+    a = kg * F / m
+    ph, th, psi = x[6], x[7], x[8]
+    sf, cf, st, ct, sp, cp = math.sin(ph), math.cos(ph), math.sin(th), math.cos(th), math.sin(psi), math.cos(psi)
+    w = q * sf + r * cf
+    return (x[3], x[4], x[5],
+            -a * (cp * st * cf + sp * sf) - kd[0] * x[3],
+            -a * (sp * st * cf - cp * sf) - kd[1] * x[4],
+            g - a * ct * cf - kd[2] * x[5],
+            p + w * st / ct, q * cf - r * sf, w / ct)
+
+
+def _rk4(x, u, h, m, kd, kg):
+    k1 = _f(x, u, m, kd, kg)
+    k2 = _f([a + 0.5 * h * b for a, b in zip(x, k1)], u, m, kd, kg)
+    k3 = _f([a + 0.5 * h * b for a, b in zip(x, k2)], u, m, kd, kg)
+    k4 = _f([a + h * b for a, b in zip(x, k3)], u, m, kd, kg)
+    return [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+
+
+def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duration_s: float = 8.0, dt: float = 0.01,
+             offset_m: Sequence[float] = (0.0, 0.0, 0.0), kick_mps: Sequence[float] = (0.0, 0.0, 0.0),
+             yaw_offset_rad: float = 0.0, cmd_delay_s: float = 0.0, pose_delay_s: float = 0.0,
+             on_reference: bool = True, paper: bool = False, substeps: int = 10, settle_tol_m: float = 0.05,
+             tail_s: float = 2.0, diverge_m: float = 3.0, t0: float = 0.0) -> SimResult:
+    """Fly ``cfg`` against ``plant`` (module docstring).
+
+    ``traj`` (default: hover at (0, 0, -1.25)); the vehicle starts at the reference at ``t0``
+    (``on_reference``: its velocity too, tilted as the hover-linear flatness says; else at rest,
+    level) plus ``offset_m`` and ``kick_mps``.  The controller starts at the reference's input u_ref(t0)
+    (``on_reference``) or at hover.  Stops early when |e| > ``diverge_m``.
+    """
+    plant = plant or nominal_plant(cfg)
+    traj = traj or make_trajectory("hover")
+    ctl = NRController(cfg) if paper else NRPlusController(cfg)
+    ri = ReferenceInputs(traj, cfg.mass_kg, cfg.predictor, drag_n_per_mps=cfg.drag_n_per_mps)
+    s0 = traj.sample(t0)
+    u_ref0 = ri.at1(t0) if on_reference else list(ctl.hover_input())
+    v0 = list(s0.vel_ned_mps) if on_reference else [0.0, 0.0, 0.0]
+    a0 = s0.acc_ned_mps2 if on_reference else (0.0, 0.0, 0.0)
+    x = [*(np.asarray(s0.pos_ned_m) + np.asarray(offset_m)), *(np.asarray(v0) + np.asarray(kick_mps)),
+         float(a0[1]) / GRAVITY_MPS2, -float(a0[0]) / GRAVITY_MPS2, float(s0.yaw_rad) + yaw_offset_rad]
+    if paper:
+        ctl.reset(u_ref0)
+    else:
+        ctl.reset(u_ref0, t0)
+    act = ActuatorModel(LagParams(tuple(plant.dead_s), tuple(plant.tau_s)), u_ref0)
+    act.reset(u_ref0, t0)
+    kd = [d / plant.mass_kg for d in plant.drag_n_per_mps]
+    n_pose = int(round(pose_delay_s / dt))
+    past = [list(x)] * (n_pose + 1)
+    n = int(round(duration_s / dt))
+    ts, es = [], []
+    sat = 0
+    peak = 0.0
+    diverged = False
+    h = dt / substeps
+    for k in range(n):
+        t = t0 + k * dt
+        xm = past[0]
+        if paper:
+            step = ctl.step(xm, traj.sample(t + cfg.horizon_s).output, dt)
+        else:
+            step = ctl.step(Measurement(xm, t, t), ri, dt)
+        if any(e != 0.0 for e in step.eta[1:]):
+            sat += 1
+        peak = max(peak, max(abs(v) for v in step.u[1:]))
+        act.command(t + cmd_delay_s, step.u)
+        for j in range(substeps):
+            w = act.applied(t + (j + 0.5) * h)
+            x = _rk4(x, w, h, plant.mass_kg, kd, plant.thrust_gain)
+        past = past[1:] + [list(x)]
+        r = traj.sample(t + dt).pos_ned_m
+        e = math.sqrt(sum((a - b) ** 2 for a, b in zip(x[:3], r)))
+        ts.append(t + dt - t0)
+        es.append(e)
+        if not math.isfinite(e) or e > diverge_m:
+            diverged = True
+            break
+    ts, es = np.asarray(ts), np.asarray(es)
+    above = np.nonzero(es > settle_tol_m)[0]
+    if diverged:
+        settle = math.inf
+    elif len(above) == 0:
+        settle = 0.0
+    else:
+        settle = float(ts[above[-1]]) if above[-1] + 1 < len(ts) else math.inf
+    tail = es[ts > ts[-1] - tail_s] if len(ts) else es
+    rmse = float(np.sqrt(np.mean(tail ** 2))) if not diverged and len(tail) else math.inf
+    return SimResult(ts, es, diverged, float(es.max()) if len(es) else 0.0, settle, rmse, sat / max(1, len(es)), peak)
+
+
+def growth_rate_per_s(res: SimResult, skip_s: float = 1.0) -> float:
+    """Exponential growth (1/s) of the error envelope: slope of log(peak |e|) over consecutive windows."""
+    t, e = res.t, res.err
+    m = t > skip_s
+    t, e = t[m], e[m]
+    if len(t) < 20:
+        return math.inf if res.diverged else 0.0
+    nwin = 6
+    edges = np.linspace(t[0], t[-1], nwin + 1)
+    pk, tc = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        s = (t >= a) & (t <= b)
+        if s.any():
+            pk.append(max(float(e[s].max()), 1e-15))
+            tc.append(0.5 * (a + b))
+    return float(np.polyfit(tc, np.log(pk), 1)[0])
+
+
+# ------------------------------------------------------------------ the tables of docs/stability.md
+
+SIH_LAG = dict(actuator_dead_s=(0.0, 0.033, 0.033, 0.141), actuator_tau_s=(0.05, 0.05, 0.05, 0.25),
+               drag_n_per_mps=(1.0, 1.0, 1.0))
+
+
+def boundary_table() -> list[str]:
+    """Predicted (ln rho / dt) vs simulated envelope growth (1/s), x channel, 2 mm hover offset."""
+    from nrd.control.stability import growth_per_s, max_extra_delay
+
+    rows = ["| lag model | T (s) | predicted boundary L* (ms) | L (ms) | predicted growth (1/s) | simulated growth (1/s) |",
+            "|---|---|---|---|---|---|"]
+    for name, over, T, Ls in (("x500v2_paper", {}, 0.3, (0.030, 0.045, 0.052, 0.060)),
+                              ("sih_quadx", SIH_LAG, 0.3, (0.015, 0.024, 0.029, 0.035)),
+                              ("x500v2_paper", {}, 0.6, (0.120, 0.130, 0.142, 0.150))):
+        cfg = nr_plus_config(horizon_s=T, large_error_horizon_s=0.0, **over)
+        Ls_star = max_extra_delay(cfg, "x")
+        for L in Ls:
+            pred = growth_per_s(cfg, "x", extra_delay_s=L)
+            res = simulate(cfg, cmd_delay_s=L, offset_m=(0.002, 0.0, 0.0), duration_s=6.0, diverge_m=0.05)
+            rows.append(f"| {name} | {T:g} | {1000 * Ls_star:.1f} | {1000 * L:.0f} | {pred:+.2f} | "
+                        f"{growth_rate_per_s(res):+.2f} |")
+    return rows
+
+
+def horizon_table() -> list[str]:
+    """Per horizon: delay margin per channel, worst decay over the robustness matrix (one factor at a time, with
+    0/20/40/80 ms on the nominal plant), and lag x2 + 80 ms combined."""
+    from nrd.control.stability import (closed_loop_matrix, max_extra_delay, nominal_plant_lag,
+                                       predictor_linearisation, robustness_plants)
+
+    rows = ["| lag model | T (s) | delay margin x / z / yaw (ms) | worst decay rate over the matrix (1/s; > 0 decays) | worst case | "
+            "decay, lag x2 + 80 ms (1/s) |", "|---|---|---|---|---|---|"]
+    for name, over in (("x500v2_paper", {}), ("sih_quadx", SIH_LAG)):
+        for T in (0.3, 0.4, 0.5, 0.6, 0.8):
+            cfg = nr_plus_config(horizon_s=T, large_error_horizon_s=0.0, **over)
+            dms = [1000 * max_extra_delay(cfg, ch) for ch in ("x", "z", "yaw")]
+            worst, where, comb = -1e9, None, -1e9
+            for ch in ("x", "z", "yaw"):
+                lin = predictor_linearisation(cfg, ch)
+                for pname, p in robustness_plants(cfg):
+                    for L in ((0.0, 0.02, 0.04, 0.08) if pname == "nominal" else (0.0,)):
+                        r = max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p, L, lin=lin))))
+                        if math.log(r) / 0.01 > worst:
+                            worst, where = math.log(r) / 0.01, f"{ch}, {pname}, {1000 * L:.0f} ms"
+                p2 = dataclasses.replace(nominal_plant_lag(cfg), dead_s=tuple(2 * v for v in cfg.actuator_dead_s),
+                                         tau_s=tuple(2 * v for v in cfg.actuator_tau_s))
+                comb = max(comb, math.log(max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p2, 0.08, lin=lin)))))
+                           / 0.01)
+            dm = " / ".join(">300" if v >= 299.9 else f"{v:.0f}" for v in dms)
+            rows.append(f"| {name} | {T:g} | {dm} | {-worst:.2f} | {where} | {-comb:+.2f} |")
+    return rows
+
+
+def perturbation_table() -> list[str]:
+    """Before (T 0.3 s, no schedule) / after (the defaults) on the point-mass sim: max error, settle time (5 cm),
+    RMSE over the last 2 s."""
+    nom_cfg = nr_plus_config()
+    nom = nominal_plant(nom_cfg)
+
+    def lagf(f):
+        return dataclasses.replace(nom, dead_s=tuple(f * v for v in nom.dead_s), tau_s=tuple(f * v for v in nom.tau_s))
+
+    circle = make_trajectory("circle_horizontal", period_s=3.14, ramp_s=0.0)
+    cases = [("step 0.2 m (x)", None, dict(offset_m=(0.2, 0, 0))),
+             ("step 1.0 m (x)", None, dict(offset_m=(1.0, 0, 0))),
+             ("step 0.5 m (z)", None, dict(offset_m=(0, 0, 0.5))),
+             ("kick 2 m/s (x)", None, dict(kick_mps=(2.0, 0, 0))),
+             ("un-ramped circle, at rest on its start", None, dict(traj=circle, on_reference=False, duration_s=10.0)),
+             ("un-ramped circle, 0.5 m off", None, dict(traj=circle, on_reference=False, offset_m=(0.5, 0, 0),
+                                                         duration_s=10.0)),
+             ("lag x2, step 0.5 m", lagf(2.0), dict(offset_m=(0.5, 0, 0))),
+             ("lag x0.5, step 0.5 m", lagf(0.5), dict(offset_m=(0.5, 0, 0))),
+             ("80 ms command delay, step 0.05 m", None, dict(offset_m=(0.05, 0, 0), cmd_delay_s=0.08)),
+             ("80 ms pose age, step 0.5 m", None, dict(offset_m=(0.5, 0, 0), pose_delay_s=0.08)),
+             ("drag x0, kick 1 m/s", dataclasses.replace(nom, drag_n_per_mps=(0.0, 0.0, 0.0)), dict(kick_mps=(1.0, 0, 0))),
+             ("drag x3, kick 1 m/s", dataclasses.replace(nom, drag_n_per_mps=tuple(3 * v for v in nom.drag_n_per_mps)),
+              dict(kick_mps=(1.0, 0, 0))),
+             ("mass +20 %, step 0.5 m (x, z)", dataclasses.replace(nom, mass_kg=1.2 * nom.mass_kg),
+              dict(offset_m=(0.5, 0, 0.5))),
+             ("thrust -15 %, step 0.5 m (x, z)", dataclasses.replace(nom, thrust_gain=0.85), dict(offset_m=(0.5, 0, 0.5)))]
+    rows = ["| case | before: max / settle / RMSE | after: max / settle / RMSE |", "|---|---|---|"]
+    before = nr_plus_config(horizon_s=0.3, large_error_horizon_s=0.0)
+
+    def fmt(r):
+        if r.diverged:
+            return "diverges"
+        st = "never" if math.isinf(r.settle_s) else f"{r.settle_s:.2f} s"
+        return f"{r.max_err_m:.3f} m / {st} / {1000 * r.rmse_after_m:.1f} mm"
+
+    for name, plant, kw in cases:
+        kw = dict(kw)
+        kw.setdefault("duration_s", 8.0)
+        pb = plant if plant is not None else nominal_plant(before)
+        pa = plant if plant is not None else nom
+        rows.append(f"| {name} | {fmt(simulate(before, pb, **kw))} | {fmt(simulate(nom_cfg, pa, **kw))} |")
+    return rows
+
+
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|perturbation]
+    import sys
+
+    which = sys.argv[1:] or ["boundary", "horizon", "perturbation"]
+    for w in which:
+        print("\n".join({"boundary": boundary_table, "horizon": horizon_table, "perturbation": perturbation_table}[w]()))
+        print()

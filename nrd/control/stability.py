@@ -1,0 +1,444 @@
+"""Linearised closed-loop spectrum of the NR flow at hover (issue #11).  Analysis: docs/stability.md.
+
+Per decoupled channel at hover (small perturbations, barriers inactive):
+
+======== ======== ==========================================  ===========
+channel  input    plant chain (NED, FRD)                       output
+======== ======== ==========================================  ===========
+x        q        theta' = w,  v' = -g k theta - (D/m) v,  x' = v   x
+y        p        phi'   = w,  v' = +g k phi   - (D/m) v,  y' = v   y
+z        F        v' = -(k/m) w - (D/m) v,  z' = v                 z
+yaw      r        psi' = w                                         psi
+======== ======== ==========================================  ===========
+
+with k the plant's thrust gain relative to the controller's model (thrust-curve error
+x mass ratio m_c/m_p) and w the *applied* input: the command delayed by the plant's dead
+time d_p plus an unmodelled delay L (latency the controller is not told about), then a
+first-order lag tau_p,  w' = (c(t - d_p - L) - w) / tau_p  (tau_p = 0: w = c(t - d_p - L)).
+
+**Controller** (:class:`nrd.control.nr_plus.NRPlusController`, linearised): at tick k
+(t_k = k dt) with the pose fresh,
+
+    rho_k = a . s_k + sum_j W_j hist_j + J u_{k-1},
+    u_k   = u_{k-1} + alpha dt (z_k - rho_k) / J,
+    z_{k+1} = z_k - dt ki y_k                     (the offset integral, reference at 0)
+
+where s = (position, velocity, angle) of the channel, hist_j the controller's actuator
+model's free response at the RK4 grid point s_j (its dead time d_c and lag tau_c and the
+commands it sent), W_j = d rho / d u_eff(s_j), J = d rho / du = sum_j W_j G_j with G the
+model's step response, a = d rho / d s (drag included).  a, W and J are taken from nrd's
+own predictor at hover (:func:`predictor_linearisation`: finite differences of the
+implementation, and its exact J); for the zero-lag linear case they are the paper's
+J = -g T^3/6 (x), g T^3/6 (y), -T^2/(2m) (z), T (yaw), which the tests check.
+
+**Discretisation** (exact at dt): the plant chain plus lag is integrated in closed form
+(matrix exponential, Van Loan) over each tick, split at the instant the delayed command
+switches: total delay D = d_p + L = n dt + delta, so on [t_k, t_k + delta) the plant sees
+c_{k-n-1} and on [t_k + delta, t_{k+1}) c_{k-n}.  Commands are a shift register; the
+controller's actuator model is the same construction with (d_c, tau_c) -- the sub-sample
+remainder is exact, no approximation.  The closed-loop state is
+
+    X = [plant chain, w_p, w_c, c_{k-1} .. c_{k-N}, z],   X_{k+1} = F X_k,
+
+and the loop is (locally) stable iff the spectral radius of F is below 1.  The slowest
+mode's envelope grows as rho(F)^(t/dt): ``growth_per_s = ln rho / dt``.
+
+**Results** (docs/stability.md; ``python3 -m nrd.bench.stability_sim``): predicted and simulated
+envelope growth agree in sign everywhere and to 0.15 /s near the boundary.  x/y delay margin
+(unmodelled delay to rho = 1) of nr-plus on x500v2_paper: 48 ms at T 0.3 s (SIH's lag: 26 ms), 78 /
+105 / 136 / 199 ms at 0.4 / 0.5 / 0.6 / 0.8 s.  Stated margin: every one-factor case of the
+robustness matrix decays at >= 0.5 /s and x/y tolerate >= 120 ms (1.5 x 80 ms): T = 0.6 s.  Large
+errors: the barrier stays inactive while the Newton fixed point u + J^-1 e fits the box, i.e. a
+predicted error below |J| q_max (0.026 m at 0.3 s, 0.23 m at 0.6 s, 0.58 m at 0.8 s); beyond it
+nr-plus blends in its 0.8 s flow (:meth:`nrd.control.nr_plus.NRPlusController._schedule`), stable
+at every frozen blend weight (``closed_loop_matrix(..., blend=...)``).
+
+Functions: :func:`closed_loop_matrix`, :func:`spectral_radius` (NRConfig fields such as alpha,
+horizon_s, actuator_dead_s / actuator_tau_s -- the controller's lag -- as keyword overrides; the
+plant's lag in :class:`PlantLag`), :func:`stability_margin`
+(1 - rho(F) worst over a set of plants), :func:`stable_horizon_range`,
+:func:`max_extra_delay`.  Pure: numbers in, numbers out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+from scipy.linalg import expm
+
+from nrd.control.nr_flow import NRConfig, hover_input
+from nrd.core.frames import GRAVITY_MPS2
+
+__all__ = ["CHANNELS", "PlantLag", "Linearisation", "predictor_linearisation", "hist_weights",
+           "closed_loop_matrix", "spectral_radius", "growth_per_s", "stability_margin", "stable_horizon_range",
+           "max_extra_delay", "nominal_plant_lag", "robustness_plants"]
+
+#: channel name -> (input index in u = [F, p, q, r], output index in y = [x, y, z, yaw])
+CHANNELS = {"x": (2, 0), "y": (1, 1), "z": (0, 2), "yaw": (3, 3)}
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class PlantLag:
+    """The plant of one analysis (per channel [thrust, p, q, r] where 4-vectors)."""
+
+    dead_s: tuple[float, float, float, float]
+    tau_s: tuple[float, float, float, float]
+    drag_n_per_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass_kg: Optional[float] = None  #: None: the controller's
+    thrust_gain: float = 1.0
+
+
+def nominal_plant_lag(cfg: NRConfig, **over) -> PlantLag:
+    """The plant ``cfg`` believes in (its lag, drag, mass)."""
+    p = PlantLag(tuple(cfg.actuator_dead_s), tuple(cfg.actuator_tau_s), tuple(cfg.drag_n_per_mps), cfg.mass_kg)
+    return dataclasses.replace(p, **over)
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """rho_c ~ a . (pos, vel, angle) + sum_j W[j] hist_j + J u_c around hover, for one channel."""
+
+    a: np.ndarray  #: d rho / d (pos, vel, angle) (yaw: (angle,); z: (pos, vel))
+    W: np.ndarray  #: d rho / d u_eff(s_j) on the grid
+    J: float
+    grid: tuple[float, ...]
+    gain: np.ndarray  #: G(s_j), the model's step response on the grid
+    lagged: bool  #: the controller models the actuator (history response used)
+    horizon_s: float
+
+
+def _state_index(channel: str) -> list[int]:
+    return {"x": [0, 3, 7], "y": [1, 4, 6], "z": [2, 5], "yaw": [8]}[channel]
+
+
+def predictor_linearisation(cfg: NRConfig, channel: str, paper: bool = False, fd_step: float = 1e-6) -> Linearisation:
+    """a, W, J of ``cfg``'s controller at hover, from nrd's own code (central differences; J exact).
+
+    ``paper``: the paper's :class:`nrd.control.nr_flow.NRController` (held input: W = 0, J its Jacobian).
+    """
+    ui, yi = CHANNELS[channel]
+    x0 = [0.0, 0.0, -1.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    u0 = list(hover_input(cfg))
+    idx = _state_index(channel)
+    if paper:
+        from nrd.control.nr_flow import make_predictor
+
+        pred = make_predictor(cfg)
+
+        def rho_x(x):
+            return pred.predict(x, u0)[yi]
+
+        a = np.array([_cdiff(rho_x, x0, i, fd_step) for i in idx])
+        J = float(pred.jacobian(x0, u0)[yi][ui])
+        return Linearisation(a, np.zeros(0), J, (), np.zeros(0), False, cfg.horizon_s)
+    from nrd.control.nr_plus import NRPlusController
+
+    ctl = NRPlusController(cfg)
+    pred, grid = ctl.predictor, ctl.grid
+    n = len(grid)
+    gain = [list(g) for g in ctl.gain]
+    lagged = bool(cfg.lag_compensation)
+    # the equilibrium's effective input: u0 everywhere (hist_j + G_j u0 with lag, base 0 + 1 u0 without)
+    if lagged:
+        base0 = [[u0[c] * (1.0 - gain[j][c]) for c in range(4)] for j in range(n)]
+    else:
+        base0 = [[0.0] * 4 for _ in range(n)]
+    V0 = np.zeros((n, 3))
+
+    def rho(x, base, u=u0):
+        acc = ctl._drag(x, V0) if ctl.drag else None
+        return pred.predict_with_jacobian(x, u, base, gain, acc)[0][yi]
+
+    a = np.array([_cdiff(lambda x: rho(x, base0), x0, i, fd_step) for i in idx])
+    W = np.zeros(n)
+    for j in range(n):
+        def f(v, j=j):
+            b = [row[:] for row in base0]
+            b[j][ui] = v
+            return rho(x0, b)
+        W[j] = (f(base0[j][ui] + fd_step) - f(base0[j][ui] - fd_step)) / (2 * fd_step)
+    acc0 = ctl._drag(x0, V0) if ctl.drag else None
+    J = float(pred.predict_with_jacobian(x0, u0, base0, gain, acc0)[1][yi][ui])
+    return Linearisation(a, W, J, tuple(grid), np.array([g[ui] for g in gain]), lagged,
+                         float(ctl.horizons_s[yi]))
+
+
+def _cdiff(f, x0, i, h):
+    up, dn = list(x0), list(x0)
+    up[i] += h
+    dn[i] -= h
+    return (f(up) - f(dn)) / (2 * h)
+
+
+# ------------------------------------------------------------------ the actuator models as linear maps
+
+
+def _lag_weights(w, c, span, tau):
+    """Weights of w after ``span`` s of w' = (c - w)/tau (w, c weight vectors)."""
+    if span <= 0.0:
+        return w
+    if tau <= 0.0:
+        return c.copy()
+    e = math.exp(-span / tau)
+    return w * e + c * (1.0 - e)
+
+
+def hist_weights(grid: Sequence[float], dead_s: float, tau_s: float, dt: float, n_reg: int) -> np.ndarray:
+    """H (len(grid) x (1 + n_reg)): hist(s_j) = H[j] . [w_c(t_k), c_{k-1}, .., c_{k-n_reg}].
+
+    :meth:`nrd.control.actuator_lag.ActuatorModel.history_response` for commands sent every dt
+    (command c_{k-i} acts from t_k - i dt + d): the recorded response for s <= d, then its free
+    decay w(d) exp(-(s - d)/tau) (0 without lag).
+    """
+    m = 1 + n_reg
+    basis = np.eye(m)
+    i_active = max(1, math.ceil(dead_s / dt - _EPS))
+    if i_active > n_reg:
+        raise ValueError(f"register of {n_reg} commands too short for a dead time of {dead_s} s")
+    # events in (0, d): command i (1 <= i < i_active) takes over at d - i dt
+    events = sorted((dead_s - i * dt, i) for i in range(1, i_active))
+
+    def advance(to):
+        w, active, t = basis[0].copy(), basis[i_active].copy(), 0.0
+        for te, i in events:
+            if te >= to:
+                break
+            w = _lag_weights(w, active, te - t, tau_s)
+            t, active = te, basis[i].copy()
+        return _lag_weights(w, active, to - t, tau_s)
+
+    H = np.zeros((len(grid), m))
+    w_d = None
+    for j, s in enumerate(grid):
+        if s <= dead_s:
+            H[j] = advance(s)
+        else:
+            if w_d is None:
+                w_d = advance(dead_s)
+            H[j] = w_d * math.exp(-(s - dead_s) / tau_s) if tau_s > 0.0 else 0.0
+    return H
+
+
+def _chain(channel: str, g: float, k: float, mass: float, drag_per_kg: float, tau: float):
+    """(A, B, out, names) of the plant chain with the lag state last (when tau > 0); B is the command's column."""
+    if channel in ("x", "y"):
+        sgn = -1.0 if channel == "x" else 1.0
+        A = np.zeros((3, 3))  # pos, vel, angle
+        A[0, 1] = 1.0
+        A[1, 1] = -drag_per_kg
+        A[1, 2] = sgn * g * k
+        b_in = np.array([0.0, 0.0, 1.0])
+    elif channel == "z":
+        A = np.zeros((2, 2))
+        A[0, 1] = 1.0
+        A[1, 1] = -drag_per_kg
+        b_in = np.array([0.0, -k / mass])
+    else:
+        A = np.zeros((1, 1))
+        b_in = np.array([1.0])
+    n = A.shape[0]
+    if tau > 0.0:
+        Af = np.zeros((n + 1, n + 1))
+        Af[:n, :n] = A
+        Af[:n, n] = b_in
+        Af[n, n] = -1.0 / tau
+        Bf = np.zeros(n + 1)
+        Bf[n] = 1.0 / tau
+        return Af, Bf, n
+    return A, b_in, n
+
+
+def _zoh(A, B, h):
+    """(e^{A h}, int_0^h e^{A s} ds B) by one Van Loan exponential."""
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A * h
+    M[:n, n] = B * h
+    E = expm(M)
+    return E[:n, :n], E[:n, n]
+
+
+def _delayed_step(A, B, dt, delay):
+    """(Phi, {register index: column}) of one tick with the command delayed by ``delay``: exact, the
+    command switching inside the tick at delta = delay - n dt (register index 0 = this tick's command)."""
+    n = int(math.floor(delay / dt + _EPS))
+    delta = delay - n * dt
+    if delta < _EPS * dt:
+        delta = 0.0
+    Phi, G_full = _zoh(A, B, dt)
+    if delta == 0.0:
+        return Phi, {n: G_full}
+    E1, G1 = _zoh(A, B, delta)
+    E2, G2 = _zoh(A, B, dt - delta)
+    return Phi, {n + 1: E2 @ G1, n: G2}
+
+
+def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
+                       dt: float = 0.01, paper: bool = False, lin: Optional[Linearisation] = None,
+                       blend: Optional[tuple[Linearisation, float]] = None) -> np.ndarray:
+    """F with X_{k+1} = F X_k for ``channel`` (module docstring).  ``plant`` default: what cfg believes.
+
+    ``blend = (lin_long, lam)``: the large-error schedule frozen at weight lam, the flow's direction
+    (1 - lam) e/J + lam e_long/J_long (both flows share u, the actuator model and z)."""
+    ui, yi = CHANNELS[channel]
+    g = float(getattr(cfg, "gravity_mps2", GRAVITY_MPS2))
+    plant = plant or nominal_plant_lag(cfg)
+    lin = lin or predictor_linearisation(cfg, channel, paper=paper)
+    alpha = float(cfg.alpha[ui])
+    ki = float(cfg.offset_ki_per_s[yi]) if not paper else 0.0
+    m_c = cfg.mass_kg
+    m_p = plant.mass_kg or m_c
+    k_gain = plant.thrust_gain * (m_c / m_p if channel in ("x", "y") else 1.0)
+    drag = plant.drag_n_per_mps[min(yi, 2)] / m_p if channel != "yaw" else 0.0
+    A, B, n_chain = _chain(channel, g, k_gain, m_p, drag, plant.tau_s[ui])
+    n_plant = A.shape[0]
+    D_p = plant.dead_s[ui] + extra_delay_s
+    d_c, tau_c = (cfg.actuator_dead_s[ui], cfg.actuator_tau_s[ui]) if lin.lagged else (0.0, 0.0)
+    n_reg = max(int(math.floor(D_p / dt + _EPS)) + 2, math.ceil(d_c / dt - _EPS) + 2, 2)
+    # state layout
+    ip = slice(0, n_plant)
+    iw = n_plant  # controller's model state w_c
+    ir = n_plant + 1  # register c_{k-1} .. c_{k-n_reg}
+    iz = ir + n_reg
+    N = iz + (1 if ki > 0.0 else 0)
+    # --- the controller's command u_k as a row over X_k
+    urow = np.zeros(N)
+    urow[ir] = 1.0
+    flows = [(lin, 1.0)] if blend is None else [(lin, 1.0 - blend[1]), (blend[0], blend[1])]
+    for ln, weight in flows:
+        rho = np.zeros(N)
+        rho[: n_chain] = ln.a  # plant chain states are (pos, vel, angle) in the linearisation's order
+        if ln.lagged:
+            H = hist_weights(ln.grid, d_c, tau_c, dt, n_reg)
+            wh = ln.W @ H  # over [w_c, c_{k-1}, ..]
+            rho[iw] += wh[0]
+            rho[ir: ir + n_reg] += wh[1:]
+        rho[ir] += ln.J  # J u_{k-1}
+        e = -rho
+        if ki > 0.0:
+            e[iz] += 1.0
+        urow += weight * alpha * dt * e / ln.J
+    # --- next state
+    F = np.zeros((N, N))
+    # register after this tick: [u_k, c_{k-1}, .., c_{k-n_reg+1}] as rows over X_k
+    reg_new = np.zeros((n_reg, N))
+    reg_new[0] = urow
+    for i in range(1, n_reg):
+        reg_new[i, ir + i - 1] = 1.0
+    F[ir: ir + n_reg] = reg_new
+    Phi, cols = _delayed_step(A, B, dt, D_p)
+    F[ip, ip] = Phi
+    for idx, col in cols.items():
+        F[ip] += np.outer(col, reg_new[idx])
+    # controller's actuator model over the tick (its commands act d_c after they are sent)
+    if lin.lagged:
+        if tau_c > 0.0:
+            a_c = np.array([[-1.0 / tau_c]])
+            b_c = np.array([1.0 / tau_c])
+            ph, cc = _delayed_step(a_c, b_c, dt, d_c)
+            F[iw, iw] = ph[0, 0]
+            for idx, col in cc.items():
+                F[iw] += col[0] * reg_new[idx]
+        else:  # w_c(t_{k+1}) = the command active then
+            i_active = max(0, math.ceil(d_c / dt - _EPS) - 1)
+            F[iw] = reg_new[i_active]
+    if ki > 0.0:
+        F[iz, iz] = 1.0
+        F[iz, 0] = -dt * ki  # measured position error (reference 0)
+    return F
+
+
+def spectral_radius(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
+                    dt: float = 0.01, paper: bool = False, **over) -> float:
+    """rho(F) of :func:`closed_loop_matrix`; ``over``: NRConfig fields to replace first (e.g. horizon_s=0.5).
+
+    The offset integral (ki > 0) adds an eigenvalue near 1 - ki dt on the position channels; it is
+    part of the spectrum (the loop must also be stable with it)."""
+    if over:
+        cfg = dataclasses.replace(cfg, **over)
+    F = closed_loop_matrix(cfg, channel, plant, extra_delay_s, dt, paper)
+    return float(np.max(np.abs(np.linalg.eigvals(F))))
+
+
+def growth_per_s(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
+                 dt: float = 0.01, paper: bool = False, **over) -> float:
+    """ln rho(F) / dt: the slowest mode's envelope rate (1/s; > 0 diverges)."""
+    return math.log(spectral_radius(cfg, channel, plant, extra_delay_s, dt, paper, **over)) / dt
+
+
+def robustness_plants(cfg: NRConfig, lag_factors=(0.5, 1.0, 2.0), drag_factors=(0.0, 1.0, 3.0),
+                      mass_factors=(0.8, 1.0, 1.2), thrust_factors=(0.85, 1.0, 1.15)) -> list[tuple[str, PlantLag]]:
+    """The issue's matrix as one-factor-at-a-time plants: dead time and lag each x0.5 / x2 (all channels
+    together), drag x0 / x3, mass +-20 %, thrust curve +-15 %."""
+    base = nominal_plant_lag(cfg)
+    out = [("nominal", base)]
+    for f in lag_factors:
+        if f != 1.0:
+            out.append((f"dead x{f:g}", dataclasses.replace(base, dead_s=tuple(f * v for v in base.dead_s))))
+            out.append((f"tau x{f:g}", dataclasses.replace(base, tau_s=tuple(f * v for v in base.tau_s))))
+            out.append((f"lag x{f:g}", dataclasses.replace(base, dead_s=tuple(f * v for v in base.dead_s),
+                                                          tau_s=tuple(f * v for v in base.tau_s))))
+    for f in drag_factors:
+        if f != 1.0:
+            out.append((f"drag x{f:g}", dataclasses.replace(base, drag_n_per_mps=tuple(f * v for v in base.drag_n_per_mps))))
+    for f in mass_factors:
+        if f != 1.0:
+            out.append((f"mass x{f:g}", dataclasses.replace(base, mass_kg=f * cfg.mass_kg)))
+    for f in thrust_factors:
+        if f != 1.0:
+            out.append((f"thrust x{f:g}", dataclasses.replace(base, thrust_gain=f)))
+    return out
+
+
+def stability_margin(cfg: NRConfig, channels: Iterable[str] = ("x", "y", "z", "yaw"),
+                     plants: Optional[Sequence[tuple[str, PlantLag]]] = None,
+                     extra_delays_s: Sequence[float] = (0.0,), dt: float = 0.01, paper: bool = False):
+    """(1 - max rho(F), the worst (channel, plant, delay)) over the set; > 0: every case is stable."""
+    plants = plants if plants is not None else [("nominal", nominal_plant_lag(cfg))]
+    worst, where = -math.inf, None
+    for ch in channels:
+        lin = predictor_linearisation(cfg, ch, paper=paper)
+        for name, p in plants:
+            for L in extra_delays_s:
+                F = closed_loop_matrix(cfg, ch, p, L, dt, paper, lin=lin)
+                r = float(np.max(np.abs(np.linalg.eigvals(F))))
+                if r > worst:
+                    worst, where = r, (ch, name, L)
+    return 1.0 - worst, where
+
+
+def stable_horizon_range(cfg: NRConfig, channel: str, horizons_s: Sequence[float], plant: Optional[PlantLag] = None,
+                         extra_delay_s: float = 0.0, dt: float = 0.01, paper: bool = False):
+    """[(T, rho)] and the stable horizons (rho < 1) among ``horizons_s``."""
+    rows = []
+    for T in horizons_s:
+        c = dataclasses.replace(cfg, horizon_s=float(T))
+        rows.append((float(T), spectral_radius(c, channel, plant, extra_delay_s, dt, paper)))
+    return rows, [T for T, r in rows if r < 1.0]
+
+
+def max_extra_delay(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, dt: float = 0.01,
+                    hi_s: float = 0.3, tol_s: float = 5e-4, paper: bool = False) -> float:
+    """The smallest unmodelled delay (s) at which rho(F) reaches 1 (bisection; hi_s if none below it)."""
+    lin = predictor_linearisation(cfg, channel, paper=paper)
+
+    def rad(L):
+        return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(cfg, channel, plant, L, dt, paper, lin=lin)))))
+
+    if rad(0.0) >= 1.0:
+        return 0.0
+    lo, hi = 0.0, hi_s
+    if rad(hi) < 1.0:
+        return hi_s
+    while hi - lo > tol_s:
+        mid = 0.5 * (lo + hi)
+        if rad(mid) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

@@ -1,0 +1,187 @@
+"""nrd.control.stability (issue #11): the linearised spectrum against independent derivations and against
+time-domain simulation of nrd's own controller on nrd's own point-mass model (nrd.bench.stability_sim).
+
+Tolerances: predicted vs simulated envelope growth within 0.15 /s near the boundary (measured 0.02-0.07 /s);
+predicted stability boundary (unmodelled delay, horizon) confirmed by a simulation either side at +-15 %.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from nrd.bench.stability_sim import growth_rate_per_s, nr_plus_config, simulate
+from nrd.control.actuator_lag import ActuatorModel, LagParams, step_response
+from nrd.control.nr_flow import NRConfig
+from nrd.control.stability import (closed_loop_matrix, growth_per_s, hist_weights, max_extra_delay,
+                                   predictor_linearisation, robustness_plants, spectral_radius,
+                                   stability_margin, stable_horizon_range)
+from nrd.core.frames import GRAVITY_MPS2
+from nrd.trajectories import make_trajectory
+
+G = GRAVITY_MPS2
+SIH_LAG = dict(actuator_dead_s=(0.0, 0.033, 0.033, 0.141), actuator_tau_s=(0.05, 0.05, 0.05, 0.25),
+               drag_n_per_mps=(1.0, 1.0, 1.0))
+
+
+# ------------------------------------------------------------------ the linearisation
+
+
+@pytest.mark.parametrize("T", [0.3, 0.8])
+def test_zero_lag_linear_jacobian_is_the_papers(T):
+    """J = [[0,0,-gT^3/6,0],[0,gT^3/6,0,0],[-T^2/(2m),0,0,0],[0,0,0,T]] (NED, thrust up), per channel."""
+    m = 1.69
+    want = {"x": -G * T ** 3 / 6, "y": G * T ** 3 / 6, "z": -T * T / (2 * m), "yaw": T}
+    paper = NRConfig(horizon_s=T)
+    plain = dataclasses.replace(paper, predictor="linear", input_profile=True)  # nr-plus machinery, no lag
+    for ch, j in want.items():
+        assert predictor_linearisation(paper, ch, paper=True).J == pytest.approx(j, rel=1e-9)
+        assert predictor_linearisation(plain, ch).J == pytest.approx(j, rel=1e-9)
+    lx = predictor_linearisation(paper, "x", paper=True)
+    assert np.allclose(lx.a, [1.0, T, -G * T * T / 2])  # x + T v - g T^2/2 theta
+
+
+def test_lagged_jacobian_matches_the_convolution_integral():
+    """With dead time d and lag tau: d x(T)/dq = -g int_0^T (T - s)^2 / 2 G(s) ds, G the step response
+    (quadrature, independent of the RK4 grid); the implementation's RK4 at 0.05 s agrees to 2 %."""
+    cfg = nr_plus_config(horizon_s=0.6, rk4_step_s=0.05)
+    for ch, ui, k in (("x", 2, lambda s, T: -G * (T - s) ** 2 / 2), ("z", 0, lambda s, T: -(T - s) / cfg.mass_kg),
+                      ("yaw", 3, lambda s, T: 1.0)):
+        d, tau = cfg.actuator_dead_s[ui], cfg.actuator_tau_s[ui]
+        lin = predictor_linearisation(cfg, ch)
+        exact = quad(lambda s: k(s, 0.6) * step_response(s, d, tau), 0.0, 0.6, points=[d])[0]
+        assert lin.J == pytest.approx(exact, rel=0.02)
+        assert float(lin.W @ lin.gain) == pytest.approx(lin.J, rel=1e-6)  # J = sum_j W_j G_j
+    lx = predictor_linearisation(cfg, "x")
+    assert lx.a[1] == pytest.approx(0.6 - cfg.drag_n_per_mps[0] / cfg.mass_kg * 0.18, rel=1e-6)  # drag in rho
+
+
+def test_history_weights_match_the_actuator_model():
+    """hist_weights against ActuatorModel.history_response for a random command history (10 ms ticks)."""
+    rng = np.random.default_rng(1)
+    dt = 0.01
+    grid = [0.0, 0.02, 0.037, 0.075, 0.15, 0.3]
+    for d, tau in ((0.007, 0.019), (0.033, 0.05), (0.103, 0.107), (0.0, 0.013), (0.045, 0.0)):
+        cmds = rng.normal(size=40)
+        m = ActuatorModel(LagParams((d,) * 4, (tau,) * 4), [0.0] * 4)
+        m.reset([0.0] * 4, 0.0)
+        for k, c in enumerate(cmds):
+            m.applied(k * dt)
+            m.command(k * dt, [c] * 4)
+        t0 = len(cmds) * dt
+        w0 = m.applied(t0)[0]
+        want = [row[0] for row in m.history_response(t0, grid)]
+        n_reg = 15
+        H = hist_weights(grid, d, tau, dt, n_reg)
+        vec = np.array([w0, *cmds[::-1][:n_reg]])
+        assert np.allclose(H @ vec, want, atol=1e-12)
+
+
+# ------------------------------------------------------------------ spectrum vs time-domain simulation
+
+
+@pytest.mark.parametrize("cfg_over, delays", [({}, (0.045, 0.052)), (SIH_LAG, (0.024, 0.029))])
+def test_predicted_growth_matches_the_simulated_growth(cfg_over, delays):
+    """x channel, T = 0.3 s, unmodelled command delay either side of the predicted boundary: the envelope's
+    growth rate of a 2 mm hover offset (barrier never reached) equals ln rho(F) / dt to 0.15 /s, with its sign."""
+    cfg = nr_plus_config(horizon_s=0.3, large_error_horizon_s=0.0, **cfg_over)
+    for L in delays:
+        pred = growth_per_s(cfg, "x", extra_delay_s=L)
+        res = simulate(cfg, cmd_delay_s=L, offset_m=(0.002, 0.0, 0.0), duration_s=6.0, diverge_m=0.05)
+        sim = growth_rate_per_s(res)
+        assert abs(pred - sim) < 0.15, (L, pred, sim)
+        assert (pred > 0) == (sim > 0)
+
+
+def test_predicted_delay_boundary_is_where_the_simulation_starts_to_diverge():
+    cfg = nr_plus_config(horizon_s=0.3, large_error_horizon_s=0.0)
+    L_star = max_extra_delay(cfg, "x")
+    assert 0.04 < L_star < 0.06  # 48.5 ms (the issue: 20 ms already diverges with SIH's slower rate loop)
+    below = simulate(cfg, cmd_delay_s=0.85 * L_star, offset_m=(0.002, 0, 0), duration_s=6.0, diverge_m=0.05)
+    above = simulate(cfg, cmd_delay_s=1.15 * L_star, offset_m=(0.002, 0, 0), duration_s=6.0, diverge_m=0.05)
+    assert growth_rate_per_s(below) < 0.0 < growth_rate_per_s(above)
+
+
+def test_predicted_horizon_boundary_at_80_ms_is_where_the_simulation_starts_to_diverge():
+    """80 ms unmodelled delay: predicted stable horizons start between 0.4 and 0.5 s; simulated at 0.35 / 0.5 s."""
+    cfg = nr_plus_config(large_error_horizon_s=0.0)
+    rows, stable = stable_horizon_range(cfg, "x", [0.3, 0.35, 0.4, 0.5, 0.6, 0.8], extra_delay_s=0.08)
+    assert stable == [0.5, 0.6, 0.8]
+    for T, grows in ((0.35, True), (0.5, False)):
+        c = dataclasses.replace(cfg, horizon_s=T)
+        res = simulate(c, cmd_delay_s=0.08, offset_m=(0.002, 0, 0), duration_s=6.0, diverge_m=0.05)
+        assert (growth_rate_per_s(res) > 0.0) == grows, (T, growth_rate_per_s(res))
+
+
+# ------------------------------------------------------------------ the chosen defaults
+
+
+def test_the_default_horizon_has_the_stated_margin_over_the_robustness_matrix():
+    """Every one-at-a-time case of the matrix (lag and dead time x0.5 / x2, drag x0 / x3, mass +-20 %, thrust
+    +-15 %) and 0 / 20 / 40 / 80 ms unmodelled delay decays at >= 0.5 /s; x/y tolerate >= 120 ms (1.5 x 80 ms)."""
+    cfg = nr_plus_config()
+    plants = robustness_plants(cfg)
+    margin, worst = stability_margin(cfg, ("x", "z", "yaw"), plants, extra_delays_s=(0.0, 0.02, 0.04, 0.08))  # y = x
+    assert -math.log(1.0 - margin) / 0.01 >= 0.5, worst
+    assert max_extra_delay(cfg, "x") >= 0.12 and max_extra_delay(cfg, "z") >= 0.12
+    short = nr_plus_config(horizon_s=0.3)
+    assert spectral_radius(short, "x", extra_delay_s=0.08) > 1.0  # what the old default did
+
+
+def test_every_blend_weight_of_the_schedule_is_stable():
+    cfg = nr_plus_config()
+    long = dataclasses.replace(cfg, horizon_s=cfg.large_error_horizon_s)
+    for ch in ("x", "z", "yaw"):
+        lin, ll = predictor_linearisation(cfg, ch), predictor_linearisation(long, ch)
+        for lam in (0.25, 0.5, 0.75, 1.0):
+            for L in (0.0, 0.08):
+                F = closed_loop_matrix(cfg, ch, None, L, lin=lin, blend=(ll, lam))
+                assert max(abs(np.linalg.eigvals(F))) < 1.0, (ch, lam, L)
+
+
+# ------------------------------------------------------------------ large errors (nonlinear, saturating)
+
+
+@pytest.mark.parametrize("kw", [dict(offset_m=(1.0, 0.0, 0.0)), dict(kick_mps=(2.0, 0.0, 0.0))])
+def test_large_errors_are_recovered_with_the_schedule_and_were_not_at_the_old_default(kw):
+    new = simulate(nr_plus_config(), duration_s=7.0, **kw)
+    assert not new.diverged and new.settle_s < 4.0 and new.rmse_after_m < 0.01  # measured: 2.2 / 2.6 s, < 1 mm
+    old = simulate(nr_plus_config(horizon_s=0.3, large_error_horizon_s=0.0), duration_s=3.0, **kw)
+    assert old.diverged
+
+
+def test_unramped_circle_start_and_80_ms_delay_are_recovered():
+    traj = make_trajectory("circle_horizontal", period_s=3.14, ramp_s=0.0)
+    res = simulate(nr_plus_config(), traj=traj, on_reference=False, duration_s=6.0)
+    assert not res.diverged and res.rmse_after_m < 0.02
+    res = simulate(nr_plus_config(), offset_m=(0.5, 0.0, 0.0), cmd_delay_s=0.08, duration_s=5.0)
+    assert not res.diverged and res.rmse_after_m < 0.01
+
+
+def test_the_schedule_is_off_on_the_nominal_track_and_nr_has_no_schedule():
+    from nrd.control.nr_plus import NRPlusController
+
+    assert NRConfig().large_error_horizon_s == 0.0 and "large_error_horizon_s" not in NRConfig().variants
+    traj = make_trajectory("lemniscate_vertical_tall", period_s=6.28)
+    cfg = nr_plus_config()
+    ctl_blends = []
+
+    class Probe(NRPlusController):
+        def step(self, meas, ref, dt_s):
+            out = super().step(meas, ref, dt_s)
+            ctl_blends.append(self.blend)
+            return out
+
+    import nrd.bench.stability_sim as sim
+
+    orig = sim.NRPlusController
+    sim.NRPlusController = Probe
+    try:
+        res = simulate(cfg, traj=traj, duration_s=4.0)
+    finally:
+        sim.NRPlusController = orig
+    assert max(ctl_blends) == 0.0 and res.max_err_m < 0.01
