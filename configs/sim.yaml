@@ -81,8 +81,10 @@ nr_plus:
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)
   horizons_s: [0.0, 0.0, 0.0, 0.0]  # per-channel horizons [x, y, z, yaw]; 0 = horizon_s
-  large_error_horizon_s: 0.8     # blend in the paper's 0.8 s flow while the NR step leaves the barrier box
-  large_error_on: 0.5            # NR step / barrier-box room where the 0.8 s flow starts to blend in
+  large_error_horizon_s: 1.15    # blend in a long flow while the NR step leaves the barrier box: the time the
+                                 # rate box needs to level the largest tilt, acos(m g / thrust_max_n) / rate limit
+                                 # (1.14 s here; nrd.control.stopping.untilt_time_s; docs/stability.md)
+  large_error_on: 0.5            # NR step / barrier-box room where the long flow starts to blend in
   large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
   large_error_release_s: 0.5     # time constant of the return to horizon_s once the error has settled
 

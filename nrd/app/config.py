@@ -204,6 +204,10 @@ class MissionConfig:
                                                  f"({self.default_duration_s:g} s), else no sample is left for the RMSE")
 
 
+
+def _rebuild_link_settings(values: dict) -> "LinkSettings":
+    return LinkSettings(**values)
+
 @dataclass(frozen=True)
 class LinkSettings:
     """The MAVLink link (YAML ``link``)."""
@@ -220,6 +224,13 @@ class LinkSettings:
         "doc": "pin the autopilot's MAVLink system id (PX4 MAV_SYS_ID, 1..255); null = the first PX4 HEARTBEAT"})
     target_component: Optional[int] = field(default=None, metadata={
         "doc": "pin its component id (1 = MAV_COMP_ID_AUTOPILOT1); null = that system's first autopilot component"})
+
+    def __reduce__(self):
+        """Picklable (a bench's worker processes get the loaded config): the read-only rate map as a plain dict,
+        re-frozen by ``__post_init__``."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        values["stream_rates_hz"] = dict(self.stream_rates_hz)
+        return (_rebuild_link_settings, (values,))
 
     def __post_init__(self) -> None:
         check_ranges(self)

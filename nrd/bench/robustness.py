@@ -73,6 +73,10 @@ PUSH_DURATION_S = 0.1
 FULL = 12.0  # tracking s
 QUICK = 5.0
 QUICK_DISTURB_AFTER_S = 2.0
+#: the larger room of the ``kick2_circle_room`` cell (guard geofence, NED; height limits as configs/sim.yaml)
+ROOM_6M = {"geofence_min_ned_m": (-6.0, -6.0, -3.0), "geofence_max_ned_m": (6.0, 6.0, 0.3)}
+#: PX4's body-rate limit (MC_ROLLRATE_MAX / MC_PITCHRATE_MAX 220 deg/s), the box px4-ff flies in
+PX4_RATE_LIMIT_RADPS = math.radians(220.0)
 #: the realistic scenario's link latency each way (s) and jitter
 REALISTIC_LATENCY_S, REALISTIC_JITTER_S = 0.0075, 0.0015
 
@@ -91,6 +95,7 @@ class Cell:
     push_dv_mps: Optional[tuple] = None
     pose_jump_ned_m: Optional[tuple] = None
     ramp_s: Optional[float] = None  # None: the registry's ramp
+    guard: Mapping[str, Any] = field(default_factory=dict)  # GuardConfig overrides (the room, for one cell)
 
 
 def _latency(up_s: float, down_s: float) -> dict:
@@ -111,6 +116,11 @@ def _cells(nr_plus_dead: tuple, nr_plus_tau: tuple) -> dict[str, Cell]:
         for v in (0.5, 1.0, 2.0):
             cells.append(Cell(f"kick{v:g}_{where}", f"push {v:g} m/s N", f"velocity kick ({where})", traj,
                               push_dv_mps=(v, 0.0, 0.0)))
+    # the 2 m/s push mid-circle lands on the vehicle moving North at 1.58 m/s: inside the paper's 0.8 rad/s box even
+    # the ideal stop (push_physics: 2.37 m, no reaction time) uses most of the 2.89 m to the 3 m fence; in a room
+    # twice as large the same push shows whether the flow recovers, apart from whether it stops short enough
+    cells.append(Cell("kick2_circle_room", "push 2 m/s N, geofence +-6 m N/E", "velocity kick (circle)", BASE,
+                      push_dv_mps=(2.0, 0.0, 0.0), guard=ROOM_6M))
     cells += [
         Cell("unramped", "un-ramped start (1.6 m/s from rest)", "start", BASE, ramp_s=0.0),
         Cell("offset_start", "start 0.5 m off the reference", "start", BASE, offset_start_ned_m=(0.5, 0.0, 0.0)),
@@ -209,6 +219,24 @@ def cell_scenario(cell: Cell, disturb_after_s: float = DISTURB_AFTER_S) -> dict:
     return sc
 
 
+def _write_cell_scenarios(cells, disturb_after_s: float, run_root: str) -> list:
+    """Each cell's scenario file in ``run_root`` (written once, atomically: parallel flights read them)."""
+    import os
+
+    import yaml
+
+    paths = []
+    for cell in cells:
+        sc = cell_scenario(cell, disturb_after_s)
+        path = Path(run_root) / f"cell_{cell.key}.yaml"
+        if sc and not path.exists():
+            tmp = path.with_name(f".{path.name}.{os.getpid()}")
+            tmp.write_text(yaml.safe_dump({"name": cell.key, **sc}), encoding="utf-8")
+            os.replace(tmp, path)
+        paths.append(path)
+    return paths
+
+
 def _read_ticks(path: Path) -> dict:
     """t of the first tracking tick (sim time) and the largest |p - r| while tracking."""
     import csv
@@ -230,8 +258,6 @@ def run_cell(cell: Cell, controller: str, *, duration_s: float, disturb_after_s:
              config: Optional[str] = None, seed: int = 1, app_cfg=None) -> dict:
     """Fly one (cell, controller); never raises (an error is a result).  ``app_cfg``: the loaded app config
     (the matrix loads it once, so every flight flies the same parameters), else ``config`` is loaded."""
-    import yaml
-
     from nrd.app.config import load_app_config
     from nrd.app.runner import run_sim
     from nrd.bench.paper import bench_config
@@ -240,12 +266,12 @@ def run_cell(cell: Cell, controller: str, *, duration_s: float, disturb_after_s:
     res: dict = {"cell": cell.key, "controller": controller}
     try:
         cfg = bench_config(app_cfg if app_cfg is not None else load_app_config(config), 0.0)
+        if cell.guard:
+            cfg = dataclasses.replace(cfg, guard=dataclasses.replace(cfg.guard, **dict(cell.guard)))
         scenario = "realistic"
         sc = cell_scenario(cell, disturb_after_s)
         if sc:
-            path = Path(run_root) / f"cell_{cell.key}.yaml"
-            if not path.exists():
-                path.write_text(yaml.safe_dump({"name": cell.key, **sc}), encoding="utf-8")
+            path = _write_cell_scenarios([cell], disturb_after_s, run_root)[0]
             scenario = f"realistic,{path}"
         s = run_sim(cfg, cell_trajectory(cell, disturb_after_s), controller, vehicle=VEHICLE, scenario=scenario,
                     duration_s=duration_s, seed=seed, run_root=run_root)
@@ -259,6 +285,40 @@ def run_cell(cell: Cell, controller: str, *, duration_s: float, disturb_after_s:
     res["passed"] = bool(res.get("outcome") == "completed" and res.get("landed") and res.get("disarmed"))
     res["wall_s"] = round(time.perf_counter() - t0, 2)
     return res
+
+
+def _ray_to_box_m(p, d, lo, hi) -> float:
+    """Distance from ``p`` (inside the box [lo, hi]) along the unit vector ``d`` to the box's boundary."""
+    t = math.inf
+    for i in range(3):
+        if d[i] > 1e-12:
+            t = min(t, (hi[i] - p[i]) / d[i])
+        elif d[i] < -1e-12:
+            t = min(t, (lo[i] - p[i]) / d[i])
+    return t
+
+
+def push_physics(cell: Cell, app_cfg, disturb_after_s: float = DISTURB_AFTER_S) -> Optional[dict]:
+    """What physics allows after the cell's push (None for other cells): the speed right after it (the reference's
+    velocity at the push time, which the vehicle tracks to ~1 cm, plus dv), the shortest level stop from there
+    (:func:`nrd.control.stopping.min_stop_distance_m`) inside the NR barrier box (the config's smallest rate limit,
+    its thrust_max_n and mass) and inside PX4's 220 deg/s, and the room to the geofence along that velocity."""
+    from nrd.control.stopping import min_stop_distance_m
+
+    if cell.push_dv_mps is None:
+        return None
+    ref = cell_trajectory(cell, disturb_after_s).sample(disturb_after_s)
+    v = np.asarray(ref.vel_ned_mps, dtype=float) + np.asarray(cell.push_dv_mps, dtype=float)
+    speed = float(np.linalg.norm(v))
+    c = app_cfg.controller
+    guard = dataclasses.replace(app_cfg.guard, **dict(cell.guard)) if cell.guard else app_cfg.guard
+    room = _ray_to_box_m(np.asarray(ref.pos_ned_m, dtype=float), v / speed, guard.geofence_min_ned_m,
+                         guard.geofence_max_ned_m) if speed > 0 else math.inf
+    nr_stop = min_stop_distance_m(speed, min(c.rate_limit_radps), c.mass_kg, c.thrust_max_n, c.gravity_mps2)
+    px4_stop = min_stop_distance_m(speed, PX4_RATE_LIMIT_RADPS, c.mass_kg, c.thrust_max_n, c.gravity_mps2)
+    return {"speed_after_mps": round(speed, 3), "room_to_fence_m": round(float(room), 3),
+            "min_stop_nr_box_m": round(nr_stop, 3), "min_stop_px4_rates_m": round(px4_stop, 3),
+            "nr_box_rate_radps": round(min(c.rate_limit_radps), 4)}
 
 
 def identify_lag_plants(scales=(0.5, 2.0), work_dir: Optional[str] = None) -> dict:
@@ -285,8 +345,9 @@ def identify_lag_plants(scales=(0.5, 2.0), work_dir: Optional[str] = None) -> di
 def run_robustness(*, quick: bool = False, config: Optional[str] = None, seed: int = 1,
                    cells: Optional[list[str]] = None, controllers=CONTROLLERS, out_dir: str | Path = "bench_out/robustness",
                    log_root: Optional[str] = None, command: str = "", identify: Optional[bool] = None,
-                   on_progress: Optional[Callable[[str], None]] = None) -> dict:
-    """Fly the matrix one flight after another (one worker); write ``results.json`` and ``robustness.md``."""
+                   on_progress: Optional[Callable[[str], None]] = None, workers: int = 1) -> dict:
+    """Fly the matrix (``workers`` processes; 1: one flight after another); write ``results.json`` and
+    ``robustness.md``."""
     from nrd.app.config import load_app_config
     from nrd.bench.paper import prepare_log_root
 
@@ -303,16 +364,30 @@ def run_robustness(*, quick: bool = False, config: Optional[str] = None, seed: i
     run_root, tmp = prepare_log_root(log_root, "nrd-robustness-")
     t0 = time.perf_counter()
     runs: dict[str, dict] = {}
-    n = len(keys) * len(controllers)
+    jobs = [(key, c) for key in keys for c in controllers]
+    n = len(jobs)
+
+    def done(key: str, c: str, r: dict) -> None:
+        runs[f"{key}|{c}"] = r
+        if on_progress is not None:
+            on_progress(f"[{len(runs)}/{n}] {key} {c}: {r.get('outcome')} rmse {r.get('rmse_m')} "
+                        f"max {r.get('max_err_m')} ({r['wall_s']} s)")
+
     try:
-        for key in keys:
-            for c in controllers:
-                r = run_cell(table[key], c, duration_s=duration, disturb_after_s=after, run_root=run_root,
-                             config=config, seed=seed, app_cfg=app_cfg)
-                runs[f"{key}|{c}"] = r
-                if on_progress is not None:
-                    on_progress(f"[{len(runs)}/{n}] {key} {c}: {r.get('outcome')} rmse {r.get('rmse_m')} "
-                                f"max {r.get('max_err_m')} ({r['wall_s']} s)")
+        _write_cell_scenarios([table[k] for k in keys], after, run_root)  # before any worker reads them
+        kw = dict(duration_s=duration, disturb_after_s=after, run_root=run_root, config=config, seed=seed,
+                  app_cfg=app_cfg)
+        if workers <= 1:
+            for key, c in jobs:
+                done(key, c, run_cell(table[key], c, **kw))
+        else:  # lockstep flights are independent and deterministic: the same results in any order
+            import concurrent.futures as cf
+
+            with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+                futs = {pool.submit(run_cell, table[key], c, **kw): (key, c) for key, c in jobs}
+                for fut in cf.as_completed(futs):
+                    done(*futs[fut], fut.result())
+        runs = {f"{key}|{c}": runs[f"{key}|{c}"] for key, c in jobs}  # table order
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -327,8 +402,10 @@ def run_robustness(*, quick: bool = False, config: Optional[str] = None, seed: i
         "identified_motor_tau_plants": ident,
         "cells": {k: {"label": table[k].label, "group": table[k].group, "traj": list(table[k].traj),
                       "scenario": cell_scenario(table[k], after), "step_ned_m": table[k].step_ned_m,
-                      "offset_start_ned_m": table[k].offset_start_ned_m, "ramp_s": table[k].ramp_s} for k in keys},
-        "runs": runs, "workers": 1, "flights": len(runs), "flights_wall_s": flights_s,
+                      "offset_start_ned_m": table[k].offset_start_ned_m, "ramp_s": table[k].ramp_s,
+                      "guard": {g: list(v) for g, v in table[k].guard.items()},
+                      "push_physics": push_physics(table[k], app_cfg, after)} for k in keys},
+        "runs": runs, "workers": max(1, workers), "flights": len(runs), "flights_wall_s": flights_s,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     results["passed"] = sum(1 for r in runs.values() if r["passed"])
@@ -377,6 +454,24 @@ def render_markdown(results: Mapping) -> str:
     lines += ["", f"Passed (completed, landed, disarmed): {results['passed']} of {n} flights; per controller: " +
               ", ".join(f"`{c}` {sum(1 for k, r in results['runs'].items() if k.endswith('|' + c) and r['passed'])}"
                         f"/{sum(1 for k in results['runs'] if k.endswith('|' + c))}" for c in ctrl) + "."]
+    pushes = {k: c for k, c in results["cells"].items() if c.get("push_physics")}
+    if pushes:
+        rate = next(iter(pushes.values()))["push_physics"]["nr_box_rate_radps"]
+        lines += ["", "## Pushes: what physics allows", "",
+                  "The shortest level stop from the speed right after the push (the reference's velocity at the push "
+                  "time plus the kick; the vehicle tracks it to ~1 cm) when the body rate is bounded "
+                  f"(`nrd.control.stopping`: bang-hold-bang tilt, thrust up to the NR box's, no reaction time), "
+                  f"inside the NR barrier box ({rate:g} rad/s, which `nr` and `nr-plus` keep) and inside PX4's "
+                  "220 deg/s (which `px4-ff` flies in), against the room to the geofence along that velocity.  "
+                  "A stop longer than the room ends in the geofence abort for any controller kept in that box.", "",
+                  "| cell | speed after m/s | room to fence m | min stop, NR box m | min stop, PX4 rates m |",
+                  "|---|---|---|---|---|"]
+        for k, c in pushes.items():
+            pp = c["push_physics"]
+            where = "hover" if c["traj"][0] == "hover" else "circle"
+            flag = " **(> room)**" if pp["min_stop_nr_box_m"] > pp["room_to_fence_m"] else ""
+            lines.append(f"| {c['label']} ({where}) | {pp['speed_after_mps']:.2f} | {pp['room_to_fence_m']:.2f} | "
+                         f"{pp['min_stop_nr_box_m']:.2f}{flag} | {pp['min_stop_px4_rates_m']:.2f} |")
     lag = results["configured_lag"]
     lines += ["", "## Actuator cells: the plant, not the config",  "",
               f"The config's identified numbers (`nr_plus`, [thrust, p, q, r]): dead time "
@@ -394,7 +489,8 @@ def render_markdown(results: Mapping) -> str:
         for s, f in ident.items():
             lines.append(f"| x{s} | " + " | ".join(f"{d * 1e3:.0f} / {t * 1e3:.0f}"
                                                    for d, t in zip(f["dead_s"], f["tau_s"])) + " |")
-    lines += ["", f"This run: {n} flights one after another (one worker), {results['wall_s']:.0f} s wall time."]
+    w = results.get("workers", 1)
+    lines += ["", f"This run: {n} flights on {w} worker process(es), {results['wall_s']:.0f} s wall time."]
     return "\n".join(lines)
 
 
@@ -421,7 +517,7 @@ def _cmd(args) -> int:
     cells = [c.strip() for c in args.cells.split(",") if c.strip()] if args.cells else None
     try:
         results = run_robustness(quick=args.quick, config=args.config, seed=args.seed, cells=cells, out_dir=out,
-                                 log_root=args.log_root, command=cmd,
+                                 log_root=args.log_root, command=cmd, workers=args.workers,
                                  on_progress=None if args.json else (lambda s: print(s, file=sys.stderr, flush=True)))
     except ValueError as exc:
         print(f"nrd: error: {exc}", file=sys.stderr)
@@ -441,6 +537,18 @@ def _cmd(args) -> int:
     return 1 if any(r.get("outcome") == "error" for r in results["runs"].values()) else 0
 
 
+def _workers(text: str) -> int:
+    import argparse
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 64:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a worker count; give a whole number 1..64")
+    return n
+
+
 def add_parser(bench_sub) -> None:
     """``nrd bench robustness [--quick] [--json] [--out DIR] [--write-docs [PATH]]``."""
     p = bench_sub.add_parser("robustness", help="disturbances, un-ramped/offset starts, actuator/plant/link/pose "
@@ -451,6 +559,7 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed, the same for every flight (default 1)")
     p.add_argument("--cells", default=None, help="comma-separated cell keys (default: all, or the quick set)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
+    p.add_argument("--workers", type=_workers, default=1, help="flights in parallel processes (default 1)")
     p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const="docs/robustness.md", default=None, metavar="PATH",
                    help="also write PATH (default docs/robustness.md) and PATH's _results.json (full run only)")

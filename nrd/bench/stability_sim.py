@@ -283,10 +283,35 @@ def perturbation_table() -> list[str]:
     return rows
 
 
-if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|perturbation]
+def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
+    """Table 3 of docs/stability.md: the worst decay rate (1/s) over the robustness plants and 0 / 20 / 40 / 80 ms
+    of unmodelled delay, with the large-error blend frozen at lam, per channel and long horizon."""
+    from nrd.control.stability import closed_loop_matrix, predictor_linearisation, robustness_plants
+
+    lams = (0.0, 0.25, 0.5, 0.75, 1.0)
+    rows = ["| channel, T_long | " + " | ".join(f"lam {v:g}" if i == 0 else f"{v:g}" for i, v in enumerate(lams))
+            + " |", "|---|" + "---|" * len(lams)]
+    for t_long in long_horizons_s:
+        cfg = nr_plus_config(large_error_horizon_s=float(t_long))
+        long = dataclasses.replace(cfg, horizon_s=cfg.large_error_horizon_s)
+        plants = robustness_plants(cfg)
+        for ch in ("x", "z", "yaw"):
+            lin, ll = predictor_linearisation(cfg, ch), predictor_linearisation(long, ch)
+            rates = []
+            for lam in lams:
+                worst = max(float(np.max(np.abs(np.linalg.eigvals(
+                    closed_loop_matrix(cfg, ch, p, L, lin=lin, blend=(ll, lam) if lam > 0 else None)))))
+                    for _, p in plants for L in (0.0, 0.02, 0.04, 0.08))
+                rates.append(-math.log(worst) / 0.01)
+            rows.append(f"| {ch}, {t_long:g} s | " + " | ".join(f"{r:.2f}" for r in rates) + " |")
+    return rows
+
+
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation]
     import sys
 
-    which = sys.argv[1:] or ["boundary", "horizon", "perturbation"]
-    for w in which:
-        print("\n".join({"boundary": boundary_table, "horizon": horizon_table, "perturbation": perturbation_table}[w]()))
+    tables = {"boundary": boundary_table, "horizon": horizon_table, "blend": blend_table,
+              "perturbation": perturbation_table}
+    for w in sys.argv[1:] or list(tables):
+        print("\n".join(tables[w]()))
         print()

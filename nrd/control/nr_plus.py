@@ -102,9 +102,11 @@ NR_PLUS_DEFAULTS: dict = {
     "profile_limit": "scale",  # clip made the fast tall lemniscate 0.48 m (nr 0.23); scale keeps the shape
     "drag_n_per_mps": (0.248, 0.248, 0.0),  # x500 rotor drag linearized at hover (configs/vehicles/x500v2_paper.yaml)
     "horizons_s": (0.0, 0.0, 0.0, 0.0),
-    # large errors / saturation (docs/stability.md): blend in the paper's 0.8 s flow while the base flow's Newton
-    # step leaves the barrier box (0.3 s diverged from a 0.2 m step, a 2 m/s kick, an un-ramped start)
-    "large_error_horizon_s": 0.8,
+    # large errors / saturation (docs/stability.md): blend in a long flow while the base flow's Newton step leaves
+    # the barrier box (0.3 s diverged from a 0.2 m step, a 2 m/s kick, an un-ramped start).  Its horizon is the
+    # time the rate box needs to bring the largest tilt back (nrd.control.stopping.untilt_time_s: 1.14 s for the
+    # x500v2 and SIH in the paper's 0.8 rad/s box), rounded up; the paper's 0.8 s overshot a 3.6 m/s stop by 0.4 m
+    "large_error_horizon_s": 1.15,
     "large_error_on": 0.5,
     "large_error_full": 1.0,
     "large_error_release_s": 0.5,

@@ -50,8 +50,9 @@ envelope growth agree in sign everywhere and to 0.15 /s near the boundary.  x/y 
 robustness matrix decays at >= 0.5 /s and x/y tolerate >= 120 ms (1.5 x 80 ms): T = 0.6 s.  Large
 errors: the barrier stays inactive while the Newton fixed point u + J^-1 e fits the box, i.e. a
 predicted error below |J| q_max (0.026 m at 0.3 s, 0.23 m at 0.6 s, 0.58 m at 0.8 s); beyond it
-nr-plus blends in its 0.8 s flow (:meth:`nrd.control.nr_plus.NRPlusController._schedule`), stable
-at every frozen blend weight (``closed_loop_matrix(..., blend=...)``).
+nr-plus blends in a long flow (:meth:`nrd.control.nr_plus.NRPlusController._schedule`) whose horizon
+is the time the rate box needs to level the largest tilt (:func:`nrd.control.stopping.untilt_time_s`,
+1.14 s -> 1.15 s), stable at every frozen blend weight (``closed_loop_matrix(..., blend=...)``).
 
 Functions: :func:`closed_loop_matrix`, :func:`spectral_radius` (NRConfig fields such as alpha,
 horizon_s, actuator_dead_s / actuator_tau_s -- the controller's lag -- as keyword overrides; the

@@ -305,3 +305,12 @@ def test_loop_schedule_choices(tmp_path):
     assert load_modified(tmp_path, loop={"schedule": "pose"}).loop.schedule == "pose"
     with pytest.raises(ConfigError, match="deadline, pose"):
         load_modified(tmp_path, loop={"schedule": "sometimes"})
+
+
+def test_the_loaded_config_pickles_for_worker_processes():
+    import pickle
+    import types
+
+    cfg = load_app_config(None)
+    back = pickle.loads(pickle.dumps(cfg))
+    assert back == cfg and isinstance(back.link.stream_rates_hz, types.MappingProxyType)

@@ -210,10 +210,33 @@ def test_quick_machinery_two_cells(tmp_path):
 def test_quick_matrix_reports_every_flight(tmp_path):
     from nrd.bench.robustness import CONTROLLERS, QUICK_CELLS, run_robustness
 
-    res = run_robustness(quick=True, out_dir=tmp_path / "o")
-    assert len(res["runs"]) == len(QUICK_CELLS) * len(CONTROLLERS)
+    res = run_robustness(quick=True, out_dir=tmp_path / "o", workers=2)
+    assert list(res["runs"]) == [f"{k}|{c}" for k in QUICK_CELLS for c in CONTROLLERS]  # table order, any worker
     for r in res["runs"].values():
         assert r["outcome"] != "error", r
         assert r["outcome"] == "completed" or r["abort_reason"], r  # an abort says why
-    for c in ("nr", "px4-ff"):
+    for c in CONTROLLERS:
         assert all(res["runs"][f"{k}|{c}"]["passed"] for k in QUICK_CELLS), c
+
+
+def test_push_physics_room_and_stop():
+    from nrd.app.config import load_app_config
+    from nrd.bench.robustness import CELLS, push_physics
+    from nrd.control.stopping import min_stop_distance_m
+
+    cfg = load_app_config(None)
+    assert push_physics(CELLS["nominal_hover"], cfg) is None
+    hover = push_physics(CELLS["kick2_hover"], cfg)
+    # at rest at (0, 0, -1.25) pushed North at 2 m/s: 3 m to the fence's North wall (configs/sim.yaml)
+    assert hover["speed_after_mps"] == pytest.approx(2.0) and hover["room_to_fence_m"] == pytest.approx(3.0)
+    assert hover["min_stop_nr_box_m"] == pytest.approx(min_stop_distance_m(2.0, 0.8, 1.69, 27.0), abs=1e-3)
+    assert hover["min_stop_px4_rates_m"] < hover["min_stop_nr_box_m"]
+    circle, room = push_physics(CELLS["kick2_circle"], cfg), push_physics(CELLS["kick2_circle_room"], cfg)
+    assert circle["speed_after_mps"] > 3.0  # the push lands on the vehicle already moving North
+    # the ray leaves through the North wall: room = (x_fence - x) |v| / v_N, with the reference's state at the push
+    from nrd.trajectories import make_trajectory
+
+    ref = make_trajectory("circle_horizontal", period_s=3.14).sample(4.0)
+    v = np.asarray(ref.vel_ned_mps) + (2.0, 0.0, 0.0)
+    for pp, wall in ((circle, 3.0), (room, 6.0)):
+        assert pp["room_to_fence_m"] == pytest.approx((wall - ref.pos_ned_m[0]) * np.linalg.norm(v) / v[0], abs=2e-3)

@@ -313,7 +313,8 @@ def test_the_runner_attaches_and_runs_the_configured_source(monkeypatch):
 
     monkeypatch.setitem(pose_registry.POSE_SOURCES, "mocap", f"{__name__}:FakeMocap")
     clock = FakeClock(0.0)
-    state = runner._vehicle_state(SimpleNamespace(pose=SimpleNamespace(source="mocap")), clock)
+    state = runner._vehicle_state(SimpleNamespace(pose=SimpleNamespace(source="mocap"), link=SimpleNamespace(
+        target_system=None, target_component=None)), clock)
     mocap = state.sources["mocap"]
     assert state.pose_source == "mocap" and isinstance(mocap, FakeMocap) and mocap.sink is state
 
