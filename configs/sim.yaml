@@ -125,6 +125,8 @@ mission:
   return_duration_s: 4.0         # flight back to the start after tracking
   land_timeout_s: 30.0           # NAV_LAND to landed and disarmed, else the mission fails
   default_duration_s: 20.0       # tracking time when --duration is not given
+  takeover: false                # true (or --takeover): fly a vehicle found armed / in the air, from a hold
+                                 # where it is; false: refuse it, send nothing
 
 # The MAVLink link.
 link:

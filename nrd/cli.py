@@ -329,6 +329,10 @@ def _mission_inputs(args: argparse.Namespace):
     from nrd.trajectories import make_trajectory
 
     cfg = _with_schedule(load_app_config(args.config), args.schedule)
+    if getattr(args, "takeover", False):
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, takeover=True))
     traj = make_trajectory(args.traj, period_s=args.period)
     return cfg, traj
 
@@ -484,6 +488,9 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")
     p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
                    help="loop schedule: fixed-rate deadlines (default) or one tick per new pose (lowest latency)")
+    p.add_argument("--takeover", action="store_true",
+                   help="fly a vehicle that is already armed or in the air, starting from a hold where it is "
+                        "(default: refuse it and send nothing; mission.takeover)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
     p.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
                    help="live view in rerun: 'spawn' (local viewer), 'connect [URL]' (a viewer elsewhere, "

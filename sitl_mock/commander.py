@@ -286,6 +286,14 @@ class Commander:
             self.outbox.append(Text(SEV_INFO, text))
         return MavResult.ACCEPTED
 
+    def pilot_takeoff(self, t_s: float) -> int:
+        """Scenario hook: someone else (a pilot's GCS) arms and sends MAV_CMD_NAV_TAKEOFF, as PX4 would take them
+        from another system; the MAV_RESULT of the arming (no COMMAND_ACK goes to the companion)."""
+        result = self._arm_disarm((1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), t_s)
+        if result == MavResult.ACCEPTED:
+            self._takeoff(t_s)
+        return result
+
     def takeoff_complete(self) -> None:
         """AUTO.TAKEOFF reached its altitude: PX4 continues in AUTO.LOITER."""
         self.override = None

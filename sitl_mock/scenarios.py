@@ -59,7 +59,8 @@ __all__ = [
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 EVENT_KINDS = ("pose_dropout", "rc_offboard_switch", "battery_soc", "motor_efficiency", "reject_arm", "reject_mode",
-               "heartbeat_stop", "link_outage", "wind", "mass_scale", "push", "pose_jump")
+               "heartbeat_stop", "link_outage", "wind", "mass_scale", "push", "pose_jump", "pilot_takeoff",
+               "autopilot_reboot", "force_disarm")
 #: longest push (s): a push is a short impulse, not a steady force (that is ``wind``)
 PUSH_MAX_DURATION_S = 2.0
 

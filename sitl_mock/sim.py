@@ -96,6 +96,7 @@ class SitlMock:
         self._forced_until = -math.inf
         self._push_force_ned_n: Optional[tuple] = None  # a push in progress: (force N NED, ticks left)
         self._push_ticks_left = 0
+        self._boot_t0_s = 0.0  # PX4's boot on this clock: every stamp sent is time since boot (autopilot_reboot moves it)
         self.estimator.update(0.0, self.state)
         self.estimate = self.estimator.sample(0.0, "odometry")
         self.attitude_estimate = self.estimator.sample(0.0, "attitude")
@@ -162,7 +163,7 @@ class SitlMock:
             self._command(msg, t_s)
         elif kind == "TIMESYNC":
             if msg.tc1 == 0:  # a request: answer with PX4 boot time in ns on the 4 ms grid (rec. §10)
-                boot_ns = int(round(math.floor(t_s / 0.004) * 0.004 * 1e9))
+                boot_ns = int(round(math.floor((t_s - self._boot_t0_s) / 0.004) * 0.004 * 1e9))
                 self._pending.append(("TIMESYNC", dict(tc1=boot_ns, ts1=msg.ts1)))
         elif kind == "PARAM_REQUEST_READ":
             if addressed_to(msg.target_system, msg.target_component, self.system_id, self.component_id):
@@ -351,6 +352,13 @@ class SitlMock:
                 self.model = dataclasses.replace(m, mass_kg=self.nominal_model.mass_kg * ev.scale)
             elif ev.kind == "push":
                 self._push(ev)
+            elif ev.kind == "force_disarm":  # another system's MAV_CMD_COMPONENT_ARM_DISARM(0, 21196), no ACK to us
+                self.commander.on_command(int(MavCmd.COMPONENT_ARM_DISARM), (0.0, 21196.0), (255, 190), t)
+                self.commander.outbox = [m for m in self.commander.outbox if not isinstance(m, Ack)]
+            elif ev.kind == "autopilot_reboot":
+                self._reboot(t)
+            elif ev.kind == "pilot_takeoff":  # another system arms it and takes off (AUTO.TAKEOFF, then LOITER)
+                self.commander.pilot_takeoff(t)
             elif ev.kind == "pose_jump":
                 c = self.estimator.config
                 self.estimator.config = dataclasses.replace(
@@ -358,6 +366,16 @@ class SitlMock:
         if t >= self._forced_until:
             self.commander.force_results(None, None)
             self._forced_until = math.inf
+
+    def _reboot(self, t: float) -> None:
+        """PX4 restarts (a watchdog, a brown-out): the motors stop at once, the commander comes back disarmed in its
+        boot mode, and every stamp sent restarts from 0 (time since boot).  Simplified: the 4.5 s UNINIT of a real
+        boot is not replayed (the commander's boot_standby_s is on the absolute clock), nor the stream set-up."""
+        self._boot_t0_s = t
+        self.commander = Commander(dataclasses.replace(self.scenario.commander, rc_present=self.scenario.rc.present),
+                                   px4=self.px4)
+        self.setpoint = None
+        self._texts.append((6, "[boot] PX4 restarted"))
 
     def _push(self, ev) -> None:
         """A force impulse J on the true body: instantaneous (Δv = J / m) or J / (n dt) over n whole ticks."""
@@ -396,6 +414,8 @@ class SitlMock:
             if t < self._downlink_blocked_until:
                 continue
             msg_name, fields = self._build(name)
+            if self._boot_t0_s:
+                fields = _since_boot(fields, self._boot_t0_s)
             out.append((t, self.codec.pack(msg_name, **fields)))
 
     def _build(self, name: str):
@@ -455,3 +475,13 @@ class SitlMock:
     @property
     def armed(self) -> bool:
         return self.commander.armed
+
+
+def _since_boot(fields: dict, boot_t0_s: float) -> dict:
+    """``fields`` with its boot-time stamps (``time_boot_ms``, ``time_usec``) counted from ``boot_t0_s``."""
+    out = dict(fields)
+    if "time_boot_ms" in out:
+        out["time_boot_ms"] = max(0, int(out["time_boot_ms"] - round(boot_t0_s * 1e3)))
+    if "time_usec" in out:
+        out["time_usec"] = max(0, int(out["time_usec"] - round(boot_t0_s * 1e6)))
+    return out

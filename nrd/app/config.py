@@ -196,9 +196,14 @@ class MissionConfig:
     return_duration_s: float = bounded(4.0, 0.5, 60.0, unit="s", doc="flight back to the start")
     land_timeout_s: float = bounded(30.0, 1.0, 600.0, unit="s", doc="NAV_LAND to landed and disarmed")
     default_duration_s: float = bounded(20.0, 0.1, 3600.0, unit="s", doc="tracking time without --duration")
+    takeover: bool = field(default=False, metadata={
+        "doc": "fly a vehicle found already armed or in the air, starting from a hold where it is (--takeover); "
+               "false: refuse it and send nothing"})
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if not isinstance(self.takeover, bool):
+            raise ConfigError("", "takeover", f"{self.takeover!r} is not a boolean; allowed: true or false")
         if not self.transient_s < self.default_duration_s:
             raise ConfigError("", "transient_s", f"{self.transient_s:g} s must be shorter than default_duration_s "
                                                  f"({self.default_duration_s:g} s), else no sample is left for the RMSE")

@@ -78,7 +78,7 @@ class Daemon:
         self.log = log
         self.perf = perf_counter
         self.times = _mission_times(cfg, duration_s)
-        self.mission = Mission(traj, self.times, self._command)
+        self.mission = Mission(traj, self.times, self._command, takeover=bool(getattr(cfg.mission, "takeover", False)))
         self.controller = make_controller(controller, cfg) if isinstance(controller, str) else controller
         self.controller_name = self.controller.name
         self.timesync = getattr(session, "timesync", None)
@@ -98,6 +98,7 @@ class Daemon:
         self._poses_seen = 0
         self.summary_extra: dict = {}  # the shell's fields (vehicle, mode, connect, ...), in every checkpoint too
         self._checkpoint_phase: Optional[str] = None
+        self._mission_drained = 0  # mission.events already in events.jsonl
         self._t_start = 0.0
         self._wall_start = 0.0
 
@@ -140,6 +141,7 @@ class Daemon:
             await clock.sleep_until(clock.now() + self.period_s)
             self.session.tick(clock.now())
             self._drain_link(clock.now())
+        self._drain_mission_events()
         return {**flight_summary(self, clock.now() - t_start, time.monotonic() - wall_start), **self.summary_extra}
 
     async def _run_deadlines(self, t_start: float) -> None:
@@ -189,13 +191,14 @@ class Daemon:
             self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
             self._land_reason = None
         mission.step(t, v)
+        self._drain_mission_events()
         if self.on_progress is not None and mission.phase != self._last_phase:
             self._last_phase = mission.phase
             note = f" ({mission.abort_reason})" if mission.abort_reason and mission.phase in ("done", "land", "hold") else ""
             self.on_progress(f"[{t:7.2f} s] {mission.phase}{note}")
         ref = mission.reference
         pose = v.pose
-        airborne = ref is not None and mission.phase in Phase.AIRBORNE
+        airborne = mission.flying  # airborne phases, and a takeover's hold before OFFBOARD
         # the reference at the time the pose describes: the tracking error compares like with like
         t_ref = min(v.pose_time_s(pose), t) if pose is not None else t
         r_now = ref.sample(max(t_ref, 0.0)) if airborne else None
@@ -227,6 +230,14 @@ class Daemon:
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
 
     # --- events ---------------------------------------------------------------------------------
+
+    def _drain_mission_events(self) -> None:
+        """The mission's phase changes, aborts and takeover into events.jsonl (a handful per flight)."""
+        evs = self.mission.events
+        for t_ev, kind, what, note in evs[self._mission_drained:]:
+            key = {"phase": "phase", "abort": "action", "takeover": "found", "disarmed_in_air": "mode"}.get(kind, "what")
+            self._event(t_ev, kind, **{key: what}, note=note)
+        self._mission_drained = len(evs)
 
     def _event(self, t: float, kind: str, /, **fields) -> None:
         self.log.event(t, kind, **fields)

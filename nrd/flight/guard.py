@@ -37,6 +37,9 @@ mode_lost      stop_commanding   ``expect_offboard`` and ``mode_lost_heartbeats`
                                  end the commanding (PX4 ignores offboard setpoints
                                  outside OFFBOARD anyway, so streaming on for one more
                                  HEARTBEAT period is harmless).
+autopilot_reboot exit_safely     the autopilot's time since boot went back (:mod:`nrd.telemetry.boot`:
+                                 PX4 restarted; in the air its motors stopped): logged, the
+                                 mission ends, NAV_LAND is asked for in case it flies on.
 heartbeat_lost exit_safely       autopilot HEARTBEAT age > ``heartbeat_timeout_s``
                                  (PX4 sends it at 1 Hz).
 battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
@@ -106,6 +109,7 @@ ACTIONS: dict[str, str] = {
     "rc_lost": "abort_land",
     "mode_lost": "stop_commanding",
     "heartbeat_lost": "exit_safely",
+    "autopilot_reboot": "exit_safely",
     "battery_low": "return_land",
     "operator_land": "abort_land",
     "kill": "force_disarm",
@@ -384,6 +388,10 @@ class Guard:
                 and self.mode_lost_streak >= c.mode_lost_heartbeats):
             out.append(("mode_lost", (f"PX4 left OFFBOARD (now {hb.mode_name}, {self.mode_lost_streak} HEARTBEATs): "
                                       "a pilot or a PX4 failsafe took over")))
+        boot = getattr(vehicle, "boot", None)
+        reboots = getattr(boot, "reboots", None) or ()
+        if reboots:
+            out.append(("autopilot_reboot", reboots[-1].detail))
         # pose
         pose_problem = self.pose_problem(t, vehicle)
         if pose_problem is not None:

@@ -3,7 +3,10 @@
 Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
 
     WAIT_LINK    autopilot HEARTBEAT seen, target ids known
-    WAIT_POSE    pose fresh and arriving at a sane rate; PX4 not UNINIT
+    WAIT_POSE    pose fresh and arriving at a sane rate; PX4 not UNINIT.  A vehicle that is already
+                 armed or in the air (HEARTBEAT armed; EXTENDED_SYS_STATE landed_state not ON_GROUND)
+                 is refused, nothing sent, unless ``takeover``: then nrd streams a hold at the pose it
+                 found, switches to OFFBOARD, skips ARM, and flies from that hold
     STREAM       setpoints streamed for ``stream_before_offboard_s`` (PX4 needs a live
                  offboard signal before the switch; docs: > 2 Hz for >= 1 s)
     OFFBOARD     MAV_CMD_DO_SET_MODE (176, 1, 6, 0); wait for ACCEPTED and the mode
@@ -15,6 +18,11 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place
     WAIT_LANDED  landed_state ON_GROUND, then disarm (400, 0) unless PX4 already did
     DONE
+
+From TAKEOFF on, a HEARTBEAT that says disarmed while EXTENDED_SYS_STATE still says in the air
+(a kill switch, PX4's own failsafe, another system's force disarm) is recorded
+(``disarmed_in_air``, an event) and ends the mission: outcome aborted, never a clean landing, even
+when another abort (the tracking error of the fall) came first; nrd stops commanding (PX4_CONTROL).
 
 The reference is one piecewise function of absolute time built when TAKEOFF
 starts, so r(t + T) looks ahead across phase boundaries and the controller sees no
@@ -170,6 +178,9 @@ class Mission:
     _started: Optional[float] = None
     _disarm_sent: bool = False
     _exit_requested: bool = False
+    takeover: bool = False  # fly a vehicle found armed / in the air (from a hold where it is); False: refuse it
+    _held: Optional[tuple] = None  # takeover: (pos, yaw) of the hold streamed before OFFBOARD
+    disarmed_in_air_t: Optional[float] = None  # when PX4 was seen disarmed in the air (module docstring)
 
     # --- helpers -----------------------------------------------------------------------
 
@@ -177,6 +188,13 @@ class Mission:
     def streaming(self) -> bool:
         """Whether the companion streams setpoints this tick."""
         return self.phase in Phase.STREAMING
+
+    @property
+    def flying(self) -> bool:
+        """Whether the setpoints this tick track the reference (airborne phases, and a takeover's hold while it
+        switches to OFFBOARD), rather than idling on the ground."""
+        return self.reference is not None and (self.phase in Phase.AIRBORNE or (
+            self._held is not None and self.phase in (Phase.STREAM, Phase.OFFBOARD)))
 
     @property
     def finished(self) -> bool:
@@ -227,7 +245,7 @@ class Mission:
 
     def _abort_now(self, t: float, vehicle, action: Optional[str] = None) -> None:
         action = action or self.abort_action
-        airborne = self.phase in Phase.AIRBORNE
+        airborne = self.phase in Phase.AIRBORNE or self.flying  # a takeover is in the air before it is in OFFBOARD
         if action == "force_disarm":
             self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, float(FORCE_DISARM_MAGIC))
             self._go(t, Phase.DONE, "force disarm sent")
@@ -274,6 +292,9 @@ class Mission:
     def step(self, t: float, vehicle) -> None:
         ph = self.phase
         tm = self.times
+        if self.disarmed_in_air_t is None and ph in _AFTER_ARMING and _disarmed_in_air(vehicle):
+            self._on_disarmed_in_air(t, vehicle)
+            ph = self.phase
         if ph == Phase.WAIT_LINK:
             if self._started is None:
                 self._started = t
@@ -287,7 +308,11 @@ class Mission:
             # PX4 reports UNINIT until its preflight checks pass (and in OFFBOARD without a signal)
             ready = hb is not None and (hb.system_status != 0 or hb.mode_name == "OFFBOARD")
             if vehicle.pose is not None and vehicle.age("pose") < 0.1 and vehicle.rate_hz("pose") >= 20.0 and ready:
-                self._go(t, Phase.STREAM)
+                found = _already_flying(vehicle)
+                if found is None:
+                    self._go(t, Phase.STREAM)
+                elif self._refuse_or_take_over(t, vehicle, found):
+                    self._go(t, Phase.STREAM, f"takeover: the vehicle is {found}; holding where it is")
             elif t - self.t_phase > tm.pose_timeout_s:
                 why = "no pose" if vehicle.pose is None else (
                     f"pose at {vehicle.rate_hz('pose'):.0f} Hz, {vehicle.age('pose') * 1000:.0f} ms old" if ready else
@@ -295,7 +320,10 @@ class Mission:
                 self._fail(t, f"preflight: {why} after {tm.pose_timeout_s:g} s", "exit")
                 self._go(t, Phase.DONE)
         elif ph == Phase.STREAM:
-            if t - self.t_phase >= tm.stream_before_offboard_s:
+            found = _already_flying(vehicle) if self._held is None else None
+            if found is not None and not self._refuse_or_take_over(t, vehicle, found):
+                pass  # armed or launched by someone else while nrd streamed: refused, nothing was commanded
+            elif t - self.t_phase >= tm.stream_before_offboard_s:
                 self._go(t, Phase.OFFBOARD)
                 self._pending = self.send_command(MavCmd.DO_SET_MODE, *_OFFBOARD)
         elif ph == Phase.OFFBOARD:
@@ -303,8 +331,14 @@ class Mission:
             if ok is False:
                 self._go(t, Phase.DONE)
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.mode_name == "OFFBOARD":
-                self._go(t, Phase.ARM)
-                self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 1.0, 0.0)
+                if self._held is not None and vehicle.heartbeat.armed:  # takeover: fly on from the hold
+                    self.reference = MissionReference(self.traj, t, self._held[0], self._held[1], tm)
+                    self._go(t, Phase.TAKEOFF, "takeover: already armed, flying from the hold")
+                else:
+                    self._held = None
+                    self.reference = None
+                    self._go(t, Phase.ARM)
+                    self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 1.0, 0.0)
         elif ph == Phase.ARM:
             ok = self._command_done(t, "arming")
             if ok is False:
@@ -347,6 +381,65 @@ class Mission:
                 self._go(t, Phase.DONE, "PX4 landed and disarmed")
             elif t - self.t_phase > tm.px4_control_exit_s:
                 self._go(t, Phase.DONE, "left PX4 in control")
+
+
+    def _on_disarmed_in_air(self, t: float, vehicle) -> None:
+        self.disarmed_in_air_t = t
+        mode = vehicle.heartbeat.mode_name
+        why = f"PX4 disarmed in the air (mode {mode}): a kill switch, a PX4 failsafe or another system's disarm"
+        self.events.append((t, "disarmed_in_air", mode, why))
+        if self.outcome is None:
+            self._fail(t, why, "stop_commanding")
+        else:  # another abort came first (the fall's tracking error): the record says both
+            self.abort_reason = f"{self.abort_reason}; then {why}"
+        if self.phase != Phase.PX4_CONTROL:
+            self._go(t, Phase.PX4_CONTROL, "disarmed in the air: nothing left to command")
+
+    def _refuse_or_take_over(self, t: float, vehicle, found: str) -> bool:
+        """A vehicle found armed / in the air: False after refusing it (mission over, nothing sent); True after
+        setting up the takeover hold at the pose found (the reference holds it until OFFBOARD is confirmed)."""
+        mode = vehicle.heartbeat.mode_name if vehicle.heartbeat is not None else "unknown"
+        if not self.takeover:
+            self._fail(t, f"preflight: the vehicle is already {found} (mode {mode}); nrd flies only a vehicle it "
+                          "arms itself: land and disarm it first, or pass --takeover (mission.takeover: true) to "
+                          "start by holding where it is", "exit")
+            self._go(t, Phase.DONE, "refused: vehicle already flying")
+            return False
+        pose = vehicle.pose
+        self._held = (np.array(pose.pos_ned_m, dtype=float), _yaw(pose))
+        # a hold for as long as the switch takes: the take-off part starts only when it is re-built at OFFBOARD
+        self.reference = MissionReference(self.traj, t + _HOLD_UNTIL_OFFBOARD_S, self._held[0], self._held[1],
+                                          self.times)
+        self.events.append((t, "takeover", found, f"mode {mode}"))
+        return True
+
+
+#: the takeover hold's reference is built with its take-off this far ahead (replaced when OFFBOARD is confirmed)
+_HOLD_UNTIL_OFFBOARD_S = 3600.0
+
+
+#: phases after nrd armed (or took over): a disarm in the air there is not nrd's doing
+_AFTER_ARMING = frozenset({Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN, Phase.HOLD, Phase.LAND,
+                           Phase.WAIT_LANDED})
+
+
+def _disarmed_in_air(vehicle) -> bool:
+    """HEARTBEAT disarmed while landed_state says IN_AIR (not ON_GROUND, not unknown)."""
+    hb, ls = vehicle.heartbeat, vehicle.landed_state
+    return hb is not None and not hb.armed and ls is not None and getattr(ls, "name", None) == "IN_AIR"
+
+
+def _already_flying(vehicle) -> Optional[str]:
+    """Why the vehicle counts as flying already (HEARTBEAT armed, or landed_state IN_AIR / TAKEOFF / LANDING), or
+    None: on the ground and disarmed (or landed_state unknown and disarmed)."""
+    hb = vehicle.heartbeat
+    ls = vehicle.landed_state
+    in_air = ls is not None and getattr(ls, "name", None) in ("IN_AIR", "TAKEOFF", "LANDING")
+    if hb is not None and hb.armed:
+        return "armed" + (f" and {ls.name.lower().replace('_', ' ')}" if in_air else "")
+    if in_air:
+        return f"{ls.name.lower().replace('_', ' ')} (disarmed)"
+    return None
 
 
 def _on_ground(vehicle) -> bool:

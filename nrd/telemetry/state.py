@@ -70,6 +70,7 @@ from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
 from nrd.pose import DEFAULT_POSE_SOURCE
 from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSource
 from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose
+from nrd.telemetry.boot import BootClock, boot_stamp_s
 
 __all__ = [
     "Battery",
@@ -270,12 +271,14 @@ class VehicleState:
         self._last_sample: dict[tuple[str, str], StreamMark] = {}  # (provider, stream) -> last accepted
         self._t: dict[str, float] = {name: -math.inf for name in AGE_NAMES}
         self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
+        self.boot = BootClock()  #: the autopilot's boot clock, from its stamps: ``boot.reboots``
         self.counters: dict[str, int] = {
             "messages": 0,
             "used": 0,
             "ignored_source": 0,
             "ignored_no_target": 0,
             "foreign_heartbeats": 0,
+            "autopilot_reboots": 0,  # its time since boot went back (nrd.telemetry.boot); the guard ends the mission
             "malformed": 0,
             "poses": 0,  # accepted poses of the authoritative source (the pose_* counters below: its rejections)
             "pose_rejected_nonfinite": 0,
@@ -412,6 +415,9 @@ class VehicleState:
                 if src != (self.target_system, self.target_component):
                     c["ignored_source"] += 1
                     return False
+                stamp = boot_stamp_s(msg, kind)
+                if stamp is not None and self.boot.observe(t_recv, stamp) is not None:
+                    c["autopilot_reboots"] += 1
                 used = handler(msg, t_recv)
         except (AttributeError, TypeError, ValueError, OverflowError, IndexError):
             c["malformed"] += 1  # safety net: a field of an unexpected type

@@ -102,3 +102,60 @@ def test_pose_scheduled_loop_ticks_on_each_pose(tmp_path):
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["latency_ms"]["p99"] <= 1.0 + 1e-6  # SimClock resolution 1 ms; fixed deadlines give ~16 ms
     assert s["rmse_m"] < 0.155
+
+
+# --- a vehicle found already armed / in the air (issue #14: preflight never refused one) -------------------------
+
+
+def test_a_vehicle_found_armed_in_the_air_is_refused_and_nothing_is_sent(tmp_path):
+    s = _sim("hover", 5.0, scenario="airborne_at_start", run_root=tmp_path)
+    assert load_scenarios("airborne_at_start").outcome == "preflight_refused"
+    assert s["outcome"] == "aborted" and "already armed" in s["abort_reason"] and "--takeover" in s["abort_reason"]
+    log = tmp_path / s["log_dir"].split("/")[-1]
+    import json
+
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    assert not [e for e in events if e.get("kind") == "command"]  # no OFFBOARD, no arm, no land, no disarm
+    phases = [e["phase"] for e in events if e.get("kind") == "phase"]
+    assert phases == ["wait_pose", "done"], phases
+    assert [e["action"] for e in events if e.get("kind") == "abort"] == ["exit"]
+
+
+def test_takeover_flies_a_vehicle_found_in_the_air_from_a_hold_and_lands_it(tmp_path):
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, mission=dataclasses.replace(CFG.mission, takeover=True))
+    s = run_sim(cfg, make_trajectory("hover"), duration_s=5.0, scenario="airborne_at_start", run_root=tmp_path)
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"], s["abort_reason"]
+    import json
+
+    log = tmp_path / s["log_dir"].split("/")[-1]
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    phases = [e.get("phase") for e in events if e.get("kind") == "phase"]
+    assert "arm" not in phases and phases.index("stream") < phases.index("offboard") < phases.index("takeoff")
+    assert any(e.get("kind") == "takeover" for e in events)
+    arms = [e for e in events if e.get("kind") == "command" and e["command"] == 400 and e["params"][0] == 1.0]
+    assert arms == []  # it was armed by someone else; nrd never sends an arm
+    takeover = next(e for e in events if e.get("kind") == "takeover")
+    assert takeover["found"].startswith("armed") and "AUTO" in takeover["note"]
+
+
+def test_a_restart_in_the_air_is_detected_and_never_a_clean_landing(tmp_path):
+    s = _sim("hover", 12.0, scenario="autopilot_reboot", run_root=tmp_path)  # tracking from 14 s; reboot at 20 s
+    assert load_scenarios("autopilot_reboot").outcome == "guard_autopilot_reboot"
+    assert s["outcome"] == "aborted" and s["guard_events"][0]["kind"] == "autopilot_reboot", s["guard_events"]
+    assert 20.0 <= s["guard_events"][0]["t_s"] < 20.2  # three stamps after it
+    assert "went back from 20.0 s to 0.0 s" in s["abort_reason"] or "went back from 20" in s["abort_reason"]
+
+
+def test_a_disarm_in_the_air_is_recorded_and_never_a_clean_landing(tmp_path):
+    import json
+
+    s = _sim("hover", 12.0, scenario="disarm_in_air", run_root=tmp_path)
+    assert load_scenarios("disarm_in_air").outcome == "disarmed_in_air"
+    assert s["outcome"] == "aborted" and "PX4 disarmed in the air" in s["abort_reason"], s["abort_reason"]
+    log = tmp_path / s["log_dir"].split("/")[-1]
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    (ev,) = [e for e in events if e.get("kind") == "disarmed_in_air"]
+    assert 20.0 <= ev["t"] <= 21.1  # the next HEARTBEAT (1 Hz)
+    assert [e["phase"] for e in events if e.get("kind") == "phase"][-2:] == ["px4_control", "done"]

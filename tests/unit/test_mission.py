@@ -116,3 +116,63 @@ def test_reference_is_continuous_across_phases():
         assert np.allclose(a.pos_ned_m, b.pos_ned_m, atol=1e-4) and np.allclose(a.vel_ned_mps, b.vel_ned_mps, atol=1e-3)
     assert np.allclose(ref.sample(10.0).pos_ned_m, (0.0, 0.0, 0.0))
     assert np.allclose(ref.sample(ref.t_end).pos_ned_m, ref.start_ned_m, atol=1e-9)
+
+
+# --- a vehicle found armed / in the air (issue #14) ------------------------------------------------------------------
+
+
+def _flying(v, mode="POSCTL"):
+    v.heartbeat.armed, v.heartbeat.mode_name = True, mode
+    v.landed_state = SimpleNamespace(on_ground=False, name="IN_AIR")
+    v.pose = SimpleNamespace(pos_ned_m=(0.5, -0.2, -2.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), t_recv=0.0)
+
+
+def test_armed_by_someone_else_while_streaming_is_refused_with_nothing_sent():
+    m, sent = _mission({176: 0, 400: 0})
+    v = FakeVehicle()
+
+    def hook(t, v):
+        if m.phase == Phase.STREAM and t > 0.5:
+            _flying(v)
+
+    _run(m, v, 0.0, 5.0, hook=hook)
+    assert m.finished and m.outcome == "aborted" and sent == []
+    assert "already armed and in air (mode POSCTL)" in m.abort_reason and "--takeover" in m.abort_reason
+
+
+def test_in_the_air_but_disarmed_is_refused_too():
+    m, sent = _mission({})
+    v = FakeVehicle()
+    v.landed_state = SimpleNamespace(on_ground=False, name="IN_AIR")
+    _run(m, v, 0.0, 2.0)
+    assert m.finished and sent == [] and "already in air (disarmed)" in m.abort_reason
+
+
+def test_takeover_holds_the_pose_found_and_a_stop_then_lands_instead_of_disarming():
+    m, sent = _mission({176: 0, 21: 0})
+    m.takeover = True
+    v = FakeVehicle()
+    _flying(v)
+    _run(m, v, 0.0, 0.5)
+    assert m.phase == Phase.STREAM and m.flying
+    r = m.reference.sample(0.4)
+    assert tuple(r.pos_ned_m) == pytest.approx((0.5, -0.2, -2.0)) and tuple(r.vel_ned_mps) == (0.0, 0.0, 0.0)
+    m.request_stop(0.5, "SIGINT")
+    assert m.phase == Phase.HOLD  # airborne: hold, then land; never the on-ground disarm
+    _run(m, v, 0.5, 3.0)
+    assert [c for c, _ in sent] == [21] and all(c != 400 for c, _ in sent)
+
+
+def test_takeover_skips_arming_and_flies_from_the_hold():
+    m, sent = _mission({176: 0, 21: 0})
+    m.takeover = True
+    v = FakeVehicle()
+    _flying(v)
+
+    def hook(t, v):
+        if m.phase == Phase.OFFBOARD:
+            v.heartbeat.mode_name = "OFFBOARD"
+
+    _run(m, v, 0.0, 1.5, hook=hook)
+    assert m.phase == Phase.TAKEOFF and [c for c, _ in sent] == [176]
+    assert tuple(m.reference.sample(m.reference.t_takeoff).pos_ned_m) == pytest.approx((0.5, -0.2, -2.0))
