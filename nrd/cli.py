@@ -448,26 +448,33 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_kill(args: argparse.Namespace) -> int:
-    """Force-disarm: signal the running daemon, or send MAV_CMD_COMPONENT_ARM_DISARM(0, 21196) directly."""
+    """Force-disarm: signal every running daemon (SIGUSR1; or ``--pid``), or send MAV_CMD_COMPONENT_ARM_DISARM
+    (0, 21196) over ``--connect`` until PX4 confirms.  Imports only what it needs: it must act at once."""
     import os
     import signal as _signal
 
-    from nrd.app.runner import _pid_file
-
     if args.connect is None:
-        pid_file = _pid_file()
-        if not pid_file.is_file():
-            raise UserError(f"no running nrd daemon ({pid_file} not found); pass --connect URL to send the "
+        from nrd.app.runtime import running_daemons, runtime_dir
+
+        live, stale = running_daemons()
+        for rec in stale:
+            print(f"nrd kill: removed the stale record of pid {rec.pid} ({rec.connect}): that daemon is gone")
+        if args.pid is not None:
+            live = [r for r in live if r.pid == args.pid]
+        if not live:
+            which = f"daemon pid {args.pid}" if args.pid is not None else "nrd daemon"
+            raise UserError(f"no running {which} (records in {runtime_dir()}); pass --connect URL to send the "
                             "force-disarm command over a MAVLink link yourself")
-        pid = int(pid_file.read_text().strip())
-        os.kill(pid, _signal.SIGUSR1)
-        print(f"nrd kill: force-disarm requested from daemon pid {pid}")
+        for rec in live:
+            os.kill(rec.pid, _signal.SIGUSR1)
+            print(f"nrd kill: force-disarm requested from daemon pid {rec.pid} on {rec.connect} "
+                  f"(log {rec.log_dir or '?'})")
         return 0
     from nrd.app.killswitch import force_disarm
 
     result = force_disarm(args.connect, timeout_s=args.timeout)
-    print(f"nrd kill: force-disarm over {args.connect}: {result}")
-    return 0 if result == "ACCEPTED" else 1
+    print(f"nrd kill: force-disarm over {args.connect}: {result.text}")
+    return 0 if result.disarmed else 1
 
 
 def _add_mission_flags(p: argparse.ArgumentParser) -> None:
@@ -525,7 +532,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_kill = sub.add_parser("kill", help="force-disarm the vehicle now (in flight too)")
     p_kill.add_argument("--connect", default=None, help="send the command over this link instead of signalling the daemon")
-    p_kill.add_argument("--timeout", type=_positive_float, default=3.0, help="seconds to wait for the ACK")
+    p_kill.add_argument("--timeout", type=_positive_float, default=3.0,
+                        help="--connect: seconds to keep re-sending until PX4 confirms (default 3)")
+    p_kill.add_argument("--pid", type=int, default=None, help="signal only this daemon (default: every running one)")
     p_kill.set_defaults(func=_cmd_kill)
 
     p_report = sub.add_parser("report", help="PNG plots and a Markdown summary of a recorded flight log")

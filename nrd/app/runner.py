@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import dataclasses
 import os
 import signal
@@ -150,6 +151,22 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
 
         load_vehicle(vehicle or cfg.sim.vehicle)
         load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
+    from nrd.app.runtime import DaemonLock
+    from nrd.link.transport import make_transport
+
+    # one daemon per link (nrd.app.runtime): a second one on the same port or serial device stops here
+    link_lock = DaemonLock(connect) if connect is not None else DaemonLock(
+        "embedded sitl_mock", key=f"embedded-{os.getpid()}-{next(_EMBEDDED_RUNS)}")
+    link_lock.acquire()
+    try:
+        return await _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario,
+                                 on_progress, viewer, warnings, link_lock)
+    finally:
+        link_lock.release()
+
+
+async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer,
+                      warnings, link_lock):
     from nrd.link.transport import make_transport
 
     clock = WallClock()
@@ -192,10 +209,9 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
     escalate = SignalEscalation(daemon)
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
         loop.add_signal_handler(sig, escalate, sig.name)
-    pid_file = _pid_file()
     watch = asyncio.create_task(mock.watch(daemon)) if mock is not None else None
     try:
-        pid_file.write_text(str(os.getpid()))
+        link_lock.publish(str(log.run_dir))  # the signal handlers are in: nrd kill may find this daemon now
         summary = await _run_daemon(daemon, state)
         summary["transport"] = dataclasses.asdict(transport.counters)
         if mock is not None and mock.failure is not None:
@@ -207,8 +223,6 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
             watch.cancel()
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             loop.remove_signal_handler(sig)
-        with contextlib.suppress(OSError):
-            pid_file.unlink()
         log.close()
         if viewer is not None:
             viewer.close()
@@ -226,6 +240,8 @@ def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None,
     return asyncio.run(_fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress,
                             viewer))
 
+
+_EMBEDDED_RUNS = itertools.count(1)  # embedded-mock flights of this process (each its own runtime record)
 
 #: the embedded mock's stdout and stderr, in the run directory
 MOCK_LOG_FILE = "sitl_mock.log"
@@ -288,6 +304,3 @@ class EmbeddedMock:
         self._log.close()
 
 
-def _pid_file() -> Path:
-    base = os.environ.get("XDG_RUNTIME_DIR") or "/tmp"
-    return Path(base) / "nrd.pid"

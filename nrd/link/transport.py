@@ -503,6 +503,46 @@ class _FdTransport(Transport):
         return len(self._txbuf)
 
 
+def _holders(device: str) -> list[int]:
+    """Pids with ``device`` open, from /proc/*/fd (those this user may read)."""
+    try:
+        real = os.path.realpath(device)
+        pids = []
+        for entry in os.scandir("/proc"):
+            if not entry.name.isdigit():
+                continue
+            try:
+                if any(os.path.realpath(f.path) == real for f in os.scandir(f"/proc/{entry.name}/fd")):
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+        return pids
+    except OSError:
+        return []
+
+
+def _exclusive(fd: int, device: str) -> None:
+    """One program per serial port: an advisory ``flock`` (what pyserial's ``exclusive=True`` takes, so MAVProxy
+    and friends see it too) and TIOCEXCL (the kernel then refuses further opens, except to root).  A held port
+    closes ``fd`` and raises EBUSY naming the holders."""
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        pids = _holders(device)
+        who = f"pid {', '.join(map(str, pids))}" if pids else "another process"
+        raise OSError(errno.EBUSY, f"{device} is held by {who} (an exclusive lock): one program per serial "
+                                   "port; stop it first (another nrd: nrd kill), or pick another device") from None
+    if 136 <= os.major(os.fstat(fd).st_rdev) <= 143:
+        return  # a PTY slave (sitl_mock's, tests'): its master side may have to reopen it; the flock is enough
+    try:
+        fcntl.ioctl(fd, termios.TIOCEXCL)
+    except OSError:
+        pass  # not a tty that supports it: the flock still holds
+
+
 class SerialTransport(_FdTransport):
     """A serial device (``/dev/ttyAMA0:921600``) or a PTY slave; reopened with backoff if it disappears."""
 
@@ -522,6 +562,7 @@ class SerialTransport(_FdTransport):
 
     def _open_fd(self) -> int:
         fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
+        _exclusive(fd, self.device)
         try:
             configure_raw(fd, self.baud)
         except (termios.error, ValueError) as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import errno
 import os
 
 import pytest
@@ -234,5 +235,26 @@ def test_open_errors_raise_oserror(tmp_path):
         not_a_tty.write_bytes(b"")
         with pytest.raises(OSError, match="raw mode"):
             await SerialTransport(str(not_a_tty), 921600).open()
+
+    run(main())
+
+
+def test_a_serial_port_is_held_exclusively_and_the_holder_is_named():
+    """Issue #14: two daemons both opened one serial device and the second re-armed the vehicle."""
+    async def main():
+        pty = PtyTransport()
+        await pty.open()
+        first = SerialTransport(pty.slave_path, 921600)
+        await first.open()
+        try:
+            with pytest.raises(OSError, match=f"held by pid .*{os.getpid()}.*one program per serial port") as exc:
+                await SerialTransport(pty.slave_path, 921600).open()
+            assert exc.value.errno == errno.EBUSY
+        finally:
+            first.close()
+        again = SerialTransport(pty.slave_path, 921600)  # free once the first is closed
+        await again.open()
+        again.close()
+        pty.close()
 
     run(main())

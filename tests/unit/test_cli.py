@@ -96,3 +96,20 @@ def test_bench_identify_prints_the_nr_plus_numbers(capsys):
     assert main(["bench", "identify", "--vehicle", "sih_quadx", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert len(r["actuator_dead_s"]) == 4 and 0.028 <= r["actuator_dead_s"][1] <= 0.040
+
+
+def test_a_second_daemon_on_a_busy_link_is_one_error_line(tmp_path, monkeypatch, capsys):
+    from nrd.app.runtime import DaemonLock
+
+    monkeypatch.setenv("NRD_RUNTIME_DIR", str(tmp_path))
+    holder = DaemonLock("udpin:127.0.0.1:14999")
+    holder.acquire()
+    holder.publish(str(tmp_path / "run"))
+    try:
+        code = main(["fly", "--connect", "udpin:127.0.0.1:14999", "--traj", "hover", "--duration", "1",
+                     "--log-root", str(tmp_path)])
+    finally:
+        holder.release()
+    err = capsys.readouterr().err
+    assert code == 2 and "udpin:127.0.0.1:14999 is in use by nrd pid" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("*-hover-*"))  # refused before any run directory or socket
