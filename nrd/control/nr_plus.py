@@ -515,7 +515,10 @@ class NRPlus:
         if not report.ok and c.infeasible_horizon_s != c.horizon_s:
             import dataclasses
 
-            slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0))
+            # the reference itself keeps the box saturated: a large-error blend would fly it at the long
+            # horizon all along (fast vertical tall lemniscate: 0.31 m against 0.22 m at the plain 0.8 s)
+            slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0),
+                                       large_error_horizon_s=0.0)
             self.flow = NRPlusController(slow)
             self.horizon_s = slow.horizon_s
             why = "; ".join(report.describe().splitlines())
