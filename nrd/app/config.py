@@ -202,8 +202,6 @@ class MissionConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        if not isinstance(self.takeover, bool):
-            raise ConfigError("", "takeover", f"{self.takeover!r} is not a boolean; allowed: true or false")
         if not self.transient_s < self.default_duration_s:
             raise ConfigError("", "transient_s", f"{self.transient_s:g} s must be shorter than default_duration_s "
                                                  f"({self.default_duration_s:g} s), else no sample is left for the RMSE")

@@ -162,6 +162,13 @@ def test_out_of_range_names_file_key_and_range(tmp_path, section, key, value, al
     assert f"allowed: {allowed}" in str(err.value)
 
 
+def test_takeover_must_be_a_boolean(tmp_path):
+    data = default_data()
+    data["mission"]["takeover"] = 3
+    with pytest.raises(ConfigError, match="mission.takeover: expected true or false, got int 3"):
+        load_app_config(write(tmp_path, data))
+
+
 def test_bad_thrust_model_name(tmp_path):
     data = default_data()
     data["vehicle"]["thrust_model"] = {"name": "quadratic"}
