@@ -15,7 +15,12 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     SETTLE       hold the start
     TRACK        the trajectory (with its smooth ramp-in) for ``duration_s``
     RETURN       minimum-jerk back to the start
-    LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place
+    LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place.  Left only once a HEARTBEAT confirms a
+                 landing mode (AUTO.LAND; not PX4's failsafe AUTO.RTL, which climbs first) or the
+                 vehicle is on the ground;
+                 until then NAV_LAND is re-sent every ``LAND_RESEND_S`` once the last one is
+                 answered or timed out (a link blackout loses them: nrd lands it itself once
+                 the link is back)
     WAIT_LANDED  landed_state ON_GROUND, then disarm (400, 0) unless PX4 already did
     DONE
 
@@ -181,6 +186,9 @@ class Mission:
     takeover: bool = False  # fly a vehicle found armed / in the air (from a hold where it is); False: refuse it
     _held: Optional[tuple] = None  # takeover: (pos, yaw) of the hold streamed before OFFBOARD
     disarmed_in_air_t: Optional[float] = None  # when PX4 was seen disarmed in the air (module docstring)
+    _land_sent_t: float = -math.inf
+    _disarm_sent_t: float = -math.inf
+    _land_resends: int = 0
 
     # --- helpers -----------------------------------------------------------------------
 
@@ -285,6 +293,10 @@ class Mission:
 
     def _land(self, t: float) -> None:
         self._go(t, Phase.LAND)
+        self._send_land(t)
+
+    def _send_land(self, t: float) -> None:
+        self._land_sent_t = t
         self._pending = self.send_command(MavCmd.NAV_LAND, 0.0, 0.0, 0.0, float("nan"), float("nan"), float("nan"), float("nan"))
 
     # --- the tick ----------------------------------------------------------------------------
@@ -357,11 +369,17 @@ class Mission:
             if t - self.t_phase >= tm.hold_before_land_s:
                 self._land(t)
         elif ph == Phase.LAND:
-            ok = self._command_done(t, "landing (NAV_LAND)")
-            if ok is False:
-                self._go(t, Phase.WAIT_LANDED, "NAV_LAND not acknowledged: waiting for PX4")
-            elif ok:
-                self._go(t, Phase.WAIT_LANDED)
+            hb = vehicle.heartbeat
+            if (hb is not None and hb.mode_name in _LANDING_MODES) or _on_ground(vehicle):
+                self._go(t, Phase.WAIT_LANDED, f"PX4 in {hb.mode_name if hb is not None else '?'}")
+            elif t - self.t_phase > tm.land_timeout_s:
+                self._fail(t, f"PX4 never confirmed a landing mode within {tm.land_timeout_s:g} s", "exit")
+                self._go(t, Phase.WAIT_LANDED, "no landing mode confirmed: waiting for PX4")
+            elif _answered(self._pending) and t - self._land_sent_t >= LAND_RESEND_S:
+                self._land_resends += 1
+                mode = hb.mode_name if hb is not None else "no HEARTBEAT"
+                self.events.append((t, "resend", "NAV_LAND", f"attempt {self._land_resends + 1}: PX4 in {mode}"))
+                self._send_land(t)
         elif ph == Phase.WAIT_LANDED:
             hb = vehicle.heartbeat
             disarmed = hb is not None and not hb.armed
@@ -369,8 +387,12 @@ class Mission:
                 if self.outcome is None:
                     self.outcome = "completed"
                 self._go(t, Phase.DONE, "landed and disarmed")
-            elif _on_ground(vehicle) and not self._disarm_sent:
+            elif _on_ground(vehicle) and _answered(self._pending if self._disarm_sent else None) and \
+                    t - self._disarm_sent_t >= LAND_RESEND_S:  # on the ground and still armed: (re-)send the disarm
+                if self._disarm_sent:
+                    self.events.append((t, "resend", "DISARM", "on the ground, still armed"))
                 self._disarm_sent = True
+                self._disarm_sent_t = t
                 self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, 0.0)
             elif t - self.t_phase > tm.land_timeout_s:
                 self._fail(t, f"not landed within {tm.land_timeout_s:g} s", "exit")
@@ -416,6 +438,21 @@ class Mission:
 
 #: the takeover hold's reference is built with its take-off this far ahead (replaced when OFFBOARD is confirmed)
 _HOLD_UNTIL_OFFBOARD_S = 3600.0
+
+
+#: the HEARTBEAT mode that confirms NAV_LAND.  Not AUTO.RTL (PX4's offboard-loss failsafe): it climbs to
+#: RTL_RETURN_ALT (30 m by default) before it lands, which indoors is the ceiling: nrd lands in place itself.
+_LANDING_MODES = frozenset({"AUTO.LAND"})
+#: NAV_LAND re-sent this often (s) while no landing mode is confirmed and the last one is answered or timed out
+LAND_RESEND_S = 1.0
+
+
+def _answered(handle) -> bool:
+    """A command handle that is finished: acknowledged (any final result), refused, or given up by the session."""
+    if handle is None:
+        return True
+    result = getattr(handle, "result", None)
+    return bool(getattr(handle, "done", False)) or (result is not None and result != MavResult.IN_PROGRESS)
 
 
 #: phases after nrd armed (or took over): a disarm in the air there is not nrd's doing

@@ -159,3 +159,20 @@ def test_a_disarm_in_the_air_is_recorded_and_never_a_clean_landing(tmp_path):
     (ev,) = [e for e in events if e.get("kind") == "disarmed_in_air"]
     assert 20.0 <= ev["t"] <= 21.1  # the next HEARTBEAT (1 Hz)
     assert [e["phase"] for e in events if e.get("kind") == "phase"][-2:] == ["px4_control", "done"]
+
+
+def test_after_a_blackout_nrd_lands_the_vehicle_itself(tmp_path):
+    """Issue #14: the link silent 3 s: LOITER and NAV_LAND were lost and never re-sent; only PX4's RTL landed it."""
+    import json
+
+    s = _sim("hover", 12.0, scenario="link_blackout", run_root=tmp_path)
+    assert s["outcome"] == "aborted" and s["guard_events"][0]["kind"] == "pose_stale"
+    assert s["landed"] and s["disarmed"]
+    log = tmp_path / s["log_dir"].split("/")[-1]
+    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
+    modes = [e["mode"] for e in events if e.get("kind") == "mode" and e.get("armed")]
+    assert "AUTO.RTL" in modes and modes[-1] == "AUTO.LAND"  # PX4's failsafe first, then nrd's own land
+    resent = [e for e in events if e.get("kind") == "resend" and e.get("what") == "NAV_LAND"]
+    assert resent and all(e["t"] >= 22.9 for e in resent[-1:])  # re-sent once the link was back (23 s)
+    land_phase = next(e for e in events if e.get("kind") == "phase" and e.get("phase") == "wait_landed")
+    assert land_phase["note"] == "PX4 in AUTO.LAND"

@@ -91,6 +91,8 @@ def test_full_mission_to_disarm_with_a_cooperative_vehicle():
             v.heartbeat.armed = True
         if m.phase == Phase.TAKEOFF:
             v.landed_state.on_ground = False
+        if m.phase == Phase.LAND and any(c == 21 for c, _ in sent):
+            v.heartbeat.mode_name = "AUTO.LAND"  # PX4 confirms NAV_LAND in its next HEARTBEAT
         if m.phase == Phase.WAIT_LANDED:
             v.landed_state.on_ground = True
             if any(c == 400 and p[0] == 0.0 for c, p in sent):
@@ -160,7 +162,7 @@ def test_takeover_holds_the_pose_found_and_a_stop_then_lands_instead_of_disarmin
     m.request_stop(0.5, "SIGINT")
     assert m.phase == Phase.HOLD  # airborne: hold, then land; never the on-ground disarm
     _run(m, v, 0.5, 3.0)
-    assert [c for c, _ in sent] == [21] and all(c != 400 for c, _ in sent)
+    assert {c for c, _ in sent} == {21}  # NAV_LAND (re-sent while PX4 shows no AUTO.LAND), never a disarm
 
 
 def test_takeover_skips_arming_and_flies_from_the_hold():
@@ -176,3 +178,27 @@ def test_takeover_skips_arming_and_flies_from_the_hold():
     _run(m, v, 0.0, 1.5, hook=hook)
     assert m.phase == Phase.TAKEOFF and [c for c, _ in sent] == [176]
     assert tuple(m.reference.sample(m.reference.t_takeoff).pos_ned_m) == pytest.approx((0.5, -0.2, -2.0))
+
+
+def test_nav_land_is_resent_until_a_heartbeat_confirms_auto_land():
+    """Issue #14: NAV_LAND sent into a link blackout was lost and never re-sent (PX4's RTL landed the vehicle)."""
+    m, sent = _mission({176: 0, 400: 0})  # 21: no answer at all (Handle with result None, not done)
+    v = FakeVehicle()
+    _flying(v, mode="OFFBOARD")
+    m.phase, m.t_phase = Phase.TRACK, 0.0
+    m.guard_event(0.0, SimpleNamespace(kind="geofence", reason="x", action="abort_land"), v)
+    assert m.phase == Phase.LAND and [c for c, _ in sent] == [21]
+    sent.clear()
+    m._pending.done = True  # lost in the blackout: the session gave up on it
+    _run(m, v, 0.0, 0.95)
+    assert sent == []  # not before LAND_RESEND_S
+    _run(m, v, 0.95, 1.05)
+    assert [c for c, _ in sent] == [21]
+    v.heartbeat.mode_name = "AUTO.RTL"  # PX4's failsafe: not a confirmation (it climbs before it lands)
+    m._pending.done = True
+    _run(m, v, 1.05, 2.1)
+    assert [c for c, _ in sent] == [21, 21] and m.phase == Phase.LAND
+    v.heartbeat.mode_name = "AUTO.LAND"
+    _run(m, v, 2.1, 4.0)
+    assert m.phase == Phase.WAIT_LANDED and [c for c, _ in sent] == [21, 21]
+    assert [e[1] for e in m.events].count("resend") == 2
