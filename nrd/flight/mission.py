@@ -15,6 +15,11 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     SETTLE       hold the start
     TRACK        the trajectory (with its smooth ramp-in) for ``duration_s``
     RETURN       minimum-jerk back to the start
+    FORCE_DISARM the kill: MAV_CMD_COMPONENT_ARM_DISARM (400, 0, 21196), re-sent every
+                 ``FORCE_DISARM_RESEND_S`` once refused or given up (``FORCE_DISARM_ACCEPTED_WAIT_S``
+                 after an ACCEPTED: the HEARTBEAT is 1 Hz), until a HEARTBEAT received after it
+                 says disarmed (at most ``FORCE_DISARM_WAIT_S``), then DONE: the summary's
+                 ``disarmed`` is PX4's word, not a guess
     LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place.  Left only once a HEARTBEAT confirms a
                  landing mode (AUTO.LAND; not PX4's failsafe AUTO.RTL, which climbs first) or the
                  vehicle is on the ground;
@@ -71,6 +76,7 @@ class Phase:
     LAND = "land"
     WAIT_LANDED = "wait_landed"
     PX4_CONTROL = "px4_control"
+    FORCE_DISARM = "force_disarm"
     DONE = "done"
 
     AIRBORNE = {TAKEOFF, SETTLE, TRACK, RETURN, HOLD}
@@ -255,9 +261,9 @@ class Mission:
         action = action or self.abort_action
         airborne = self.phase in Phase.AIRBORNE or self.flying  # a takeover is in the air before it is in OFFBOARD
         if action == "force_disarm":
-            self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, float(FORCE_DISARM_MAGIC))
-            self._go(t, Phase.DONE, "force disarm sent")
-            self._pending = None
+            if self.phase != Phase.FORCE_DISARM:
+                self._go(t, Phase.FORCE_DISARM, "force disarm sent")
+            self._send_force_disarm(t)
             return
         if action == "stop_commanding":
             self._go(t, Phase.PX4_CONTROL, "RC override: PX4 in control")
@@ -290,6 +296,10 @@ class Mission:
         if self.reference is not None and pose is not None:
             self.reference.hold_from(t, pose.pos_ned_m, _yaw(pose))
         self._go(t, Phase.HOLD, "holding before landing")
+
+    def _send_force_disarm(self, t: float) -> None:
+        self._disarm_sent_t = t
+        self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, float(FORCE_DISARM_MAGIC))
 
     def _land(self, t: float) -> None:
         self._go(t, Phase.LAND)
@@ -397,6 +407,17 @@ class Mission:
             elif t - self.t_phase > tm.land_timeout_s:
                 self._fail(t, f"not landed within {tm.land_timeout_s:g} s", "exit")
                 self._go(t, Phase.DONE)
+        elif ph == Phase.FORCE_DISARM:
+            hb = vehicle.heartbeat
+            if hb is not None and not hb.armed and hb.t_recv > self.t_phase:
+                self._go(t, Phase.DONE, "force disarm confirmed by a HEARTBEAT")
+            elif t - self.t_phase > FORCE_DISARM_WAIT_S:
+                self._go(t, Phase.DONE, f"force disarm not confirmed by a HEARTBEAT within {FORCE_DISARM_WAIT_S:g} s")
+            elif _answered(self._pending) and t - self._disarm_sent_t >= (
+                    FORCE_DISARM_ACCEPTED_WAIT_S if getattr(self._pending, "result", None) == MavResult.ACCEPTED
+                    else FORCE_DISARM_RESEND_S):
+                self.events.append((t, "resend", "FORCE_DISARM", "no disarmed HEARTBEAT yet"))
+                self._send_force_disarm(t)
         elif ph == Phase.PX4_CONTROL:
             hb = vehicle.heartbeat
             if hb is not None and not hb.armed and _on_ground(vehicle):
@@ -443,6 +464,11 @@ _HOLD_UNTIL_OFFBOARD_S = 3600.0
 #: the HEARTBEAT mode that confirms NAV_LAND.  Not AUTO.RTL (PX4's offboard-loss failsafe): it climbs to
 #: RTL_RETURN_ALT (30 m by default) before it lands, which indoors is the ceiling: nrd lands in place itself.
 _LANDING_MODES = frozenset({"AUTO.LAND"})
+#: a force disarm is re-sent this often (s) until a HEARTBEAT says disarmed, for at most FORCE_DISARM_WAIT_S
+FORCE_DISARM_RESEND_S = 0.2
+FORCE_DISARM_WAIT_S = 3.0
+#: after an ACCEPTED answer the HEARTBEAT (1 Hz) gets this long to say disarmed before the next send, s
+FORCE_DISARM_ACCEPTED_WAIT_S = 1.5
 #: NAV_LAND re-sent this often (s) while no landing mode is confirmed and the last one is answered or timed out
 LAND_RESEND_S = 1.0
 

@@ -202,3 +202,18 @@ def test_nav_land_is_resent_until_a_heartbeat_confirms_auto_land():
     _run(m, v, 2.1, 4.0)
     assert m.phase == Phase.WAIT_LANDED and [c for c, _ in sent] == [21, 21]
     assert [e[1] for e in m.events].count("resend") == 2
+
+
+def test_a_force_disarm_is_resent_until_a_heartbeat_says_disarmed():
+    m, sent = _mission({400: 1})  # 400: TEMPORARILY_REJECTED every time
+    v = FakeVehicle()
+    _flying(v, mode="OFFBOARD")
+    v.heartbeat.t_recv = 0.0
+    m.phase, m.t_phase = Phase.TRACK, 0.0
+    m.guard_event(0.0, SimpleNamespace(kind="kill", reason="nrd kill", action="force_disarm"), v)
+    assert m.phase == Phase.FORCE_DISARM and sent[-1] == (400, (0.0, 21196.0))
+    _run(m, v, 0.0, 0.45)
+    assert [c for c, _ in sent] == [400, 400, 400]  # every 0.2 s while refused
+    v.heartbeat.armed, v.heartbeat.t_recv = False, 0.5
+    _run(m, v, 0.5, 1.0)
+    assert m.finished and m.events[-1][3] == "force disarm confirmed by a HEARTBEAT"

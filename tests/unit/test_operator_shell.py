@@ -88,6 +88,10 @@ def test_a_third_signal_force_disarms(tmp_path):
     acks = [e for e in ev if e["kind"] == "link" and e.get("event") == "command_result" and e["command"] == 400
             and e["t"] >= kill["t"]]
     assert [a["result_name"] for a in acks] == ["ACCEPTED"]  # PX4 (the mock's commander) acknowledged it
+    # the summary's word is PX4's: the mission waited for a HEARTBEAT that says disarmed (issue #14: it said false)
+    assert s["disarmed"] is True
+    done = [e for e in ev if e["kind"] == "phase" and e["phase"] == "done"]
+    assert done[-1]["note"] == "force disarm confirmed by a HEARTBEAT" and done[-1]["t"] - kill["t"] <= 1.1
 
 
 def test_summary_is_checkpointed_at_each_phase_change(tmp_path):
