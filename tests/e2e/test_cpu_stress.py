@@ -1,0 +1,51 @@
+"""A flight on a busy 2-core machine (issue #14: "6 consecutive loop overruns" aborted hover and lemniscate flights,
+3 times in about 30, under the test suite's own load).
+
+Beside ``nrd fly --traj lemniscate`` (real time, the embedded sitl_mock over UDP on 127.0.0.1): three processes of
+multi-threaded 700 x 700 numpy matmuls and two ``dd ... conv=fsync`` writers, the load the issue measured 314-340
+overruns under.  The flight must complete; the overruns it met are reported, not asserted (they are the load's).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+_MATMUL = ("import numpy as np, time\n"
+           "a = np.random.default_rng(0).random((700, 700))\n"
+           "t = time.monotonic()\n"
+           "while time.monotonic() - t < 120: a = (a @ a) / 700.0\n")
+
+
+def _dd(path) -> list[str]:
+    return ["sh", "-c", f"while true; do dd if=/dev/zero of={path} bs=1M count=32 conv=fsync 2>/dev/null; done"]
+
+
+def test_a_lemniscate_completes_beside_cpu_and_fsync_load(tmp_path):
+    load = [subprocess.Popen([sys.executable, "-c", _MATMUL], env={**os.environ, "OMP_NUM_THREADS": "2",
+                                                                   "OPENBLAS_NUM_THREADS": "2"})
+            for _ in range(3)]
+    load += [subprocess.Popen(_dd(tmp_path / f"dd{i}.bin")) for i in range(2)]
+    try:
+        time.sleep(1.0)  # the load is running before the flight starts
+        out = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--traj", "lemniscate", "--duration", "10",
+                              "--json", "--log-root", str(tmp_path / "runs")],
+                             capture_output=True, text=True, timeout=240)
+    finally:
+        for p in load:
+            p.kill()
+        for p in load:
+            p.wait()
+    assert out.stdout.strip(), out.stderr[-2000:]
+    s = json.loads(out.stdout)
+    print(f"under load: outcome {s['outcome']}, overruns {s['overruns']}, rmse {s['rmse_m']}, "
+          f"loop jitter {s.get('loop_jitter_ms')}")
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"], (s["abort_reason"], s["guard_events"])
+    assert not [e for e in s["guard_events"] if e["kind"] in ("command_gap", "low_rate")]
