@@ -255,6 +255,10 @@ class Daemon:
         """What the session and the autopilot reported since the last tick, into events.jsonl (bounded there)."""
         for t_ev, kind, fields in self.session.drain_events():
             self._event(t_ev, "link", event=kind, **fields)
+        foreign = getattr(self.vehicle, "foreign", None)
+        if foreign is not None:
+            for key, n, new in foreign.drain(t):
+                self._event(t, "foreign", sender=key, messages=n, new=new)
         for st in self.vehicle.drain_statustexts(t):
             self._event(st.t_recv, "statustext", severity=MAV_SEVERITY_NAMES.get(st.severity, str(st.severity)),
                         text=st.text, source=list(st.source), id=st.id, complete=st.complete)

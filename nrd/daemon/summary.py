@@ -36,6 +36,8 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         "landed": landed is not None and bool(landed.on_ground),
         "disarmed": hb is not None and not hb.armed,
         "link": daemon.session.counters,
+        "vehicle_state": dict(getattr(vehicle, "counters", {})),  # the state cache's: poses, rejections, foreign, reboots
+        "foreign_messages": dict(getattr(getattr(vehicle, "foreign", None), "counts", {})),
         "log_dir": str(daemon.log.run_dir),
         "sim_time_s": round(sim_s, 3),
         "realtime_factor": round(sim_s / wall_s, 2) if wall_s > 0 else None,

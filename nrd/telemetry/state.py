@@ -71,6 +71,7 @@ from nrd.pose import DEFAULT_POSE_SOURCE
 from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSource
 from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose
 from nrd.telemetry.boot import BootClock, boot_stamp_s
+from nrd.telemetry.foreign import ForeignTraffic
 
 __all__ = [
     "Battery",
@@ -272,6 +273,7 @@ class VehicleState:
         self._t: dict[str, float] = {name: -math.inf for name in AGE_NAMES}
         self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
         self.boot = BootClock()  #: the autopilot's boot clock, from its stamps: ``boot.reboots``
+        self.foreign = ForeignTraffic()  #: what other systems sent (counted, never used): nrd.telemetry.foreign
         self.counters: dict[str, int] = {
             "messages": 0,
             "used": 0,
@@ -407,6 +409,8 @@ class VehicleState:
                 used = self._on_statustext(msg, src, t_recv)
             else:
                 handler = self._handlers.get(kind)
+                if self.target_system is not None and src != (self.target_system, self.target_component):
+                    self.foreign.count(src[0], src[1], kind)  # every kind, used or not: evidence of who is there
                 if handler is None:
                     return False
                 if self.target_system is None:
@@ -452,6 +456,7 @@ class VehicleState:
         elif src != (self.target_system, self.target_component):
             if autopilot != MAV_AUTOPILOT_INVALID and vtype not in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
                 self.counters["foreign_heartbeats"] += 1
+            self.foreign.count(src[0], src[1], "HEARTBEAT")
             return False
         base, custom = int(msg.base_mode), int(msg.custom_mode)
         main, sub = decode_custom_mode(custom)

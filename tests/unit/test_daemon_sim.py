@@ -27,6 +27,7 @@ def test_hover_mission_completes_lands_disarms(tmp_path):
     s = _sim("hover", 8.0, run_root=tmp_path)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["rmse_m"] < 0.01 and s["guard_events"] == []
+    assert s["foreign_messages"] == {} and s["vehicle_state"]["autopilot_reboots"] == 0
     for name in ("ticks.csv", "events.jsonl", "summary.json"):
         assert (tmp_path / s["log_dir"].split("/")[-1] / name).is_file()
     assert s["link"]["bad_crc"] == 0

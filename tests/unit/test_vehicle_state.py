@@ -646,3 +646,29 @@ def test_random_odometry_is_either_rejected_or_sane(pos, vel, q, child):
                                                                abs=1e-9)
     rejected = sum(val for k, val in v.counters.items() if k.startswith("pose_rejected"))
     assert accepted + rejected == 1
+
+
+# --- other systems: counted by sender and message, reported at a bounded rate (issue #14) ------------------------
+
+
+def test_foreign_messages_are_counted_by_sender_and_kind_never_used(clock):
+    from nrd.telemetry.foreign import MAX_KEYS, OVERFLOW_KEY, REPORT_EVERY_S
+
+    vs = VehicleState(clock)
+    vs.update(heartbeat(), 0.0)
+    pose_before = vs.pose
+    for k in range(5):
+        vs.update(odometry(t_usec=1_000_000 + k, pos=(9.0, 9.0, -9.0), src=(42, 1)), 0.01 * k)
+    vs.update(heartbeat(src=(42, 1)), 0.05)
+    vs.update(frame("SYSTEM_TIME", (255, 190), time_unix_usec=0, time_boot_ms=0), 0.06)  # not a handled kind
+    assert vs.pose is pose_before and vs.foreign.counts == {"42/1 ODOMETRY": 5, "42/1 HEARTBEAT": 1,
+                                                            "255/190 SYSTEM_TIME": 1}
+    first = vs.foreign.drain(0.1)
+    assert sorted(k for k, _, _ in first) == ["255/190 SYSTEM_TIME", "42/1 HEARTBEAT", "42/1 ODOMETRY"]
+    vs.update(odometry(src=(42, 1)), 0.2)
+    assert vs.foreign.drain(0.2 + REPORT_EVERY_S / 2) == []  # rate-limited
+    assert vs.foreign.drain(0.2 + REPORT_EVERY_S) == [("42/1 ODOMETRY", 6, 1)]
+    for sysid in range(100, 100 + 2 * MAX_KEYS):  # a flood of forged sender ids: bounded keys
+        vs.update(odometry(src=(sysid % 250 + 1, 7)), 20.0)
+    assert len(vs.foreign.counts) <= MAX_KEYS + 1 and vs.foreign.counts[OVERFLOW_KEY] > 0
+    assert vs.foreign.total == 5 + 1 + 1 + 1 + 2 * MAX_KEYS
