@@ -330,10 +330,10 @@ class MavCodec:
                     c.unknown_msgid += 1
                     if raw[0] == _STX_V2:
                         h = mav.mav20_unpacker.unpack_from(raw)
-                        self._track(h[5], h[6], h[4])
+                        self._track(h[5], h[6], h[4], verified=False)
                     else:
                         h = mav.mav10_unpacker.unpack_from(raw)
-                        self._track(h[3], h[4], h[2])
+                        self._track(h[3], h[4], h[2], verified=False)
                     if self.deliver_unknown and not signing:  # unverifiable: never delivered when signing
                         out.append(m)
             else:
@@ -357,14 +357,23 @@ class MavCodec:
         mav.buf_index = 0
         mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
-    def _track(self, sysid: int, compid: int, seq: int) -> None:
+    def _track(self, sysid: int, compid: int, seq: int, verified: bool = True) -> None:
+        """Sequence accounting per sender.  An unverified frame (unknown id: no CRC to check, so its sender and
+        sequence bytes may be damaged) only moves a known sender's sequence on when it is exactly the next one;
+        it never counts a loss or a reordering (one corrupt copy would otherwise report up to 255 lost frames)."""
         key = (sysid, compid)
         s = self.senders.get(key)
         if s is None:
-            self.senders[key] = _Sender(seq)
+            if verified:
+                self.senders[key] = _Sender(seq)
+            return
+        d = (seq - s.last_seq) & 0xFF
+        if not verified:
+            if d == 1:
+                s.frames += 1
+                s.last_seq = seq
             return
         s.frames += 1
-        d = (seq - s.last_seq) & 0xFF
         if d == 1:
             s.last_seq = seq
         elif d == 0 or d > 256 - REORDER_WINDOW:

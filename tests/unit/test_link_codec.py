@@ -644,3 +644,19 @@ def test_all_px4_recordings_decode_cleanly():
     assert len(stems) == 6, f"expected the 6 PX4 recordings in {ref.data_dir() / 'tlogs'}, found {sorted(stems)}"
     total = sum(_check_recording(stem) for stem in stems)
     assert total == 130_378  # README: frames from PX4
+
+
+def test_a_corrupt_unknown_id_copy_reports_no_phantom_loss():
+    """Found by tests/e2e/test_fuzz.py: an unknown-id frame has no CRC to check, so its damaged sequence byte
+    made one corrupt copy count up to 255 lost frames from the autopilot."""
+    ap, rx = MavCodec(1, 1), MavCodec(1, 191)
+    frames = [ap.pack("SYSTEM_TIME", time_unix_usec=i, time_boot_ms=i) for i in range(10)]
+    bad = bytearray(frames[2])
+    bad[4] = 200  # sequence byte
+    bad[9] ^= 0x40  # message id: now unknown
+    for d in frames[:5] + [bytes(bad)] + frames[5:]:
+        rx.feed(d, datagram=True)
+    c = rx.counters
+    assert (c.frames_received, c.unknown_msgid, c.dropped, c.out_of_order) == (10, 1, 0, 0)
+    rx.feed(frames[0], datagram=True)  # a real (verified) repeat still counts as out of order
+    assert rx.counters.out_of_order == 1
