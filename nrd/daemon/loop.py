@@ -85,7 +85,7 @@ class Daemon:
         self.controller.bind_timesync(self.timesync)
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.schedule = cfg.loop.schedule
-        self.metrics = FlightMetrics(viewer=viewer is not None)
+        self.metrics = FlightMetrics(viewer=viewer is not None, transient_s=cfg.mission.transient_s)
         self.viewer = viewer  # optional live view: on_tick(t, row) / on_event(t, kind, fields) / close()
         self.on_progress = on_progress
         self.pose_event: Optional[asyncio.Event] = None  # set by notify_received() on a new pose (schedule 'pose')

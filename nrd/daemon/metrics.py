@@ -5,6 +5,11 @@
   view's cost per tick (us), measured apart from compute.
 * Tracking, over TRACK: the pose against r at the pose's time, RMSE per axis
   after ``transient_s`` of tracking (the paper's metric).
+
+Memory is bounded whatever the flight's length (issue #14: per-tick lists grew
+27 kB/s): timing goes into :class:`nrd.core.quantiles.BoundedQuantiles` (exact for
+the first 30,000 samples, a 1 % histogram after), tracking into running sums of the
+squared error per axis from ``transient_s`` on.
 * The commanded input over TRACK, from any controller's generic setpoint: the
   largest |body rate| and the thrust range (rate + thrust setpoints only: NaN
   inputs are skipped), and the fraction of tracking ticks in which an input
@@ -16,9 +21,8 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-import numpy as np
 
-from nrd.records.flightlog import summarize_samples
+from nrd.core.quantiles import BoundedQuantiles
 
 __all__ = ["FlightMetrics"]
 
@@ -30,11 +34,14 @@ def _round(v, n=4):
 class FlightMetrics:
     """Accumulates per-tick samples; :meth:`summary` turns them into summary.json fields."""
 
-    def __init__(self, *, viewer: bool = False) -> None:
-        self.samples: dict[str, list[float]] = {"compute_us": [], "jitter_ms": [], "latency_ms": []}
+    def __init__(self, *, viewer: bool = False, transient_s: float = 0.0) -> None:
+        self.samples: dict[str, BoundedQuantiles] = {k: BoundedQuantiles() for k in
+                                                     ("compute_us", "jitter_ms", "latency_ms")}
         if viewer:
-            self.samples["viewer_us"] = []
-        self.track_rows: list[tuple] = []  # (t_track, p(3), r(3))
+            self.samples["viewer_us"] = BoundedQuantiles()
+        self.transient_s = float(transient_s)
+        self._sq_err = [0.0, 0.0, 0.0]  # sum of (p - r)^2 per axis over tracking ticks after transient_s
+        self._n_err = 0
         self.max_abs_rate = 0.0
         self.thrust_range = (math.inf, -math.inf)
         self.input_ticks = 0  # tracking ticks with a finite rate + thrust command
@@ -43,17 +50,20 @@ class FlightMetrics:
 
     def timing(self, compute_us: float, jitter_ms: float, latency_ms: float) -> None:
         s = self.samples
-        s["compute_us"].append(compute_us)
-        s["jitter_ms"].append(jitter_ms)
-        if math.isfinite(latency_ms):
-            s["latency_ms"].append(latency_ms)
+        s["compute_us"].add(compute_us)
+        s["jitter_ms"].add(jitter_ms)
+        s["latency_ms"].add(latency_ms)  # non-finite (no pose yet) is skipped
 
     def viewer_cost(self, us: float) -> None:
-        self.samples["viewer_us"].append(us)
+        self.samples["viewer_us"].add(us)
 
     def tracking(self, t_track: float, pos_ned_m, ref_ned_m, sp) -> None:
         """One TRACK tick: the pose and r at its time; ``sp`` the setpoint sent (or None)."""
-        self.track_rows.append((t_track, *pos_ned_m, *ref_ned_m))
+        if t_track >= self.transient_s:
+            for i in range(3):
+                e = float(pos_ned_m[i]) - float(ref_ned_m[i])
+                self._sq_err[i] += e * e
+            self._n_err += 1
         self.track_ticks += 1
         if sp is None:
             return
@@ -65,18 +75,20 @@ class FlightMetrics:
         if sp.barrier_active:
             self.barrier_ticks += 1
 
-    def rmse(self, transient_s: float) -> tuple[Optional[float], dict]:
+    def rmse(self) -> tuple[Optional[float], dict]:
         """(3-D RMSE, per-axis RMSE) over the tracking after ``transient_s``; None without samples."""
-        rows = np.array(self.track_rows) if self.track_rows else np.zeros((0, 7))
-        keep = rows[:, 0] >= transient_s if len(rows) else np.zeros(0, bool)
-        if not keep.any():
+        n = self._n_err
+        if n == 0:
             return None, {"x": None, "y": None, "z": None}
-        e = rows[keep, 1:4] - rows[keep, 4:7]
-        rmse = float(np.sqrt(np.mean(np.sum(e * e, axis=1))))
-        return rmse, {k: float(np.sqrt(np.mean(e[:, i] ** 2))) for i, k in enumerate("xyz")}
+        rmse = math.sqrt(sum(self._sq_err) / n)
+        return rmse, {k: math.sqrt(self._sq_err[i] / n) for i, k in enumerate("xyz")}
 
-    def summary(self, transient_s: float) -> dict:
-        rmse, axes = self.rmse(transient_s)
+    def summary(self, transient_s: Optional[float] = None) -> dict:
+        if transient_s is not None and float(transient_s) != self.transient_s:
+            raise ValueError(f"these metrics cut {self.transient_s:g} s of transient, not {transient_s:g} s: "
+                             "pass transient_s when they are made")
+        transient_s = self.transient_s
+        rmse, axes = self.rmse()
         has_inputs = self.input_ticks > 0
         out = {
             "rmse_m": _round(rmse),
@@ -85,11 +97,11 @@ class FlightMetrics:
             "max_abs_rate_rad_s": round(self.max_abs_rate, 4) if has_inputs else None,
             "thrust_range_n": [round(v, 4) for v in self.thrust_range] if has_inputs else None,
             "cbf_active_fraction": round(self.barrier_ticks / self.track_ticks, 4) if has_inputs else None,
-            "compute_us": summarize_samples(self.samples["compute_us"]),
-            "loop_jitter_ms": summarize_samples(self.samples["jitter_ms"]),
-            "latency_ms": summarize_samples(self.samples["latency_ms"]),
+            "compute_us": self.samples["compute_us"].summary(),
+            "loop_jitter_ms": self.samples["jitter_ms"].summary(),
+            "latency_ms": self.samples["latency_ms"].summary(),
         }
         if "viewer_us" in self.samples:
             v = self.samples["viewer_us"]
-            out["viewer_us"] = {**summarize_samples(v), "max": round(max(v, default=0.0), 1)}
+            out["viewer_us"] = {**v.summary(), "max": round(v.max if v.count else 0.0, 1)}
         return out
