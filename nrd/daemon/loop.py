@@ -235,7 +235,8 @@ class Daemon:
         """The mission's phase changes, aborts and takeover into events.jsonl (a handful per flight)."""
         evs = self.mission.events
         for t_ev, kind, what, note in evs[self._mission_drained:]:
-            key = {"phase": "phase", "abort": "action", "takeover": "found", "disarmed_in_air": "mode"}.get(kind, "what")
+            key = {"phase": "phase", "abort": "action", "takeover": "found", "disarmed_in_air": "mode",
+                   "autopilot_reboot": "detail"}.get(kind, "what")
             self._event(t_ev, kind, **{key: what}, note=note)
         self._mission_drained = len(evs)
 

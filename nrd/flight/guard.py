@@ -1,4 +1,7 @@
-"""The safety guard: checked every tick, independently of the controller.  Pure.
+"""The safety guard: checked every tick while nrd commands the vehicle (the streaming phases, until the first
+abort), independently of the controller.  Pure.  In LAND and WAIT_LANDED PX4 lands on its own estimate and nrd
+commands nothing, so nothing here is checked; the mission itself watches those phases for a PX4 restart and a
+disarm in the air (nrd.flight.mission).
 
 ``Guard.check(t, vehicle, ...)`` reads a :class:`nrd.telemetry.state.VehicleState` (ages at
 ``t``: ``vehicle.age(name, t)``, ``vehicle.rate_hz('pose', t)``) and the loop's own

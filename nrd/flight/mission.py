@@ -15,6 +15,8 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     SETTLE       hold the start
     TRACK        the trajectory (with its smooth ramp-in) for ``duration_s``
     RETURN       minimum-jerk back to the start
+    DISARM       a stop or abort before take-off: MAV_CMD_COMPONENT_ARM_DISARM (400, 0), re-sent
+                 like FORCE_DISARM's until a HEARTBEAT says disarmed (not confirmed: the mission fails)
     FORCE_DISARM the kill: MAV_CMD_COMPONENT_ARM_DISARM (400, 0, 21196), re-sent every
                  ``FORCE_DISARM_RESEND_S`` once refused or given up (``FORCE_DISARM_ACCEPTED_WAIT_S``
                  after an ACCEPTED: the HEARTBEAT is 1 Hz), until a HEARTBEAT received after it
@@ -29,6 +31,9 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     WAIT_LANDED  landed_state ON_GROUND, then disarm (400, 0) unless PX4 already did
     DONE
 
+A PX4 restart (:mod:`nrd.telemetry.boot`) in LAND or WAIT_LANDED, where PX4 lands on its own and
+the guard does not run, ends the mission as aborted (``autopilot_reboot``, an event), never a clean
+landing (in the commanding phases the guard's ``autopilot_reboot`` does it).
 From TAKEOFF on, a HEARTBEAT that says disarmed while EXTENDED_SYS_STATE still says in the air
 (a kill switch, PX4's own failsafe, another system's force disarm) is recorded
 (``disarmed_in_air``, an event) and ends the mission: outcome aborted, never a clean landing, even
@@ -77,6 +82,7 @@ class Phase:
     WAIT_LANDED = "wait_landed"
     PX4_CONTROL = "px4_control"
     FORCE_DISARM = "force_disarm"
+    DISARM = "disarm"
     DONE = "done"
 
     AIRBORNE = {TAKEOFF, SETTLE, TRACK, RETURN, HOLD}
@@ -193,7 +199,9 @@ class Mission:
     _held: Optional[tuple] = None  # takeover: (pos, yaw) of the hold streamed before OFFBOARD
     disarmed_in_air_t: Optional[float] = None  # when PX4 was seen disarmed in the air (module docstring)
     _land_sent_t: float = -math.inf
+    _reboots_at_arm: Optional[int] = None  # PX4 restarts already counted when the airborne phases began
     _disarm_sent_t: float = -math.inf
+    _force_disarm: bool = False
     _land_resends: int = 0
 
     # --- helpers -----------------------------------------------------------------------
@@ -263,7 +271,8 @@ class Mission:
         if action == "force_disarm":
             if self.phase != Phase.FORCE_DISARM:
                 self._go(t, Phase.FORCE_DISARM, "force disarm sent")
-            self._send_force_disarm(t)
+            self._force_disarm = True
+            self._send_disarm(t)
             return
         if action == "stop_commanding":
             self._go(t, Phase.PX4_CONTROL, "RC override: PX4 in control")
@@ -274,10 +283,13 @@ class Mission:
             self._go(t, Phase.DONE, "autopilot lost")
             return
         if not airborne:
-            if self.phase in (Phase.LAND, Phase.WAIT_LANDED, Phase.PX4_CONTROL):
+            if self.phase in (Phase.LAND, Phase.WAIT_LANDED, Phase.PX4_CONTROL, Phase.DISARM, Phase.FORCE_DISARM):
                 return
-            if self.phase in (Phase.OFFBOARD, Phase.ARM):
-                self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, 0.0)  # may be armed on the ground: disarm (PX4 accepts it landed)
+            if self.phase in (Phase.OFFBOARD, Phase.ARM):  # may be armed on the ground: disarm, confirmed
+                self._go(t, Phase.DISARM, "not airborne: disarming on the ground")
+                self._force_disarm = False
+                self._send_disarm(t)
+                return
             self._go(t, Phase.DONE, "not airborne: nothing to land")
             return
         pose = vehicle.pose if vehicle is not None else None
@@ -297,9 +309,11 @@ class Mission:
             self.reference.hold_from(t, pose.pos_ned_m, _yaw(pose))
         self._go(t, Phase.HOLD, "holding before landing")
 
-    def _send_force_disarm(self, t: float) -> None:
+    def _send_disarm(self, t: float) -> None:
+        """MAV_CMD_COMPONENT_ARM_DISARM(0, 21196 if forced else 0): PX4 takes the forced one in the air too."""
         self._disarm_sent_t = t
-        self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0, float(FORCE_DISARM_MAGIC))
+        self._pending = self.send_command(MavCmd.COMPONENT_ARM_DISARM, 0.0,
+                                          float(FORCE_DISARM_MAGIC) if self._force_disarm else 0.0)
 
     def _land(self, t: float) -> None:
         self._go(t, Phase.LAND)
@@ -314,6 +328,13 @@ class Mission:
     def step(self, t: float, vehicle) -> None:
         ph = self.phase
         tm = self.times
+        if ph in _AFTER_ARMING:
+            reboots = _reboots(vehicle)
+            if self._reboots_at_arm is None:
+                self._reboots_at_arm = reboots
+            elif reboots > self._reboots_at_arm and ph in (Phase.LAND, Phase.WAIT_LANDED):
+                self._on_reboot(t, vehicle)  # earlier phases: the guard's autopilot_reboot (it runs there)
+                ph = self.phase
         if self.disarmed_in_air_t is None and ph in _AFTER_ARMING and _disarmed_in_air(vehicle):
             self._on_disarmed_in_air(t, vehicle)
             ph = self.phase
@@ -407,17 +428,22 @@ class Mission:
             elif t - self.t_phase > tm.land_timeout_s:
                 self._fail(t, f"not landed within {tm.land_timeout_s:g} s", "exit")
                 self._go(t, Phase.DONE)
-        elif ph == Phase.FORCE_DISARM:
+        elif ph in (Phase.FORCE_DISARM, Phase.DISARM):
             hb = vehicle.heartbeat
-            if hb is not None and not hb.armed and hb.t_recv > self.t_phase:
-                self._go(t, Phase.DONE, "force disarm confirmed by a HEARTBEAT")
+            what = "force disarm" if ph == Phase.FORCE_DISARM else "disarm on the ground"
+            if hb is not None and not hb.armed and getattr(hb, "t_recv", t) > self.t_phase:
+                self._go(t, Phase.DONE, f"{what} confirmed by a HEARTBEAT")
             elif t - self.t_phase > FORCE_DISARM_WAIT_S:
-                self._go(t, Phase.DONE, f"force disarm not confirmed by a HEARTBEAT within {FORCE_DISARM_WAIT_S:g} s")
+                if ph == Phase.DISARM:
+                    self._fail(t, f"the disarm on the ground was not confirmed within {FORCE_DISARM_WAIT_S:g} s",
+                               "exit")
+                self._go(t, Phase.DONE, f"{what} not confirmed by a HEARTBEAT within {FORCE_DISARM_WAIT_S:g} s")
             elif _answered(self._pending) and t - self._disarm_sent_t >= (
                     FORCE_DISARM_ACCEPTED_WAIT_S if getattr(self._pending, "result", None) == MavResult.ACCEPTED
                     else FORCE_DISARM_RESEND_S):
-                self.events.append((t, "resend", "FORCE_DISARM", "no disarmed HEARTBEAT yet"))
-                self._send_force_disarm(t)
+                self.events.append((t, "resend", "FORCE_DISARM" if self._force_disarm else "DISARM",
+                                    "no disarmed HEARTBEAT yet"))
+                self._send_disarm(t)
         elif ph == Phase.PX4_CONTROL:
             hb = vehicle.heartbeat
             if hb is not None and not hb.armed and _on_ground(vehicle):
@@ -425,6 +451,19 @@ class Mission:
             elif t - self.t_phase > tm.px4_control_exit_s:
                 self._go(t, Phase.DONE, "left PX4 in control")
 
+
+    def _on_reboot(self, t: float, vehicle) -> None:
+        """PX4 restarted after nrd armed (the guard covers the commanding phases; this, LAND and WAIT_LANDED too,
+        where PX4 lands on its own and the guard does not run): recorded, and never a clean landing."""
+        r = vehicle.boot.reboots[-1]
+        self._reboots_at_arm = _reboots(vehicle)
+        why = f"autopilot_reboot: {r.detail}"
+        self.events.append((t, "autopilot_reboot", r.detail, f"in {self.phase}"))
+        if self.outcome is None:
+            self._fail(t, why, "exit_safely")
+        else:
+            self.abort_reason = f"{self.abort_reason}; then {why}"
+        self._go(t, Phase.DONE, "autopilot restarted: nothing left to command")
 
     def _on_disarmed_in_air(self, t: float, vehicle) -> None:
         self.disarmed_in_air_t = t
@@ -484,6 +523,12 @@ def _answered(handle) -> bool:
 #: phases after nrd armed (or took over): a disarm in the air there is not nrd's doing
 _AFTER_ARMING = frozenset({Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN, Phase.HOLD, Phase.LAND,
                            Phase.WAIT_LANDED})
+
+
+def _reboots(vehicle) -> int:
+    """PX4 restarts the state cache has seen (nrd.telemetry.boot); 0 without a boot clock."""
+    boot = getattr(vehicle, "boot", None)
+    return len(getattr(boot, "reboots", ()) or ())
 
 
 def _disarmed_in_air(vehicle) -> bool:

@@ -4,8 +4,9 @@ PX4 stamps its telemetry with the time since it booted (``time_boot_ms`` of ATTI
 LOCAL_POSITION_NED, SYSTEM_TIME, ...; ``time_usec`` of ODOMETRY: hrt_absolute_time).  The offset
 ``t_recv - t_boot`` between the companion's receive clock and that stamp is constant up to the link's latency and
 jitter and the two clocks' drift.  A reboot restarts the stamps near 0, so the offset jumps forward by the uptime
-before the reboot: a jump of more than :data:`REBOOT_STEP_S` is a reboot.  Stamps that jump forward (a lost link
-catching up, a reordered frame) never count.
+before the reboot: a jump of more than :data:`REBOOT_STEP_S` is a reboot.  Stamps that jump forward never count,
+and one far ahead of the receive clock (more than REBOOT_STEP_S: a forged ``time_usec = 2**62``) does not move the
+offset either, so the real stamps after it are not mistaken for a restart.
 
 The offset follows the lowest-latency samples at once and drifts up slowly (1 % per sample), so clock drift
 (100 ppm: 0.36 s per hour) and latency changes never add up to a false reboot.  A reboot is confirmed by
@@ -70,6 +71,8 @@ class BootClock:
             self.offset_s = c[1]
             return c[0]
         self._candidate = None
+        if off < self.offset_s - REBOOT_STEP_S:
+            return None  # a stamp far ahead of the receive clock (a forged or corrupt one): it moves nothing
         self.offset_s = off if off < self.offset_s else self.offset_s + _FOLLOW * (off - self.offset_s)
         return None
 

@@ -66,3 +66,12 @@ def test_the_stamp_of_each_message_kind():
     assert boot_stamp_s(SimpleNamespace(time_usec=2_500_000), "ODOMETRY") == 2.5
     assert boot_stamp_s(SimpleNamespace(time_usec=2_500_000), "SYS_STATUS") is None  # not a boot stamp there
     assert boot_stamp_s(SimpleNamespace(), "EXTENDED_SYS_STATE") is None
+
+
+def test_a_stamp_far_in_the_future_moves_nothing():
+    """Found by nrd bench faults: one ODOMETRY with time_usec 2**62 made the next real stamps look like a restart."""
+    c = BootClock()
+    _feed(c, [(10.0 + 0.01 * k, 5.0 + 0.01 * k) for k in range(20)])
+    assert _feed(c, [(10.2, 2.0**62 * 1e-6)]) == []
+    assert _feed(c, [(10.21 + 0.01 * k, 5.21 + 0.01 * k) for k in range(50)]) == [] and c.reboots == []
+    assert abs(c.offset_s - 5.0) < 1e-6

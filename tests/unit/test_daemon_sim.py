@@ -177,3 +177,11 @@ def test_after_a_blackout_nrd_lands_the_vehicle_itself(tmp_path):
     assert resent and all(e["t"] >= 22.9 for e in resent[-1:])  # re-sent once the link was back (23 s)
     land_phase = next(e for e in events if e.get("kind") == "phase" and e.get("phase") == "wait_landed")
     assert land_phase["note"] == "PX4 in AUTO.LAND"
+
+
+def test_a_restart_while_px4_lands_is_never_a_clean_landing(tmp_path):
+    """Found by nrd bench faults: PX4 restarted 1 m up during LAND; the summary said completed, landed, disarmed."""
+    sc = tmp_path / "reboot_landing.yaml"
+    sc.write_text("name: reboot_landing\nevents:\n  - {t_s: 28.5, kind: autopilot_reboot}\n")  # LAND: 10 s track
+    s = _sim("hover", 10.0, scenario=f"realistic,{sc}", run_root=tmp_path)
+    assert s["outcome"] == "aborted" and "autopilot_reboot" in s["abort_reason"], (s["outcome"], s["abort_reason"])

@@ -77,7 +77,10 @@ def test_stop_while_armed_on_the_ground_disarms():
     _run(m, v, 0.0, 1.3, hook=hook)
     assert m.phase == Phase.ARM
     m.request_stop(1.3, "SIGTERM received")
-    assert m.finished and sent[-1] == (400, (0.0, 0.0))
+    assert m.phase == Phase.DISARM and sent[-1] == (400, (0.0, 0.0))
+    v.heartbeat.armed = False  # PX4's next HEARTBEAT
+    _run(m, v, 1.31, 2.0)
+    assert m.finished and m.events[-1][3] == "disarm on the ground confirmed by a HEARTBEAT"
 
 
 def test_full_mission_to_disarm_with_a_cooperative_vehicle():
@@ -217,3 +220,16 @@ def test_a_force_disarm_is_resent_until_a_heartbeat_says_disarmed():
     v.heartbeat.armed, v.heartbeat.t_recv = False, 0.5
     _run(m, v, 0.5, 1.0)
     assert m.finished and m.events[-1][3] == "force disarm confirmed by a HEARTBEAT"
+
+
+def test_a_ground_disarm_that_px4_never_confirms_is_resent_and_then_a_failure():
+    """Found by nrd bench faults: with 60 % downlink loss the disarm on the ground was sent once, never confirmed."""
+    m, sent = _mission({176: 0, 400: 1})  # the disarm: TEMPORARILY_REJECTED every time
+    v = FakeVehicle()
+    v.heartbeat.mode_name, v.heartbeat.armed = "OFFBOARD", True
+    m.phase, m.t_phase = Phase.ARM, 0.0
+    m.request_stop(0.0, "SIGTERM received")
+    _run(m, v, 0.0, 5.0)
+    assert m.finished and sum(1 for c, p in sent if c == 400 and p == (0.0, 0.0)) >= 10
+    assert "not confirmed" in m.abort_reason or m.outcome == "aborted"
+    assert m.events[-1][3].startswith("disarm on the ground not confirmed")
