@@ -567,6 +567,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_aggressive_parser(bench_sub)  # nrd bench aggressive
     from nrd.bench.robustness import add_parser as _add_bench_robustness_parser
     _add_bench_robustness_parser(bench_sub)  # nrd bench robustness
+    from nrd.bench.faults import add_parser as _add_bench_faults_parser
+    _add_bench_faults_parser(bench_sub)  # nrd bench faults
     from nrd.bench.soak import add_parser as _add_bench_soak_parser
     _add_bench_soak_parser(bench_sub)  # nrd bench soak
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))

@@ -23,6 +23,13 @@ TRUE body: ``impulse_ns`` N s, or ``dv_mps``, the equivalent velocity change J /
 0 = instantaneous, else a constant force J / duration over that window), ``pose_jump`` (``offset_ned_m``: from
 ``t_s`` on, the reported position is shifted by the offset, like an estimator reset; the truth is untouched).
 
+Telemetry faults (``nrd bench faults``; only what goes out on the link changes, PX4's own estimate and control do
+not): ``pose_nan`` (duration_s: every ODOMETRY sent has x, y, z NaN), ``pose_future_stamp`` (duration_s: every
+ODOMETRY sent has ``time_usec`` :data:`FUTURE_STAMP_US`; 0 = the next ODOMETRY only), ``spoof_heartbeat`` (once: one
+extra HEARTBEAT from PX4's own system/component ids claiming armed AUTO.LOITER), ``foreign_autopilot`` (duration_s:
+another PX4 autopilot, system ``system_id`` (default 42) component 1, sends a HEARTBEAT (armed AUTO.LOITER) and an
+ODOMETRY beside each of PX4's own; its pose is PX4's reported pose shifted by ``offset_ned_m``).
+
 Robustness keys (``nrd bench robustness``): ``vehicle.motor_tau_scale`` (the motor time constants scaled),
 ``vehicle.drag_scale`` (linear and quadratic drag scaled), ``vehicle.actuator_dead_s`` / ``vehicle.actuator_lag_s``
 ([thrust, roll, pitch, yaw]: an added dead time / first-order lag between PX4's rate-loop setpoint -- OFFBOARD's or
@@ -60,7 +67,10 @@ __all__ = [
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 EVENT_KINDS = ("pose_dropout", "rc_offboard_switch", "battery_soc", "motor_efficiency", "reject_arm", "reject_mode",
                "heartbeat_stop", "link_outage", "wind", "mass_scale", "push", "pose_jump", "pilot_takeoff",
-               "autopilot_reboot", "force_disarm")
+               "autopilot_reboot", "force_disarm", "pose_nan", "pose_future_stamp", "spoof_heartbeat",
+               "foreign_autopilot")
+#: ``pose_future_stamp``: ODOMETRY.time_usec this far ahead (2^62 us, ~146 000 years after boot)
+FUTURE_STAMP_US = 2**62
 #: longest push (s): a push is a short impulse, not a steady force (that is ``wind``)
 PUSH_MAX_DURATION_S = 2.0
 
@@ -112,6 +122,7 @@ class Event:
                                                  doc="push: the same as a velocity change J / m (true mass), NED")
     offset_ned_m: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -5.0, 5.0, unit="m",
                                                        doc="pose_jump: step added to the reported position, NED")
+    system_id: int = bounded(42, 1, 255, doc="foreign_autopilot: the other autopilot's MAVLink system id")
 
     def __post_init__(self):
         if self.kind == "push":

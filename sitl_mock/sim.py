@@ -27,7 +27,8 @@ import numpy as np
 
 from nrd.link.codec import MavCodec
 from nrd.link.mavlink_ids import MavCmd, MavResult
-from nrd.link.px4_modes import MainMode
+from nrd.link.px4_modes import BASE_MODE_ARMED, BASE_MODE_AUTO, BASE_MODE_CUSTOM, BASE_MODE_GUIDED, \
+    BASE_MODE_STABILIZE, AutoSubMode, MainMode, custom_mode
 from sitl_mock import telemetry as tm
 from sitl_mock.battery import battery_step, initial_battery
 from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text
@@ -36,7 +37,7 @@ from sitl_mock.physics import initial_state, rotor_thrusts_n, specific_force_frd
 from sitl_mock.physics import step as physics_step
 from sitl_mock.px4.control_chain import ControlChain
 from sitl_mock.px4.params import Px4Params
-from sitl_mock.scenarios import Scenario, load_scenarios
+from sitl_mock.scenarios import FUTURE_STAMP_US, Scenario, load_scenarios
 from sitl_mock.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoint, addressed_to,
                                  parse_attitude_target, parse_position_target)
 from sitl_mock.streams import DEFAULT_RATES_HZ, MSG_IDS, StreamScheduler
@@ -49,6 +50,9 @@ STATUSTEXT_READY_S = 2.6
 #: AUTOPILOT_VERSION as the recorded PX4 build reports it (rec. header)
 CAPABILITIES = 59647
 _MSG_ID_AUTOPILOT_VERSION = 148
+#: the HEARTBEAT of the ``spoof_heartbeat`` / ``foreign_autopilot`` events: armed AUTO.LOITER (PX4's base_mode 157)
+_LOITER_ARMED = (BASE_MODE_CUSTOM | BASE_MODE_AUTO | BASE_MODE_GUIDED | BASE_MODE_STABILIZE | BASE_MODE_ARMED,
+                 custom_mode(MainMode.AUTO, AutoSubMode.LOITER), 4)  # base_mode, custom_mode, MAV_STATE_ACTIVE
 
 
 class SitlMock:
@@ -94,6 +98,14 @@ class SitlMock:
         self._uplink_blocked_until = -math.inf
         self._downlink_blocked_until = -math.inf
         self._forced_until = -math.inf
+        # telemetry faults (scenario events pose_nan, pose_future_stamp, spoof_heartbeat, foreign_autopilot)
+        self._pose_nan_until = -math.inf
+        self._future_stamp_until = -math.inf
+        self._future_stamp_once = False
+        self._spoof_pending = False
+        self._foreign_until = -math.inf
+        self._foreign_codec: Optional[MavCodec] = None
+        self._foreign_offset = (0.0, 0.0, 0.0)
         self._push_force_ned_n: Optional[tuple] = None  # a push in progress: (force N NED, ticks left)
         self._push_ticks_left = 0
         self._boot_t0_s = 0.0  # PX4's boot on this clock: every stamp sent is time since boot (autopilot_reboot moves it)
@@ -359,6 +371,17 @@ class SitlMock:
                 self._reboot(t)
             elif ev.kind == "pilot_takeoff":  # another system arms it and takes off (AUTO.TAKEOFF, then LOITER)
                 self.commander.pilot_takeoff(t)
+            elif ev.kind == "pose_nan":
+                self._pose_nan_until = until
+            elif ev.kind == "pose_future_stamp":
+                self._future_stamp_until = until
+                self._future_stamp_once = ev.duration_s <= 0.0
+            elif ev.kind == "spoof_heartbeat":
+                self._spoof_pending = True
+            elif ev.kind == "foreign_autopilot":
+                self._foreign_until = until
+                self._foreign_codec = MavCodec(int(ev.system_id), 1)
+                self._foreign_offset = tuple(float(v) for v in ev.offset_ned_m)
             elif ev.kind == "pose_jump":
                 c = self.estimator.config
                 self.estimator.config = dataclasses.replace(
@@ -404,6 +427,10 @@ class SitlMock:
                         out.append((t, self.codec.pack(name, **fields)))
                     self._text_id = (self._text_id + 1) & 0xFFFF
                 self._texts = []
+            if self._spoof_pending:  # spoof_heartbeat: one HEARTBEAT with PX4's own ids, not PX4's state
+                self._spoof_pending = False
+                name, fields = tm.heartbeat(*_LOITER_ARMED)
+                out.append((t, self.codec.pack(name, **fields)))
         for name in self.streams.due(t):
             if name == "HEARTBEAT" and t < self._heartbeat_blocked_until:
                 continue
@@ -416,7 +443,31 @@ class SitlMock:
             msg_name, fields = self._build(name)
             if self._boot_t0_s:
                 fields = _since_boot(fields, self._boot_t0_s)
+            if name == "ODOMETRY":
+                fields = self._odometry_faults(t, fields)
             out.append((t, self.codec.pack(msg_name, **fields)))
+            if name in ("HEARTBEAT", "ODOMETRY") and t < self._foreign_until:
+                out.append((t, self._foreign_frame(name)))
+
+    def _odometry_faults(self, t: float, fields: dict) -> dict:
+        """ODOMETRY as sent under ``pose_nan`` (x, y, z NaN) / ``pose_future_stamp`` (time_usec far ahead)."""
+        if t < self._pose_nan_until:
+            fields = dict(fields, x=math.nan, y=math.nan, z=math.nan)
+        if t < self._future_stamp_until or self._future_stamp_once:
+            fields = dict(fields, time_usec=FUTURE_STAMP_US)
+            self._future_stamp_once = False
+        return fields
+
+    def _foreign_frame(self, name: str) -> bytes:
+        """``foreign_autopilot``: the other system's HEARTBEAT (armed AUTO.LOITER) or ODOMETRY (our reported pose
+        shifted by the event's offset), packed with its own system id."""
+        if name == "HEARTBEAT":
+            msg_name, fields = tm.heartbeat(*_LOITER_ARMED)
+            return self._foreign_codec.pack(msg_name, **fields)
+        e = self.estimate
+        shifted = e._replace(pos_ned_m=tuple(p + o for p, o in zip(e.pos_ned_m, self._foreign_offset)))
+        msg_name, fields = tm.odometry(shifted)
+        return self._foreign_codec.pack(msg_name, **fields)
 
     def _build(self, name: str):
         e = self.estimate

@@ -79,7 +79,9 @@ def run_soak(duration_s: float, *, traj: str = "lemniscate", sample_s: float = S
         "command": " ".join(["nrd", *cmd[3:-2]]),
         "traj": traj, "duration_s": duration_s, "wall_s": round(wall, 1), "sim_time_s": summary["sim_time_s"],
         "outcome": summary["outcome"], "samples": len(samples),
-        "rss_kb_first": samples[0][1] if samples else None, "rss_kb_max": max((s[1] for s in samples), default=None),
+        # after start-up (imports, the first tables): the first sample 5 s of wall time in
+        "rss_kb_first": next((s[1] for s in samples if s[0] >= 5.0), samples[-1][1] if samples else None),
+        "rss_kb_max": max((s[1] for s in samples), default=None),
         "rss_kb_last": samples[-1][1] if samples else None,
         # per simulated minute: the flight's own clock, whatever the machine's speed
         "rss_slope_kb_per_sim_min": (round(slope_wall / sim_per_wall, 2)
@@ -97,7 +99,7 @@ def render_markdown(r: dict) -> str:
              f"of wall time; outcome **{r['outcome']}**.  The child's RSS and open fds sampled every "
              f"{SAMPLE_S:g} s of wall time ({r['samples']} samples).", "",
              "| quantity | value |", "|---|---|",
-             f"| RSS first / max / last sample | {r['rss_kb_first']} / {r['rss_kb_max']} / {r['rss_kb_last']} kB |",
+             f"| RSS after start-up (5 s) / max / last | {r['rss_kb_first']} / {r['rss_kb_max']} / {r['rss_kb_last']} kB |",
              f"| RSS slope over the second half | {r['rss_slope_kb_per_sim_min']} kB per simulated minute |",
              f"| open fds (min..max) | {r['fds_min']}..{r['fds_max']} |",
              f"| compute per tick (median / p99) | {_fmt(r['compute_us'], 'us')} |",
