@@ -447,6 +447,18 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_keygen(args: argparse.Namespace) -> int:
+    """``nrd keygen --out PATH``: a new signing key (nrd.link.signing), and how to give it to PX4."""
+    from nrd.link.signing import write_new_key
+
+    write_new_key(args.out, force=args.force)
+    print(f"nrd keygen: wrote a new MAVLink 2 signing key to {args.out} (mode 0600).\n"
+          f"  nrd: set link.signing_key_file: {args.out} in the config (nrd kill --connect: --signing-key-file).\n"
+          "  PX4: send it once over USB with SETUP_SIGNING (MAVLink message 256), then set MAV_SIGN_CFG = 1;\n"
+          "  see the README, \"MAVLink 2 signing\".")
+    return 0
+
+
 def _cmd_kill(args: argparse.Namespace) -> int:
     """Force-disarm: signal every running daemon (SIGUSR1; or ``--pid``), or send MAV_CMD_COMPONENT_ARM_DISARM
     (0, 21196) over ``--connect`` until PX4 confirms.  Imports only what it needs: it must act at once."""
@@ -472,7 +484,7 @@ def _cmd_kill(args: argparse.Namespace) -> int:
         return 0
     from nrd.app.killswitch import force_disarm
 
-    result = force_disarm(args.connect, timeout_s=args.timeout)
+    result = force_disarm(args.connect, timeout_s=args.timeout, signing_key_file=args.signing_key_file)
     print(f"nrd kill: force-disarm over {args.connect}: {result.text}")
     return 0 if result.disarmed else 1
 
@@ -535,7 +547,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_kill.add_argument("--timeout", type=_positive_float, default=3.0,
                         help="--connect: seconds to keep re-sending until PX4 confirms (default 3)")
     p_kill.add_argument("--pid", type=int, default=None, help="signal only this daemon (default: every running one)")
+    p_kill.add_argument("--signing-key-file", default=None, metavar="PATH",
+                        help="--connect: sign the command (MAVLink 2 signing; the key of link.signing_key_file)")
     p_kill.set_defaults(func=_cmd_kill)
+    p_keygen = sub.add_parser("keygen", help="make a MAVLink 2 signing key file (64 hex digits, mode 0600)")
+    p_keygen.add_argument("--out", required=True, metavar="PATH", help="the key file to write")
+    p_keygen.add_argument("--force", action="store_true", help="replace an existing key file")
+    p_keygen.set_defaults(func=_cmd_keygen)
 
     p_report = sub.add_parser("report", help="PNG plots and a Markdown summary of a recorded flight log")
     p_report.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (holds ticks.csv, events.jsonl, summary.json)")

@@ -42,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--remote", default="127.0.0.1:14540", help="UDP HOST:PORT the companion listens on (PX4 SITL: 14540)")
     p.add_argument("--local-port", type=_port, default=14580, help="UDP port PX4 sends from (PX4 SITL: 14580)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing: sign every frame and refuse unsigned ones (key from `nrd keygen`, mode 0600)")
     return p
 
 
@@ -49,7 +51,15 @@ async def _serve(args) -> int:
     from sitl_mock.endpoint import EndpointConfig, MockEndpoint
     from sitl_mock.sim import SitlMock
 
-    mock = SitlMock(args.vehicle, args.scenario, seed=args.seed)
+    key = ts = None
+    if args.signing_key_file is not None:
+        import time
+
+        from nrd.link.codec import signing_timestamp_from_unix
+        from nrd.link.signing import load_key
+
+        key, ts = load_key(args.signing_key_file), signing_timestamp_from_unix(time.time())
+    mock = SitlMock(args.vehicle, args.scenario, seed=args.seed, signing_key=key, signing_timestamp=ts or 0)
     if args.pty:
         cfg = EndpointConfig(transport="pty")
     else:

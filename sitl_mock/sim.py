@@ -62,7 +62,7 @@ class SitlMock:
                  seed: Optional[int] = None, system_id: int = 1, component_id: int = 1,
                  physics_rate_hz: float = 500.0, stream_rates_hz: Optional[dict] = None,
                  start_pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0), start_yaw_rad: float = 0.0, px4_params=None,
-                 signing_key: Optional[bytes] = None):
+                 signing_key: Optional[bytes] = None, signing_timestamp: int = 0):
         if not 250.0 <= physics_rate_hz <= 1000.0:
             raise ValueError(f"physics_rate_hz {physics_rate_hz} is outside 250..1000 Hz (PX4's rate loop range)")
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenarios(scenario)
@@ -77,7 +77,10 @@ class SitlMock:
         self.chain = ControlChain(self.model, self.px4, self.dt_s, dead_s=self.scenario.vehicle.actuator_dead_s,
                                   lag_s=self.scenario.vehicle.actuator_lag_s)
         self.estimator = Estimator(self.scenario.estimator, self.rng)
-        self.codec = MavCodec(self.system_id, self.component_id, signing_key=signing_key)  # MAVLink 2 signing optional
+        # MAVLink 2 signing optional; a receiver takes a new signed stream only within 1 min of its own timestamp, so
+        # a signing mock starts from the wall clock (the caller's: sitl_mock reads no clock itself)
+        self.codec = MavCodec(self.system_id, self.component_id, signing_key=signing_key,
+                              signing_timestamp=signing_timestamp if signing_key is not None else 0)
         self.streams = StreamScheduler(defaults=self._stream_defaults(stream_rates_hz))
         self.state = initial_state(self.model, tuple(start_pos_ned_m), start_yaw_rad)
         self.home_ned_m = tuple(float(v) for v in start_pos_ned_m)

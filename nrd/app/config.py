@@ -225,6 +225,9 @@ class LinkSettings:
     command_retries: int = bounded(3, 0, 20, doc="re-sends of an unacknowledged command")
     target_system: Optional[int] = field(default=None, metadata={
         "doc": "pin the autopilot's MAVLink system id (PX4 MAV_SYS_ID, 1..255); null = the first PX4 HEARTBEAT"})
+    signing_key_file: Optional[str] = field(default=None, metadata={
+        "doc": "MAVLink 2 signing key (64 hex digits, mode 0600; `nrd keygen`); null = unsigned. When set, every "
+               "frame sent is signed and unsigned or badly signed frames are refused (nrd.link.signing)"})
     target_component: Optional[int] = field(default=None, metadata={
         "doc": "pin its component id (1 = MAV_COMP_ID_AUTOPILOT1); null = that system's first autopilot component"})
 
@@ -242,6 +245,15 @@ class LinkSettings:
             v = getattr(self, key)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255):
                 raise ConfigError("", key, f"{v!r} is not a MAVLink id; allowed: a whole number 1..255, or null")
+        if self.signing_key_file is not None:
+            from nrd.link.signing import SigningKeyError, load_key
+
+            if not isinstance(self.signing_key_file, str) or not self.signing_key_file:
+                raise ConfigError("", "signing_key_file", f"expected a file path or null, got {self.signing_key_file!r}")
+            try:
+                load_key(self.signing_key_file)  # a bad key is a start-up error, not a link that never comes up
+            except SigningKeyError as exc:
+                raise ConfigError("", "signing_key_file", str(exc)) from None
         if self.target_component is not None and self.target_system is None:
             raise ConfigError("", "target_component", "set link.target_system too (a component is pinned within a "
                               "system), or leave both null")

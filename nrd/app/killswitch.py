@@ -54,8 +54,17 @@ class KillResult:
         return f"NOT CONFIRMED ({ack}, HEARTBEAT still armed after {self.sends} sends in {self.seconds:.2f} s)"
 
 
-async def _force_disarm(connect: str, timeout_s: float, system_id: int) -> KillResult:
-    codec = MavCodec(system_id, KILL_COMPONENT)
+async def _force_disarm(connect: str, timeout_s: float, system_id: int,
+                        signing_key_file: Optional[str] = None) -> KillResult:
+    store = None
+    if signing_key_file is not None:  # a PX4 that requires signing ignores an unsigned kill
+        from nrd.link.signing import TimestampStore, load_key
+
+        store = TimestampStore(signing_key_file)
+        codec = MavCodec(system_id, KILL_COMPONENT, signing_key=load_key(signing_key_file),
+                         signing_timestamp=store.start())
+    else:
+        codec = MavCodec(system_id, KILL_COMPONENT)
     state = {"target": None, "ack": None, "disarmed": False, "hb_after_send": False}
 
     def on_bytes(data, t):
@@ -90,9 +99,12 @@ async def _force_disarm(connect: str, timeout_s: float, system_id: int) -> KillR
             await asyncio.sleep(RESEND_S)
     finally:
         transport.close()
+        if store is not None:
+            store.save(codec.signing_timestamp)
     return KillResult(state["ack"], bool(state["disarmed"]), state["target"], sends, time.monotonic() - t0)
 
 
-def force_disarm(connect: str, timeout_s: float = 3.0, system_id: int = 1) -> KillResult:
-    """Force-disarm over ``connect`` (module docstring); the :class:`KillResult`."""
-    return asyncio.run(_force_disarm(connect, timeout_s, system_id))
+def force_disarm(connect: str, timeout_s: float = 3.0, system_id: int = 1,
+                 signing_key_file: Optional[str] = None) -> KillResult:
+    """Force-disarm over ``connect`` (module docstring), signed with ``signing_key_file`` if given."""
+    return asyncio.run(_force_disarm(connect, timeout_s, system_id, signing_key_file))

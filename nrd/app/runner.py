@@ -22,6 +22,7 @@ import dataclasses
 import os
 import signal
 import subprocess
+import time
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -31,7 +32,7 @@ from nrd.controllers.registry import make_controller
 from nrd.app.signals import SignalEscalation
 from nrd.daemon import Daemon
 from nrd.records.ticks_schema import LOG_COLUMNS
-from nrd.link.codec import MavCodec
+from nrd.link.codec import MavCodec, signing_timestamp_from_unix
 from nrd.flight.preflight import preflight
 
 __all__ = ["run_sim", "run_fly", "COMPANION_IDS"]
@@ -44,11 +45,46 @@ def _session(cfg, clock, vehicle, send_bytes):
     """The MAVLink session; it hands its TIMESYNC to ``vehicle``'s PX4 pose source (set_link_timesync)."""
     from nrd.link.session import MavSession
 
-    codec = MavCodec(*COMPANION_IDS)
     ln = cfg.link
+    codec = _codec(ln, COMPANION_IDS)
     return MavSession(codec, send_bytes, clock, vehicle, heartbeat_hz=ln.heartbeat_hz, timesync_hz=ln.timesync_hz,
                       stream_rates_hz=dict(ln.stream_rates_hz), command_timeout_s=ln.command_timeout_s,
                       command_retries=ln.command_retries)
+
+
+def _signing(link):
+    """(key, TimestampStore) of ``link.signing_key_file``, or (None, None): nrd.link.signing."""
+    if link.signing_key_file is None:
+        return None, None
+    from nrd.link.signing import TimestampStore, load_key
+
+    return load_key(link.signing_key_file), TimestampStore(link.signing_key_file)
+
+
+def _codec(link, ids):
+    """The MAVLink codec for ``ids``: signed (and refusing unsigned frames) when the link has a key."""
+    key, store = _signing(link)
+    if key is None:
+        return MavCodec(*ids)
+    codec = MavCodec(*ids, signing_key=key, signing_timestamp=store.start())
+    codec.timestamp_store = store  # the shell writes the timestamp back (save_signing)
+    return codec
+
+
+async def _keep_signing(codec) -> None:
+    """Write the signing timestamp back every PERSIST_EVERY_S while the daemon runs (nrd.link.signing)."""
+    from nrd.link.signing import PERSIST_EVERY_S
+
+    while True:
+        await asyncio.sleep(PERSIST_EVERY_S)
+        save_signing(codec)
+
+
+def save_signing(codec) -> None:
+    """Write a signing codec's timestamp back to its key's timestamp file (a no-op when unsigned)."""
+    store = getattr(codec, "timestamp_store", None)
+    if store is not None:
+        store.save(codec.signing_timestamp)
 
 
 def _vehicle_state(cfg, clock):
@@ -103,8 +139,10 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.sim import SitlMock
 
+    key, _store = _signing(cfg.link)
     mock = SitlMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario, seed=seed,
-                    physics_rate_hz=cfg.sim.physics_rate_hz)
+                    physics_rate_hz=cfg.sim.physics_rate_hz, signing_key=key,
+                    signing_timestamp=signing_timestamp_from_unix(time.time()) if key is not None else 0)
     bench = Lockstep(mock)
     clock = SimClock(0.0)
     state = _vehicle_state(cfg, clock)
@@ -136,6 +174,7 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
         summary = asyncio.run(_run_daemon(daemon, state))
         log.write_summary(summary)
     finally:
+        save_signing(session.codec)
         log.close()
         if viewer is not None:
             viewer.close()
@@ -196,7 +235,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     if connect is None:
         mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                             transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
-                            log.run_dir / MOCK_LOG_FILE)
+                            log.run_dir / MOCK_LOG_FILE, cfg.link.signing_key_file)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -210,6 +249,8 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
         loop.add_signal_handler(sig, escalate, sig.name)
     watch = asyncio.create_task(mock.watch(daemon)) if mock is not None else None
+    keeper = asyncio.create_task(_keep_signing(session.codec)) if getattr(session.codec, "timestamp_store", None) \
+        else None
     try:
         link_lock.publish(str(log.run_dir))  # the signal handlers are in: nrd kill may find this daemon now
         summary = await _run_daemon(daemon, state)
@@ -221,6 +262,9 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     finally:
         if watch is not None:
             watch.cancel()
+        if keeper is not None:
+            keeper.cancel()
+        save_signing(session.codec)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             loop.remove_signal_handler(sig)
         log.close()
@@ -266,9 +310,12 @@ class EmbeddedMock:
     error line, instead of a wait for a HEARTBEAT that never comes.
     """
 
-    def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path):
+    def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path,
+                 signing_key_file: Optional[str] = None):
         cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}",
                "--local-port", "0", "--duration", f"{duration_s:.0f}"]
+        if signing_key_file:  # the mock signs with the same key, as a PX4 set up with SETUP_SIGNING would
+            cmd += ["--signing-key-file", signing_key_file]
         if scenario:
             cmd += ["--scenario", scenario]
         self.log_path = Path(log_path)

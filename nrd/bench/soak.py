@@ -78,7 +78,7 @@ def run_soak(duration_s: float, *, traj: str = "lemniscate", sample_s: float = S
     return {
         "command": " ".join(["nrd", *cmd[3:-2]]),
         "traj": traj, "duration_s": duration_s, "wall_s": round(wall, 1), "sim_time_s": summary["sim_time_s"],
-        "outcome": summary["outcome"], "samples": len(samples),
+        "outcome": summary["outcome"], "abort_reason": summary.get("abort_reason"), "samples": len(samples),
         # after start-up (imports, the first tables): the first sample 5 s of wall time in
         "rss_kb_first": next((s[1] for s in samples if s[0] >= 5.0), samples[-1][1] if samples else None),
         "rss_kb_max": max((s[1] for s in samples), default=None),
@@ -96,7 +96,7 @@ def render_markdown(r: dict) -> str:
     lines = ["# Soak (`nrd bench soak`)", "", "Regenerate (repository root):", "", "```sh",
              f"nrd bench soak --duration {r['duration_s']:g} --write-docs", "```", "",
              f"One lockstep flight, `{r['command']}`, {r['sim_time_s']:.0f} s of simulated time in {r['wall_s']:.0f} s "
-             f"of wall time; outcome **{r['outcome']}**.  The child's RSS and open fds sampled every "
+             f"of wall time; outcome **{r['outcome']}**" + (f" ({r['abort_reason']})" if r.get("abort_reason") else "") + ".  The child's RSS and open fds sampled every "
              f"{SAMPLE_S:g} s of wall time ({r['samples']} samples).", "",
              "| quantity | value |", "|---|---|",
              f"| RSS after start-up (5 s) / max / last | {r['rss_kb_first']} / {r['rss_kb_max']} / {r['rss_kb_last']} kB |",
