@@ -146,6 +146,7 @@ link:
   timesync_hz: 10.0              # TIMESYNC requests (0 = off)
   command_timeout_s: 0.5         # COMMAND_ACK wait before a re-send
   command_retries: 3             # re-sends of an unacknowledged command
+  signing_key_file: null         # MAVLink 2 signing key (nrd keygen; mode 0600); null = unsigned
   target_system: null            # pin PX4's MAV_SYS_ID (1..255); null = the first PX4 HEARTBEAT (logged)
   target_component: null         # pin its component (1 = autopilot); null = that system's autopilot
 

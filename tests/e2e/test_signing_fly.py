@@ -19,7 +19,7 @@ def test_a_signed_mission_flies_and_its_timestamp_is_kept(tmp_path):
     write_new_key(key)
     cfg = tmp_path / "signed.yaml"
     cfg.write_text(open("configs/sim.yaml", encoding="utf-8").read().replace(
-        "  target_system: null", f"  signing_key_file: {key}\n  target_system: null"), encoding="utf-8")
+        "  signing_key_file: null ", f"  signing_key_file: {key} "), encoding="utf-8")
     r = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--config", str(cfg), "--traj", "hover",
                         "--duration", "3", "--json", "--log-root", str(tmp_path)], capture_output=True, text=True,
                        timeout=120)

@@ -48,7 +48,7 @@ def test_a_key_others_can_read_or_a_bad_key_is_refused_naming_the_fix(tmp_path):
         load_key(tmp_path / "missing")
     bad = tmp_path / "sim.yaml"
     bad.write_text(open("configs/sim.yaml", encoding="utf-8").read().replace(
-        "  target_system: null", f"  signing_key_file: {k}\n  target_system: null"))
+        "  signing_key_file: null ", f"  signing_key_file: {k} "))
     with pytest.raises(ConfigError, match="link.signing_key_file"):
         load_app_config(str(bad))
 
