@@ -402,6 +402,8 @@ def _abort_category(reason: Optional[str]) -> Optional[str]:
         return "mode_unanswered"
     if "disarmed in the air" in r:
         return "disarmed_in_air"
+    if r.startswith("autopilot_reboot:"):  # the mission's own record (LAND / WAIT_LANDED: the guard does not run)
+        return "autopilot_reboot"
     if r.startswith("preflight"):
         return "preflight"
     return "other"

@@ -1,6 +1,7 @@
 """``nrd bench soak``: one long lockstep flight, its memory, file descriptors and loop timing over time (issue #14).
 
-The flight is ``nrd sim --traj lemniscate --duration D`` (the daemon and sitl_mock in one process, lockstep) in a
+The flight is ``nrd sim --traj lemniscate --duration D --scenario tethered`` (the daemon and sitl_mock in one
+process, lockstep; the battery from a tether, configs/scenarios/tethered.yaml) in a
 child process; every :data:`SAMPLE_S` of wall time this process reads the child's ``/proc/<pid>/status`` (VmRSS)
 and counts ``/proc/<pid>/fd``.  Reported: RSS at the start of tracking and at the end, the RSS slope over the
 second half of the samples (a least-squares line, kB per simulated minute), the fd count's range, and the flight's
@@ -56,8 +57,9 @@ def _slope_kb_per_min(t_s: list, rss: list) -> Optional[float]:
 def run_soak(duration_s: float, *, traj: str = "lemniscate", sample_s: float = SAMPLE_S) -> dict:
     """Fly, sample, summarise (module docstring)."""
     with tempfile.TemporaryDirectory(prefix="nrd-soak-") as tmp:
-        cmd = [sys.executable, "-m", "nrd.cli", "sim", "--traj", traj, "--duration", f"{duration_s:g}", "--json",
-               "--log-root", tmp]
+        # tethered: an hour of flight needs more than one battery (a 5 Ah pack ends in battery_low at ~18 min)
+        cmd = [sys.executable, "-m", "nrd.cli", "sim", "--traj", traj, "--duration", f"{duration_s:g}",
+               "--scenario", "tethered", "--json", "--log-root", tmp]
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         samples = []
