@@ -672,3 +672,25 @@ def test_foreign_messages_are_counted_by_sender_and_kind_never_used(clock):
         vs.update(odometry(src=(sysid % 250 + 1, 7)), 20.0)
     assert len(vs.foreign.counts) <= MAX_KEYS + 1 and vs.foreign.counts[OVERFLOW_KEY] > 0
     assert vs.foreign.total == 5 + 1 + 1 + 1 + 2 * MAX_KEYS
+
+
+@pytest.mark.slow
+def test_foreign_statustexts_cost_bounded_memory(clock):
+    """Issue #14: 40,000 foreign STATUSTEXTs once kept 12 MB for good (the daemon drains the queue every tick).
+    8,000 here (tracemalloc is slow); 40,000 measured 0.42 MB."""
+    import tracemalloc
+
+    vs = VehicleState(clock)
+    vs.update(heartbeat(), 0.0)
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        for i in range(8_000):
+            for m in chunks(f"foreign text number {i} " * 3, i & 0xFFFF, src=(77, 1)):
+                vs.update(m, i * 0.001)
+            if i % 100 == 0:  # 10 ticks' worth at 100 Hz of 1,000 texts/s
+                vs.drain_statustexts(i * 0.001)
+        grown = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+    assert vs.counters["statustexts"] == 8_000 and grown < 1_000_000, grown
