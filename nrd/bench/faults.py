@@ -753,20 +753,10 @@ def _cmd(args) -> int:
     return 0 if all(r["safe"] and r.get("outcome") != "error" for r in results["runs"].values()) else 1
 
 
-def _workers(text: str) -> int:
-    import argparse
-
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 1 <= n <= 64:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a worker count; give a whole number 1..64")
-    return n
-
-
 def add_parser(bench_sub) -> None:
     """``nrd bench faults [--quick] [--json] [--out DIR] [--workers N] [--write-docs [PATH]]``."""
+    from nrd.bench.cli_args import worker_count
+
     p = bench_sub.add_parser("faults", help="fault matrix: link, pose, plant, commander and MAVLink faults in every "
                                             "mission phase, each a full lockstep mission that must end safe (issue #14)")
     p.add_argument("--out", default="bench_out/faults", help="output directory (default bench_out/faults)")
@@ -775,7 +765,7 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--seed", type=int, default=1, help="random seed, the same for every flight (default 1)")
     p.add_argument("--cells", default=None, help="comma-separated cell keys (default: all, or the quick set)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
-    p.add_argument("--workers", type=_workers, default=1, help="flights in parallel processes (default 1)")
+    p.add_argument("--workers", type=worker_count, default=1, help="flights in parallel processes (default 1)")
     p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const="docs/faults.md", default=None, metavar="PATH",
                    help="also write PATH (default docs/faults.md) and PATH's _results.json (full run only)")
