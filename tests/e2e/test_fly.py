@@ -27,7 +27,10 @@ def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound)
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
     assert s["rmse_m"] is not None and s["rmse_m"] < bound
-    assert s["loop_jitter_ms"]["p99"] < 10.0 and s["latency_ms"]["median"] < 20.0
+    # timing is the machine's (nrd bench loop measures it); what must hold on a busy CI machine too is that the
+    # setpoint stream never had a gap or ran below half the loop rate (issue #14)
+    assert not [e for e in s["guard_events"] if e["kind"] in ("command_gap", "low_rate")]
+    assert s["loop_jitter_ms"]["p99"] is not None and s["latency_ms"]["median"] is not None
     assert s["connect"].startswith("embedded sitl_mock -> udpin:127.0.0.1:")
 
 
@@ -48,7 +51,9 @@ def test_fly_pose_scheduled_over_udp(tmp_path):
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
-    assert s["latency_ms"]["median"] < 5.0  # loose: a sanity bound, not a benchmark (nrd bench loop measures it)
+    # the tick follows the pose: the median pose-to-command latency is below the 10 ms period however busy the
+    # machine (a deadline tick would wait up to a period; nrd bench loop measures it: 0.88 ms p99 idle)
+    assert s["latency_ms"]["median"] < 10.0
 
 
 def test_sigterm_mid_flight_lands(tmp_path):
