@@ -18,11 +18,16 @@ def test_a_signed_mission_flies_and_its_timestamp_is_kept(tmp_path):
     key = tmp_path / "nrd.key"
     write_new_key(key)
     cfg = tmp_path / "signed.yaml"
-    cfg.write_text(open("configs/sim.yaml", encoding="utf-8").read().replace(
-        "  signing_key_file: null ", f"  signing_key_file: {key} "), encoding="utf-8")
+    text = open("configs/sim.yaml", encoding="utf-8").read().replace(
+        "  signing_key_file: null ", f"  signing_key_file: {key} ")
+    for k, v in (("takeoff_duration_s", "2.0"), ("settle_s", "0.5"), ("return_duration_s", "1.0")):  # a short mission
+        text = "\n".join(f"  {k}: {v}" if line.startswith(f"  {k}:") else line for line in text.splitlines())
+    cfg.write_text(text + "\n", encoding="utf-8")
+    quick = tmp_path / "quick.yaml"
+    quick.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
     r = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--config", str(cfg), "--traj", "hover",
-                        "--duration", "3", "--json", "--log-root", str(tmp_path)], capture_output=True, text=True,
-                       timeout=120)
+                        "--duration", "2", "--scenario", str(quick), "--json", "--log-root", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
