@@ -2,7 +2,7 @@
 3 times in about 30, under the test suite's own load).
 
 Beside ``nrd fly --traj lemniscate`` (real time, the embedded sitl_mock over UDP on 127.0.0.1): three processes of
-multi-threaded 700 x 700 numpy matmuls (two when pytest-xdist's other worker is the third) and two
+multi-threaded 700 x 700 numpy matmuls (one when pytest-xdist's other worker, with its own pools, is the rest) and two
 ``dd ... conv=fsync`` writers, the load the issue measured 314-340 overruns under.  The embedded mock stands in for
 PX4 and shares the 2 cores too (on a vehicle PX4 has its own processor): a load beyond this starves the stand-in
 autopilot's pose stream, and the guard then lands on a stale pose (safe, but not this test's question).  The flight must complete; the overruns it met are reported, not asserted (they are the load's).
@@ -32,8 +32,9 @@ def _dd(path) -> list[str]:
 
 def test_a_lemniscate_completes_beside_cpu_and_fsync_load(tmp_path):
     # the issue's load: three CPU-bound processes and two fsync writers.  Under pytest-xdist the other worker is
-    # already one CPU-bound process (the lockstep and unit tests beside this group), so it counts as one of the three
-    n_matmul = 2 if os.environ.get("PYTEST_XDIST_WORKER") else 3
+    # already CPU-bound (the lockstep tests beside this group, some with a 2-process pool of their own), so it
+    # counts as two of the three
+    n_matmul = 1 if os.environ.get("PYTEST_XDIST_WORKER") else 3
     load = [subprocess.Popen([sys.executable, "-c", _MATMUL], env={**os.environ, "OMP_NUM_THREADS": "2",
                                                                    "OPENBLAS_NUM_THREADS": "2"})
             for _ in range(n_matmul)]
