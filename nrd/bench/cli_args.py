@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-__all__ = ["worker_count"]
+__all__ = ["worker_count", "add_matrix_arguments"]
 
 
 def worker_count(text: str) -> int:
@@ -16,3 +16,19 @@ def worker_count(text: str) -> int:
     if not 1 <= n <= 64:
         raise argparse.ArgumentTypeError(f"{text!r} is not a worker count; give a whole number 1..64")
     return n
+
+
+def add_matrix_arguments(p: argparse.ArgumentParser, name: str, *, quick_cells: int, quick_s: float) -> None:
+    """The flags every lockstep matrix bench takes (``nrd bench robustness`` / ``faults``): ``--out``, ``--quick``,
+    ``--json``, ``--seed``, ``--cells``, ``--config``, ``--workers``, ``--log-root``, ``--write-docs [PATH]``."""
+    doc = f"docs/{name}.md"
+    p.add_argument("--out", default=f"bench_out/{name}", help=f"output directory (default bench_out/{name})")
+    p.add_argument("--quick", action="store_true", help=f"{quick_cells} cells, {quick_s:g} s tracking (CI)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every flight (default 1)")
+    p.add_argument("--cells", default=None, help="comma-separated cell keys (default: all, or the quick set)")
+    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
+    p.add_argument("--workers", type=worker_count, default=1, help="flights in parallel processes (default 1)")
+    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--write-docs", nargs="?", const=doc, default=None, metavar="PATH",
+                   help=f"also write PATH (default {doc}) and PATH's _results.json (full run only)")

@@ -539,18 +539,9 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench robustness [--quick] [--json] [--out DIR] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import worker_count
+    from nrd.bench.cli_args import add_matrix_arguments
 
     p = bench_sub.add_parser("robustness", help="disturbances, un-ramped/offset starts, actuator/plant/link/pose "
                                                 "errors: nr, nr-plus, px4-ff, each a full mission (issue #11)")
-    p.add_argument("--out", default="bench_out/robustness", help="output directory (default bench_out/robustness)")
-    p.add_argument("--quick", action="store_true", help=f"{len(QUICK_CELLS)} cells, {QUICK:g} s tracking (CI)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every flight (default 1)")
-    p.add_argument("--cells", default=None, help="comma-separated cell keys (default: all, or the quick set)")
-    p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
-    p.add_argument("--workers", type=worker_count, default=1, help="flights in parallel processes (default 1)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
-    p.add_argument("--write-docs", nargs="?", const="docs/robustness.md", default=None, metavar="PATH",
-                   help="also write PATH (default docs/robustness.md) and PATH's _results.json (full run only)")
+    add_matrix_arguments(p, "robustness", quick_cells=len(QUICK_CELLS), quick_s=QUICK)
     p.set_defaults(func=_cmd)
