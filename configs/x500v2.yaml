@@ -188,3 +188,19 @@ pose:
   first_frame_timeout_s: 3.0     # wait for the body's first frame, s
   local_address: 127.0.0.1       # natnet: this computer's address on the mocap network
   multicast: false               # natnet: multicast (Motive's default) instead of unicast
+
+# nrd serve (nrd/service): the long-running service.  Missions start on the RC offboard switch's rising edge
+# (guard.rc_offboard_channel / rc_switch_threshold_us) or on `nrd ctl start`; with neither, it never arms.
+service:
+  rc_start: true                 # start the mission below when the pilot flips the offboard switch on (an edge)
+  rc_debounce_s: 0.2             # the switch must read on (or off) this long, s
+  rc_hysteresis_us: 50.0         # on: >= threshold + this; off: < threshold - this, us
+  traj: lemniscate               # the RC-switch mission: trajectory,
+  controller: null               #   controller (null: loop.controller),
+  duration_s: null               #   tracking time (null: mission.default_duration_s),
+  period_s: null                 #   trajectory period (null: the trajectory's own)
+  control_socket: null           # null: $RUNTIME_DIRECTORY/ctl.sock (systemd), else nrd's runtime directory; 0660
+  idle_rate_hz: 20.0             # the service loop between missions (link, RC switch, watchdog), Hz
+  keep_runs: 200                 # run directories kept under the log root (oldest deleted first)
+  max_log_mb: 4000.0             # and at most this much of them, MB
+  min_free_mb: 200.0             # a mission is refused below this much free space on the log root, MB

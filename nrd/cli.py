@@ -598,6 +598,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                         "(default configs/sim.yaml)")
     p_replay.set_defaults(func=_cmd_replay)
 
+    from nrd.service.cli import add_parsers as _add_service_parsers
+    _add_service_parsers(sub)  # nrd serve, nrd ctl
+    from nrd.service.install_cli import add_parser as _add_install_parser
+    _add_install_parser(sub)  # nrd install-service
+
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")
     p_bc = bench_sub.add_parser("controller", help="time one full controller step (linear and nonlinear predictor, "

@@ -11,6 +11,7 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
     link:       LinkSettings    connection string, stream rates, heartbeat, commands
     sim:        SimSettings     sitl_mock's vehicle / scenario for ``nrd sim`` and ``nrd fly`` without --connect
     pose:       PoseSettings    which pose source is authoritative (nrd.pose.POSE_SOURCES)
+    service:    ServiceSettings ``nrd serve``: the RC-switch mission, control socket, run directories
 
 Cross-checks (:class:`AppConfig`), each a :class:`nrd.core.config.ConfigError` naming the key:
 
@@ -48,6 +49,7 @@ from nrd.link.codec import message_names
 from nrd.link.connection import DEFAULT_CONNECTION, parse_connection
 from nrd.pose import DEFAULT_POSE_SOURCE, pose_source_names
 from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
+from nrd.service.settings import ServiceSettings
 
 __all__ = [
     "AppConfig",
@@ -59,6 +61,7 @@ __all__ = [
     "LinkSettings",
     "SimSettings",
     "PoseSettings",
+    "ServiceSettings",
     "CONFIGS_DIR",
     "DEFAULT_CONFIG",
     "DEFAULT_STREAM_RATES_HZ",
@@ -429,12 +432,13 @@ class AppConfig:
     link: LinkSettings = field(default_factory=LinkSettings)
     sim: SimSettings = field(default_factory=SimSettings)
     pose: PoseSettings = field(default_factory=PoseSettings)
+    service: ServiceSettings = field(default_factory=ServiceSettings)
 
     def __post_init__(self) -> None:
         for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("nr_plus", NRPlusConfig),
                           ("loop", LoopConfig),
                           ("guard", GuardConfig), ("mission", MissionConfig), ("link", LinkSettings),
-                          ("sim", SimSettings), ("pose", PoseSettings)):
+                          ("sim", SimSettings), ("pose", PoseSettings), ("service", ServiceSettings)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError("", name, f"expected {cls.__name__}, got {type(getattr(self, name)).__name__}")
         ctl, veh, guard, mission = self.controller, self.vehicle, self.guard, self.mission

@@ -38,7 +38,7 @@ from nrd.app.mocap import build_mocap
 from nrd.pose.mocap import PoseSourceError
 from nrd.records.truth import TruthTracker, read_truth_log
 
-__all__ = ["run_sim", "run_fly", "COMPANION_IDS"]
+__all__ = ["run_sim", "run_fly", "open_link", "EmbeddedMock", "COMPANION_IDS"]
 
 #: our MAVLink identity: the vehicle's system, MAV_COMP_ID_ONBOARD_COMPUTER (191)
 COMPANION_IDS = (1, 191)
@@ -254,14 +254,8 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     clock = WallClock()
     state = _vehicle_state(cfg, clock)
     holder = {}
-    def on_bytes(data: bytes, t: float) -> None:
-        msgs = holder["session"].on_bytes(data, t, datagram=transport.datagram)
-        target = state.target
-        if target is not None and getattr(transport, "kind", "") == "udpin":  # reply to the autopilot only
-            for m in msgs:
-                if (m.get_srcSystem(), m.get_srcComponent()) == target:
-                    transport.pin_peer(transport.last_addr)
-                    break
+
+    def on_received() -> None:
         if "daemon" in holder:
             holder["daemon"].notify_received()
 
@@ -269,9 +263,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         if "daemon" in holder:
             holder["daemon"].log.event(ev.t, "transport", event=ev.kind, detail=ev.detail, attempt=ev.attempt)
 
-    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_transport_event)
-    session = _session(cfg, clock, state, lambda data: transport.send(data))
-    holder["session"] = session
+    transport, session = open_link(cfg, clock, state, connect, on_received=on_received, on_event=on_transport_event)
     await transport.open()
     log = _open_log(traj.name, controller.name, run_root, clock)
     mock = None
@@ -337,6 +329,29 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         if mock is not None:
             mock.stop()
     return summary
+
+
+def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_event):
+    """(transport, session) for ``connect`` (None: udpin on an ephemeral port of 127.0.0.1, for the embedded mock);
+    received bytes go to the session, then ``on_received()``; a udpin transport replies to the autopilot only."""
+    from nrd.link.transport import make_transport
+
+    holder = {}
+
+    def on_bytes(data: bytes, t: float) -> None:
+        msgs = holder["session"].on_bytes(data, t, datagram=transport.datagram)
+        target = state.target
+        if target is not None and getattr(transport, "kind", "") == "udpin":  # reply to the autopilot only
+            for m in msgs:
+                if (m.get_srcSystem(), m.get_srcComponent()) == target:
+                    transport.pin_peer(transport.last_addr)
+                    break
+        on_received()
+
+    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_event)
+    session = _session(cfg, clock, state, lambda data: transport.send(data))
+    holder["session"] = session
+    return transport, session
 
 
 def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None, duration_s: Optional[float] = None,

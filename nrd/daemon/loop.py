@@ -103,6 +103,10 @@ class Daemon:
         #: compares the reference with a simulator's truth there (the RMSE against truth, not against the measurement)
         self.truth_probe: Optional[Callable[[float, tuple], None]] = None
         self.summary_extra: dict = {}  # the shell's fields (vehicle, mode, connect, ...), in every checkpoint too
+        #: the shell's per-tick call after the tick's work (``nrd serve``: the systemd watchdog, the RC switch)
+        self.tick_hook: Optional[Callable[[float], None]] = None
+        #: the shell's copy of every event (``nrd serve``: the journal)
+        self.event_hook: Optional[Callable[[float, str, dict], None]] = None
         self._checkpoint_phase: Optional[str] = None
         self._mission_drained = 0  # mission.events already in events.jsonl
         self._t_start = 0.0
@@ -237,6 +241,8 @@ class Daemon:
                 self.capture_to_send_ms.add(self._c2s_ms)  # the whole budget: capture to the wire
         compute_us = (self.perf() - c0) * 1e6
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
+        if self.tick_hook is not None:
+            self.tick_hook(t)
 
     # --- events ---------------------------------------------------------------------------------
 
@@ -251,6 +257,8 @@ class Daemon:
 
     def _event(self, t: float, kind: str, /, **fields) -> None:
         self.log.event(t, kind, **fields)
+        if self.event_hook is not None:
+            self.event_hook(t, kind, fields)
         if self.viewer is not None:
             self.viewer.on_event(t, kind, fields)
 

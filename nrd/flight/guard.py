@@ -443,6 +443,11 @@ class Guard:
                 return f"pose {name} is not finite: {list(values)}"
         return None
 
+    def rc_switch_us(self, t: float, vehicle: Any) -> Optional[float]:
+        """The offboard-switch channel (us) if RC is present and the channel valid, else None (``nrd serve``'s
+        RC-switch start reads the same channel: nrd.service.rc_start)."""
+        return self._rc_switch_us(t, vehicle)
+
     def _rc_switch_us(self, t: float, vehicle: Any) -> Optional[float]:
         """The offboard-switch channel (us) if RC is present and the channel valid, else None."""
         c = self.config
