@@ -124,7 +124,11 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
     from nrd.service.sdnotify import SystemdNotifier
     from nrd.service.serve import serve
 
+    from nrd.service.journal import JournalWriter
+
     listener = _NotifyListener(tmp_path / "notify.sock")
+    journal_sink = _NotifyListener(tmp_path / "journal.sock")  # a fake journald: the same datagram receiver
+    journal = JournalWriter(str(tmp_path / "journal.sock"), identifier="nrd-test", enabled=True)
     notifier = SystemdNotifier(str(tmp_path / "notify.sock"), env={"WATCHDOG_USEC": "400000"})
     assert notifier.watchdog_interval_s == pytest.approx(0.2)
     marks: dict = {}
@@ -138,27 +142,42 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
         time.sleep(1.5)  # a blocking call on the event loop: the control loop is wedged
         marks["wedge_end"] = time.monotonic()
         await asyncio.sleep(1.5)
-        service.signal("SIGTERM")
+        from nrd.service.protocol import Request
+
+        assert service.handle(Request("start", traj="hover", duration_s=5.0))["ok"]
+        while service.daemon is None or service.daemon.mission.phase != "takeoff":
+            await asyncio.sleep(0.02)
+        marks["mission_start"] = time.monotonic()  # the idle loop is off now: the mission's tick feeds the watchdog
+        await asyncio.sleep(1.5)
+        marks["mission_end"] = time.monotonic()
+        service.signal("SIGTERM")  # the mission's safe path; the service ends once it has landed
 
     def on_ready(service) -> None:
         marks["task"] = asyncio.get_running_loop().create_task(script(service))
 
     try:
         asyncio.run(asyncio.wait_for(
-            serve(load_app_config(), run_root=tmp_path / "runs", notifier=notifier, socket_path=tmp_path / "c.sock",
-                  on_ready=on_ready), 60))
+            serve(load_app_config(), run_root=tmp_path / "runs", notifier=notifier, journal=journal,
+                  socket_path=tmp_path / "c.sock", on_ready=on_ready), 90))
     finally:
         listener.close()
+        journal_sink.close()
+    entries = [text for _, text in journal_sink.got]
+    assert any("NRD_EVENT=link_up" in e and "SYSLOG_IDENTIFIER=nrd-test" in e for e in entries), entries[:3]
+    assert any("NRD_EVENT=service_stop" in e and "PRIORITY=6" in e for e in entries)
+    assert any("NRD_EVENT=phase" in e and "NRD_MISSION=hover" in e for e in entries)  # the mission's events too
     ready = listener.times("READY=1")
     dogs = listener.times("WATCHDOG=1")
     assert len(ready) == 1, listener.got[:5]
     assert any(text.startswith("READY=1") and "STATUS=PX4 " in text for _, text in listener.got)
     before = [t for t in dogs if ready[0] <= t < marks["wedge_start"]]
     during = [t for t in dogs if marks["wedge_start"] + 0.05 < t < marks["wedge_end"] - 0.05]
-    after = [t for t in dogs if t > marks["wedge_end"]]
+    after = [t for t in dogs if marks["wedge_end"] < t < marks["mission_start"]]
+    in_mission = [t for t in dogs if marks["mission_start"] <= t <= marks["mission_end"]]
+    assert len(in_mission) >= 6 and max(b - a for a, b in zip(in_mission, in_mission[1:])) < 0.3
     gaps = [b - a for a, b in zip(before, before[1:])]
     print(f"watchdog: {len(before)} before the wedge (max gap {max(gaps):.3f} s), {len(during)} during, "
-          f"{len(after)} after")
+          f"{len(after)} after, {len(in_mission)} in 1.5 s of the mission")
     assert len(before) >= 6 and max(gaps) < 0.45  # paced at half of WATCHDOG_USEC, from the loop
     assert during == []  # a wedged loop feeds no watchdog: systemd's WatchdogSec restarts it
     assert len(after) >= 3  # and it resumes once the loop runs again
@@ -187,7 +206,6 @@ def test_ctl_start_status_abort_and_a_second_start_refused(tmp_path):
         assert s["mission"]["source"] == "ctl" and s["mission"]["traj"].startswith("lemniscate")
         human = _ctl(sock, "status")
         assert human.returncode == 0 and "phase track" in human.stdout
-        time.sleep(2.0)
         r = _ctl(sock, "abort")
         assert r.returncode == 0 and "safe path" in r.stdout
         s = _wait(sock, lambda s: s["mission"] is None and s["last_mission"], 60, "the abort's landing", p)
@@ -219,8 +237,8 @@ def _rc_scenario(tmp_path: Path, events: list[dict]) -> Path:
 
 
 def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px4(tmp_path):
-    sc = _rc_scenario(tmp_path, [{"t_s": 6.0, "kind": "rc_offboard_switch", "switch_on": True},
-                                 {"t_s": 22.0, "kind": "rc_offboard_switch", "switch_on": False}])
+    sc = _rc_scenario(tmp_path, [{"t_s": 4.0, "kind": "rc_offboard_switch", "switch_on": True},
+                                 {"t_s": 16.0, "kind": "rc_offboard_switch", "switch_on": False}])
     p, sock = _serve(tmp_path, "--scenario", str(sc))
     try:
         s = _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
@@ -245,10 +263,10 @@ def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px
 
 
 def test_an_rc_started_mission_aborted_by_ctl_lands(tmp_path):
-    sc = _rc_scenario(tmp_path, [{"t_s": 5.0, "kind": "rc_offboard_switch", "switch_on": True}])
+    sc = _rc_scenario(tmp_path, [{"t_s": 3.0, "kind": "rc_offboard_switch", "switch_on": True}])
     p, sock = _serve(tmp_path, "--scenario", str(sc))
     try:
-        _wait(sock, lambda s: (s["mission"] or {}).get("phase") in ("settle", "track"), 60, "the RC mission", p)
+        _wait(sock, lambda s: (s["mission"] or {}).get("phase") == "takeoff", 60, "the RC mission's take-off", p)
         r = _ctl(sock, "abort")
         assert r.returncode == 0, r.stderr
         s = _wait(sock, lambda s: s["mission"] is None and s["last_mission"], 60, "the landing", p)
