@@ -204,3 +204,17 @@ service:
   keep_runs: 200                 # run directories kept under the log root (oldest deleted first)
   max_log_mb: 4000.0             # and at most this much of them, MB
   min_free_mb: 200.0             # a mission is refused below this much free space on the log root, MB
+
+# nrd identify (nrd/identify): the identification flight after take-off at the hover point, then its fits.
+identify:
+  controller: nr                 # holds the hover and flies the legs between excitations (the paper's: no lag model)
+  hover_s: 3.0                   # steady hover first: the hover throttle, s
+  rate_amp_radps: [0.6, 0.6, 0.8]  # rate-pulse amplitude [p, q, r], rad/s (+amp, then -amp, per axis)
+  pulse_s: 0.25                  # each rate pulse, s
+  recover_s: 1.5                 # hover control after each pulse or step, s
+  thrust_step: 0.05              # collective-throttle step (PX4 normalized thrust), + then -
+  thrust_step_s: 0.3             # each throttle step, s
+  leg_speed_mps: 1.0             # constant-velocity legs along x and y (drag), m/s
+  leg_length_m: 2.5              # out and back, m (0: no legs, no drag fit); checked against the geofence
+  min_r2: 0.8                    # a lag fit below this R^2 is refused (nothing written)
+  max_rel_ci: 0.5                # a number whose 95 % interval is wider than this fraction of it is refused

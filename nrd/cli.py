@@ -602,6 +602,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_service_parsers(sub)  # nrd serve, nrd ctl
     from nrd.service.install_cli import add_parser as _add_install_parser
     _add_install_parser(sub)  # nrd install-service
+    from nrd.identify.cli import add_parser as _add_identify_parser
+    _add_identify_parser(sub)  # nrd identify
 
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")
@@ -624,6 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_soak_parser(bench_sub)  # nrd bench soak
     from nrd.bench.mocap import add_parser as _add_bench_mocap_parser
     _add_bench_mocap_parser(bench_sub)  # nrd bench mocap
+    from nrd.bench.identified import add_parser as _add_bench_identified_parser
+    _add_bench_identified_parser(bench_sub)  # nrd bench identified
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
     return parser
 

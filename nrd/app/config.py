@@ -12,6 +12,7 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
     sim:        SimSettings     sitl_mock's vehicle / scenario for ``nrd sim`` and ``nrd fly`` without --connect
     pose:       PoseSettings    which pose source is authoritative (nrd.pose.POSE_SOURCES)
     service:    ServiceSettings ``nrd serve``: the RC-switch mission, control socket, run directories
+    identify:   IdentifySettings ``nrd identify``: the identification flight's excitations and fit gates
 
 Cross-checks (:class:`AppConfig`), each a :class:`nrd.core.config.ConfigError` naming the key:
 
@@ -50,6 +51,7 @@ from nrd.link.connection import DEFAULT_CONNECTION, parse_connection
 from nrd.pose import DEFAULT_POSE_SOURCE, pose_source_names
 from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
 from nrd.service.settings import ServiceSettings
+from nrd.identify.settings import IdentifySettings
 
 __all__ = [
     "AppConfig",
@@ -62,6 +64,7 @@ __all__ = [
     "SimSettings",
     "PoseSettings",
     "ServiceSettings",
+    "IdentifySettings",
     "CONFIGS_DIR",
     "DEFAULT_CONFIG",
     "DEFAULT_STREAM_RATES_HZ",
@@ -433,12 +436,14 @@ class AppConfig:
     sim: SimSettings = field(default_factory=SimSettings)
     pose: PoseSettings = field(default_factory=PoseSettings)
     service: ServiceSettings = field(default_factory=ServiceSettings)
+    identify: IdentifySettings = field(default_factory=IdentifySettings)
 
     def __post_init__(self) -> None:
         for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("nr_plus", NRPlusConfig),
                           ("loop", LoopConfig),
                           ("guard", GuardConfig), ("mission", MissionConfig), ("link", LinkSettings),
-                          ("sim", SimSettings), ("pose", PoseSettings), ("service", ServiceSettings)):
+                          ("sim", SimSettings), ("pose", PoseSettings), ("service", ServiceSettings),
+                          ("identify", IdentifySettings)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError("", name, f"expected {cls.__name__}, got {type(getattr(self, name)).__name__}")
         ctl, veh, guard, mission = self.controller, self.vehicle, self.guard, self.mission

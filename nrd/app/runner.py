@@ -147,7 +147,8 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
     real signals (:class:`nrd.app.signals.SignalEscalation`), for testing the operator's paths in lockstep.
     """
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
-    controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
+    if isinstance(controller, str):  # a name (a refusal, ConfigError, before any file or process exists) or a Controller
+        controller = make_controller(controller, cfg)
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.sim import SitlMock
 
@@ -223,7 +224,8 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
 
 async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, scenario, on_progress, viewer=None):
     warnings = preflight(cfg, traj, duration_s or cfg.mission.default_duration_s)
-    controller = make_controller(controller, cfg)  # a refusal (ConfigError) before any file or process exists
+    if isinstance(controller, str):  # a name (a refusal, ConfigError, before any file or process exists) or a Controller
+        controller = make_controller(controller, cfg)
     if connect is None and cfg.pose.source == "vicon" and cfg.pose.address is None:
         raise PoseSourceError("pose.source vicon: the embedded sitl_mock streams NatNet and QTM only (the Vicon "
                               "DataStream protocol is closed); give --pose vicon:HOST for a real Vicon system")
@@ -303,6 +305,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
             daemon.mocap_source, daemon.vision_relay = parts.source, parts.relay
             await parts.source.start()  # a PoseSourceError (bad address, unknown body, no frames): exit 2
         link_lock.publish(str(log.run_dir))  # the signal handlers are in: nrd kill may find this daemon now
+        await _doctor_preflight(cfg, session, state, clock, daemon)  # a FAIL: the mission ends before it starts
         summary = await _run_daemon(daemon, state)
         summary["transport"] = dataclasses.asdict(transport.counters)
         if mock is not None:  # the mock writes its truth when it stops
@@ -329,6 +332,27 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         if mock is not None:
             mock.stop()
     return summary
+
+
+async def _doctor_preflight(cfg, session, state, clock, daemon) -> None:
+    """nrd doctor's parameter checks before the mission (:func:`nrd.doctor.probe.preflight_doctor`: it ticks the
+    session, nothing is armed or commanded): each result in events.jsonl (``doctor``) and in the summary
+    (``doctor``); a FAIL refuses the mission before anything is sent to fly (``summary['refused']``, exit 2),
+    as the mocap preflight's refusals do."""
+    from nrd.doctor.probe import preflight_doctor, refusal
+    from nrd.flight.mission import Phase
+
+    results = await preflight_doctor(cfg, session, state, clock)
+    t = clock.now()
+    for r in results:
+        daemon._event(t, "doctor", name=r.name, level=r.level, detail=r.detail, fix=r.fix)
+    daemon.summary_extra["doctor"] = [dataclasses.asdict(r) for r in results]
+    why = refusal(results)
+    if why is not None:
+        mission = daemon.mission
+        mission.refused = why
+        mission._fail(t, f"preflight: {why}", "exit")
+        mission._go(t, Phase.DONE)
 
 
 def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_event):

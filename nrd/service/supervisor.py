@@ -134,6 +134,9 @@ class Service:
         self._shutdown: Optional[str] = None
         self._escalate = None
         self._wake = asyncio.Event()
+        from nrd.doctor.probe import ParamReader
+
+        self.doctor_params = ParamReader()  #: the PX4 parameters nrd doctor's preflight reads, asked while idle
         self._t_status = -math.inf
         self.watchdog_sent = 0
 
@@ -198,6 +201,11 @@ class Service:
             return (f"the RC offboard switch (channel {self.cfg.guard.rc_offboard_channel}) reads {switch:.0f} us, "
                     "off: PX4 would take the vehicle back at once; the pilot starts with the switch (it flies "
                     f"service.traj {self.settings.traj})")
+        from nrd.doctor.probe import preflight_problem
+
+        doctor = preflight_problem(self.cfg, self.state, t, self.doctor_params)  # PX4's parameters: FAIL refuses
+        if doctor is not None:
+            return doctor
         return free_space_problem(self.run_root, self.settings.min_free_mb)
 
     def _order(self, req: Request, source: str, t: float) -> MissionOrder:
@@ -271,6 +279,7 @@ class Service:
         self.session.tick(t)
         self._drain(t)
         self._watch_vehicle(t)
+        self.doctor_params.tick(t, self.session, self.state)  # PARAM_REQUEST_READ until answered (nrd.doctor)
         self._watch_switch(t, idle=True)
         self.notifier.watchdog(t)
         self._status_line(t)

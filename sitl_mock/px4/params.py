@@ -132,6 +132,15 @@ class Px4Params:
     ekf2_noaid_tout: int = bounded(5000000, 500000, 10000000, unit="us", doc="EKF2_NOAID_TOUT, default 5 s (max dead-reckoning time)")
     ekf2_acc_noise: float = bounded(0.35, 0.01, 1.0, unit="m/s^2", doc="EKF2_ACC_NOISE, default 0.35 (covariance prediction)")
 
+    # --- read by ``nrd doctor`` (nrd.doctor.checks); PX4 main's parameter reference --------------
+    mpc_use_hte: int = bounded(1, 0, 1, doc="MPC_USE_HTE, default 1: the hover thrust estimator learns MPC_THR_HOVER in "
+                                            "flight (mc_hover_thrust_estimator)")
+    rc_map_offb_sw: int = bounded(0, 0, 18, doc="RC_MAP_OFFB_SW, default 0 (unassigned): RC channel of the offboard "
+                                               "switch (rc_update)")
+    ser_tel2_baud: int = bounded(921600, 0, 3000000, unit="baud",
+                                 doc="SER_TEL2_BAUD, default 921600 8N1 (TELEM2, the companion port on Pixhawk boards; "
+                                     "PX4 serial-port configuration)")
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)

@@ -1,0 +1,1 @@
+"""nrd identify: fit the vehicle's model from its own telemetry."""
