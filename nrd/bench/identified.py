@@ -142,6 +142,34 @@ def format_identified(r: dict) -> str:
     return "\n".join(lines)
 
 
+_DOC_HEAD = """# nrd identify: validation
+
+`nrd identify` flies a short mission on the vehicle (take-off, hover, a +-rate pulse per body axis, two throttle
+steps, constant-velocity legs along x and y, return, land; `identify:` in the config), fits each number from the
+vehicle's own telemetry with a 95 % interval, and writes a config with `vehicle`, `controller` and `nr_plus`
+filled in and commented. Dead times are measured from when PX4 received the command (send time + half the
+TIMESYNC round trip) to PX4's own stamp of the response, so they are the vehicle's, not the link's.
+
+**Truth** here: the airframe file's mass and drag; for the lags, `nrd bench identify` on the airframe's own PX4
+inner loop (500 Hz, true body rates and rotor thrust: what nr-plus's model stands for). What telemetry adds on top
+is PX4's estimator output and its 100 Hz ODOMETRY: +3 to +13 ms of dead time on roll and pitch, and a thrust lag
+measured on the vehicle's acceleration (8-16 ms longer than the rotor thrust's). Stated tolerances (tested on the
+`nominal` scenario in `tests/unit/test_identify_lockstep.py`): thrust scale 0.5 %, drag 3 %, roll/pitch dead time
+-3..+10 ms and lag +-8 ms, yaw dead time +-15 ms and lag +-50 %, thrust dead time +10 ms and lag 0..+22 ms. Under
+`realistic` conditions (below) the drag is biased by the gusts (the fit sees ground, not air, velocity): about 17 %,
+high on x and low on y on both airframes; its interval does not cover that bias (longer legs average it down).
+
+**Model choice**: the rate loop's response is fitted both first order with dead time and underdamped second order;
+BIC's choice is reported (`nrd identify` prints it), the first-order numbers are written because nr-plus's lag
+model is a dead time and a first-order lag. On the PX4 SIH recording in the tests' data (a real PX4's roll-rate
+pulses, `tests/unit/test_identify_fits.py`) the first-order fit gives a dead time of 32.5-40 ms and a lag of
+50-56 ms (R^2 0.993); BIC prefers the second order there too (zeta 0.70-0.73, wn 19.4 rad/s).
+
+Reproduce: `nrd bench identified --write-docs` (the numbers below are that run's).
+
+"""
+
+
 def _cmd(args) -> int:
     r = bench_identified(Path(args.out), scenario=args.scenario, seed=args.seed, duration_s=args.duration,
                          workers=args.workers)
@@ -150,8 +178,7 @@ def _cmd(args) -> int:
         from nrd.app.config import CONFIGS_DIR
 
         doc = CONFIGS_DIR.parent / "docs" / "identify.md"
-        head = ("# nrd identify: validation\n\nReproduce: `nrd bench identified --write-docs` "
-                "(the numbers below are that run's).\n\n")
+        head = _DOC_HEAD
         doc.write_text(head + text + "\n", encoding="utf-8")
     print(json.dumps(r, default=str) if args.json else text)
     return 0 if all(row["outcome"] == "completed" for row in r["flights"]) else 1

@@ -213,13 +213,15 @@ def analyze(rows: Sequence[tuple], settings, thrust_model, mass_kg: float, *, th
 
 #: a drag coefficient's interval half-width accepted whatever its value, 1/s (a near-zero drag)
 DRAG_CI_HALF_PER_S = 0.03
-#: a dead time may sit at 0 (a motor with no delay); its interval is judged by its width: this much at most, s
+#: a dead time may sit at 0 (a motor with no delay); its interval is judged by its width: this much is always
+#: accepted, s
 DEAD_CI_WIDTH_S = 0.025
 
 
 def _lag_gate(fit: Fit, s) -> Optional[str]:
     """Why a lag fit is refused, or None: its own problem, R^2 below ``min_r2``, a lag whose 95 % interval is
-    wider than ``max_rel_ci`` of it, a dead time whose interval is wider than DEAD_CI_WIDTH_S."""
+    wider than ``max_rel_ci`` of it, a dead time whose interval is wider than ``max_rel_ci`` of the response time
+    (dead time + lag), and at least DEAD_CI_WIDTH_S."""
     if fit.problem:
         return fit.problem
     if not fit.r2 >= s.min_r2:
@@ -229,9 +231,12 @@ def _lag_gate(fit: Fit, s) -> Optional[str]:
         return (f"the lag {tau.value * 1e3:.1f} ms has a 95 % interval [{tau.lo * 1e3:.1f}, {tau.hi * 1e3:.1f}] ms, "
                 f"wider than identify.max_rel_ci {s.max_rel_ci:g} of it")
     dead = fit.params.get("dead_s")
-    if dead is not None and not dead.hi - dead.lo <= DEAD_CI_WIDTH_S:
+    allowed = max(DEAD_CI_WIDTH_S, s.max_rel_ci * (dead.value + (tau.value if tau is not None else 0.0))) \
+        if dead is not None else 0.0
+    if dead is not None and not dead.hi - dead.lo <= allowed:
         return (f"the dead time {dead.value * 1e3:.1f} ms has a 95 % interval [{dead.lo * 1e3:.1f}, "
-                f"{dead.hi * 1e3:.1f}] ms, wider than {DEAD_CI_WIDTH_S * 1e3:.0f} ms")
+                f"{dead.hi * 1e3:.1f}] ms, wider than {allowed * 1e3:.0f} ms (identify.max_rel_ci of the "
+                "response time, at least 25 ms)")
     return None
 
 

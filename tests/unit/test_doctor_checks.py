@@ -354,3 +354,13 @@ def test_cli_user_errors_are_one_line_exit_2(monkeypatch, capsys, tmp_path):
     assert err.startswith("nrd: error: ") and err.count("\n") == 1 and "Traceback" not in err
     args = _args(connect="udpin:127.0.0.1:9", scenario="nominal")
     assert args.func(args) == 2 and "--vehicle and --scenario" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["sim", "sih", "x500v2"])
+def test_every_shipped_config_has_no_fail_on_px4_defaults(name):
+    from nrd.app.config import CONFIGS_DIR
+
+    cfg = load_app_config(str(CONFIGS_DIR / f"{name}.yaml"))
+    out = C.param_checks(PX4_MAIN_DEFAULTS, cfg, GOOD_VEHICLE)
+    assert not C.failures(out), C.failures(out)
+    assert {r.name for r in out if r.level == WARN} == {"offboard-loss-timeout", "offboard-loss-action"}
