@@ -604,6 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_install_parser(sub)  # nrd install-service
     from nrd.identify.cli import add_parser as _add_identify_parser
     _add_identify_parser(sub)  # nrd identify
+    from nrd.doctor.cli import add_parser as _add_doctor_parser
+    _add_doctor_parser(sub)  # nrd doctor
 
     p_bench = sub.add_parser("bench", help="benchmarks")
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")

@@ -15,7 +15,6 @@ and PARAM_REQUEST_READ, nothing that arms or commands.  The checks themselves ar
 
 from __future__ import annotations
 
-import asyncio
 import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Optional

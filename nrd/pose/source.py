@@ -44,7 +44,8 @@ a sample not newer than the last accepted one of its stream (reordered or
 duplicated datagrams) is dropped unless its ``reset_counter`` changed or the last
 one was received 1 s or more before (the source restarted its clock); a sample
 whose stamp runs ahead of the last one by more than the receive times do plus
-``MAX_STAMP_LEAD_S`` (0.5 s) is rejected (``stamp``: a corrupt or spoofed stamp,
+``MAX_STAMP_LEAD_S`` (0.5 s; the receive time of the last one taken as when it would have arrived on time,
+:class:`StreamMark`, so a late burst after a stall of our loop locks nothing out) is rejected (``stamp``: a corrupt or spoofed stamp,
 e.g. time_usec 2^63, would otherwise be accepted and then lock out every real
 sample as "out of order"); an accepted
 pose has its quaternion normalised with w >= 0 and every value a Python float.
@@ -65,6 +66,7 @@ __all__ = [
     "MessagePoseSource",
     "PoseSink",
     "StreamMark",
+    "next_mark",
     "check_pose",
     "ACCEPTED",
     "REJECT_REASONS",
@@ -115,11 +117,26 @@ class Pose:
 
 
 class StreamMark(NamedTuple):
-    """The last accepted sample of one stream, for the reorder rule."""
+    """The last accepted sample of one stream, for the reorder and stamp rules.
+
+    ``t_recv_on_time``: the earliest receive time consistent with the stream's own clock, min(t_recv, the last
+    mark's on-time receive + the stamp's advance) (:func:`next_mark`).  The stamp rule measures a lead against it,
+    so a burst of samples delivered late (our loop stalled while the kernel queued them) does not make every fresh
+    sample after it look "ahead" by the stall and lock the stream out; NaN: use ``t_recv``."""
 
     t_sample_s: float
     t_recv: float
     reset_counter: int
+    t_recv_on_time: float = math.nan
+
+
+def next_mark(pose: "Pose", last: Optional[StreamMark]) -> StreamMark:
+    """The stream's mark after accepting ``pose`` (see :class:`StreamMark`).  Pure."""
+    on_time = pose.t_recv
+    if last is not None and int(pose.reset_counter) == last[2]:
+        ref = last.t_recv_on_time if math.isfinite(last.t_recv_on_time) else last.t_recv
+        on_time = min(pose.t_recv, ref + max(pose.t_sample_s - last.t_sample_s, 0.0))
+    return StreamMark(pose.t_sample_s, pose.t_recv, int(pose.reset_counter), on_time)
 
 
 def _vec(values: Any, n: int) -> Optional[tuple]:
@@ -154,7 +171,8 @@ def check_pose(pose: Pose, last: Optional[StreamMark] = None) -> tuple[Optional[
     if last is not None and reset == last[2]:
         if t_sample <= last[0] and t_recv - last[1] < REORDER_HOLD_S:
             return None, "pose_out_of_order"
-        if t_sample - last[0] > (t_recv - last[1]) + MAX_STAMP_LEAD_S:
+        ref = last.t_recv_on_time if isinstance(last, StreamMark) and math.isfinite(last.t_recv_on_time) else last[1]
+        if t_sample - last[0] > (t_recv - ref) + MAX_STAMP_LEAD_S:
             return None, "pose_rejected_stamp"
     qn = quat_normalize(q)
     out = Pose(float(t_recv), float(t_sample), (float(p[0]), float(p[1]), float(p[2])),

@@ -69,7 +69,7 @@ from nrd.link.mavlink_ids import (MAV_AUTOPILOT_INVALID, MAV_AUTOPILOT_PX4, MAV_
 from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
 from nrd.pose import DEFAULT_POSE_SOURCE
 from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSource
-from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose
+from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose, next_mark
 from nrd.telemetry.boot import BootClock, boot_stamp_s
 from nrd.telemetry.foreign import ForeignTraffic
 
@@ -364,7 +364,7 @@ class VehicleState:
         if cleaned is None:
             c[verdict if authoritative else "other_source_poses_rejected"] += 1
             return False
-        self._last_sample[key] = StreamMark(cleaned.t_sample_s, cleaned.t_recv, cleaned.reset_counter)
+        self._last_sample[key] = next_mark(cleaned, self._last_sample.get(key))
         self.poses_by_source[provider] = cleaned
         if authoritative:
             self.pose = cleaned

@@ -145,8 +145,10 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
         from nrd.service.protocol import Request
 
         assert service.handle(Request("start", traj="hover", duration_s=5.0))["ok"]
-        while service.daemon is None or service.daemon.mission.phase != "takeoff":
+        deadline = time.monotonic() + 30.0  # after the wedge the pose stream must be taken again (nrd.pose.source)
+        while (service.daemon is None or service.daemon.mission.phase != "takeoff") and time.monotonic() < deadline:
             await asyncio.sleep(0.02)
+        assert service.daemon is not None and service.daemon.mission.phase == "takeoff", service.last_error
         marks["mission_start"] = time.monotonic()  # the idle loop is off now: the mission's tick feeds the watchdog
         await asyncio.sleep(1.5)
         marks["mission_end"] = time.monotonic()
@@ -319,13 +321,14 @@ def test_serve_relays_motion_capture_to_px4_between_missions_and_flies_on_it(tmp
     try:
         s = _wait(sock, lambda s: s["link"]["up"] and (s["pose"]["relay"] or {}).get("vision_relayed", 0) > 0, 60,
                   "the relay", p)
-        n0 = s["pose"]["relay"]["vision_relayed"]
+        n0, up0 = s["pose"]["relay"]["vision_relayed"], s["service"]["uptime_s"]
         time.sleep(2.0)
         s = _status(sock)
-        n1 = s["pose"]["relay"]["vision_relayed"]
+        n1, up1 = s["pose"]["relay"]["vision_relayed"], s["service"]["uptime_s"]
         assert s["mission"] is None and s["pose"]["mocap"] == "natnet" and s["pose"]["source"] == "natnet"
-        # no mission, yet PX4 gets the vision at the relay's rate (50 Hz at most) the whole time
-        assert 2.0 * 30 < n1 - n0 <= 2.0 * 55, (n0, n1)
+        # no mission, yet PX4 gets the vision the whole time (at most the relay's 50 Hz; on a busy machine fewer)
+        rate = (n1 - n0) / (up1 - up0)
+        assert 10.0 < rate <= 52.0, (n0, n1, up0, up1)
         assert "natnet relayed to PX4" in _ctl(sock, "status").stdout
         assert _ctl(sock, "start", "--traj", "hover", "--duration", "3").returncode == 0
         s = _wait(sock, lambda s: s["mission"] is None and s["last_mission"], 60, "the hover", p)

@@ -384,3 +384,29 @@ def test_pose_source_config(tmp_path):
     assert err.value.key == "pose.rate_hz" and "allowed keys here: address, body" in str(err.value)
     with pytest.raises(ConfigError, match="choose one of px4, natnet, qtm, vicon"):
         PoseSettings(source="optitrack")
+
+
+def test_a_late_burst_after_a_stall_of_our_loop_locks_nothing_out():
+    """Found flying nrd serve with its event loop blocked 1.5 s: the kernel queued the 100 Hz stream, the loop read
+    the burst late, and the stamp rule measured every fresh sample after it as 'ahead' by the stall (rejected for
+    good).  With the on-time receive of the mark (next_mark) the fresh ones are taken; a corrupt stamp still is not."""
+    from nrd.pose.source import next_mark
+
+    def pose(ts, tr):
+        return Pose(tr, ts, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "s", 0, "x")
+
+    last = None
+    for k in range(100):  # on time: sample k / 100 received 5 ms later
+        p, verdict = check_pose(pose(k / 100, k / 100 + 0.005), last)
+        assert verdict == ACCEPTED
+        last = next_mark(p, last)
+    for k in range(100, 180):  # the stall: 0.8 s of samples queued, read in a burst at 2.50 s
+        p, verdict = check_pose(pose(k / 100, 2.5 + 1e-4 * (k - 100)), last)
+        assert verdict == ACCEPTED
+        last = next_mark(p, last)
+    for k in range(250, 300):  # fresh again: the source's clock kept running while the burst was queued
+        p, verdict = check_pose(pose(k / 100, k / 100 + 0.005 + 0.01), last)
+        assert verdict == ACCEPTED, k
+        last = next_mark(p, last)
+    _, verdict = check_pose(pose(2.0 ** 40, 3.1), last)
+    assert verdict == "pose_rejected_stamp"
