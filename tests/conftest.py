@@ -1,7 +1,8 @@
 """Suite-wide: with pytest-xdist (the `test` extra; pyproject's addopts run `-n auto --dist loadgroup`), every
 real-time test runs in one group, one after another on one worker, while the other workers run the lockstep and
 unit tests beside it: the real-time flights share the machine with a busy neighbour, as they must pass on a busy
-machine anyway (issue #14), but never with each other (their ports, their embedded mocks, their wall clock)."""
+machine anyway (issue #14), but never with each other (their ports, their embedded mocks, their wall clock).
+The service-layer tests (SERVICE) form a second such group: functional bounds, no timing figures."""
 
 from __future__ import annotations
 
@@ -9,11 +10,16 @@ import pytest
 
 #: test files (relative to tests/) that fly or time things in real time
 REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py")
+#: real-time tests of the service layer (nrd serve, GCS sharing, identify, doctor): their bounds are functional,
+#: not timing figures, so they run as a second group beside the first (each group still one test at a time)
+SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py")
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.path.as_posix()
         rel = path.split("/tests/", 1)[-1]
-        if rel.startswith(REALTIME):
+        if rel.startswith(SERVICE):
+            item.add_marker(pytest.mark.xdist_group("service"))
+        elif rel.startswith(REALTIME):
             item.add_marker(pytest.mark.xdist_group("realtime"))

@@ -20,7 +20,8 @@ def test_identify_then_fly_nr_plus_with_the_identified_config(tmp_path):
     base = yaml.safe_load(DEFAULT_CONFIG.read_text())
     # a shorter flight for CI: no legs (the drag keeps the base value, said so), shorter phases
     base["identify"].update(hover_s=1.5, recover_s=0.8, leg_length_m=0.0)
-    base["mission"].update(takeoff_duration_s=2.0, settle_s=1.0, return_duration_s=2.0)
+    base["mission"].update(takeoff_duration_s=2.0, settle_s=1.0, return_duration_s=2.0, transient_s=1.0,
+                           default_duration_s=3.0)
     cfg = tmp_path / "base.yaml"
     cfg.write_text(yaml.safe_dump(base, sort_keys=False))
     out = tmp_path / "vehicle.yaml"
@@ -36,9 +37,9 @@ def test_identify_then_fly_nr_plus_with_the_identified_config(tmp_path):
     ident = yaml.safe_load(text)
     assert ident["nr_plus"]["actuator_dead_s"][1] == pytest.approx(rep["dead_s"]["p"]["value"], abs=1e-4)
     r = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--config", str(out), "--controller", "nr-plus",
-                        "--traj", "hover", "--duration", "6", "--log-root", str(tmp_path / "runs"), "--json"],
+                        "--traj", "hover", "--duration", "3", "--log-root", str(tmp_path / "runs"), "--json"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-1500:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["controller"] == "nr-plus" and s["landed"] and s["disarmed"]
-    assert s["rmse_m"] is not None and s["rmse_m"] < 0.05  # over the last second (transient 5 s)
+    assert s["rmse_m"] is not None and s["rmse_m"] < 0.05  # over the last 2 s (transient 1 s)

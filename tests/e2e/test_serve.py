@@ -3,7 +3,7 @@
 * systemd: a fake NOTIFY_SOCKET hears READY=1 once the link is up and WATCHDOG=1 paced at half of WATCHDOG_USEC;
   a wedged event loop (a blocking call on it, what a bug would do) stops the WATCHDOG for as long as it lasts;
 * ``nrd ctl start``, ``status``, ``abort`` against a running ``nrd serve``; a second start refused; no mission
-  without one (the RC switch on at boot is a level, not an edge);
+  without one (the RC switch on at boot is a level, not an edge); the socket 0660, removed on exit;
 * the RC offboard switch: its rising edge starts the configured mission, flipping it back hands the vehicle to
   PX4 at once; an abort of a switch-started mission lands it;
 * ``nrd serve`` restarted mid-air (SIGKILL) refuses to command the vehicle it finds flying, and says so.
@@ -189,44 +189,6 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
 # --- nrd ctl against a running nrd serve ---------------------------------------------------------------------
 
 
-def test_ctl_start_status_abort_and_a_second_start_refused(tmp_path):
-    p, sock = _serve(tmp_path)
-    try:
-        s = _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
-        assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
-        time.sleep(3.0)
-        s = _status(sock)
-        # the dry-run default: the embedded mock's RC switch reads on since boot, a level: nothing starts
-        assert s["rc"]["present"] and s["rc"]["switch"] == "on"
-        assert s["service"]["missions"] == 0 and s["mission"] is None and s["vehicle"]["armed"] is False
-        r = _ctl(sock, "start", "--traj", "lemniscate", "--duration", "20")
-        assert r.returncode == 0 and "accepted" in r.stdout, r.stderr
-        r2 = _ctl(sock, "start", "--traj", "hover")
-        assert r2.returncode == 1 and "a mission is in progress" in r2.stderr and "nrd ctl abort" in r2.stderr
-        s = _wait(sock, lambda s: (s["mission"] or {}).get("phase") == "track", 40, "tracking", p)
-        assert s["vehicle"]["armed"] is True and s["vehicle"]["mode"] == "OFFBOARD"
-        assert s["mission"]["source"] == "ctl" and s["mission"]["traj"].startswith("lemniscate")
-        human = _ctl(sock, "status")
-        assert human.returncode == 0 and "phase track" in human.stdout
-        r = _ctl(sock, "abort")
-        assert r.returncode == 0 and "safe path" in r.stdout
-        s = _wait(sock, lambda s: s["mission"] is None and s["last_mission"], 60, "the abort's landing", p)
-        last = s["last_mission"]
-        assert last["outcome"] == "aborted" and "nrd ctl abort" in last["abort_reason"]
-        assert last["landed"] is True and last["disarmed"] is True and last["started_by"] == "ctl"
-        assert s["vehicle"]["armed"] is False
-        assert _ctl(sock, "abort").returncode == 1  # nothing left to abort
-    finally:
-        rc = _stop(p)
-    assert rc == 0
-    assert not sock.exists()  # the socket is removed on the way out
-    events = [json.loads(ln) for ln in (tmp_path / "runs" / "service" / "events.jsonl").read_text().splitlines()]
-    kinds = [e["kind"] for e in events]
-    for k in ("service_start", "link_up", "start_accepted", "start_refused", "mission_start", "abort",
-              "mission_end", "service_stop"):
-        assert k in kinds, k
-
-
 # --- the RC offboard switch --------------------------------------------------------------------------------------
 
 
@@ -264,25 +226,37 @@ def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px
         assert _stop(p) == 0
 
 
-def test_an_rc_started_mission_aborted_by_ctl_lands(tmp_path):
+def test_an_rc_started_mission_aborted_by_ctl_lands_and_a_second_start_is_refused(tmp_path):
     sc = _rc_scenario(tmp_path, [{"t_s": 3.0, "kind": "rc_offboard_switch", "switch_on": True}])
     p, sock = _serve(tmp_path, "--scenario", str(sc))
     try:
+        _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
+        assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660
         _wait(sock, lambda s: (s["mission"] or {}).get("phase") == "takeoff", 60, "the RC mission's take-off", p)
+        r2 = _ctl(sock, "start", "--traj", "hover")
+        assert r2.returncode == 1 and "a mission is in progress" in r2.stderr and "nrd ctl abort" in r2.stderr
         r = _ctl(sock, "abort")
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 0 and "safe path" in r.stdout, r.stderr
         s = _wait(sock, lambda s: s["mission"] is None and s["last_mission"], 60, "the landing", p)
         last = s["last_mission"]
-        assert last["started_by"] == "rc" and last["outcome"] == "aborted"
-        assert last["landed"] is True and last["disarmed"] is True
+        assert last["started_by"] == "rc" and last["outcome"] == "aborted" and "nrd ctl abort" in last["abort_reason"]
+        assert last["landed"] is True and last["disarmed"] is True and s["vehicle"]["armed"] is False
+        assert _ctl(sock, "abort").returncode == 1  # nothing left to abort
     finally:
-        assert _stop(p) == 0
+        rc = _stop(p)
+    assert rc == 0
+    assert not sock.exists()  # the socket is removed on the way out
+    events = [json.loads(ln) for ln in (tmp_path / "runs" / "service" / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    for k in ("service_start", "link_up", "rc_switch", "start_accepted", "start_refused", "mission_start", "abort",
+              "mission_end", "service_stop"):
+        assert k in kinds, k
 
 
 # --- restarted mid-air -----------------------------------------------------------------------------------
 
 
-def test_serve_restarted_mid_air_refuses_to_command_and_says_so(tmp_path):
+def test_ctl_start_and_status_then_a_restart_mid_air_refuses_to_command_and_says_so(tmp_path):
     port = _free_udp_port()
     mock_log = open(tmp_path / "mock.log", "w")
     mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--remote", f"127.0.0.1:{port}", "--local-port", "0",
@@ -292,8 +266,17 @@ def test_serve_restarted_mid_air_refuses_to_command_and_says_so(tmp_path):
     try:
         p1, sock = _serve(tmp_path, "--connect", connect, name="first")
         _wait(sock, lambda s: s["link"]["up"], 40, "the link", p1)
-        assert _ctl(sock, "start", "--duration", "30").returncode == 0
-        _wait(sock, lambda s: (s["mission"] or {}).get("phase") == "track", 40, "tracking", p1)
+        time.sleep(2.0)
+        s = _status(sock)
+        # the dry-run default: the mock's RC switch reads on since boot, a level, not an edge: nothing starts
+        assert s["rc"]["present"] and s["rc"]["switch"] == "on"
+        assert s["service"]["missions"] == 0 and s["mission"] is None and s["vehicle"]["armed"] is False
+        r = _ctl(sock, "start", "--traj", "lemniscate", "--duration", "30")
+        assert r.returncode == 0 and "accepted" in r.stdout, r.stderr
+        s = _wait(sock, lambda s: (s["mission"] or {}).get("phase") == "track", 40, "tracking", p1)
+        assert s["vehicle"]["armed"] is True and s["vehicle"]["mode"] == "OFFBOARD"
+        assert s["mission"]["source"] == "ctl" and s["mission"]["traj"].startswith("lemniscate")
+        assert "phase track" in _ctl(sock, "status").stdout
         p1.send_signal(signal.SIGKILL)  # the service dies mid-air; systemd restarts it
         p1.wait(10)
         p2, sock2 = _serve(tmp_path, "--connect", connect, name="second")

@@ -112,7 +112,7 @@ def test_nr_plus_with_the_identified_config_recovers_its_accuracy_on_the_perturb
     for label, c in (("shipped", cfg), ("identified", load_app_config(tmp_path / "v.yaml")),
                      ("true", _true_config(cfg, PERTURBED))):
         s = run_sim(c, make_trajectory("lemniscate"), "nr-plus", vehicle=PERTURBED, scenario="realistic", seed=1,
-                    duration_s=20.0, run_root=tmp_path)
+                    duration_s=12.0, run_root=tmp_path)
         assert s["outcome"] == "completed", (label, s.get("abort_reason"))
         rmse[label] = s["truth_rmse_m"]
     print(f"nr-plus on the perturbed airframe, RMSE vs truth: {rmse}")
