@@ -15,7 +15,8 @@ from nrd.app.config import CONFIGS_DIR, load_app_config
 from nrd.bench.identify import identify_vehicle
 from nrd.identify.run import run_identify
 
-pytestmark = pytest.mark.slow
+#: one xdist group: the module's identification fixture (two lockstep flights) runs once, not once per worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("identify")]
 
 PERTURBED = str(CONFIGS_DIR / "vehicles" / "validation" / "x500v2_perturbed.yaml")
 
