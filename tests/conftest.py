@@ -10,9 +10,10 @@ import pytest
 
 #: test files (relative to tests/) that fly or time things in real time
 REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py")
-#: real-time tests of the service layer (nrd serve, GCS sharing, identify, doctor): their bounds are functional,
-#: not timing figures, so they run as a second group beside the first (each group still one test at a time)
-SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py")
+#: real-time tests with functional bounds, not timing figures (nrd serve, GCS sharing, identify, doctor, the mocap,
+#: signed and SIGKILLed flights): a second group beside the first (each group still one test at a time)
+SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py",
+           "e2e/test_mocap_fly.py", "e2e/test_signing_fly.py", "e2e/test_sigkill.py")
 
 
 def pytest_collection_modifyitems(config, items):
