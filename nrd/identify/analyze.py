@@ -29,7 +29,8 @@ import numpy as np
 
 from nrd.core.frames import GRAVITY_MPS2
 from nrd.identify.excite import RECORD_COLUMNS
-from nrd.identify.fits import Estimate, Fit, fit_drag, fit_lag, fit_mean
+from nrd.identify.fits import (Estimate, Fit, effective_mass, fit_drag, fit_lag, fit_mean,
+                                hover_thrust_scale)
 from nrd.identify.plan import cruise_windows, excitations
 
 __all__ = ["Result", "analyze", "record_array"]
@@ -143,15 +144,10 @@ def analyze(rows: Sequence[tuple], settings, thrust_model, mass_kg: float, *, th
     res.fits["hover_throttle"] = fit
     res.hover_throttle = fit.params.get("mean") or next(iter(fit.params.values()), None)
     if res.hover_throttle is not None:
-        f_h = thrust_model.force_from_throttle(res.hover_throttle.value)
         if thrust_known:
-            lo = thrust_model.force_from_throttle(res.hover_throttle.lo) / GRAVITY_MPS2
-            hi = thrust_model.force_from_throttle(res.hover_throttle.hi) / GRAVITY_MPS2
-            res.mass_kg = Estimate(f_h / GRAVITY_MPS2, min(lo, hi), max(lo, hi), "kg")
+            res.mass_kg = effective_mass(thrust_model, res.hover_throttle, GRAVITY_MPS2)
         else:
-            lo = mass_kg * GRAVITY_MPS2 / thrust_model.force_from_throttle(res.hover_throttle.hi)
-            hi = mass_kg * GRAVITY_MPS2 / thrust_model.force_from_throttle(res.hover_throttle.lo)
-            res.thrust_scale = Estimate(mass_kg * GRAVITY_MPS2 / f_h, min(lo, hi), max(lo, hi), "")
+            res.thrust_scale = hover_thrust_scale(thrust_model, mass_kg, res.hover_throttle, GRAVITY_MPS2)
 
     # the rate loop, per axis: the body rate after the commands sent (pulses and the holding controller's own)
     for axis, name in enumerate(("p", "q", "r")):
@@ -167,15 +163,13 @@ def analyze(rows: Sequence[tuple], settings, thrust_model, mass_kg: float, *, th
     cw = _window(t_rel, t0, t1)
     pw = _window(tp_rel, t0 + 0.2, t1)
     a = _accel(P)
-    r22, _ = _rot33_and_col(P[:, [_C["qw"], _C["qx"], _C["qy"], _C["qz"]]])
-    f_spec = (GRAVITY_MPS2 - a[:, 2]) / np.clip(r22, 0.5, None)
+    r22, r_h = _rot33_and_col(P[:, [_C["qw"], _C["qx"], _C["qy"], _C["qz"]]])
+    f_spec = (GRAVITY_MPS2 - a[:, 2]) / np.clip(r22, 0.5, None)  # thrust / m, from the vertical balance
     _take_lag(res, "thrust", t_cmd[cw], R[cw, _C["throttle"]], t_pose[pw], f_spec[pw], s.min_r2)
 
     # drag over the legs' cruise: a_drag = a - f_thrust_horizontal, f from the vertical balance
     if s.leg_length_m > 0.0:
-        r22, r_h = _rot33_and_col(P[:, [_C["qw"], _C["qx"], _C["qy"], _C["qz"]]])
-        f_over_m = (GRAVITY_MPS2 - a[:, 2]) / np.clip(r22, 0.5, None)
-        f_h = -f_over_m[:, None] * r_h  # thrust acts along body -z
+        f_h = -f_spec[:, None] * r_h  # thrust acts along body -z
         a_drag = a[:, :2] - f_h
         v = P[:, [_C["vx"], _C["vy"]]]
         for axis, name in enumerate(("x", "y")):

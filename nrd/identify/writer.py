@@ -38,8 +38,6 @@ def scaled_thrust_model(tm_cfg, scale: float) -> dict:
 
 def identified_sections(base: Mapping[str, Any], result, cfg, *, mass_kg: float, thrust_known: bool) -> tuple:
     """(the new YAML mapping, {dotted key: comment}) from the base mapping and an :class:`~nrd.identify.analyze.Result`."""
-    from nrd.core.frames import GRAVITY_MPS2
-
     data = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
     for sec in ("vehicle", "controller", "nr_plus"):
         data.setdefault(sec, {})
@@ -92,7 +90,6 @@ def identified_sections(base: Mapping[str, Any], result, cfg, *, mass_kg: float,
     notes["nr_plus.drag_n_per_mps"] = "[x, y, z] N/(m/s) = d m; " + "; ".join(
         f"{a} d = {ci(r.drag_per_s[a], ' 1/s')}" if a in r.drag_per_s else f"{a} base"
         for a in ("x", "y")) + "; z base (not excited)"
-    _ = GRAVITY_MPS2
     return data, notes
 
 
