@@ -32,6 +32,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} must be 0 or more")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -92,9 +102,25 @@ def _cmd_bench_loop(args: argparse.Namespace) -> int:
     if args.quick and args.traj is not None:
         raise UserError("--quick flies a short hover; drop --traj (or drop --quick)")
     cfg = _with_schedule(load_app_config(args.config), args.schedule)
+    if args.controller is not None:
+        import dataclasses
+
+        from nrd.controllers.registry import make_controller
+
+        cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, controller=args.controller))
+        make_controller(args.controller, cfg)  # an unknown or refused controller: one error line, nothing flown
+    make_viewer = None
+    if args.rerun is not None:
+        from nrd.viz.rerun_view import parse_rerun_args
+
+        parse_rerun_args(args.rerun)  # a bad --rerun is one error line before anything starts
+
+        def make_viewer(traj):
+            return _make_viewer(args, cfg, traj)
+    stress = None if args.stress is None else {"n_cpu": args.stress}
     result = bench_loop(cfg, args.rate or LOOP_RATES_HZ, duration_s=args.duration, quick=args.quick,
                         traj_name=args.traj or "lemniscate", run_root=args.log_root,
-                        on_progress=None if args.json else _progress)
+                        on_progress=None if args.json else _progress, stress=stress, make_viewer=make_viewer)
     print(json.dumps(result) if args.json else format_loop(result))
     return 0 if all(r["outcome"] == "completed" for r in result["rates"]) else 1
 
@@ -147,6 +173,12 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
                    help="loop schedule (default: the config's loop.schedule): fixed deadlines, or a tick per new pose")
+    p.add_argument("--controller", default=None, metavar="NAME",
+                   help="controller to fly (default: the config's loop.controller); e.g. nr-plus")
+    p.add_argument("--stress", type=_nonnegative_int, nargs="?", const=1, default=None, metavar="N",
+                   help="fly beside a busy machine: N CPU-bound numpy processes (default 1) and two fsync writers")
+    p.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
+                   help="with the live view on: 'save FILE.rrd', 'spawn' or 'connect [URL]' (its cost: stage viewer)")
     p.set_defaults(func=_cmd_bench_loop)
 
     p = bench_sub.add_parser("sim", help="lockstep real-time factor of a 30 s mission (target >= 20x)")
@@ -204,12 +236,12 @@ def _cmd_bench_paper(args: argparse.Namespace) -> int:
     results = run_paper_bench(settings, out, workers=args.workers, log_root=args.log_root, command=cmd,
                               on_progress=None if args.json else _progress)
     if args.write_docs:
-        from nrd.bench.variants import existing_block, splice_block
+        from nrd.bench.variants import keep_blocks
 
         doc_path = Path(args.write_docs)
         doc = render_docs(results, args.write_docs, out, command=cmd) + "\n"
-        old = existing_block(doc_path.read_text(encoding="utf-8")) if doc_path.exists() else None
-        doc_path.write_text(splice_block(doc, old) if old else doc, encoding="utf-8")  # keep the variants tables
+        old = doc_path.read_text(encoding="utf-8") if doc_path.exists() else None
+        doc_path.write_text(keep_blocks(doc, old), encoding="utf-8")  # keep the variants tables and the speed figures
     if args.json:
         print(json.dumps(results))
     else:

@@ -726,15 +726,17 @@ def _cmd(args) -> int:
         print(f"nrd: error: --write-docs {wd} is a directory; pass the markdown file's path", file=sys.stderr)
         return 2
     cmd = f"nrd bench faults --out {args.out}" + (" --quick" if args.quick else "")
-    cmd += "" if args.workers == 1 else f" --workers {args.workers}"
+    cmd += "" if args.workers is None else f" --workers {args.workers}"
     cmd += "" if args.seed == 1 else f" --seed {args.seed}"
     cmd += "" if args.config is None else f" --config {args.config}"
     if args.write_docs:
         cmd += " --write-docs" + ("" if args.write_docs == "docs/faults.md" else f" {args.write_docs}")
+    from nrd.bench.cli_args import default_workers as _default_workers
+
     cells = [c.strip() for c in args.cells.split(",") if c.strip()] if args.cells else None
     try:
         results = run_faults(quick=args.quick, config=args.config, seed=args.seed, cells=cells, out_dir=out,
-                             log_root=args.log_root, command=cmd, workers=args.workers,
+                             log_root=args.log_root, command=cmd, workers=_default_workers(args.workers),
                              on_progress=None if args.json else (lambda s: print(s, file=sys.stderr, flush=True)))
     except ValueError as exc:
         print(f"nrd: error: {exc}", file=sys.stderr)

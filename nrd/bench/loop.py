@@ -29,6 +29,7 @@ is ``{"rate_hz", "metric", "stat", "limit", "measured", "held"}``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import math
@@ -39,7 +40,8 @@ from typing import Callable, Iterable, Mapping, Optional, Sequence
 
 from nrd.bench.stats import summarize
 
-__all__ = ["LOOP_RATES_HZ", "LOOP_TARGETS", "tick_stats", "check_targets", "bench_loop", "format_loop"]
+__all__ = ["LOOP_RATES_HZ", "LOOP_TARGETS", "tick_stats", "tick_ratios", "targets_for", "check_targets", "bench_loop",
+           "format_stages", "format_loop"]
 
 #: the rates the issue asks for (loop.rate_hz allows 10..500)
 LOOP_RATES_HZ = (100.0, 250.0, 500.0)
@@ -94,8 +96,25 @@ def tick_stats(ticks_csv: str | Path, phases: Iterable[str] = _STREAMING) -> dic
     return out
 
 
-def check_targets(rows: Sequence[Mapping], targets=LOOP_TARGETS) -> list[dict]:
-    """Each target against the row of its rate: held iff measured <= limit; not measured -> held None."""
+def targets_for(controller: Optional[str] = None, *, stressed: bool = False, schedule: Optional[str] = None):
+    """The targets a run is held to: issue 5's (:data:`LOOP_TARGETS`), and issue 17's at 100 Hz: the tick's
+    overhead ratio <= 10 (:func:`tick_ratios`); with nr-plus the whole tick's p99 <= 1 ms; with the pose
+    schedule the latency p99 <= 1 ms (<= 2 ms under the stress load)."""
+    out = list(LOOP_TARGETS)
+    if schedule == "pose":
+        out = [t for t in out if t[1] != "latency_ms"] + [(100.0, "latency_ms", "p99", 2.0 if stressed else 1.0)]
+    out.append((100.0, "ratios", "overhead_ratio", 10.0))
+    if controller == "nr-plus":
+        out.append((100.0, "ratios", "tick_p99_us", 1000.0))
+    return tuple(out)
+
+
+def check_targets(rows: Sequence[Mapping], targets=None, *, controller: Optional[str] = None,
+                  stressed: bool = False, schedule: Optional[str] = None) -> list[dict]:
+    """Each target against the row of its rate: held iff measured <= limit; not measured -> held None.
+
+    ``targets`` None: :func:`targets_for` the controller, load and schedule."""
+    targets = targets_for(controller, stressed=stressed, schedule=schedule) if targets is None else targets
     out = []
     for rate, metric, stat, limit in targets:
         row = next((r for r in rows if math.isclose(float(r["rate_hz"]), rate)), None)
@@ -108,27 +127,50 @@ def check_targets(rows: Sequence[Mapping], targets=LOOP_TARGETS) -> list[dict]:
     return out
 
 
-def _run_rate(cfg, traj, rate_hz: float, duration_s: Optional[float], run_root: Path, on_progress) -> dict:
+def _run_rate(cfg, traj, rate_hz: float, duration_s: Optional[float], run_root: Path, on_progress,
+              make_viewer=None) -> dict:
     from nrd.app.runner import run_fly
 
     cfg_r = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=float(rate_hz)))
+    viewer = make_viewer(traj) if make_viewer is not None else None
     summary = run_fly(cfg_r, traj, cfg.loop.controller, connect=None, duration_s=duration_s, run_root=run_root,
-                      on_progress=on_progress)
+                      on_progress=on_progress, viewer=viewer)
     stats = tick_stats(Path(summary["log_dir"]) / "ticks.csv")
     return {"rate_hz": float(rate_hz), "outcome": summary["outcome"], "abort_reason": summary.get("abort_reason"),
             "overruns": summary["overruns"], "ticks": stats["ticks"],
-            **{m: stats[m] for m in _METRICS + ("fresh_latency_ms",)}, "log_dir": summary["log_dir"]}
+            **{m: stats[m] for m in _METRICS + ("fresh_latency_ms",)},
+            "stages_us": summary.get("tick_stages_us"), "log_dir": summary["log_dir"]}
+
+
+def tick_ratios(row: Mapping, linear_step_us: Optional[float]) -> dict:
+    """Issue 17's ratios of one flown rate: the tick's cost beside the controller's.
+
+    ``overhead_us`` = median compute (tick start to setpoint written) - median controller stage (its whole
+    ``track`` call); ``overhead_ratio`` = that / the linear NR step's median (``linear_step_us``, measured in
+    the same run by :func:`nrd.bench.controller.bench_controller`); ``tick_p99_us``: the whole tick's p99
+    (compute + log + viewer)."""
+    stages = row.get("stages_us") or {}
+    compute = (row.get("compute_us") or {}).get("median")
+    ctl = (stages.get("controller") or {}).get("median")
+    overhead = None if compute is None or ctl is None else round(compute - ctl, 2)
+    ratio = None if overhead is None or not linear_step_us else round(overhead / linear_step_us, 2)
+    return {"overhead_us": overhead, "linear_step_us": linear_step_us, "overhead_ratio": ratio,
+            "controller_us": ctl, "tick_p99_us": (stages.get("tick") or {}).get("p99")}
 
 
 def bench_loop(cfg=None, rates: Sequence[float] = LOOP_RATES_HZ, *, duration_s: Optional[float] = None,
                quick: bool = False, traj_name: str = "lemniscate", run_root: Optional[str | Path] = None,
-               on_progress: Optional[Callable[[str], None]] = None) -> dict:
+               on_progress: Optional[Callable[[str], None]] = None, stress: Optional[Mapping] = None,
+               make_viewer: Optional[Callable] = None, measure_step: bool = True) -> dict:
     """Fly one real-time mission per rate and measure the loop; the JSON-ready result (module docstring).
 
     ``quick``: the first rate only, a hover of :data:`QUICK_DURATION_S` with the
     take-off, settle and return phases shortened (:data:`QUICK_MISSION`).
     ``run_root`` None: the flight logs go to a temporary directory that is removed
-    (``log_dir`` then names a deleted directory).
+    (``log_dir`` then names a deleted directory).  ``stress``: the keyword arguments of
+    :func:`nrd.bench.stress.cpu_and_fsync_load`, run beside every flight (None: no load);
+    ``make_viewer(traj)``: a live view per flight (its cost is the ``viewer`` stage).
+    ``measure_step``: the linear NR step timed in this run too (:func:`tick_ratios`).
     """
     from nrd.app.config import load_app_config
     from nrd.trajectories import make_trajectory
@@ -149,21 +191,62 @@ def bench_loop(cfg=None, rates: Sequence[float] = LOOP_RATES_HZ, *, duration_s: 
     root = Path(run_root) if run_root is not None else tmp
     try:
         rows = []
-        for r in rates:
-            if on_progress is not None:
-                on_progress(f"bench loop: {r:g} Hz, {traj.name}, real time")
-            rows.append(_run_rate(cfg, traj, r, duration_s, root, on_progress))
+        load = contextlib.nullcontext(None)
+        if stress is not None:
+            from nrd.bench.stress import cpu_and_fsync_load
+
+            load = cpu_and_fsync_load(**stress)
+        with load as load_info:
+            for r in rates:
+                if on_progress is not None:
+                    on_progress(f"bench loop: {r:g} Hz, {traj.name}, real time"
+                                + (f", beside {load_info}" if load_info else ""))
+                rows.append(_run_rate(cfg, traj, r, duration_s, root, on_progress, make_viewer))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+    linear = None
+    if measure_step:  # on the quiet machine, after the load is gone: the reference the ratio divides by
+        from nrd.bench.controller import bench_controller
+
+        linear = bench_controller(n_linear=20000, n_nonlinear=200)["linear_step_us"]["median"]
+    for row in rows:
+        row["ratios"] = tick_ratios(row, linear)
     return {"traj": traj.name, "duration_s": duration_s if duration_s is not None else cfg.mission.default_duration_s,
-            "quick": bool(quick), "rates": rows, "targets": check_targets(rows)}
+            "quick": bool(quick), "controller": cfg.loop.controller, "schedule": cfg.loop.schedule,
+            "stress": load_info, "viewer": make_viewer is not None, "linear_step_us": linear, "rates": rows,
+            "targets": check_targets(rows, controller=cfg.loop.controller, stressed=stress is not None,
+                                     schedule=cfg.loop.schedule)}
 
 
 def _fmt(stats: Optional[Mapping], key: str, digits: int) -> str:
     if not stats or stats.get(key) is None:
         return "-"
     return f"{stats[key]:.{digits}f}"
+
+
+def format_stages(result: Mapping) -> list[str]:
+    """The per-stage breakdown (median / p99 us, :mod:`nrd.daemon.stages`) and the ratios, one block per rate."""
+    from nrd.daemon.stages import STAGES
+
+    lines = []
+    for r in result["rates"]:
+        st = r.get("stages_us")
+        if not st:
+            continue
+        lines.append(f"where a tick's time goes at {r['rate_hz']:g} Hz ({result.get('controller', '?')}, "
+                     f"schedule {result.get('schedule', '?')}), us median / p99:")
+        for name in STAGES + ("tick",):
+            s = st.get(name) or {}
+            note = " (between ticks)" if name in ("receive", "state") else ""
+            lines.append(f"  {name:<10} {_fmt(s, 'median', 1):>8} {_fmt(s, 'p99', 1):>8}{note}")
+        q = r.get("ratios") or {}
+        if q.get("overhead_us") is not None:
+            lin = q.get("linear_step_us")
+            lines.append(f"  compute - controller = {q['overhead_us']:.1f} us"
+                         + (f" = {q['overhead_ratio']:.1f}x the linear NR step ({lin:.2f} us, same run)"
+                            if q.get("overhead_ratio") is not None else ""))
+    return lines
 
 
 def format_loop(result: Mapping) -> str:
@@ -181,12 +264,17 @@ def format_loop(result: Mapping) -> str:
                      f"{_fmt(la, 'median', 2):>7} {_fmt(la, 'p99', 2):>7} {_fmt(la, 'max', 2):>7} | "
                      f"{_fmt(fr, 'median', 2):>7} {_fmt(fr, 'p99', 2):>7} {_fmt(fr, 'max', 2):>7} | "
                      f"{r['overruns']:>8d} | {outcome}")
+    lines += format_stages(result)
     lines.append("targets:")
     for t in result["targets"]:
         if t["held"] is None:
             verdict = "not measured (rate not flown)"
         else:
             verdict = f"{'held' if t['held'] else 'MISSED'}: {t['measured']:.3f}"
+        if t["metric"] == "ratios":
+            unit = " us" if t["stat"].endswith("_us") else "x"
+            lines.append(f"  {t['stat']} at {t['rate_hz']:g} Hz <= {t['limit']:g}{unit}: {verdict}")
+            continue
         lines.append(f"  {t['metric'].replace('_ms', '')} {t['stat']} at {t['rate_hz']:g} Hz <= {t['limit']:g} ms: "
                      f"{verdict}")
     lines.append("latency = now - receive time of the pose each command was computed from (every command); "

@@ -9,7 +9,12 @@ benchmark scenario ``realistic``.  Real-time factor
 with the simulated time the daemon's clock span (``summary["sim_time_s"]``) and
 the wall time around the whole :func:`run_sim` call (set-up and log included).
 The result is the median over ``repeat`` runs (same seed: the same mission each
-time).  Target (issue 5): RTF >= 20 (:data:`RTF_TARGET`).
+time).  Target (issue 17): RTF >= 25 (:data:`RTF_TARGET`).
+
+Machines differ 2-5x for the same code, so the same run also times a fixed CPython workload
+(:mod:`nrd.bench.reference_workload`, before and after the missions): ``reference_s`` (its median
+here), ``machine_factor`` = its time on the reference machine / here (> 1: a faster machine than the
+reference) and ``rtf_normalized`` = RTF / machine_factor, the figure the reference machine would give.
 
 ``profile=True`` also runs the mission once under :mod:`cProfile` and groups the
 own time (``tottime``) of every function by the file it lives in
@@ -22,7 +27,7 @@ frequently called functions, so shares are indicative, not exact.
 
 JSON (:func:`bench_sim`): ``{"traj", "duration_s", "scenario", "seed", "repeat",
 "runs": [{"wall_s", "sim_time_s", "rtf", "loop_rtf", "outcome"}], "rtf_median",
-"target": {"metric", "limit", "measured", "held"}}`` plus ``"profile":
+"reference_s", "machine_factor", "rtf_normalized", "target": {"metric", "limit", "measured", "held"}}`` plus ``"profile":
 {"total_s", "categories": [{"name", "seconds", "share"}], "top_files": [...],
 "top_functions": [...]}`` when profiled.
 """
@@ -40,8 +45,8 @@ from typing import Callable, Mapping, Optional
 
 __all__ = ["RTF_TARGET", "QUICK", "categorize", "rtf_target", "profile_breakdown", "bench_sim", "format_sim", "CATEGORIES"]
 
-#: issue 5: a 30 s mission at least 20x faster than real time
-RTF_TARGET = 20.0
+#: issue 17 (issue 5 asked 20x): a 30 s mission at least 25x faster than real time
+RTF_TARGET = 25.0
 
 #: --quick: one mission with 5 s of tracking (CI)
 QUICK = {"duration_s": 5.0, "repeat": 1}
@@ -143,6 +148,9 @@ def bench_sim(cfg=None, *, traj_name: str = "lemniscate", duration_s: float = 30
     load_scenarios(scenario)  # a bad scenario is an error before the first run
     tmp = Path(tempfile.mkdtemp(prefix="nrd-bench-sim-")) if run_root is None else None
     root = Path(run_root) if run_root is not None else tmp
+    from nrd.bench.reference_workload import REFERENCE_S_2026_12_18, time_reference
+
+    ref_times = [time_reference()]
     try:
         runs = []
         for i in range(repeat):
@@ -163,9 +171,13 @@ def bench_sim(cfg=None, *, traj_name: str = "lemniscate", duration_s: float = 30
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+    ref_times.append(time_reference())
+    ref_s = statistics.median(ref_times)
+    factor = REFERENCE_S_2026_12_18 / ref_s
     med = round(statistics.median(r["rtf"] for r in runs), 2)
     out = {"traj": traj.name, "duration_s": duration_s, "scenario": scenario, "seed": seed, "repeat": repeat,
-           "runs": runs, "rtf_median": med, "target": rtf_target(med)}
+           "runs": runs, "rtf_median": med, "reference_s": round(ref_s, 4), "machine_factor": round(factor, 3),
+           "rtf_normalized": round(med / factor, 2), "target": rtf_target(med)}
     if prof is not None:
         out["profile"] = prof
     return out
@@ -181,6 +193,10 @@ def format_sim(result: Mapping) -> str:
     t = result["target"]
     lines.append(f"real-time factor (median of {result['repeat']}): {result['rtf_median']:.1f}x; target >= "
                  f"{t['limit']:g}x: {'held' if t['held'] else 'MISSED'}")
+    if result.get("reference_s") is not None:
+        lines.append(f"this machine: the fixed reference workload in {1000 * result['reference_s']:.1f} ms, "
+                     f"{result['machine_factor']:.2f}x the reference machine's speed; RTF on the reference "
+                     f"machine: {result['rtf_normalized']:.1f}x")
     prof = result.get("profile")
     if prof:
         lines.append(f"where the time goes (cProfile own time, {prof['total_s']:.2f} s profiled):")

@@ -39,7 +39,8 @@ from typing import Any, Callable, Mapping, Optional
 from nrd.bench.paper import CONTROLLERS as BENCH_CONTROLLERS
 from nrd.bench.paper import PAPER_ROWS, VEHICLE, PaperRow, bench_config, prepare_log_root, read_track
 
-__all__ = ["VARIANTS", "ABLATIONS", "HORIZONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block"]
+__all__ = ["VARIANTS", "ABLATIONS", "HORIZONS", "CONDITIONS", "ROWS", "BEGIN", "END", "run_variants", "render_markdown", "splice_block",
+           "existing_block", "keep_blocks", "SPEED_BEGIN", "SPEED_END"]
 
 BEGIN = "<!-- nrd bench variants: begin (generated; do not edit by hand) -->"
 END = "<!-- nrd bench variants: end -->"
@@ -407,17 +408,35 @@ def render_markdown(results: Mapping) -> str:
     return "\n".join(lines)
 
 
-def splice_block(doc: str, block: str) -> str:
-    """``doc`` with the text between :data:`BEGIN` and :data:`END` replaced by ``block`` (appended if absent)."""
-    wrapped = f"{BEGIN}\n{block.rstrip()}\n{END}"
-    if BEGIN in doc and END in doc:
-        i, j = doc.index(BEGIN), doc.index(END) + len(END)
+#: docs/benchmarks.md's speed figures (issue 17), kept as they are when the generated parts are rewritten
+SPEED_BEGIN = "<!-- nrd speed: begin (measured with the commands it names; kept by nrd bench paper/variants) -->"
+SPEED_END = "<!-- nrd speed: end -->"
+
+
+def splice_block(doc: str, block: str, begin: str = BEGIN, end: str = END) -> str:
+    """``doc`` with the text between ``begin`` and ``end`` (default the variants markers) replaced by ``block``
+    (appended if absent)."""
+    wrapped = f"{begin}\n{block.rstrip()}\n{end}"
+    if begin in doc and end in doc:
+        i, j = doc.index(begin), doc.index(end) + len(end)
         return doc[:i] + wrapped + doc[j:]
     return doc.rstrip() + "\n\n" + wrapped + "\n"
 
 
-def existing_block(doc: str) -> Optional[str]:
-    """The variants block of ``doc`` (markers excluded), or None."""
-    if BEGIN in doc and END in doc:
-        return doc[doc.index(BEGIN) + len(BEGIN): doc.index(END)].strip("\n")
+def existing_block(doc: str, begin: str = BEGIN, end: str = END) -> Optional[str]:
+    """The block of ``doc`` between ``begin`` and ``end`` (markers excluded; default the variants'), or None."""
+    if begin in doc and end in doc:
+        return doc[doc.index(begin) + len(begin): doc.index(end)].strip("\n")
     return None
+
+
+def keep_blocks(new_doc: str, old_doc: Optional[str], keep_variants: bool = True) -> str:
+    """``new_doc`` with the variants block (if ``keep_variants``) and the speed block of ``old_doc`` carried over."""
+    if not old_doc:
+        return new_doc
+    pairs = ([(BEGIN, END)] if keep_variants else []) + [(SPEED_BEGIN, SPEED_END)]
+    for begin, end in pairs:
+        old = existing_block(old_doc, begin, end)
+        if old:
+            new_doc = splice_block(new_doc, old, begin, end)
+    return new_doc

@@ -34,7 +34,6 @@ import math
 import time
 from typing import Callable, Optional
 
-import numpy as np
 
 from nrd.controllers.registry import make_controller
 from nrd.core.quantiles import BoundedQuantiles
@@ -98,6 +97,7 @@ class Daemon:
         self._last_phase = None
         self._poses_seen = 0
         self._c2s_ms = math.nan
+        self._stages = [0.0] * 9
         self.capture_to_send_ms = BoundedQuantiles()  #: per setpoint: the pose's capture (its source's mapping) to the wire
         #: called on tracking ticks after the transient with (time the pose describes, reference position): the shell
         #: compares the reference with a simulator's truth there (the RMSE against truth, not against the measurement)
@@ -185,7 +185,8 @@ class Daemon:
             t_last = t
 
     def _tick(self, t: float, jitter_ms: float) -> None:
-        c0 = self.perf()
+        perf = self.perf
+        c0 = perf()
         v = self.vehicle
         mission = self.mission
         self.session.tick(t)
@@ -200,6 +201,7 @@ class Daemon:
         if self._land_reason is not None:
             self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
             self._land_reason = None
+        c1 = perf()
         mission.step(t, v)
         self._drain_mission_events()
         if self.on_progress is not None and mission.phase != self._last_phase:
@@ -214,12 +216,15 @@ class Daemon:
         r_now = ref.sample(max(t_ref, 0.0)) if airborne else None
         err = math.nan
         if r_now is not None and pose is not None:
-            err = float(np.linalg.norm(np.asarray(pose.pos_ned_m) - r_now.pos_ned_m))
+            p, rp = pose.pos_ned_m, r_now.pos_ned_m
+            err = math.sqrt((p[0] - rp[0]) ** 2 + (p[1] - rp[1]) ** 2 + (p[2] - rp[2]) ** 2)
+        c2 = perf()
         if mission.phase in Phase.STREAMING and mission.outcome is None:
             ev = self.guard.check(t, v, phase=mission.phase, tracking_error_m=err, overrun=self._overran,
                                   expect_offboard=mission.phase in Phase.AIRBORNE and mission.phase != Phase.HOLD)
             if ev is not None:
                 self._guard_event(t, ev)
+        c3 = c4 = c5 = c6 = perf()
         sp = None
         latency_ms = math.nan
         self._c2s_ms = math.nan
@@ -228,7 +233,9 @@ class Daemon:
             sp = self.controller.track(t, dt, v, ref) if airborne else self.controller.idle(t, v)
             for note in self.controller.drain_notes():
                 self._event(t, "controller", note=note)
+            c4 = perf()
             bad = self.guard.validate_command(sp.fields)
+            c5 = perf()
             if bad is not None:
                 self._guard_event(t, self.guard.trigger(t, "bad_command", bad, phase=mission.phase))
                 sp = None
@@ -239,7 +246,11 @@ class Daemon:
                 latency_ms = (t_sent - pose.t_recv) * 1000.0
                 self._c2s_ms = (t_sent - t_ref) * 1000.0
                 self.capture_to_send_ms.add(self._c2s_ms)  # the whole budget: capture to the wire
-        compute_us = (self.perf() - c0) * 1e6
+            c6 = perf()
+        compute_us = (c6 - c0) * 1e6
+        # stage durations (nrd.daemon.stages.STAGES order; log and viewer filled in by _record)
+        self._stages = [*self.session.take_rx_times(), c1 - c0, c2 - c1, (c3 - c2) + (c5 - c4), c4 - c3, c6 - c5,
+                        0.0, 0.0]
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
         if self.tick_hook is not None:
             self.tick_hook(t)
@@ -298,21 +309,27 @@ class Daemon:
         elif r_now is not None:
             r_future = tuple(mission.reference.sample(t + self.controller.horizon_s).output)
         latched = self.guard.latched
+        perf = self.perf
+        l0 = perf()
         row = tick_row(t, mission.phase, hb, pose, v.age("pose") * 1000.0 if pose is not None else math.nan,
                        r_now, r_future, sp, err, compute_us, jitter_ms, latency_ms,
                        latched.kind if latched is not None else "")
         self.log.append(row)
+        stages = self._stages
+        v0 = perf()
+        stages[7] = v0 - l0
         metrics = self.metrics
         if self.viewer is not None:  # after the setpoint left; its cost is measured apart from compute_us
-            v0 = self.perf()
             fields = dict(zip(LOG_COLUMNS, row))
             if pose is not None:
                 fields["p_meas"], fields["q_meas"], fields["r_meas"] = pose.omega_frd_radps
             fields["capture_to_send_ms"] = self._c2s_ms  # the latency budget's whole: capture -> the wire
             self.viewer.on_tick(t, fields)
-            metrics.viewer_cost((self.perf() - v0) * 1e6)
+            stages[8] = perf() - v0
+            metrics.viewer_cost(stages[8] * 1e6)
         if mission.phase in Phase.STREAMING:
             metrics.timing(compute_us, jitter_ms, latency_ms)
+            metrics.stages.add(stages)
         if mission.phase == Phase.TRACK and r_now is not None and pose is not None:
             metrics.tracking(t - mission.reference.t_track, pose.pos_ned_m, r_now.pos_ned_m, sp)
             if self.truth_probe is not None and t - mission.reference.t_track >= metrics.transient_s:

@@ -2,7 +2,8 @@
 
 * Timing, over the streaming phases: compute time (tick start to setpoint
   written, us), deadline jitter (ms) and pose-to-command latency (ms); the live
-  view's cost per tick (us), measured apart from compute.
+  view's cost per tick (us), measured apart from compute; where each tick's time
+  went, per stage (:mod:`nrd.daemon.stages`, summary ``tick_stages_us``).
 * Tracking, over TRACK: the pose against r at the pose's time, RMSE per axis
   after ``transient_s`` of tracking (the paper's metric).
 
@@ -23,6 +24,7 @@ from typing import Optional
 
 
 from nrd.core.quantiles import BoundedQuantiles
+from nrd.daemon.stages import TickStages
 
 __all__ = ["FlightMetrics"]
 
@@ -39,6 +41,7 @@ class FlightMetrics:
                                                      ("compute_us", "jitter_ms", "latency_ms")}
         if viewer:
             self.samples["viewer_us"] = BoundedQuantiles()
+        self.stages = TickStages()  #: per-stage time of the streaming ticks (nrd.daemon.stages)
         self.transient_s = float(transient_s)
         self._sq_err = [0.0, 0.0, 0.0]  # sum of (p - r)^2 per axis over tracking ticks after transient_s
         self._n_err = 0
@@ -100,6 +103,7 @@ class FlightMetrics:
             "compute_us": self.samples["compute_us"].summary(),
             "loop_jitter_ms": self.samples["jitter_ms"].summary(),
             "latency_ms": self.samples["latency_ms"].summary(),
+            "tick_stages_us": self.stages.summary(),
         }
         if "viewer_us" in self.samples:
             v = self.samples["viewer_us"]

@@ -221,11 +221,11 @@ class MavCodec:
         """
         cls = message_class(name)
         names, required, arrays = _field_info(cls)
-        unknown = set(fields) - names
-        if unknown:
+        if not names.issuperset(fields):
+            unknown = set(fields) - names
             raise ValueError(f"{cls.msgname} has no field(s) {', '.join(sorted(unknown))}; fields: {', '.join(cls.fieldnames)}")
-        missing = required - set(fields)
-        if missing:
+        if len(fields) < len(required) or not required.issubset(fields):
+            missing = required - set(fields)
             raise ValueError(f"{cls.msgname} is missing field(s) {', '.join(sorted(missing))}")
         for fname, (ftype, length) in arrays.items():
             if fname not in fields:
@@ -274,6 +274,10 @@ class MavCodec:
         frames never span datagrams), so an incomplete candidate left at the end is
         garbage: it is rescanned at once instead of waiting for more bytes.
         """
+        if not self._signing:  # whole frames parse alike as a datagram or as a piece of a stream
+            fast = self._whole_frames(data)
+            if fast is not None:
+                return fast
         out = self._feed(data, datagram)
         while datagram and self.mav.buf_len() > 0:
             mav = self.mav
@@ -282,6 +286,43 @@ class MavCodec:
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
             out += self._feed(b"", True)
+        return out
+
+    def _whole_frames(self, data: bytes) -> Optional[list[MAVLink_message]]:
+        """A chunk of back-to-back unsigned MAVLink 2 frames of known ids with good CRCs (nothing buffered
+        before it), decoded without the byte-wise parser; None (nothing changed) for anything else, which
+        :meth:`_feed` then takes.
+
+        Each frame is cut at its length byte (header 10 + payload ``len`` + CRC 2; incompat_flags 0: no
+        signature) and decoded by pymavlink's ``MAVLink.decode`` (CRC with CRC_EXTRA, payload, fields): the
+        same messages the parser gives, without its per-call buffer bookkeeping."""
+        mav = self.mav
+        if mav.buf_len() > 0:
+            return None
+        n = len(data)
+        i = 0
+        out = []
+        decode = mav.decode
+        try:
+            while i < n:
+                if data[i] != _STX_V2 or n - i < 12 or data[i + 2] != 0:
+                    return None
+                end = i + 12 + data[i + 1]
+                if end > n:
+                    return None
+                m = decode(bytearray(data[i:end]))
+                if type(m) is mavlink.MAVLink_unknown:
+                    return None
+                out.append(m)
+                i = end
+        except mavlink.MAVError:
+            return None
+        c = self.counters
+        c.bytes_received += n
+        c.frames_received += len(out)
+        for m in out:
+            h = m._header
+            self._track(h.srcSystem, h.srcComponent, h.seq)
         return out
 
     def _feed(self, data: bytes, final: bool) -> list[MAVLink_message]:

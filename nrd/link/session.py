@@ -51,6 +51,7 @@ beyond that the oldest is dropped and counted (``counters['events_dropped']``).
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -190,6 +191,17 @@ class _Schedule:
         return True
 
 
+_TARGET_FIELDS: dict[type, tuple[bool, bool]] = {}
+
+
+def _targets_of(cls: type) -> tuple[bool, bool]:
+    """(has target_system, has target_component) of a message class, looked up once per class."""
+    t = _TARGET_FIELDS.get(cls)
+    if t is None:
+        t = _TARGET_FIELDS[cls] = ("target_system" in cls.fieldnames, "target_component" in cls.fieldnames)
+    return t
+
+
 class MavSession:
     """See the module docstring.  ``counters`` merges codec, session, vehicle and timesync counts."""
 
@@ -212,6 +224,7 @@ class MavSession:
         answer_timesync: bool = False,
         timesync: Optional[TimeSync] = None,
         max_undrained_events: int = DEFAULT_MAX_UNDRAINED_EVENTS,
+        perf_counter: Callable[[], float] = time.perf_counter,
     ) -> None:
         if not heartbeat_hz >= 1.0:
             raise ValueError(f"heartbeat_hz must be >= 1 (PX4 expects a companion HEARTBEAT at 1 Hz or more), "
@@ -225,6 +238,9 @@ class MavSession:
             raise ValueError(f"max_undrained_events must be >= 1, got {max_undrained_events}")
         self.codec = codec
         self.send_bytes = send_bytes
+        self.perf = perf_counter  #: times receive work for the daemon's stage breakdown (nrd.daemon.stages)
+        self._rx_parse_s = 0.0
+        self._rx_apply_s = 0.0
         self.clock = clock
         self.vehicle = vehicle
         self.command_timeout_s = float(command_timeout_s)
@@ -317,12 +333,12 @@ class MavSession:
         """Encode and send message ``name``; ``target_system``/``target_component`` are filled with the
         autopilot's ids where the message has them and the caller gave none.  Returns the frame."""
         cls = message_class(name)
-        if ("target_system" in cls.fieldnames and "target_system" not in fields) or (
-                "target_component" in cls.fieldnames and "target_component" not in fields):
+        has_ts, has_tc = _targets_of(cls)
+        if (has_ts and "target_system" not in fields) or (has_tc and "target_component" not in fields):
             sysid, compid = self._target_or_raise()
-            if "target_system" in cls.fieldnames:
+            if has_ts:
                 fields.setdefault("target_system", sysid)
-            if "target_component" in cls.fieldnames:
+            if has_tc:
                 fields.setdefault("target_component", compid)
         return self._emit(self.codec.pack(cls.msgname, **fields))
 
@@ -385,10 +401,21 @@ class MavSession:
 
     def on_bytes(self, data: bytes, t_recv: float, datagram: bool = False) -> list:
         """Decode received bytes (any chunking; ``datagram`` = whole frames) and apply every message."""
+        perf = self.perf
+        t0 = perf()
         msgs = self.codec.feed(data, datagram=datagram)
+        t1 = perf()
         for msg in msgs:
             self._on_message(msg, t_recv)
+        self._rx_parse_s += t1 - t0
+        self._rx_apply_s += perf() - t1
         return msgs
+
+    def take_rx_times(self) -> tuple[float, float]:
+        """(parse s, apply s) spent in :meth:`on_bytes` since the last call: bytes to messages, messages to state."""
+        out = (self._rx_parse_s, self._rx_apply_s)
+        self._rx_parse_s = self._rx_apply_s = 0.0
+        return out
 
     def _on_message(self, msg, t: float) -> None:
         self._c["messages_received"] += 1

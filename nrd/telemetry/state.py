@@ -58,6 +58,7 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Optional
@@ -279,6 +280,7 @@ class VehicleState:
         self._last_sample: dict[tuple[str, str], StreamMark] = {}  # (provider, stream) -> last accepted
         self._t: dict[str, float] = {name: -math.inf for name in AGE_NAMES}
         self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
+        self._unordered: set[str] = set()  # fields whose receive times ever went backwards
         self.boot = BootClock()  #: the autopilot's boot clock, from its stamps: ``boot.reboots``
         self.foreign = ForeignTraffic()  #: what other systems sent (counted, never used): nrd.telemetry.foreign
         self.counters: dict[str, int] = {
@@ -441,6 +443,8 @@ class VehicleState:
     def _stamp(self, name: str, t_recv: float) -> None:
         self._t[name] = t_recv
         times = self._times[name]
+        if times and t_recv < times[-1]:
+            self._unordered.add(name)  # rate_hz then counts by scanning, not by bisection
         times.append(t_recv)
         horizon = t_recv - 2.0 * self.rate_window_s
         while times and times[0] < horizon:
@@ -609,7 +613,9 @@ class VehicleState:
             raise ValueError(f"unknown state field {name!r}; known: {', '.join(AGE_NAMES)}") from None
         now = self._now(t)
         lo = now - self.rate_window_s
-        return sum(1 for x in times if lo < x <= now) / self.rate_window_s
+        if name in self._unordered:
+            return sum(1 for x in times if lo < x <= now) / self.rate_window_s
+        return (bisect_right(times, now) - bisect_right(times, lo)) / self.rate_window_s  # times ascending
 
     @property
     def target(self) -> Optional[tuple[int, int]]:

@@ -50,15 +50,38 @@ def test_loop_held_missed(jitter, latency, expect):
     assert jt["measured"] == jitter and jt["limit"] == 1.0 and jt["rate_hz"] == 100.0
 
 
+def test_issue_17_targets_follow_the_controller_the_schedule_and_the_load():
+    from nrd.bench.loop import targets_for
+
+    base = set(targets_for("nr"))
+    assert (100.0, "ratios", "overhead_ratio", 10.0) in base and (100.0, "latency_ms", "p99", 2.0) in base
+    assert (100.0, "ratios", "tick_p99_us", 1000.0) in set(targets_for("nr-plus"))
+    assert (100.0, "ratios", "tick_p99_us", 1000.0) not in base
+    pose = set(targets_for("nr", schedule="pose"))
+    assert (100.0, "latency_ms", "p99", 1.0) in pose and (100.0, "latency_ms", "p99", 2.0) not in pose
+    assert (100.0, "latency_ms", "p99", 2.0) in set(targets_for("nr", schedule="pose", stressed=True))
+
+
+def test_tick_ratios_subtract_the_controller_and_divide_by_the_linear_step():
+    from nrd.bench.loop import tick_ratios
+
+    row = {"compute_us": {"median": 300.0}, "stages_us": {"controller": {"median": 100.0},
+                                                          "tick": {"p99": 900.0}}}
+    q = tick_ratios(row, 8.0)
+    assert q["overhead_us"] == 200.0 and q["overhead_ratio"] == 25.0 and q["tick_p99_us"] == 900.0
+    assert tick_ratios(row, None)["overhead_ratio"] is None
+    assert tick_ratios({"compute_us": None, "stages_us": None}, 8.0)["overhead_us"] is None
+
+
 def test_loop_targets_not_measured_without_100_hz():
     res = check_targets([_row(250.0, 0.1, 0.1), _row(500.0, 0.1, 0.1)])
     assert all(t["held"] is None and t["measured"] is None for t in res)
 
 
-@pytest.mark.parametrize("rtf,held", [(25.0, True), (20.0, True), (19.99, False), (12.8, False), (None, None)])
+@pytest.mark.parametrize("rtf,held", [(30.0, True), (25.0, True), (24.99, False), (12.8, False), (None, None)])
 def test_rtf_held_missed(rtf, held):
     t = rtf_target(rtf)
-    assert t["held"] is held and t["limit"] == 20.0 and t["measured"] == rtf
+    assert t["held"] is held and t["limit"] == 25.0 and t["measured"] == rtf
 
 
 # --- statistics from ticks.csv ---------------------------------------------------------------------
@@ -277,7 +300,10 @@ def test_bench_sim_quick_json(capsys):
     assert run["rtf"] == pytest.approx(run["sim_time_s"] / run["wall_s"], rel=0.01)
     # the mission is longer than its tracking phase: take-off, settle, return and landing come with it
     assert run["sim_time_s"] > out["duration_s"]
-    assert out["target"]["held"] is (out["rtf_median"] >= 20.0)
+    assert out["target"]["held"] is (out["rtf_median"] >= 25.0)
+    # the yardstick timed in the same run: the normalised figure is the RTF over the machine's speed
+    assert out["reference_s"] > 0.0 and out["machine_factor"] > 0.0
+    assert out["rtf_normalized"] == pytest.approx(out["rtf_median"] / out["machine_factor"], rel=0.01)
 
 
 def test_bench_sweep_quick_json(tmp_path, capsys):
@@ -312,5 +338,15 @@ def test_bench_loop_quick_json(capsys):
     for key in ("jitter_ms", "compute_us", "latency_ms", "fresh_latency_ms"):
         s = row[key]
         assert s["median"] <= s["p99"] <= s["max"] and s["n"] > 0
-    assert {t["metric"] for t in out["targets"]} == {"jitter_ms", "latency_ms"}
+    assert {(t["metric"], t["stat"]) for t in out["targets"]} == {("jitter_ms", "p99"), ("latency_ms", "p99"),
+                                                                   ("ratios", "overhead_ratio")}
     assert all(t["held"] is (t["measured"] <= t["limit"]) for t in out["targets"])
+    # the per-stage breakdown and the ratios, measured in the same run (issue 17)
+    from nrd.daemon.stages import STAGES
+
+    assert set(row["stages_us"]) == set(STAGES) | {"tick"}
+    q = row["ratios"]
+    assert out["linear_step_us"] > 0.0 and q["linear_step_us"] == out["linear_step_us"]
+    assert q["overhead_us"] == pytest.approx(row["stages_us"] and (out["rates"][0]["compute_us"]["median"]
+                                                                   - row["stages_us"]["controller"]["median"]), abs=0.01)
+    assert q["overhead_ratio"] == pytest.approx(q["overhead_us"] / q["linear_step_us"], abs=0.01)
