@@ -146,6 +146,10 @@ link:
     ATTITUDE: 0.0                # off (PX4 default 100 Hz): ODOMETRY carries the attitude; saves link and CPU
     HIGHRES_IMU: 0.0             # off (PX4 default 50 Hz): not used
     GLOBAL_POSITION_INT: 0.0     # off (PX4 default 50 Hz): not used indoors
+    ALTITUDE: 0.0                # off (PX4 default 10 Hz): not used (ODOMETRY carries the height)
+    VFR_HUD: 0.0                 # off (PX4 default 10 Hz): not used
+    ATTITUDE_TARGET: 0.0         # off (PX4 default 10 Hz): PX4's echo of our setpoint, not used
+    POSITION_TARGET_LOCAL_NED: 0.0  # off (PX4 default 10 Hz): not used
   heartbeat_hz: 1.0              # our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER), >= 1 Hz
   timesync_hz: 10.0              # TIMESYNC requests (0 = off)
   command_timeout_s: 0.5         # COMMAND_ACK wait before a re-send
@@ -160,6 +164,7 @@ sim:
   scenario: null                 # configs/scenarios names (comma-separated) or paths; null = nominal
   physics_rate_hz: 500.0         # physics and PX4 rate-loop rate (250..1000)
   seed: null                     # random seed; null = the scenario's
+  own_cpu: true                  # the embedded mock on a CPU of its own, nrd on the others (PX4 has its own processor)
 
 # Where the pose comes from (nrd/pose): the authoritative source; the controller and the guard use
 # only its poses (another attached source's are kept apart, e.g. to compare mocap with PX4).

@@ -25,10 +25,11 @@ import subprocess
 import time
 import sys
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from nrd.core.clock import SimClock, WallClock
 from nrd.controllers.registry import make_controller
+from nrd.app.cpus import CpuSplit
 from nrd.app.signals import SignalEscalation
 from nrd.daemon import Daemon
 from nrd.records.ticks_schema import LOG_COLUMNS
@@ -270,13 +271,15 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     log = _open_log(traj.name, controller.name, run_root, clock)
     mock = None
     mocap_proto = None
+    cpus = CpuSplit(enabled=connect is None and cfg.sim.own_cpu)
     if connect is None:
         if cfg.pose.mocap and cfg.pose.address is None:  # the embedded mock is the motion-capture system too
             mocap_proto = cfg.pose.source
         mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                             transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
                             log.run_dir / MOCK_LOG_FILE, cfg.link.signing_key_file, mocap=mocap_proto,
-                            truth_log=log.run_dir / TRUTH_LOG_FILE)
+                            truth_log=log.run_dir / TRUTH_LOG_FILE, preexec=cpus.child_preexec())
+        cpus.apply()
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -331,6 +334,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         transport.close()
         if mock is not None:
             mock.stop()
+        cpus.restore()
     return summary
 
 
@@ -405,6 +409,20 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         pass
 
 
+def _preexec(then: Optional[Callable[[], None]]):
+    """The child's preexec_fn: ``then`` (the CPU split), and on Linux die with the parent."""
+    if not sys.platform.startswith("linux"):
+        return None
+    if then is None:
+        return _die_with_parent
+
+    def both() -> None:  # pragma: no cover - runs in the child between fork and exec
+        then()
+        _die_with_parent()
+
+    return both
+
+
 class EmbeddedMock:
     """The built-in sitl_mock as a child process on 127.0.0.1, sending to our port (PX4 SITL's convention).
 
@@ -416,7 +434,7 @@ class EmbeddedMock:
 
     def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path,
                  signing_key_file: Optional[str] = None, mocap: Optional[str] = None,
-                 truth_log: Optional[Path] = None):
+                 truth_log: Optional[Path] = None, preexec: Optional[Callable[[], None]] = None):
         cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}",
                "--local-port", "0", "--duration", f"{duration_s:.0f}"]
         if mocap:  # a motion-capture stream of its true pose (NatNet / QTM) on an ephemeral port of 127.0.0.1
@@ -430,7 +448,7 @@ class EmbeddedMock:
         self.log_path = Path(log_path)
         self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                                     preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                                     preexec_fn=_preexec(preexec))
         self.failure: Optional[str] = None
 
     def last_error(self) -> str:

@@ -24,6 +24,7 @@ from nrd.control.nr_flow import NRController as NRFlow
 from nrd.controllers.base import Setpoint
 from nrd.core.config import ConfigError
 from nrd.core.frames import GRAVITY_MPS2
+from nrd.trajectories.base import output_at
 
 __all__ = ["NRController", "make", "variant_keys", "refuse_variants", "TYPE_MASK_RATES", "IDLE_THRUST_FRACTION"]
 
@@ -96,11 +97,11 @@ class NRController:
             self.controller.reset()  # hover input: the integrator starts at m g
             self._engaged = True
         x = vehicle.state_vector()
-        r_future = reference.sample(t + self.horizon_s).output
+        r_future = output_at(reference, t + self.horizon_s)  # r(t+T): the position and yaw, no derivatives
         step = self.controller.step(x, r_future, dt)
         cmd = self.thrust_model.throttle_from_force(step.u[0])
         sp = self._rates(t, step.u, cmd, step)
-        sp.r_future = tuple(r_future)
+        sp.r_future = r_future
         return sp
 
     def reset(self) -> None:

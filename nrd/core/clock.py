@@ -13,7 +13,7 @@ import asyncio
 import time
 from typing import Callable, Optional, Protocol
 
-__all__ = ["SupportsNow", "Clock", "WallClock", "SimClock"]
+__all__ = ["SupportsNow", "Clock", "Wake", "WallClock", "SimClock"]
 
 
 class SupportsNow(Protocol):
@@ -27,6 +27,39 @@ class Clock(SupportsNow, Protocol):
 
     async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
         """Return at ``t``, or earlier as soon as ``wake`` is set (it is then cleared)."""
+
+
+class Wake:
+    """A flag one waiter sleeps on: :meth:`set` (an I/O callback: a pose arrived) ends a pending
+    :meth:`WallClock.sleep_until` in one event-loop hop.
+
+    An ``asyncio.Event`` waited with a timeout (``asyncio.wait_for``) takes three hops -- the inner
+    task, wait_for's release callback, the waiting task -- each a pass of the selector: latency on the
+    pose-to-command path.  Here ``set`` resolves the sleeper's own future, whose deadline is a plain
+    ``call_later`` timer.  ``SimClock`` reads it like an Event (``is_set`` / ``clear``)."""
+
+    __slots__ = ("_flag", "_future")
+
+    def __init__(self) -> None:
+        self._flag = False
+        self._future: Optional[asyncio.Future] = None
+
+    def set(self) -> None:
+        self._flag = True
+        fut = self._future
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    def is_set(self) -> bool:
+        return self._flag
+
+    def clear(self) -> None:
+        self._flag = False
+
+
+def _resolve(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(None)
 
 
 class WallClock:
@@ -48,6 +81,19 @@ class WallClock:
 
     async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
         src = self._source
+        if isinstance(wake, Wake):  # one event-loop hop from set() to the return
+            if not wake.is_set():
+                loop = asyncio.get_running_loop()
+                fut = loop.create_future()
+                wake._future = fut
+                timer = loop.call_later(max(t - src(), 0.0), _resolve, fut)
+                try:
+                    await fut
+                finally:
+                    timer.cancel()
+                    wake._future = None
+            wake.clear()
+            return
         if wake is not None:  # event-driven: the I/O callback that sets ``wake`` ends the wait at once
             if not wake.is_set():
                 try:

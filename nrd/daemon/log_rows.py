@@ -23,14 +23,15 @@ _ETA = ("eta_thrust", "eta_p", "eta_q", "eta_r")
 
 def tick_row(t: float, phase: str, heartbeat, pose, pose_age_ms: float, r_now, r_future: Optional[tuple], sp,
              err_m: float, compute_us: float, jitter_ms: float, latency_ms: float, guard_kind: str) -> tuple:
-    """The row in LOG_COLUMNS order (``r_now``: RefSample or None; ``sp``: Setpoint or None)."""
+    """The row in LOG_COLUMNS order (``r_now``: the reference output (x, y, z, yaw) or None; ``sp``: Setpoint
+    or None)."""
     mode = heartbeat.mode_name if heartbeat is not None else ""
     armed = int(bool(heartbeat.armed)) if heartbeat is not None else -1
     if pose is not None:
         p, vel, att = tuple(pose.pos_ned_m), tuple(pose.vel_ned_mps), euler_from_quat(pose.quat_wxyz)
     else:
         p = vel = att = _NAN3
-    r = tuple(r_now.output) if r_now is not None else NAN4
+    r = tuple(r_now) if r_now is not None else NAN4
     rT = tuple(r_future) if r_future is not None else NAN4
     if sp is not None:
         d = sp.diagnostics

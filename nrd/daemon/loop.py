@@ -13,7 +13,11 @@ Each tick (``loop.rate_hz``, 100 Hz default):
 4. while the mission streams, the controller (:mod:`nrd.controllers`, through the
    :class:`~nrd.controllers.base.Controller` contract) computes the setpoint, the
    guard validates it (never sends NaN or out-of-range), and it is sent;
-5. one row goes to the flight log (:mod:`nrd.daemon.log_rows`), the metrics
+5. then the session sends what is due (HEARTBEAT, TIMESYNC, stream requests,
+   command retries: never before the setpoint), and what it and the autopilot
+   reported since the last tick (command results, stream refusals, STATUSTEXT)
+   goes to events.jsonl;
+6. one row goes to the flight log (:mod:`nrd.daemon.log_rows`), the metrics
    (:mod:`nrd.daemon.metrics`) and the live view.
 
 Tracking error: the received pose against the reference at the time that pose
@@ -29,13 +33,13 @@ loop waits on I/O: the only await is the clock's ``sleep_until``.
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 from typing import Callable, Optional
 
 
 from nrd.controllers.registry import make_controller
+from nrd.core.clock import Wake
 from nrd.core.quantiles import BoundedQuantiles
 from nrd.daemon.log_rows import tick_row
 from nrd.daemon.metrics import FlightMetrics
@@ -43,6 +47,7 @@ from nrd.daemon.summary import flight_summary
 from nrd.flight.mission import Mission, MissionTimes, Phase
 from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MAV_SEVERITY_NAMES, MavCmd
 from nrd.records.ticks_schema import LOG_COLUMNS
+from nrd.trajectories.base import output_at
 
 __all__ = ["Daemon"]
 
@@ -88,7 +93,7 @@ class Daemon:
         self.metrics = FlightMetrics(viewer=viewer is not None, transient_s=cfg.mission.transient_s)
         self.viewer = viewer  # optional live view: on_tick(t, row) / on_event(t, kind, fields) / close()
         self.on_progress = on_progress
-        self.pose_event: Optional[asyncio.Event] = None  # set by notify_received() on a new pose (schedule 'pose')
+        self.pose_event: Optional[Wake] = None  # set by notify_received() on a new pose (schedule 'pose')
         self._overran = False  # the last tick overran its period (the guard counts)
         self._stop_reason: Optional[str] = None
         self._kill = False
@@ -172,7 +177,7 @@ class Daemon:
 
     async def _run_pose_scheduled(self) -> None:
         clock = self.clock
-        self.pose_event = asyncio.Event()
+        self.pose_event = Wake()
         t_last = clock.now()
         while not self.mission.finished:
             deadline = t_last + 2.0 * self.period_s  # > the 16 ms pose gaps of PX4's 8 ms grid at 100 Hz
@@ -189,8 +194,6 @@ class Daemon:
         c0 = perf()
         v = self.vehicle
         mission = self.mission
-        self.session.tick(t)
-        self._drain_link(t)
         if self._kill:
             self._kill = False
             self._guard_event(t, self.guard.kill(t, "force disarm requested (nrd kill / signal)", phase=mission.phase))
@@ -201,7 +204,7 @@ class Daemon:
         if self._land_reason is not None:
             self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
             self._land_reason = None
-        c1 = perf()
+        c1 = c0
         mission.step(t, v)
         self._drain_mission_events()
         if self.on_progress is not None and mission.phase != self._last_phase:
@@ -213,10 +216,10 @@ class Daemon:
         airborne = mission.flying  # airborne phases, and a takeover's hold before OFFBOARD
         # the reference at the time the pose describes: the tracking error compares like with like
         t_ref = min(v.pose_time_s(pose), t) if pose is not None else t
-        r_now = ref.sample(max(t_ref, 0.0)) if airborne else None
+        r_now = output_at(ref, max(t_ref, 0.0)) if airborne else None  # (x, y, z, yaw)
         err = math.nan
         if r_now is not None and pose is not None:
-            p, rp = pose.pos_ned_m, r_now.pos_ned_m
+            p, rp = pose.pos_ned_m, r_now
             err = math.sqrt((p[0] - rp[0]) ** 2 + (p[1] - rp[1]) ** 2 + (p[2] - rp[2]) ** 2)
         c2 = perf()
         if mission.phase in Phase.STREAMING and mission.outcome is None:
@@ -248,8 +251,13 @@ class Daemon:
                 self.capture_to_send_ms.add(self._c2s_ms)  # the whole budget: capture to the wire
             c6 = perf()
         compute_us = (c6 - c0) * 1e6
+        # the link's periodic sends (HEARTBEAT, TIMESYNC, stream requests, command resends) after the setpoint
+        # left: they never delay it (a TIMESYNC every 10th tick, a HEARTBEAT every 100th, each a syscall)
+        self.session.tick(t)
+        self._drain_link(t)
+        c7 = perf()
         # stage durations (nrd.daemon.stages.STAGES order; log and viewer filled in by _record)
-        self._stages = [*self.session.take_rx_times(), c1 - c0, c2 - c1, (c3 - c2) + (c5 - c4), c4 - c3, c6 - c5,
+        self._stages = [*self.session.take_rx_times(), c7 - c6, c2 - c1, (c3 - c2) + (c5 - c4), c4 - c3, c6 - c5,
                         0.0, 0.0]
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
         if self.tick_hook is not None:
@@ -307,7 +315,7 @@ class Daemon:
         if sp is not None and sp.r_future is not None:
             r_future = sp.r_future
         elif r_now is not None:
-            r_future = tuple(mission.reference.sample(t + self.controller.horizon_s).output)
+            r_future = output_at(mission.reference, t + self.controller.horizon_s)
         latched = self.guard.latched
         perf = self.perf
         l0 = perf()
@@ -331,9 +339,9 @@ class Daemon:
             metrics.timing(compute_us, jitter_ms, latency_ms)
             metrics.stages.add(stages)
         if mission.phase == Phase.TRACK and r_now is not None and pose is not None:
-            metrics.tracking(t - mission.reference.t_track, pose.pos_ned_m, r_now.pos_ned_m, sp)
+            metrics.tracking(t - mission.reference.t_track, pose.pos_ned_m, r_now, sp)
             if self.truth_probe is not None and t - mission.reference.t_track >= metrics.transient_s:
-                self.truth_probe(min(v.pose_time_s(pose), t), tuple(r_now.pos_ned_m))
+                self.truth_probe(min(v.pose_time_s(pose), t), r_now[:3])
         if mission.phase != self._checkpoint_phase:
             self._checkpoint(t)
 

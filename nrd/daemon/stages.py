@@ -1,20 +1,21 @@
 """Where a tick's time goes: the wall time of each stage of every streaming tick, in bounded memory.  Pure.
 
-Stages, in the order the tick runs them (:meth:`nrd.daemon.loop.Daemon._tick`), us:
+Stages (:meth:`nrd.daemon.loop.Daemon._tick`), us:
 
 * ``receive`` -- MAVLink bytes parsed into messages since the previous tick (the transport calls the
   session between ticks: :meth:`nrd.link.session.MavSession.on_bytes`, :meth:`take_rx_times`);
 * ``state`` -- those messages applied to the state cache and the session (pose checks, TIMESYNC answers);
-* ``link`` -- the session's due sends (HEARTBEAT, TIMESYNC, stream requests, retries) and its events drained;
 * ``mission`` -- the mission's step, the reference at the pose's time and the tracking error;
 * ``guard`` -- the safety guard's checks of the vehicle and of the setpoint;
 * ``controller`` -- :meth:`nrd.controllers.base.Controller.track` (or ``idle``): the controller's whole call;
 * ``send`` -- the setpoint encoded (MAVLink 2) and written to the transport;
+* ``link`` -- then the session's due sends (HEARTBEAT, TIMESYNC, stream requests, retries) and its events
+  drained: after the setpoint, so they never delay it;
 * ``log`` -- the ticks.csv row built and buffered (a flush when due);
 * ``viewer`` -- the live view's per-tick call (0 without one).
 
-``compute`` (tick start to setpoint written, the loop's ``compute_us``) is link + mission + guard +
-controller + send; ``tick`` is the whole of it, compute + log + viewer.  ``receive`` and ``state`` run
+``compute`` (tick start to setpoint written, the loop's ``compute_us``) is mission + guard +
+controller + send; ``tick`` is the whole of it, compute + link + log + viewer.  ``receive`` and ``state`` run
 outside the tick, before it.
 """
 
@@ -27,8 +28,8 @@ from nrd.core.quantiles import BoundedQuantiles
 __all__ = ["STAGES", "COMPUTE_STAGES", "TickStages"]
 
 STAGES = ("receive", "state", "link", "mission", "guard", "controller", "send", "log", "viewer")
-#: the stages inside ``compute_us`` (tick start to setpoint written)
-COMPUTE_STAGES = ("link", "mission", "guard", "controller", "send")
+#: the stages inside ``compute_us`` (tick start to setpoint written); ``link`` runs after the setpoint
+COMPUTE_STAGES = ("mission", "guard", "controller", "send")
 
 
 class TickStages:

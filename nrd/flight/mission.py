@@ -57,7 +57,7 @@ import numpy as np
 
 from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavCmd, MavResult, result_name
 from nrd.link.px4_modes import BASE_MODE_CUSTOM, AutoSubMode, MainMode
-from nrd.trajectories.base import RefSample
+from nrd.trajectories.base import RefSample, output_at
 from nrd.trajectories.transition import QuinticTransition
 from nrd.trajectories.waypoints import WaypointTrajectory
 
@@ -115,6 +115,7 @@ class MissionReference:
         z3 = np.zeros(3)
         # SETTLE holds the start at rest: an un-ramped trajectory (ramp_s = 0) starts moving only when TRACK does
         self._settle = RefSample(self.start_ned_m.copy(), z3, z3, z3, z3, self.start_yaw, 0.0, 0.0)
+        self._settle_output = _output_of(self._settle)
         self.t_takeoff = t_takeoff
         self.t_settle = t_takeoff + times.takeoff_duration_s
         self.t_track = self.t_settle + times.settle_s
@@ -129,6 +130,7 @@ class MissionReference:
         self.back = QuinticTransition(end, self.start_ned_m, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad),
                                       times.return_duration_s, name="return")
         self._hold: Optional[RefSample] = None
+        self._hold_output = self._settle_output
         self._hold_from: float = math.inf
         #: bumped whenever the reference is changed at run time (tables of it must be rebuilt)
         self.version = 0
@@ -137,6 +139,7 @@ class MissionReference:
         """From ``t`` on, the reference is a hold at ``pos_ned_m`` (safe path)."""
         z = np.zeros(3)
         self._hold = RefSample(np.array(pos_ned_m, dtype=float), z, z, z, z, float(yaw_rad), 0.0, 0.0)
+        self._hold_output = _output_of(self._hold)
         self._hold_from = t
         self.version += 1
 
@@ -160,6 +163,18 @@ class MissionReference:
             return self.traj.sample(t - self.t_track)
         return self.back.sample(t - self.t_return)
 
+    def output_at(self, t: float) -> tuple[float, float, float, float]:
+        """r(t) = (x, y, z, yaw): :meth:`sample`'s position and yaw without its derivative stack."""
+        if t >= self._hold_from:
+            return self._hold_output
+        if t < self.t_settle:
+            return output_at(self.takeoff, max(0.0, t - self.t_takeoff))
+        if t < self.t_track:
+            return self._settle_output
+        if t < self.t_return:
+            return output_at(self.traj, t - self.t_track)
+        return output_at(self.back, t - self.t_return)
+
     def phase_at(self, t: float) -> str:
         if t < self.t_settle:
             return Phase.TAKEOFF
@@ -170,6 +185,11 @@ class MissionReference:
         if t < self.t_end:
             return Phase.RETURN
         return Phase.LAND
+
+
+def _output_of(s: RefSample) -> tuple[float, float, float, float]:
+    p = s.pos_ned_m
+    return (float(p[0]), float(p[1]), float(p[2]), float(s.yaw_rad))
 
 
 def _shortest(a: float) -> float:

@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["RefSample", "Trajectory"]
+__all__ = ["RefSample", "Trajectory", "output_at"]
 
 
 @dataclass(frozen=True)
@@ -77,3 +77,14 @@ class Trajectory(Protocol):
     def duration_s(self) -> float | None: ...
 
     def sample(self, t_s: float) -> RefSample: ...
+
+
+def output_at(traj, t_s: float) -> tuple[float, float, float, float]:
+    """r(t) = (x, y, z, yaw) of ``traj`` at ``t_s``: its ``output_at`` where it has one (the position only,
+    no derivative stack), else ``tuple(traj.sample(t_s).output)``; the same numbers either way."""
+    f = getattr(traj, "output_at", None)
+    if f is not None:
+        return f(t_s)
+    s = traj.sample(t_s)
+    p = s.pos_ned_m
+    return (float(p[0]), float(p[1]), float(p[2]), float(s.yaw_rad))

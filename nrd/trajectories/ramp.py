@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from nrd.trajectories import _checks
-from nrd.trajectories.base import RefSample, Trajectory
+from nrd.trajectories.base import RefSample, Trajectory, output_at
 
 __all__ = ["RampedTrajectory", "ramp_warp"]
 
@@ -123,6 +123,13 @@ class RampedTrajectory:
         if t >= self.ramp_s:
             return self.inner.sample(t - 0.5 * self.ramp_s)
         return RefSample.from_stack(self.derivative_stack(t))
+
+    def output_at(self, t_s: float) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) at ``t_s``: ``inner`` at the warped time tau(t) (row 0 of the chain rule)."""
+        t = _checks.time_s(t_s)
+        if t >= self.ramp_s:
+            return output_at(self.inner, t - 0.5 * self.ramp_s)
+        return output_at(self.inner, self.warp(t)[0])
 
     def __repr__(self) -> str:
         return f"RampedTrajectory({self.inner!r}, ramp_s={self.ramp_s:g})"

@@ -118,6 +118,9 @@ class SinusoidTrajectory:
         const[0, 3] = self._yaw0
         const[1, 3] = self._yaw_rate
         self._const = const.reshape(20)
+        self._out0 = tuple(float(v) for v in const[0])
+        self._terms_flat = tuple((int(t.axis), float(t.amplitude_m), float(t.omega_radps), float(t.phase_rad))
+                                 for t in self.terms)
 
     @property
     def period_s(self) -> float | None:
@@ -140,6 +143,16 @@ class SinusoidTrajectory:
 
     def sample(self, t_s: float) -> RefSample:
         return RefSample.from_stack(self.derivative_stack(t_s))
+
+    def output_at(self, t_s: float) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) at ``t_s``: center + sum a sin(w t + phi) per axis, yaw0 + yaw rate t (row 0 of the stack)."""
+        t = _checks.time_s(t_s)
+        out = list(self._out0)
+        sin = math.sin
+        for axis, a, w, phi in self._terms_flat:
+            out[axis] += a * sin(w * t + phi)
+        out[3] += self._yaw_rate * t
+        return (out[0], out[1], out[2], out[3])
 
     def __repr__(self) -> str:
         return f"SinusoidTrajectory({self.name!r}, period_s={self._period}, terms={len(self.terms)})"

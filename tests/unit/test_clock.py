@@ -54,3 +54,43 @@ def test_wallclock_deadline_and_wake():
     assert late >= 0.0  # never returns before the deadline
     assert woke_after < 0.5  # the event ended the wait long before the 1 s deadline
     assert timeout_wait >= 0.0095
+
+
+def test_wake_ends_a_wallclock_sleep_in_one_hop_and_the_deadline_still_holds():
+    from nrd.core.clock import Wake
+
+    async def go():
+        c = WallClock()
+        loop = asyncio.get_running_loop()
+        w = Wake()
+        hops = []
+
+        def count():  # one callback per loop pass until the sleeper returns
+            hops.append(1)
+            if not done:
+                loop.call_soon(count)
+
+        done = False
+
+        def arrive():
+            w.set()
+            loop.call_soon(count)
+
+        loop.call_later(0.005, arrive)
+        t1 = c.now()
+        await c.sleep_until(t1 + 1.0, wake=w)
+        done = True
+        woke_after = c.now() - t1
+        cleared = not w.is_set()
+        t2 = c.now()
+        await c.sleep_until(t2 + 0.01, wake=Wake())  # never set: returns at the deadline
+        w.set()  # set before the sleep: returns at once, cleared
+        t3 = c.now()
+        await c.sleep_until(t3 + 1.0, wake=w)
+        return woke_after, cleared, c.now() - t2, c.now() - t3, len(hops), w.is_set()
+
+    woke_after, cleared, timeout_wait, already, hops, still = asyncio.run(go())
+    assert woke_after < 0.5 and cleared
+    assert timeout_wait >= 0.0095
+    assert already < 0.5 and not still
+    assert hops <= 2  # the sleeper ran in the pass after set() (an Event under wait_for needs three)

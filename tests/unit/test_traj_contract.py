@@ -109,3 +109,30 @@ def test_protocol_and_finite_output(name):
 def test_bad_sample_time_is_a_clear_error(t):
     with pytest.raises(ValueError, match="t_s must be a finite number >= 0"):
         make_trajectory("circle_horizontal").sample(t)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@given(t=st.floats(0.0, 60.0, allow_nan=False))
+@settings(max_examples=60, deadline=None)
+def test_output_at_is_the_samples_position_and_yaw(name, t):
+    # the position-only path (no derivative stack) the daemon and nr use: r(t) of sample(t), to round-off
+    from nrd.trajectories.base import output_at
+
+    traj = make_trajectory(name)
+    got = output_at(traj, t)
+    want = traj.sample(t).output
+    assert len(got) == 4 and all(type(v) is float for v in got)
+    assert np.allclose(got, want, rtol=0.0, atol=1e-12 * (1.0 + np.max(np.abs(want))))
+
+
+def test_mission_reference_output_at_follows_every_phase_and_the_hold():
+    from nrd.flight.mission import MissionReference, MissionTimes
+    from nrd.trajectories.base import output_at
+
+    times = MissionTimes(stream_before_offboard_s=1.0, command_timeout_s=1.0, takeoff_duration_s=4.0, settle_s=2.0,
+                         duration_s=10.0, return_duration_s=4.0, land_timeout_s=5.0)
+    ref = MissionReference(make_trajectory("lemniscate"), 3.0, (0.1, 0.2, 0.0), 0.3, times)
+    for t in np.linspace(0.0, 30.0, 601):  # before take-off, take-off, settle, track, return, after
+        assert np.allclose(output_at(ref, float(t)), ref.sample(float(t)).output, rtol=0.0, atol=1e-12)
+    ref.hold_from(20.0, (1.0, 2.0, -3.0), 0.5)
+    assert ref.output_at(25.0) == (1.0, 2.0, -3.0, 0.5) and ref.output_at(19.0) == output_at(ref, 19.0)
