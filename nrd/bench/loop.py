@@ -13,18 +13,29 @@ it reports, as median / p99 / max (:func:`nrd.bench.stats.summarize`):
 * ``fresh_latency_ms`` -- the same, for only the first command after each new
   pose (wait for the next tick plus compute).
 
+Where each tick's time goes: the summary's per-stage breakdown (``stages_us``,
+:mod:`nrd.daemon.stages`: receive, state, link, mission, guard, controller, send,
+log, viewer, and the whole tick), and the ratios of :func:`tick_ratios`: the
+tick's median compute minus the controller stage's median, against the linear NR
+step's median measured in the same run (:func:`nrd.bench.controller.bench_controller`).
+``stress``: the flights beside the CPU and fsync load of :mod:`nrd.bench.stress`;
+``make_viewer``: with the live view on.
+
 Targets (issue 5, on the 2-core reference machine, at 100 Hz):
-jitter p99 <= 1 ms and latency p99 <= 2 ms (:data:`LOOP_TARGETS`), shown as held or
-missed with the measured number; never relaxed.  The latency has a floor the
+jitter p99 <= 1 ms and latency p99 <= 2 ms (:data:`LOOP_TARGETS`); issue 17's
+(:func:`targets_for`): overhead ratio <= 10, with nr-plus the whole tick's p99 <= 1 ms,
+with the pose schedule latency p99 <= 1 ms (<= 2 ms under the stress load).  Shown
+as held or missed with the measured number; never relaxed.  The latency has a floor the
 compute time does not set: the tick is not synchronised with the pose, which PX4
 publishes on its 8 ms estimator grid, so a pose waits 0..1 tick period (10 ms at
 100 Hz) before a command uses it, and later ticks reuse it until the next pose.
 
-JSON (:func:`bench_loop`): ``{"traj", "duration_s", "quick", "rates": [row, ...],
-"targets": [target, ...]}``; a row is ``{"rate_hz", "outcome", "abort_reason",
-"overruns", "ticks", "jitter_ms", "compute_us", "latency_ms", "fresh_latency_ms",
-"log_dir"}`` (each timing a ``{median, p99, max, n}`` dict or None); a target
-is ``{"rate_hz", "metric", "stat", "limit", "measured", "held"}``.
+JSON (:func:`bench_loop`): ``{"traj", "duration_s", "quick", "controller", "schedule",
+"stress", "viewer", "linear_step_us", "rates": [row, ...], "targets": [target, ...]}``;
+a row is ``{"rate_hz", "outcome", "abort_reason", "overruns", "ticks", "jitter_ms",
+"compute_us", "latency_ms", "fresh_latency_ms", "stages_us", "ratios", "log_dir"}``
+(each timing a ``{median, p99, max, n}`` dict or None); a target is ``{"rate_hz",
+"metric", "stat", "limit", "measured", "held"}``.
 """
 
 from __future__ import annotations
