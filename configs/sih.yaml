@@ -164,7 +164,7 @@ sim:
   scenario: null                 # configs/scenarios names (comma-separated) or paths; null = nominal
   physics_rate_hz: 500.0         # physics and PX4 rate-loop rate (250..1000)
   seed: null                     # random seed; null = the scenario's
-  own_cpu: true                  # the embedded mock on a CPU of its own, nrd on the others (PX4 has its own processor)
+  mock_batch: true               # the embedded mock as SCHED_BATCH: it never preempts nrd (PX4 has its own processor)
 
 # Where the pose comes from (nrd/pose): the authoritative source; the controller and the guard use
 # only its poses (another attached source's are kept apart, e.g. to compare mocap with PX4).

@@ -312,9 +312,9 @@ class SimSettings:
     scenario: Optional[str] = None
     physics_rate_hz: float = bounded(500.0, 250.0, 1000.0, unit="Hz", doc="sitl_mock physics / PX4 rate loop")
     seed: Optional[int] = None
-    own_cpu: bool = field(default=True, metadata={
-        "doc": "the embedded sitl_mock on a CPU of its own and nrd on the others, as PX4 has its own processor "
-               "(needs 2+ CPUs; nrd.app.cpus)"})
+    mock_batch: bool = field(default=True, metadata={
+        "doc": "the embedded sitl_mock as a SCHED_BATCH process: it never preempts nrd on wake-up, as PX4 on its "
+               "own processor cannot (nrd.app.mock_sched)"})
 
     def __post_init__(self) -> None:
         check_ranges(self)

@@ -29,7 +29,7 @@ from typing import Callable, Optional, Sequence
 
 from nrd.core.clock import SimClock, WallClock
 from nrd.controllers.registry import make_controller
-from nrd.app.cpus import CpuSplit
+from nrd.app.mock_sched import batch_preexec
 from nrd.app.signals import SignalEscalation
 from nrd.daemon import Daemon
 from nrd.records.ticks_schema import LOG_COLUMNS
@@ -271,15 +271,14 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     log = _open_log(traj.name, controller.name, run_root, clock)
     mock = None
     mocap_proto = None
-    cpus = CpuSplit(enabled=connect is None and cfg.sim.own_cpu)
     if connect is None:
         if cfg.pose.mocap and cfg.pose.address is None:  # the embedded mock is the motion-capture system too
             mocap_proto = cfg.pose.source
         mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                             transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
                             log.run_dir / MOCK_LOG_FILE, cfg.link.signing_key_file, mocap=mocap_proto,
-                            truth_log=log.run_dir / TRUTH_LOG_FILE, preexec=cpus.child_preexec())
-        cpus.apply()
+                            truth_log=log.run_dir / TRUTH_LOG_FILE,
+                            preexec=batch_preexec() if cfg.sim.mock_batch else None)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -334,7 +333,6 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         transport.close()
         if mock is not None:
             mock.stop()
-        cpus.restore()
     return summary
 
 
@@ -410,7 +408,7 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
 
 
 def _preexec(then: Optional[Callable[[], None]]):
-    """The child's preexec_fn: ``then`` (the CPU split), and on Linux die with the parent."""
+    """The child's preexec_fn: ``then`` (its scheduling policy), and on Linux die with the parent."""
     if not sys.platform.startswith("linux"):
         return None
     if then is None:

@@ -46,6 +46,7 @@ import dataclasses
 import math
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable, Iterable, Mapping, Optional, Sequence
 
@@ -142,15 +143,39 @@ def _run_rate(cfg, traj, rate_hz: float, duration_s: Optional[float], run_root: 
               make_viewer=None) -> dict:
     from nrd.app.runner import run_fly
 
+    from nrd.controllers.registry import make_controller
+
     cfg_r = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, rate_hz=float(rate_hz)))
     viewer = make_viewer(traj) if make_viewer is not None else None
-    summary = run_fly(cfg_r, traj, cfg.loop.controller, connect=None, duration_s=duration_s, run_root=run_root,
+    controller = make_controller(cfg.loop.controller, cfg_r)
+    in_flight = _time_linear_steps(controller)
+    summary = run_fly(cfg_r, traj, controller, connect=None, duration_s=duration_s, run_root=run_root,
                       on_progress=on_progress, viewer=viewer)
     stats = tick_stats(Path(summary["log_dir"]) / "ticks.csv")
     return {"rate_hz": float(rate_hz), "outcome": summary["outcome"], "abort_reason": summary.get("abort_reason"),
             "overruns": summary["overruns"], "ticks": stats["ticks"],
             **{m: stats[m] for m in _METRICS + ("fresh_latency_ms",)},
-            "stages_us": summary.get("tick_stages_us"), "log_dir": summary["log_dir"]}
+            "stages_us": summary.get("tick_stages_us"),
+            "linear_step_in_flight_us": summarize(in_flight) if in_flight else None, "log_dir": summary["log_dir"]}
+
+
+def _time_linear_steps(controller) -> list:
+    """With ``nr`` (the paper's linear predictor): the wall time (us) of each NR step inside the flight, the
+    ticks' own conditions (caches, scheduling), beside the hot-loop figure of :mod:`nrd.bench.controller`."""
+    flow = getattr(controller, "controller", None)
+    if getattr(controller, "name", None) != "nr" or flow is None or not hasattr(flow, "step"):
+        return []
+    samples: list = []
+    step, perf = flow.step, time.perf_counter
+
+    def timed(*args, **kw):
+        t0 = perf()
+        out = step(*args, **kw)
+        samples.append((perf() - t0) * 1e6)
+        return out
+
+    flow.step = timed
+    return samples
 
 
 def tick_ratios(row: Mapping, linear_step_us: Optional[float]) -> dict:
@@ -255,8 +280,12 @@ def format_stages(result: Mapping) -> list[str]:
         if q.get("overhead_us") is not None:
             lin = q.get("linear_step_us")
             lines.append(f"  compute - controller = {q['overhead_us']:.1f} us"
-                         + (f" = {q['overhead_ratio']:.1f}x the linear NR step ({lin:.2f} us, same run)"
+                         + (f" = {q['overhead_ratio']:.1f}x the linear NR step ({lin:.2f} us, hot loop, same run)"
                             if q.get("overhead_ratio") is not None else ""))
+            fl = r.get("linear_step_in_flight_us")
+            if fl and fl.get("median"):
+                lines.append(f"  the linear NR step inside this flight: {fl['median']:.1f} us median, so compute - "
+                             f"controller = {q['overhead_us'] / fl['median']:.1f}x it")
     return lines
 
 

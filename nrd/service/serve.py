@@ -26,7 +26,7 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
                 on_ready: Optional[Callable[[object], None]] = None) -> dict:
     """Run the service until a stop signal; the last mission's summary (``on_ready(service)`` once it listens)."""
     from nrd.app.mocap import build_mocap
-    from nrd.app.cpus import CpuSplit
+    from nrd.app.mock_sched import batch_preexec
     from nrd.app.runner import MOCK_LOG_FILE, EmbeddedMock, _vehicle_state, open_link
     from nrd.app.runtime import DaemonLock
     from nrd.pose.mocap import PoseSourceError
@@ -73,7 +73,6 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
     log = ServiceLog(service_dir / "events.jsonl")
     transport, session = open_link(cfg, clock, state, connect, on_received=on_received, on_event=on_transport_event)
     mock = None
-    cpus = None
     server = None
     parts = None
     loop = asyncio.get_running_loop()
@@ -85,11 +84,10 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
         if connect is None:
             if cfg.pose.mocap and cfg.pose.address is None:
                 mocap_proto = cfg.pose.source
-            cpus = CpuSplit(enabled=cfg.sim.own_cpu)  # the stand-in PX4 on its own CPU (nrd.app.cpus)
             mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
                                 transport.local_address[1], EMBEDDED_MOCK_LIFETIME_S, service_dir / MOCK_LOG_FILE,
-                                cfg.link.signing_key_file, mocap=mocap_proto, preexec=cpus.child_preexec())
-            cpus.apply()
+                                cfg.link.signing_key_file, mocap=mocap_proto,
+                                preexec=batch_preexec() if cfg.sim.mock_batch else None)  # nrd.app.mock_sched
         service = Service(cfg, clock, session, state, run_root=run_root, connect_label=label,
                           vehicle_name=(vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name,
                           notifier=notifier, journal=journal, log=log, on_progress=on_progress, transport=transport)
@@ -126,8 +124,6 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
         log.close()
         if mock is not None:
             mock.stop()
-        if cpus is not None:
-            cpus.restore()
         notifier.close()
         journal.close()
         lock.release()

@@ -1,0 +1,29 @@
+"""The embedded mock's scheduling policy (nrd.app.mock_sched): a child started with it is SCHED_BATCH."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from nrd.app.mock_sched import batch_preexec
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="Linux scheduling policies")
+def test_a_child_started_with_the_preexec_is_sched_batch_and_runs_the_chained_preexec(tmp_path):
+    marker = tmp_path / "chained"
+    code = "import os, sys; sys.stdout.write(str(os.sched_getscheduler(0)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         preexec_fn=batch_preexec(lambda: marker.write_text("ran")))
+    assert int(out.stdout) == os.SCHED_BATCH
+    assert marker.read_text() == "ran"
+    plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert int(plain.stdout) == os.sched_getscheduler(0)  # nrd itself keeps its own policy
+
+
+def test_the_config_switch_is_on_by_default():
+    from nrd.app.config import load_app_config
+
+    assert load_app_config(None).sim.mock_batch is True
