@@ -50,10 +50,22 @@ class QuinticTransition:
         p1 = np.append(np.asarray(end_pos_ned_m, float), end_yaw_rad)
         self._c = _coefficients(p0, v0, a0, p1, z, z, self._D)  # (6, 4): x, y, z, yaw
         self._end = p1
+        self._cols = tuple(tuple(float(v) for v in self._c[:, i]) for i in range(4))  # per output, c_0..c_5
+        self._end_out = tuple(float(v) for v in p1)
 
     @property
     def duration_s(self) -> float:
         return self._D
+
+    def output_at(self, t_s: float) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) at ``t_s``: each output's quintic by Horner's rule (the end after D)."""
+        if t_s >= self._D:
+            return self._end_out
+        s = max(float(t_s), 0.0)
+        out = []
+        for c0, c1, c2, c3, c4, c5 in self._cols:
+            out.append(c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5)))))
+        return (out[0], out[1], out[2], out[3])
 
     def sample(self, t_s: float) -> RefSample:
         s = min(max(float(t_s), 0.0), self._D)

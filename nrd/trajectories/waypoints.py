@@ -193,6 +193,21 @@ class WaypointTrajectory:
     def sample(self, t_s: float) -> RefSample:
         return RefSample.from_stack(self.derivative_stack(t_s))
 
+    def output_at(self, t_s: float) -> tuple[float, float, float, float]:
+        """(x, y, z, yaw) at ``t_s``: row 0 of :meth:`derivative_stack`, the segment's polynomial in s by Horner."""
+        t = _checks.time_s(t_s)
+        if t <= self._t[0] or t >= self._t[-1]:
+            row = self._first[0] if t <= self._t[0] else self._last[0]
+            return (float(row[0]), float(row[1]), float(row[2]), float(row[3]))
+        i = min(bisect.bisect_right(self._t, t) - 1, len(self._h) - 1)
+        s = (t - self._t[i]) / self._h[i]
+        d = self._d[i][0]  # the position row's (6, 4) coefficients: powers of s by output
+        out = []
+        for j in range(4):
+            c = d[:, j].tolist()
+            out.append(float(c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))))
+        return (out[0], out[1], out[2], out[3])
+
     def __repr__(self) -> str:
         return f"WaypointTrajectory({self.name!r}, {len(self._t)} waypoints, duration_s={self.duration_s:g})"
 
