@@ -14,6 +14,7 @@ For a 1.69 kg x500-class vehicle (10-inch props) this gives ~200 W at hover,
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -47,12 +48,26 @@ class BatteryState:
 
 def open_circuit_voltage_per_cell(soc: float) -> float:
     """Piecewise-linear LiPo OCV curve."""
-    s = min(max(soc, 0.0), 1.0)
-    for i in range(1, len(_SOC)):
-        if s <= _SOC[i]:
-            f = (s - _SOC[i - 1]) / (_SOC[i] - _SOC[i - 1])
-            return _OCV[i - 1] + f * (_OCV[i] - _OCV[i - 1])
-    return _OCV[-1]
+    return _ocv_per_cell(min(max(soc, 0.0), 1.0))
+
+
+#: per segment i: (SoC_{i-1}, SoC_i, SoC_i - SoC_{i-1}, OCV_{i-1}, OCV_i - OCV_{i-1})
+_SEGMENTS = tuple((_SOC[i - 1], _SOC[i], _SOC[i] - _SOC[i - 1], _OCV[i - 1], _OCV[i] - _OCV[i - 1])
+                  for i in range(1, len(_SOC)))
+_LAST_SEGMENT: list = [_SEGMENTS[-1]]  # the segment last used: the SoC moves slowly
+
+
+def _ocv_per_cell(soc: float) -> float:
+    """Linear interpolation on the first segment whose upper breakpoint is at or above the clamped SoC
+    (NaN: the full-charge voltage, as the curve's scan gives)."""
+    s = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
+    lo, hi, span, v_lo, dv = seg = _LAST_SEGMENT[0]
+    if not lo < s <= hi:  # outside the remembered segment (or on its lower breakpoint): look it up
+        if s != s:
+            return _OCV[-1]
+        lo, hi, span, v_lo, dv = seg = _SEGMENTS[max(1, bisect.bisect_left(_SOC, s)) - 1]
+        _LAST_SEGMENT[0] = seg
+    return v_lo + (s - lo) / span * dv
 
 
 def battery_step(state: BatteryState, rotor_thrusts_n, dt_s: float, p: BatteryParams) -> BatteryState:
@@ -67,6 +82,35 @@ def battery_step(state: BatteryState, rotor_thrusts_n, dt_s: float, p: BatteryPa
     current = power / voltage if voltage > 0 else 0.0
     soc = max(0.0, state.soc - current * dt_s / (3600.0 * p.capacity_ah))
     return BatteryState(soc, voltage, current)
+
+
+_CONSTS: list = [None, None]  # (params, (k, fm * eta, R, cells, 3600 C)) of the last fast step
+
+
+def _constants(p: BatteryParams) -> tuple:
+    """``(k = 1 / sqrt(2 rho A), FM eta, R, cells, 3600 C)``, as :func:`battery_step` forms them."""
+    if _CONSTS[0] is not p:
+        area = math.pi * p.rotor_radius_m ** 2
+        _CONSTS[0] = p
+        _CONSTS[1] = (1.0 / math.sqrt(2.0 * AIR_DENSITY_KGPM3 * area), p.figure_of_merit * p.drive_efficiency,
+                      p.internal_resistance_ohm, p.cells, 3600.0 * p.capacity_ah)
+    return _CONSTS[1]
+
+
+def _battery_step_fast(state: BatteryState, rotor_thrusts_n, dt_s: float, p: BatteryParams) -> BatteryState:
+    """:func:`battery_step` for 4 rotor thrusts, its constants formed once per parameter set (the same numbers)."""
+    k, fm_eta, r_int, cells, charge_as = _constants(p)
+    t0, t1, t2, t3 = rotor_thrusts_n
+    # max(t, 0) written out (the same value, NaN included)
+    induced = ((0.0 if t0 < 0.0 else t0) ** 1.5 * k + (0.0 if t1 < 0.0 else t1) ** 1.5 * k
+               + (0.0 if t2 < 0.0 else t2) ** 1.5 * k + (0.0 if t3 < 0.0 else t3) ** 1.5 * k)  # fmt: skip
+    power = p.avionics_w + induced / fm_eta
+    ocv = cells * _ocv_per_cell(state.soc)
+    disc = ocv * ocv - 4.0 * power * r_int
+    voltage = 0.5 * (ocv + math.sqrt(disc)) if disc > 0 else 0.5 * ocv
+    current = power / voltage if voltage > 0 else 0.0
+    soc = state.soc - current * dt_s / charge_as
+    return BatteryState(soc if soc > 0.0 else 0.0, voltage, current)  # max(0, soc)
 
 
 def initial_battery(p: BatteryParams) -> BatteryState:

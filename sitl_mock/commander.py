@@ -70,6 +70,7 @@ __all__ = [
 
 #: MAV_LANDED_STATE (EXTENDED_SYS_STATE.landed_state)
 LANDED = {"UNDEFINED": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKEOFF": 3, "LANDING": 4}
+_ON_GROUND, _IN_AIR, _LANDING = LANDED["ON_GROUND"], LANDED["IN_AIR"], LANDED["LANDING"]
 #: MAV_STATE (HEARTBEAT.system_status)
 MAV_STATE = {"UNINIT": 0, "STANDBY": 3, "ACTIVE": 4, "CRITICAL": 5}
 
@@ -321,8 +322,8 @@ class Commander:
                 self.failsafe = False
                 self.override = None
                 self._loss_text_s = None
-                if self.landed_state == LANDED["LANDING"]:
-                    self.landed_state = LANDED["IN_AIR"]
+                if self.landed_state == _LANDING:
+                    self.landed_state = _IN_AIR
         if not (self.armed and self.intention == OFFBOARD and self.override is None) or self.failsafe:
             return
         if self.signal_fresh(t_s):
@@ -344,31 +345,31 @@ class Commander:
         self.override = {"rtl": RTL, "land": LAND, "hold": LOITER, "position": POSCTL}[action]
         if action == "rtl":
             self.outbox.append(Text(SEV_INFO, "RTL: land at destination\t"))
-        if self.override in (RTL, LAND) and self.landed_state == LANDED["IN_AIR"]:
-            self.landed_state = LANDED["LANDING"]
+        if self.override in (RTL, LAND) and self.landed_state == _IN_AIR:
+            self.landed_state = _LANDING
 
     def _land_detector(self, t_s: float, on_ground: bool) -> None:
         p = self.params
         if not self.armed:
-            if self.landed_state != LANDED["ON_GROUND"] and self.disarmed_in_air_s is not None:
+            if self.landed_state != _ON_GROUND and self.disarmed_in_air_s is not None:
                 if t_s >= self.disarmed_in_air_s + p.disarmed_on_ground_s:
-                    self.landed_state = LANDED["ON_GROUND"]
+                    self.landed_state = _ON_GROUND
                     self.disarmed_in_air_s = None
             return
         if not on_ground:
             self.ground_since_s = None
-            if self.landed_state == LANDED["ON_GROUND"]:
-                self.landed_state = LANDED["IN_AIR"]
+            if self.landed_state == _ON_GROUND:
+                self.landed_state = _IN_AIR
                 self.took_off = True
                 self.landed_at_s = None
                 self.outbox.append(Text(SEV_INFO, "Takeoff detected\t"))
-            if self.nav_state in (LAND, RTL) and self.landed_state == LANDED["IN_AIR"]:
-                self.landed_state = LANDED["LANDING"]
+            if self.nav_state in (LAND, RTL) and self.landed_state == _IN_AIR:
+                self.landed_state = _LANDING
             return
         if self.ground_since_s is None:
             self.ground_since_s = t_s
-        if self.landed_state != LANDED["ON_GROUND"] and t_s >= self.ground_since_s + p.land_detect_s:
-            self.landed_state = LANDED["ON_GROUND"]
+        if self.landed_state != _ON_GROUND and t_s >= self.ground_since_s + p.land_detect_s:
+            self.landed_state = _ON_GROUND
             self.landed_at_s = t_s
             self.outbox.append(Text(SEV_INFO, "Landing detected\t"))
         if self.landed_at_s is not None and t_s >= self.landed_at_s + self.px4.com_disarm_land:

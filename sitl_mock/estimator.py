@@ -48,7 +48,7 @@ from typing import NamedTuple, Optional, Sequence
 import numpy as np
 
 from nrd.core.config import bounded, check_ranges
-from nrd.core.frames import euler_from_quat, quat_from_euler, quat_multiply
+from nrd.core.frames import euler_from_quat, quat_from_euler, quat_multiply_tuple
 
 from sitl_mock.physics import PhysicsState
 
@@ -139,6 +139,13 @@ class Estimator:
         self._last_us: Optional[int] = None
         c = self.config
         self._has_att_bias = any(v != 0.0 for v in c.att_bias_rad)
+        self._derived = (None, False, False)  # (config, noisy, attitude noise) of the config last published with
+        self._schedule()
+
+    def _schedule(self) -> None:
+        """The earliest next stamp over the streams and the history horizon it implies."""
+        self._next_min_us = min(self._next_us.values())
+        self._horizon_us = self._next_min_us - self._delay_us
 
     def update(self, t_s: float, truth: PhysicsState, rates_frd_radps: Sequence[float] | None = None,
                aid: Optional[Aid] = None) -> None:
@@ -153,15 +160,17 @@ class Estimator:
             raise ValueError(f"update times must not decrease: {t_s} s after {self._last_us * 1e-6} s")
         self._last_us = t_us
         hist = self._history
-        rates = None if rates_frd_radps is None else tuple(float(v) for v in rates_frd_radps)
+        rates = None if rates_frd_radps is None else tuple(map(float, rates_frd_radps))
         hist.append((t_us, truth, rates) if aid is None else (t_us, truth, rates, aid))
-        for stream, period in self._period_us.items():
-            while self._next_us[stream] <= t_us:
-                stamp = self._next_us[stream]
-                self._published[stream].append(self._publish(stamp))
-                self._next_us[stream] = stamp + period
+        if t_us >= self._next_min_us:
+            for stream, period in self._period_us.items():
+                while self._next_us[stream] <= t_us:
+                    stamp = self._next_us[stream]
+                    self._published[stream].append(self._publish(stamp))
+                    self._next_us[stream] = stamp + period
+            self._schedule()
         # keep the last record at or before the oldest time a future publication needs
-        horizon = min(self._next_us.values()) - self._delay_us
+        horizon = self._horizon_us
         while len(hist) > 1 and hist[1][0] <= horizon:
             hist.popleft()
 
@@ -184,19 +193,33 @@ class Estimator:
             )
         return None
 
+    def _latest(self, stream: str) -> Estimate | None:
+        """:meth:`sample` at the time of the last :meth:`update` (every stamp up to it is published): the newest."""
+        pubs = self._published[stream]
+        return pubs[-1] if pubs else None
+
     # --- internals ----------------------------------------------------------------------------
 
     def _record_at(self, t_us: int) -> tuple:
         """The latest record at or before ``t_us`` (the oldest if none is that old)."""
-        chosen = self._history[0]
-        for rec in self._history:
-            if rec[0] > t_us:
-                break
-            chosen = rec
-        return chosen
+        hist = self._history
+        for i in range(len(hist) - 1, 0, -1):
+            rec = hist[i]
+            if rec[0] <= t_us:
+                return rec
+        return hist[0]
+
+    def _noise_flags(self) -> tuple[bool, bool]:
+        """(any noise, attitude noise) of the current config (it may be replaced, e.g. by ``pose_jump``)."""
+        c = self.config
+        if self._derived[0] is not c:
+            self._derived = (c, c.noisy, any(v != 0.0 for v in c.att_noise_std_rad))
+        return self._derived[1], self._derived[2]
 
     def _publish(self, stamp_us: int) -> Estimate:
         c = self.config
+        derived = self._derived
+        noisy, att_noisy = derived[1:] if derived[0] is c else self._noise_flags()
         valid_us = stamp_us - self._delay_us
         rec = self._record_at(valid_us)
         s = rec[1]
@@ -206,38 +229,48 @@ class Estimator:
         if aid is not None:
             p_src = tuple(t if a is None else a for t, a in zip(p_src, aid.pos_ned_m))
             v_src = tuple(t if a is None else a for t, a in zip(v_src, aid.vel_ned_mps))
-        if c.noisy:
+        n = None
+        if noisy:
             n = self._rng.standard_normal(12)  # type: ignore[union-attr]
-        else:
-            n = None
+            if type(n) is not list:  # plain floats, as float(n[k]) gave
+                n = n.tolist() if isinstance(n, np.ndarray) else [float(v) for v in n]
         pos = _perturb(p_src, c.pos_bias_m, c.pos_noise_std_m, n, 0)
         vel = _perturb(v_src, c.vel_bias_mps, c.vel_noise_std_mps, n, 3)
         rates = _perturb(s.omega_frd_radps if gyro is None else gyro, c.rate_bias_radps, c.rate_noise_std_radps, n, 9)
-        q = tuple(float(v) for v in s.quat_wxyz)
+        q = tuple(map(float, s.quat_wxyz))
         if self._has_att_bias:
             r, p, y = euler_from_quat(q)
             br, bp, by = c.att_bias_rad
             q = tuple(float(v) for v in quat_from_euler(r + br, p + bp, y + by))
         if aid is not None and aid.yaw_offset_rad != 0.0:  # EKF2_EV_CTRL bit 3: yaw pulled to the vision yaw
             h = 0.5 * aid.yaw_offset_rad
-            qy = quat_multiply((math.cos(h), 0.0, 0.0, math.sin(h)), q)  # NED-frame rotation about down
-            q = tuple(float(v) for v in (-qy if qy[0] < 0.0 else qy))
-        if n is not None and any(v != 0.0 for v in c.att_noise_std_rad):
-            d = [float(n[6 + i]) * c.att_noise_std_rad[i] for i in range(3)]
-            ang = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-            if ang > 0.0:
-                k = math.sin(0.5 * ang) / ang
-                dq = (math.cos(0.5 * ang), d[0] * k, d[1] * k, d[2] * k)
-                qn = quat_multiply(q, dq)
-                q = tuple(float(v) for v in (-qn if qn[0] < 0.0 else qn))
+            qy = quat_multiply_tuple((math.cos(h), 0.0, 0.0, math.sin(h)), q)  # NED-frame rotation about down
+            q = _canonical(qy)
+        if att_noisy and n is not None:
+            q = _rotate_by_noise(q, n, c.att_noise_std_rad)
         return Estimate(stamp_us / 1e6, valid_us / 1e6, pos, vel, q, rates)  # type: ignore[arg-type]
 
 
+def _canonical(q) -> tuple[float, float, float, float]:
+    """``q`` or ``-q``, whichever has ``w >= 0``."""
+    return (-q[0], -q[1], -q[2], -q[3]) if q[0] < 0.0 else q
+
+
+def _rotate_by_noise(q, n, std) -> tuple[float, float, float, float]:
+    """``q * exp(delta / 2)``, ``delta_i = std_i n_{6+i}`` (a body-frame rotation; canonical w >= 0)."""
+    d0, d1, d2 = n[6] * std[0], n[7] * std[1], n[8] * std[2]
+    ang = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if not ang > 0.0:
+        return q
+    k = math.sin(0.5 * ang) / ang
+    return _canonical(quat_multiply_tuple(q, (math.cos(0.5 * ang), d0 * k, d1 * k, d2 * k)))
+
+
 def _perturb(v, bias, std, n, k: int) -> _F3:
+    """``v + bias + std n[k:k+3]`` per axis (``n`` a list of floats; None: no noise)."""
+    v0, v1, v2 = v
+    b0, b1, b2 = bias
     if n is None:
-        return (v[0] + bias[0], v[1] + bias[1], v[2] + bias[2])
-    return (
-        v[0] + bias[0] + std[0] * float(n[k]),
-        v[1] + bias[1] + std[1] * float(n[k + 1]),
-        v[2] + bias[2] + std[2] * float(n[k + 2]),
-    )
+        return (v0 + b0, v1 + b1, v2 + b2)
+    s0, s1, s2 = std
+    return (v0 + b0 + s0 * n[k], v1 + b1 + s1 * n[k + 1], v2 + b2 + s2 * n[k + 2])

@@ -39,11 +39,11 @@ from nrd.link.px4_modes import BASE_MODE_ARMED, BASE_MODE_AUTO, BASE_MODE_CUSTOM
     BASE_MODE_STABILIZE, AutoSubMode, MainMode, custom_mode
 from nrd.link.timesync import TimeSync
 from sitl_mock import telemetry as tm
-from sitl_mock.battery import battery_step, initial_battery
+from sitl_mock.battery import _battery_step_fast, initial_battery
 from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text
 from sitl_mock.estimator import Estimator
-from sitl_mock.physics import initial_state, rotor_thrusts_n, specific_force_frd
-from sitl_mock.physics import step as physics_step
+from sitl_mock.physics import _rotor_thrusts_fast, _specific_force_fast, initial_state
+from sitl_mock.physics import _step_fast as _physics_step_fast
 from sitl_mock.px4.control_chain import ControlChain
 from sitl_mock.px4.params import Px4Params
 from sitl_mock.scenarios import FUTURE_STAMP_US, Scenario, load_scenarios
@@ -52,7 +52,7 @@ from sitl_mock.setpoints import (AttitudeSetpoint, PositionSetpoint, RateSetpoin
 from sitl_mock.streams import DEFAULT_RATES_HZ, MSG_IDS, StreamScheduler
 from sitl_mock.vehicle import VehicleModel, load_vehicle
 from sitl_mock.vision_fusion import EvParams, VisionFusion, VisionSample
-from sitl_mock.wind import WindModel, initial_wind_state, wind_step
+from sitl_mock.wind import WindModel, _wind_step_fast, initial_wind_state
 
 __all__ = ["SitlMock"]
 
@@ -73,6 +73,39 @@ _TIMESYNC_REQUEST_TIMEOUT_S = 1.0
 _EV_ESTIMATOR_TYPES = (2, 3)
 #: ODOMETRY.frame_id PX4's receiver takes as vision: MAV_FRAME_LOCAL_NED 1, MAV_FRAME_LOCAL_FRD 20
 _EV_FRAMES = (1, 20)
+_ON_GROUND = LANDED["ON_GROUND"]
+_NO_THRUST = (0.0, 0.0, 0.0, 0.0)
+
+
+class _NormalBuffer(np.random.Generator):
+    """A Generator on ``rng``'s bit stream whose standard normals are drawn ahead in blocks.
+
+    numpy draws n normals in one call exactly as n single draws, so the k-th normal asked of this
+    object is the k-th ``rng`` would have given: every consumer keeps its numbers.  Only
+    ``standard_normal`` is buffered (nothing else draws from a SitlMock's ``rng``)."""
+
+    _BLOCK = 4096
+
+    def __init__(self, rng: np.random.Generator):
+        super().__init__(rng.bit_generator)
+        self._buf: list = []
+        self._i = 0
+
+    def standard_normal(self, size=None, dtype=np.float64, out=None):
+        """The next ``size`` normals as a list of floats (a float for ``size`` None)."""
+        if dtype is not np.float64 or out is not None:
+            raise TypeError("_NormalBuffer.standard_normal: only float64 draws without ``out``")
+        if size is None:
+            return self._take(1)[0]
+        return self._take(size if type(size) is int else int(np.prod(size)))
+
+    def _take(self, n: int) -> list:
+        i, j = self._i, self._i + n
+        if j > len(self._buf):
+            self._buf = self._buf[i:] + super().standard_normal(max(self._BLOCK, n)).tolist()
+            i, j = 0, n
+        self._i = j
+        return self._buf[i:j]
 
 
 class SitlMock:
@@ -327,54 +360,86 @@ class SitlMock:
 
     # --- one tick ---------------------------------------------------------------------------
 
+    _normals = None  # the buffered standard normals of ``rng``, from the first tick on (_buffer_rng)
+
     def _tick(self, out: list) -> None:
         t = self.t_s
-        self._apply_events(t)
+        if self._normals is None:
+            self._buffer_rng()
+        if (self._events and self._events[0].t_s <= t) or t >= self._forced_until:
+            self._apply_events(t)
         cmdr = self.commander
-        cmdr.update(t, self.state.on_ground)
-        for ev in cmdr.drain():
+        state = self.state
+        cmdr.update(t, state.on_ground)
+        if cmdr.outbox:
+            self._commander_events(cmdr.drain())
+        chain = self.chain
+        self.motor_cmd = chain.step(self._control_request(), state, self.estimate, cmdr.armed,
+                                    cmdr.landed_state == _ON_GROUND, t)
+        if chain.takeoff_done and cmdr.nav_state == TAKEOFF:
+            cmdr.takeoff_complete()
+        model = self.model
+        self.accel_frd = _specific_force_fast(state, self._wind_velocity(), model)
+        self.wind = _wind_step_fast(self.wind, self.dt_s, self.rng)
+        push = None
+        if self._push_ticks_left > 0:
+            push, self._push_ticks_left = self._push_force_ned_n, self._push_ticks_left - 1
+        self.state = _physics_step_fast(state, self.motor_cmd, self._wind_velocity(), self.dt_s, model, push)
+        self._battery_tick()
+        if self.vision is not None:
+            self._vision_predict(t)
+        est = self.estimator
+        est.update(t, self.state, chain.rate_state.gyro.rate,  # ATTITUDE rates: PX4's filtered gyro
+                   aid=None if self.vision is None else self._vision_aid())
+        self.estimate = est._latest("odometry")  # = est.sample(t, ...): every stamp up to t is published
+        self.attitude_estimate = est._latest("attitude")
+        self._emit(t, out)
+
+    def _buffer_rng(self) -> None:
+        """From now on ``rng``'s standard normals (wind gusts, estimator noise, wind events) come in blocks:
+        the same numbers in the same order (:class:`_NormalBuffer`)."""
+        buffered = _NormalBuffer(self.rng)
+        if self.estimator._rng is self.rng:
+            self.estimator._rng = buffered
+        self.rng = self._normals = buffered
+
+    def _wind_velocity(self) -> tuple[float, float, float]:
+        """``self.wind.velocity_ned_mps``, formed once per wind state."""
+        w = self.wind
+        if self._wind_memo[0] is not w:
+            self._wind_memo = (w, w.velocity_ned_mps)
+        return self._wind_memo[1]
+
+    _wind_memo: tuple = (None, None)
+
+    def _commander_events(self, events: list) -> None:
+        """The commander's answers and texts, sent on the next tick."""
+        for ev in events:
             if isinstance(ev, Ack):
                 self._pending.append(("COMMAND_ACK", dict(command=ev.command, result=ev.result, progress=0,
                                                           result_param2=0, target_system=ev.target_system,
                                                           target_component=ev.target_component)))
             elif isinstance(ev, Text):
                 self._texts.append((ev.severity, ev.text))
-        self.motor_cmd = self.chain.step(self._control_request(), self.state, self.estimate, cmdr.armed,
-                                         cmdr.landed_state == LANDED["ON_GROUND"], t)
-        if self.chain.takeoff_done and cmdr.nav_state == TAKEOFF:
-            cmdr.takeoff_complete()
-        self.accel_frd = specific_force_frd(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.model)
-        self.wind = wind_step(self.wind, self.dt_s, self.rng)
-        push = None
-        if self._push_ticks_left > 0:
-            push, self._push_ticks_left = self._push_force_ned_n, self._push_ticks_left - 1
-        self.state = physics_step(self.state, self.motor_cmd, self.wind.velocity_ned_mps, self.dt_s, self.model,
-                                  ext_force_ned_n=push)
-        self._battery_tick()
-        if self.vision is not None:
-            self._vision_predict(t)
-        self.estimator.update(t, self.state, self.chain.rate_state.gyro.rate,  # ATTITUDE rates: PX4's filtered gyro
-                              aid=self._vision_aid())
-        self.estimate = self.estimator.sample(t, "odometry")
-        self.attitude_estimate = self.estimator.sample(t, "attitude")
-        self._emit(t, out)
 
     def _control_request(self):
         """What PX4 flies now: ('rates', RateSetpoint) / ('attitude', ...) / ('position', PositionSetpoint)."""
         cmdr = self.commander
         nav = cmdr.nav_state
-        if nav == OFFBOARD and self.setpoint is not None:
+        sp = self.setpoint
+        if nav == OFFBOARD and sp is not None:
             self.chain.leave_navigator()
-            if isinstance(self.setpoint, RateSetpoint):
-                return ("rates", self.setpoint)
-            if isinstance(self.setpoint, AttitudeSetpoint):
-                return ("attitude", self.setpoint)
-            return ("position", self.setpoint)
+            kind = type(sp)
+            if kind is RateSetpoint or isinstance(sp, RateSetpoint):
+                return ("rates", sp)
+            if kind is AttitudeSetpoint or isinstance(sp, AttitudeSetpoint):
+                return ("attitude", sp)
+            return ("position", sp)
         return self.chain.navigator_request(nav, self.state, self.home_ned_m, self.t_s)
 
     def _battery_tick(self) -> None:
-        thrusts = rotor_thrusts_n(self.model, self.state.motor_u) if self.commander.armed else (0.0,) * 4
-        self.battery = battery_step(self.battery, thrusts, self.dt_s, self.scenario.battery)
+        thrusts = _rotor_thrusts_fast(self.model, self.state.motor_u) if self.commander.armed else _NO_THRUST
+        self.battery = _battery_step_fast(self.battery, thrusts, self.dt_s, self.scenario.battery)
         self.consumed_mah += self.battery.current_a * self.dt_s / 3.6
 
     # --- scenario events --------------------------------------------------------------------
@@ -594,9 +659,10 @@ class SitlMock:
 
     def _emit(self, t: float, out: list) -> None:
         if t >= self._downlink_blocked_until:
-            pending, self._pending = self._pending, []
-            for name, fields in pending:
-                out.append((t, self.codec.pack(name, **fields)))
+            if self._pending:
+                pending, self._pending = self._pending, []
+                for name, fields in pending:
+                    out.append((t, self.codec.pack(name, **fields)))
             if t >= STATUSTEXT_READY_S and self._texts:
                 for sev, text in self._texts:
                     for name, fields in tm.statustext_chunks(sev, text, self._text_id):

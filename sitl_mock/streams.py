@@ -71,7 +71,7 @@ _ESTIMATOR_GRID = {"ODOMETRY", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ALT
 GRID_S = {name: (0.008 if name in _ESTIMATOR_GRID else 0.004) for name in MSG_IDS}
 
 
-@dataclass
+@dataclass(slots=True)
 class _Stream:
     interval_s: float  # <= 0: stopped
     next_s: float
@@ -84,6 +84,7 @@ class StreamScheduler:
     defaults: dict = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     start_s: float = 0.0
     _streams: dict = field(default_factory=dict)
+    _table: list = field(default_factory=list, repr=False, compare=False)  # (name, stream, grid), _streams' order
 
     def __post_init__(self):
         unknown = set(self.defaults) - set(MSG_IDS)
@@ -121,16 +122,28 @@ class StreamScheduler:
         return int(round(s.interval_s * 1e6))
 
     def due(self, t_s: float) -> list[str]:
-        """Streams to send at time t_s (call at every tick of the 4 ms grid or finer)."""
+        """Streams to send at time t_s (call at every tick of the 4 ms grid or finer).
+
+        A stream is due when active, ``t_s + 1e-9 >= next`` and ``t_s`` is on its producer's grid
+        (``|t/grid - round(t/grid)| <= 1e-6``, decided once per grid); off every grid nothing is."""
+        on_grid = {}
+        for g in _GRIDS:
+            x = t_s / g
+            on_grid[g] = abs(x - round(x)) <= 1e-6
+        if True not in on_grid.values():
+            return []
+        if len(self._table) != len(self._streams):
+            self._table = [(name, s, GRID_S[name]) for name, s in self._streams.items()]
         out = []
-        for name, s in self._streams.items():
-            if s.interval_s <= 0.0 or t_s + 1e-9 < s.next_s:
-                continue
-            grid = GRID_S[name]
-            if abs(t_s / grid - round(t_s / grid)) > 1e-6:
+        t_due = t_s + 1e-9
+        for name, s, grid in self._table:
+            if t_due < s.next_s or s.interval_s <= 0.0 or not on_grid[grid]:
                 continue
             out.append(name)
             s.next_s += s.interval_s
             if s.next_s < t_s - s.interval_s:  # fell far behind (e.g. rate raised): resync
                 s.next_s = t_s + s.interval_s
         return out
+
+
+_GRIDS = tuple(sorted(set(GRID_S.values())))

@@ -135,3 +135,33 @@ def wind_step(wind_state: WindState, dt: float, rng) -> WindState:
         a = math.exp(-h / model.gust_tau_s[k])
         out.append(a * g[k] + model.gust_sigma_mps[k] * math.sqrt(1.0 - a * a) * float(n[k]))
     return WindState(model, (out[0], out[1], out[2]))
+
+
+_GUST_COEF: list = [None, None, None]  # (model, dt, per-axis (a, b) or None when calm) of the last fast step
+
+
+def _gust_coefficients(model: WindModel, h: float):
+    """Per axis ``(a, b)``, ``a = exp(-dt / tau)``, ``b = sigma sqrt(1 - a^2)``: ``g' = a g + b n``; None when calm."""
+    memo = _GUST_COEF
+    if memo[0] is not model or memo[1] != h:
+        coef = None
+        if not model.calm_gusts:
+            coef = []
+            for k in range(3):
+                a = math.exp(-h / model.gust_tau_s[k])
+                coef.append((a, model.gust_sigma_mps[k] * math.sqrt(1.0 - a * a)))
+            coef = tuple(coef)
+        memo[0], memo[1], memo[2] = model, h, coef
+    return memo[2]
+
+
+def _wind_step_fast(wind_state: WindState, h: float, rng) -> WindState:
+    """:func:`wind_step` for the simulator's own ``dt > 0`` and Generator (no checks; the same draws)."""
+    model = wind_state.model
+    coef = _gust_coefficients(model, h)
+    if coef is None:
+        return wind_state
+    n0, n1, n2 = rng.standard_normal(3)
+    (a0, b0), (a1, b1), (a2, b2) = coef
+    g0, g1, g2 = wind_state.gust_ned_mps
+    return WindState(model, (a0 * g0 + b0 * float(n0), a1 * g1 + b1 * float(n1), a2 * g2 + b2 * float(n2)))

@@ -258,6 +258,10 @@ class ThrustModel(abc.ABC):
         f = self._force(u)
         return self._f_min if f < self._f_min else (self._f_max if f > self._f_max else f)
 
+    def _force_function(self):
+        """A plain function ``u -> force_from_throttle(u)`` for throttles already known finite (simulator hot path)."""
+        return self.force_from_throttle
+
     def hover_throttle(self, mass_kg: float, g: float = GRAVITY_MPS2) -> float:
         """Throttle giving ``F = m g``.  ValueError if the model cannot produce that force."""
         m = _finite(mass_kg, "mass_kg")
@@ -353,7 +357,7 @@ class SqrtFitThrust(ThrustModel):
     back with the other sees a phantom thrust offset.
     """
 
-    __slots__ = ("_params", "_a", "_b", "_c")
+    __slots__ = ("_params", "_a", "_b", "_c", "_bb", "_a4")
 
     def __init__(self, params: X500v2PaperParams, name: str = "x500v2_paper"):
         if not isinstance(params, X500v2PaperParams):
@@ -362,6 +366,8 @@ class SqrtFitThrust(ThrustModel):
         self._a = float(params.a_per_n)
         self._b = float(params.b_per_sqrt_n)
         self._c = float(params.c)
+        self._bb = self._b * self._b  # b^2 and 4 a: the same floats _sqrt_force forms on every call
+        self._a4 = 4.0 * self._a
         s_max = self._sqrt_force(1.0)
         super().__init__(name, 0.0, s_max * s_max, self._c)
 
@@ -371,7 +377,21 @@ class SqrtFitThrust(ThrustModel):
 
     def _sqrt_force(self, throttle: float) -> float:
         d = throttle - self._c
-        return 2.0 * d / (self._b + math.sqrt(self._b * self._b + 4.0 * self._a * d))
+        return 2.0 * d / (self._b + math.sqrt(self._bb + self._a4 * d))
+
+    def force_from_throttle(self, throttle: float) -> float:
+        """As :meth:`ThrustModel.force_from_throttle`, ``F = s^2`` inlined (one call per evaluation)."""
+        u = float(throttle)
+        if u - u != 0.0:  # NaN or +-inf
+            raise ValueError(f"throttle must be a finite number, got {throttle!r}")
+        if u <= self._u_min:
+            return self._f_min
+        if u >= 1.0:
+            return self._f_max
+        d = u - self._c
+        s = 2.0 * d / (self._b + math.sqrt(self._bb + self._a4 * d))
+        f = s * s
+        return self._f_min if f < self._f_min else (self._f_max if f > self._f_max else f)
 
     def _throttle(self, thrust_n: float) -> float:
         return self._a * thrust_n + self._b * math.sqrt(thrust_n) + self._c
@@ -379,6 +399,23 @@ class SqrtFitThrust(ThrustModel):
     def _force(self, throttle: float) -> float:
         s = self._sqrt_force(throttle)
         return s * s
+
+    def _force_function(self):
+        """:meth:`force_from_throttle` for finite throttles, its constants bound once (the same arithmetic)."""
+        c, b, bb, a4, u_min, f_min, f_max, sqrt = self._c, self._b, self._bb, self._a4, self._u_min, self._f_min, \
+            self._f_max, math.sqrt
+
+        def force(u: float) -> float:
+            if u <= u_min:
+                return f_min
+            if u >= 1.0:
+                return f_max
+            d = u - c
+            s = 2.0 * d / (b + sqrt(bb + a4 * d))
+            f = s * s
+            return f_min if f < f_min else (f_max if f > f_max else f)
+
+        return force
 
     def __repr__(self) -> str:
         return f"SqrtFitThrust({self._name}: u = {self._a:g} F + {self._b:g} sqrt(F) + {self._c:g})"

@@ -109,7 +109,7 @@ def normalized_mix(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class Allocator:
     """Quadrotor allocation with PX4's normalization and MC_AIRMODE desaturation (see module)."""
 
-    __slots__ = ("airmode", "B", "mix", "scale", "_roll", "_pitch", "_yaw", "_thr", "_b", "_s")
+    __slots__ = ("airmode", "B", "mix", "scale", "_roll", "_pitch", "_yaw", "_thr", "_b", "_s", "_motor_rows", "_idle")
 
     def __init__(self, model: VehicleModel, airmode: int = 0):
         if airmode not in (0, 1, 2):
@@ -121,48 +121,85 @@ class Allocator:
         self._roll, self._pitch, self._yaw, self._thr = cols
         self._b = tuple(tuple(float(v) for v in row) for row in self.B)
         self._s = tuple(float(v) for v in self.scale)
+        self._motor_rows = tuple(zip(self._roll, self._pitch, self._yaw, self._thr))  # per motor (R, P, Y, T)
+        z3 = (False, False, False)
+        self._idle = AllocationResult((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), z3, z3, True)
 
     def idle(self) -> AllocationResult:
         """All motors at 0 with nothing requested (disarmed / before the first allocation)."""
-        z3 = (False, False, False)
-        return AllocationResult((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), z3, z3, True)
+        return self._idle
 
     def allocate(self, torque_sp: Sequence[float], thrust: float) -> AllocationResult:
         """Motor commands for normalized torque (roll, pitch, yaw) and collective ``thrust`` (0..1)."""
-        tr, tp, ty = (float(v) for v in torque_sp)
-        tz = -float(thrust)  # PX4 thrust setpoint z = -collective
+        tr, tp, ty = torque_sp
+        return self._allocate(float(tr), float(tp), float(ty), float(thrust))
+
+    def _allocate(self, tr: float, tp: float, ty: float, thrust: float) -> AllocationResult:
+        """:meth:`allocate` on plain floats (the rate loop's own torque and thrust).
+
+        MC_AIRMODE 0/1 with every command inside [0, 1] before and after adding yaw: no desaturation
+        step has a saturated actuator, so the mix is the result (decided without the gains)."""
+        tz = -thrust  # PX4 thrust setpoint z = -collective
+        if self.airmode != 2:
+            (r0, p0, y0, t0), (r1, p1, y1, t1), (r2, p2, y2, t2), (r3, p3, y3, t3) = self._motor_rows
+            u0, u1 = r0 * tr + p0 * tp + t0 * tz, r1 * tr + p1 * tp + t1 * tz
+            u2, u3 = r2 * tr + p2 * tp + t2 * tz, r3 * tr + p3 * tp + t3 * tz
+            if 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0:
+                u0, u1, u2, u3 = u0 + y0 * ty, u1 + y1 * ty, u2 + y2 * ty, u3 + y3 * ty
+                if 0.0 <= u0 <= 1.0 and 0.0 <= u1 <= 1.0 and 0.0 <= u2 <= 1.0 and 0.0 <= u3 <= 1.0:
+                    return self._result((u0, u1, u2, u3), tr, tp, ty)
+        return self._result(self._desaturated(tr, tp, ty, tz), tr, tp, ty)
+
+    def _desaturated(self, tr: float, tp: float, ty: float, tz: float) -> list:
+        """The mix with PX4's desaturation sequence for the airmode (module docstring)."""
         R, P, Y, T = self._roll, self._pitch, self._yaw, self._thr
         if self.airmode == 2:
             u = [R[i] * tr + P[i] * tp + Y[i] * ty + T[i] * tz for i in range(4)]
             _desaturate(u, T, False, 1.0)
             _desaturate(u, Y, False, 1.0)
         else:
-            u = [R[i] * tr + P[i] * tp + T[i] * tz for i in range(4)]
+            u = [R[0] * tr + P[0] * tp + T[0] * tz, R[1] * tr + P[1] * tp + T[1] * tz,
+                 R[2] * tr + P[2] * tp + T[2] * tz, R[3] * tr + P[3] * tp + T[3] * tz]  # fmt: skip
             if self.airmode == 0:
                 _desaturate(u, T, True, 1.0)
                 _desaturate(u, R, False, 1.0)
                 _desaturate(u, P, False, 1.0)
             else:
                 _desaturate(u, T, False, 1.0)
-            for i in range(4):
-                u[i] += Y[i] * ty
+            u[0] += Y[0] * ty
+            u[1] += Y[1] * ty
+            u[2] += Y[2] * ty
+            u[3] += Y[3] * ty
             _desaturate(u, Y, False, 1.0 + _YAW_MARGIN)
             _desaturate(u, T, True, 1.0)
-        cmd = tuple(0.0 if v < 0.0 else (1.0 if v > 1.0 else v) for v in u)
-        b, s = self._b, self._s
-        ach = tuple(s[j] * (b[j][0] * cmd[0] + b[j][1] * cmd[1] + b[j][2] * cmd[2] + b[j][3] * cmd[3]) for j in range(4))
-        un = (tr - ach[0], tp - ach[1], ty - ach[2])
-        ok = un[0] * un[0] + un[1] * un[1] + un[2] * un[2] < 1e-6
+        return u
+
+    def _result(self, u: list, tr: float, tp: float, ty: float) -> AllocationResult:
+        """Clip ``u`` to [0, 1]; achieved = ``s * (B u)``, unallocated torque and PX4's saturation flags."""
+        u0, u1, u2, u3 = u
+        cmd = (0.0 if u0 < 0.0 else (1.0 if u0 > 1.0 else u0), 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1),
+               0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2), 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3))
+        c0, c1, c2, c3 = cmd
+        (b0, b1, b2, b3), s = self._b, self._s
+        a0 = s[0] * (b0[0] * c0 + b0[1] * c1 + b0[2] * c2 + b0[3] * c3)
+        a1 = s[1] * (b1[0] * c0 + b1[1] * c1 + b1[2] * c2 + b1[3] * c3)
+        a2 = s[2] * (b2[0] * c0 + b2[1] * c1 + b2[2] * c2 + b2[3] * c3)
+        a3 = s[3] * (b3[0] * c0 + b3[1] * c1 + b3[2] * c2 + b3[3] * c3)
+        n0, n1, n2 = tr - a0, tp - a1, ty - a2
+        ok = n0 * n0 + n1 * n1 + n2 * n2 < 1e-6
         if ok:
-            pos = neg = (False, False, False)
+            pos = neg = _NO_FLAGS
         else:
-            pos = (un[0] > _FLT_EPS, un[1] > _FLT_EPS, un[2] > _FLT_EPS)
-            neg = (un[0] < -_FLT_EPS, un[1] < -_FLT_EPS, un[2] < -_FLT_EPS)
-        achieved = (ach[0], ach[1], ach[2], -ach[3])
-        return AllocationResult(cmd, achieved, un, pos, neg, ok)  # type: ignore[arg-type]
+            pos = (n0 > _FLT_EPS, n1 > _FLT_EPS, n2 > _FLT_EPS)
+            neg = (n0 < -_FLT_EPS, n1 < -_FLT_EPS, n2 < -_FLT_EPS)
+        return AllocationResult(cmd, (a0, a1, a2, -a3), (n0, n1, n2), pos, neg, ok)
+
+
+_NO_FLAGS = (False, False, False)
 
 
 def _gain(v: Sequence[float], u: Sequence[float], upper: float) -> float:
+    """``min(0, min k) + max(0, max k)``, ``k_i = (limit - u_i) / v_i`` over the saturated actuators with |v_i| >= 0.2."""
     k_min = 0.0
     k_max = 0.0
     for vi, ui in zip(v, u):
@@ -180,7 +217,11 @@ def _gain(v: Sequence[float], u: Sequence[float], upper: float) -> float:
 
 
 def _desaturate(u: list, v: Sequence[float], positive_only: bool, upper: float) -> None:
-    """In place: ``u += g v`` then ``u += g2/2 v``; ``positive_only`` skips a negative first gain (along the thrust column, whose entries are negative, a positive gain lowers the collective)."""
+    """In place: ``u += g v`` then ``u += g2/2 v``; ``positive_only`` skips a negative first gain (along the thrust column, whose entries are negative, a positive gain lowers the collective).
+
+    Every ``u`` inside [0, upper] means a zero gain: nothing to do (the common case, decided without the gain)."""
+    if min(u) >= 0.0 and max(u) <= upper:
+        return
     g = _gain(v, u, upper)
     if positive_only and g < 0.0:
         return

@@ -24,7 +24,6 @@ import math
 from typing import Sequence
 
 from nrd.core.frames import quat_multiply_tuple as quat_multiply
-from nrd.core.frames import rotmat_rows_from_quat
 
 from sitl_mock.px4.params import Px4Params
 
@@ -40,6 +39,11 @@ def shortest_rotation_quat(a: Sequence[float], b: Sequence[float]) -> tuple[floa
     """
     ax, ay, az = (float(v) for v in a)
     bx, by, bz = (float(v) for v in b)
+    return _shortest_rotation(ax, ay, az, bx, by, bz)
+
+
+def _shortest_rotation(ax: float, ay: float, az: float, bx: float, by: float, bz: float):
+    """:func:`shortest_rotation_quat` on plain floats."""
     cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     dot = ax * bx + ay * by + az * bz
     na = math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz))
@@ -60,7 +64,8 @@ def _conj(q) -> tuple[float, float, float, float]:
 
 
 def _canonical(q) -> tuple[float, float, float, float]:
-    w, x, y, z = (float(c) for c in q)
+    """``q`` or ``-q``, whichever has ``w >= 0``."""
+    w, x, y, z = q
     return (-w, -x, -y, -z) if w < 0.0 else (w, x, y, z)
 
 
@@ -84,17 +89,18 @@ class AttitudeController:
         self, quat_wxyz: Sequence[float], quat_sp_wxyz: Sequence[float], yawspeed_sp_radps: float = 0.0
     ) -> tuple[float, float, float]:
         """Body-rate setpoint (FRD, rad/s) for attitude ``quat_wxyz`` and setpoint ``quat_sp_wxyz``."""
-        q = tuple(float(c) for c in quat_wxyz)
-        qd = tuple(float(c) for c in quat_sp_wxyz)
-        R = rotmat_rows_from_quat(*q)
-        Rd = rotmat_rows_from_quat(*qd)
-        e_z = (R[2], R[5], R[8])
-        e_zd = (Rd[2], Rd[5], Rd[8])
-        q_tilt = shortest_rotation_quat(e_z, e_zd)
+        q = tuple(map(float, quat_wxyz))
+        qd = tuple(map(float, quat_sp_wxyz))
+        w, x, y, z = q
+        dw, dx, dy, dz = qd
+        # third columns of R(q), R(qd) (body z in world) and the third row of R(q) (world z in body)
+        e_z = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+        q_tilt = _shortest_rotation(*e_z, 2.0 * (dx * dz + dw * dy), 2.0 * (dy * dz - dw * dx),
+                                    1.0 - 2.0 * (dx * dx + dy * dy))
         if abs(q_tilt[1]) > 1.0 - 1e-5 or abs(q_tilt[2]) > 1.0 - 1e-5:
             qd_red = qd
         else:
-            qd_red = tuple(quat_multiply(q_tilt, q))
+            qd_red = quat_multiply(q_tilt, q)
         qm = _canonical(quat_multiply(_conj(qd_red), qd))
         mw = min(max(qm[0], -1.0), 1.0)
         mz = min(max(qm[3], -1.0), 1.0)
@@ -103,15 +109,15 @@ class AttitudeController:
         qd_mixed = quat_multiply(qd_red, q_yaw)
         qe = _canonical(quat_multiply(_conj(q), qd_mixed))
         k = self.gain
-        rate = [2.0 * qe[1] * k[0], 2.0 * qe[2] * k[1], 2.0 * qe[3] * k[2]]
-        if math.isfinite(yawspeed_sp_radps):
+        r0, r1, r2 = 2.0 * qe[1] * k[0], 2.0 * qe[2] * k[1], 2.0 * qe[3] * k[2]
+        if yawspeed_sp_radps - yawspeed_sp_radps == 0.0:  # finite
             # world z in body axes = third row of R (R^T e3)
-            rate[0] += R[6] * yawspeed_sp_radps
-            rate[1] += R[7] * yawspeed_sp_radps
-            rate[2] += R[8] * yawspeed_sp_radps
+            r0 += 2.0 * (x * z - w * y) * yawspeed_sp_radps
+            r1 += 2.0 * (y * z + w * x) * yawspeed_sp_radps
+            r2 += e_z[2] * yawspeed_sp_radps
         lim = self.rate_max
         return (
-            min(max(rate[0], -lim[0]), lim[0]),
-            min(max(rate[1], -lim[1]), lim[1]),
-            min(max(rate[2], -lim[2]), lim[2]),
+            min(max(r0, -lim[0]), lim[0]),
+            min(max(r1, -lim[1]), lim[1]),
+            min(max(r2, -lim[2]), lim[2]),
         )

@@ -42,9 +42,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Optional, Sequence
 
-import numpy as np
-
-from nrd.core.frames import GRAVITY_MPS2, quat_from_rotmat
+from nrd.core.frames import GRAVITY_MPS2
 
 from sitl_mock.px4.params import Px4Params
 
@@ -99,7 +97,8 @@ class PositionControlOutput(NamedTuple):
 
 
 def _fin(x: float) -> bool:
-    return x == x and x not in (math.inf, -math.inf)
+    """Finite (not NaN, not +-inf)."""
+    return x - x == 0.0
 
 
 def _add_if_not_nan(sp: float, add: float) -> float:
@@ -170,8 +169,29 @@ def thrust_to_attitude(thrust_ned: Sequence[float], yaw_rad: float) -> tuple[flo
     else:
         xx, xy, xz = 0.0, 0.0, 1.0
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # body_z x body_x
-    R = np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
-    return tuple(float(c) for c in quat_from_rotmat(R))  # type: ignore[return-value]
+    return _quat_from_rotmat(xx, yx, zx, xy, yy, zy, xz, yz, zz)
+
+
+def _quat_from_rotmat(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float, float]:
+    """:func:`nrd.core.frames.quat_from_rotmat` (Shepperd's method, then normalized, w >= 0) on plain floats."""
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (n - n == 0.0 and n >= 1e-12):
+        raise ValueError(f"quaternion {[w, x, y, z]} has no direction (norm {n}); expected (w, x, y, z) of unit norm")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return (-w, -x, -y, -z) if w < 0.0 else (w, x, y, z)
 
 
 class PositionController:
@@ -217,8 +237,9 @@ class PositionController:
         dt = float(dt_s)
         if not dt > 0.0:
             raise ValueError(f"dt_s must be positive, got {dt_s!r}")
-        pos = tuple(float(v) for v in pos_ned_m)
-        vel = tuple(float(v) for v in vel_ned_mps)
+        px, py, pz = map(float, pos_ned_m)
+        vel = tuple(map(float, vel_ned_mps))
+        vx, vy, vz = vel
 
         # velocity derivative (PX4 BlockDerivative with MPC_VELD_LP)
         if state.vel_prev is None:
@@ -226,30 +247,34 @@ class PositionController:
         else:
             b = 2.0 * math.pi * self.veld_lp_hz * dt
             a = b / (1.0 + b) if self.veld_lp_hz > 0.0 else 1.0
-            vel_dot = tuple(d + a * ((v - vp) / dt - d) for v, vp, d in zip(vel, state.vel_prev, state.vel_dot))
+            (qx, qy, qz), (d0, d1, d2) = state.vel_prev, state.vel_dot
+            vel_dot = (d0 + a * ((vx - qx) / dt - d0), d1 + a * ((vy - qy) / dt - d1), d2 + a * ((vz - qz) / dt - d2))
 
         # position P
-        pos_sp = setpoint.pos_ned_m
-        vel_sp_pos = [(pos_sp[i] - pos[i]) * self.kp[i] for i in range(3)]
-        vel_sp = [_add_if_not_nan(float(setpoint.vel_ned_mps[i]), vel_sp_pos[i]) for i in range(3)]
-        vel_sp_pos = [v if _fin(v) else 0.0 for v in vel_sp_pos]
-        vel_sp[0], vel_sp[1] = constrain_xy(
-            (vel_sp_pos[0], vel_sp_pos[1]), (vel_sp[0] - vel_sp_pos[0], vel_sp[1] - vel_sp_pos[1]), self.vel_xy_max
-        )
-        vel_sp[2] = _constrain(vel_sp[2], -self.vel_up, self.vel_dn)
+        kp = self.kp
+        sp_pos, sp_vel, sp_acc = setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2
+        p0, p1, p2 = (sp_pos[0] - px) * kp[0], (sp_pos[1] - py) * kp[1], (sp_pos[2] - pz) * kp[2]
+        v0, v1, v2 = (_add_if_not_nan(float(sp_vel[0]), p0), _add_if_not_nan(float(sp_vel[1]), p1),
+                      _add_if_not_nan(float(sp_vel[2]), p2))  # fmt: skip
+        p0, p1 = (p0 if _fin(p0) else 0.0), (p1 if _fin(p1) else 0.0)
+        v0, v1 = constrain_xy((p0, p1), (v0 - p0, v1 - p1), self.vel_xy_max)
+        v2 = _constrain(v2, -self.vel_up, self.vel_dn)
 
         # velocity PID -> acceleration setpoint
-        vel_err = [vel_sp[i] - vel[i] for i in range(3)]
-        vi = state.vel_int
-        acc_vel = [vel_err[i] * self.kv[i] + vi[i] - vel_dot[i] * self.kd[i] for i in range(3)]
-        acc_sp = [_add_if_not_nan(float(setpoint.acc_ned_mps2[i]), acc_vel[i]) for i in range(3)]
+        e0, e1, e2 = v0 - vx, v1 - vy, v2 - vz
+        kv, kd = self.kv, self.kd
+        i0, i1, i2 = state.vel_int
+        w0, w1, w2 = vel_dot
+        acc_sp = (_add_if_not_nan(float(sp_acc[0]), e0 * kv[0] + i0 - w0 * kd[0]),
+                  _add_if_not_nan(float(sp_acc[1]), e1 * kv[1] + i1 - w1 * kd[1]),
+                  _add_if_not_nan(float(sp_acc[2]), e2 * kv[2] + i2 - w2 * kd[2]))  # fmt: skip
 
         # acceleration -> thrust vector
         thr = self._acceleration_control(acc_sp)
 
         # vertical anti-windup
-        if (thr[2] >= -self.thr_min and vel_err[2] >= 0.0) or (thr[2] <= -self.thr_max and vel_err[2] <= 0.0):
-            vel_err[2] = 0.0
+        if (thr[2] >= -self.thr_min and e2 >= 0.0) or (thr[2] <= -self.thr_max and e2 <= 0.0):
+            e2 = 0.0
         # vertical priority with a horizontal margin
         thr_xy = math.hypot(thr[0], thr[1])
         tmax2 = self.thr_max * self.thr_max
@@ -261,33 +286,31 @@ class PositionController:
             thr[0] *= txy_max / thr_xy
             thr[1] *= txy_max / thr_xy
         # horizontal tracking anti-reset-windup
-        arw = 2.0 / self.kv[0]
+        arw = 2.0 / kv[0]
         g_h = _G / self.hover
-        vel_err[0] -= arw * (acc_sp[0] - thr[0] * g_h)
-        vel_err[1] -= arw * (acc_sp[1] - thr[1] * g_h)
-        vel_err = [e if _fin(e) else 0.0 for e in vel_err]
-        new_int = [vi[i] + vel_err[i] * self.ki[i] * dt for i in range(3)]
-        new_int[2] = math.copysign(min(abs(new_int[2]), _G), new_int[2])
+        e0 -= arw * (acc_sp[0] - thr[0] * g_h)
+        e1 -= arw * (acc_sp[1] - thr[1] * g_h)
+        ki = self.ki
+        n2 = i2 + (e2 if _fin(e2) else 0.0) * ki[2] * dt
+        new_int = (i0 + (e0 if _fin(e0) else 0.0) * ki[0] * dt, i1 + (e1 if _fin(e1) else 0.0) * ki[1] * dt,
+                   math.copysign(min(abs(n2), _G), n2))  # fmt: skip
 
         yaw_sp = float(setpoint.yaw_rad)
         yaw_sp = yaw_sp if _fin(yaw_sp) else float(yaw_rad)
         yawspeed = float(setpoint.yaw_rate_radps)
         yawspeed = yawspeed if _fin(yawspeed) else 0.0
 
-        valid = all(_fin(v) for v in thr) and all(_fin(v) for v in acc_sp)
-        valid = valid and all(
-            _fin(a[0]) == _fin(a[1]) for a in (setpoint.pos_ned_m, setpoint.vel_ned_mps, setpoint.acc_ned_mps2)
-        )
+        valid = (_fin(thr[0]) and _fin(thr[1]) and _fin(thr[2]) and _fin(acc_sp[0]) and _fin(acc_sp[1])
+                 and _fin(acc_sp[2]) and _fin(sp_pos[0]) == _fin(sp_pos[1]) and _fin(sp_vel[0]) == _fin(sp_vel[1])
+                 and _fin(sp_acc[0]) == _fin(sp_acc[1]))  # fmt: skip
         if valid:
             q_sp = thrust_to_attitude(thr, yaw_sp)
             thrust = math.sqrt(thr[0] * thr[0] + thr[1] * thr[1] + thr[2] * thr[2])
         else:
             q_sp, thrust = (NAN, NAN, NAN, NAN), NAN
-        new_state = PositionControlState((new_int[0], new_int[1], new_int[2]), vel, vel_dot)  # type: ignore[arg-type]
-        out = PositionControlOutput(
-            q_sp, thrust, (thr[0], thr[1], thr[2]), (acc_sp[0], acc_sp[1], acc_sp[2]),
-            (vel_sp[0], vel_sp[1], vel_sp[2]), yaw_sp, yawspeed, valid,
-        )  # fmt: skip
+        new_state = PositionControlState(new_int, vel, vel_dot)  # type: ignore[arg-type]
+        out = PositionControlOutput(q_sp, thrust, (thr[0], thr[1], thr[2]), acc_sp, (v0, v1, v2), yaw_sp, yawspeed,
+                                    valid)  # fmt: skip
         return new_state, out
 
     def _acceleration_control(self, acc_sp: Sequence[float]) -> list[float]:

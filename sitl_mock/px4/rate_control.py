@@ -111,12 +111,13 @@ class GyroFilterState(NamedTuple):
 class GyroFilter:
     """IMU_GYRO_CUTOFF Butterworth + derivative + IMU_DGYRO_CUTOFF lowpass at a fixed ``dt_s``."""
 
-    __slots__ = ("dt_s", "_b0", "_b1", "_b2", "_a1", "_a2", "_alpha")
+    __slots__ = ("dt_s", "_fs", "_b0", "_b1", "_b2", "_a1", "_a2", "_alpha")
 
     def __init__(self, params: Px4Params, dt_s: float):
         dt = _sample_time(dt_s)
         fs = 1.0 / dt
         self.dt_s = dt
+        self._fs = fs
         self._b0, self._b1, self._b2, self._a1, self._a2 = butterworth2_coefficients(fs, params.imu_gyro_cutoff)
         self._alpha = alpha_lowpass_coefficient(fs, params.imu_dgyro_cutoff)
 
@@ -131,7 +132,7 @@ class GyroFilter:
     def update(self, state: GyroFilterState, gyro_frd_radps: Sequence[float]) -> GyroFilterState:
         """One sample: new filtered rate and filtered derivative."""
         b0, b1, b2, a1, a2, al = self._b0, self._b1, self._b2, self._a1, self._a2, self._alpha
-        fs = 1.0 / self.dt_s
+        fs = self._fs
         g0, g1, g2 = gyro_frd_radps
         (r0, r1, r2), (c0, c1, c2) = state.rate, state.accel
         (p0, p1, p2), (q0, q1, q2) = state.w1, state.w2
@@ -188,31 +189,53 @@ class RateController:
     ) -> tuple[RateControlState, _F3]:
         """(new state, normalized torque setpoint FRD).  ``rate`` and ``accel`` are the
         filtered gyro and its filtered derivative (:class:`GyroFilter`)."""
-        integral = state.integral if armed else (0.0, 0.0, 0.0)
-        dt = self.dt_s
-        torque = [0.0, 0.0, 0.0]
-        new_int = list(integral)
-        for i in range(3):
-            sp = rate_sp_frd_radps[i]
-            e = sp - rate_frd_radps[i]
-            tq = self.kp[i] * e + integral[i] - self.kd[i] * rate_accel_frd_radps2[i] + self.kff[i] * sp
-            torque[i] = tq if tq - tq == 0.0 else 0.0  # PX4 publishes 0 for a non-finite torque
-            if landed or not armed:
-                continue
-            if saturation_positive[i] and e > 0.0:
-                e = 0.0
-            if saturation_negative[i] and e < 0.0:
-                e = 0.0
-            f = e / I_FACTOR_RATE_RADPS
-            f = 1.0 - f * f
-            if f < 0.0:
-                f = 0.0
-            v = integral[i] + f * self.ki[i] * e * dt
-            lim = self.int_lim[i]
-            if v == v:  # finite (NaN-safe, as PX4)
-                new_int[i] = lim if v > lim else (-lim if v < -lim else v)
-        yaw = state.yaw_torque_lpf + self._yaw_alpha * (torque[2] - state.yaw_torque_lpf)
-        return RateControlState((new_int[0], new_int[1], new_int[2]), yaw), (torque[0], torque[1], yaw)
+        return self._update(state, rate_frd_radps, rate_accel_frd_radps2, rate_sp_frd_radps, saturation_positive,
+                            saturation_negative, landed, armed)
+
+    def _update(self, state, rate_frd_radps, rate_accel_frd_radps2, rate_sp_frd_radps, saturation_positive,
+                saturation_negative, landed, armed) -> tuple[RateControlState, _F3]:
+        """:meth:`update` with positional arguments (the rate loop's call)."""
+        integral = state.integral if armed else _ZERO3
+        kp, kd, kff = self.kp, self.kd, self.kff
+        r0, r1, r2 = rate_frd_radps
+        d0, d1, d2 = rate_accel_frd_radps2
+        s0, s1, s2 = rate_sp_frd_radps
+        i0, i1, i2 = integral
+        e0, e1, e2 = s0 - r0, s1 - r1, s2 - r2
+        t0 = kp[0] * e0 + i0 - kd[0] * d0 + kff[0] * s0
+        t1 = kp[1] * e1 + i1 - kd[1] * d1 + kff[1] * s1
+        t2 = kp[2] * e2 + i2 - kd[2] * d2 + kff[2] * s2
+        # PX4 publishes 0 for a non-finite torque
+        t0, t1, t2 = (t0 if t0 - t0 == 0.0 else 0.0), (t1 if t1 - t1 == 0.0 else 0.0), (t2 if t2 - t2 == 0.0 else 0.0)
+        if landed or not armed:
+            new_int = (i0, i1, i2)
+        else:
+            ki, lim, dt = self.ki, self.int_lim, self.dt_s
+            new_int = (_integrate(i0, e0, saturation_positive[0], saturation_negative[0], ki[0], dt, lim[0]),
+                       _integrate(i1, e1, saturation_positive[1], saturation_negative[1], ki[1], dt, lim[1]),
+                       _integrate(i2, e2, saturation_positive[2], saturation_negative[2], ki[2], dt, lim[2]))
+        yaw = state.yaw_torque_lpf + self._yaw_alpha * (t2 - state.yaw_torque_lpf)
+        return RateControlState(new_int, yaw), (t0, t1, yaw)
+
+
+_ZERO3: _F3 = (0.0, 0.0, 0.0)
+
+
+def _integrate(i: float, e: float, sat_pos: bool, sat_neg: bool, ki: float, dt: float, lim: float) -> float:
+    """One axis of the integral: ``i + f(e) Ki e dt`` clamped to +-lim, the error cut by the saturation flags;
+    a NaN result keeps ``i`` (PX4)."""
+    if sat_pos and e > 0.0:
+        e = 0.0
+    if sat_neg and e < 0.0:
+        e = 0.0
+    f = e / I_FACTOR_RATE_RADPS
+    f = 1.0 - f * f
+    if f < 0.0:
+        f = 0.0
+    v = i + f * ki * e * dt
+    if v == v:  # finite (NaN-safe, as PX4)
+        return lim if v > lim else (-lim if v < -lim else v)
+    return i
 
 
 class RateLoopState(NamedTuple):
@@ -261,12 +284,10 @@ class RateLoop:
         """(new state, motor commands 0..1)."""
         g = self.gyro_filter.update(state.gyro, gyro_frd_radps)
         a = state.allocation
-        pid, torque = self.controller.update(
-            state.pid, g.rate, g.accel, rate_sp_frd_radps, a.saturation_positive, a.saturation_negative,
-            landed=landed, armed=armed,
-        )  # fmt: skip
+        pid, torque = self.controller._update(state.pid, g.rate, g.accel, rate_sp_frd_radps, a.saturation_positive,
+                                              a.saturation_negative, landed, armed)  # fmt: skip
         if not armed:
             alloc = self.allocator.idle()
         else:
-            alloc = self.allocator.allocate(torque, thrust)
+            alloc = self.allocator._allocate(float(torque[0]), float(torque[1]), float(torque[2]), float(thrust))
         return RateLoopState(g, pid, alloc), alloc.motor_cmd
