@@ -297,20 +297,6 @@ def _lifts_off(state: PhysicsState, thrust: float, wn: float, we: float, wd: flo
     return down < 0.0
 
 
-def euler_from_quat_floats(q) -> tuple[float, float, float]:
-    """:func:`nrd.core.frames.euler_from_quat` (Z-Y-X roll, pitch, yaw of ``R(q)``) on plain floats, no array:
-    ``pitch = asin(-R20)``; ``roll = atan2(R21, R22)``, ``yaw = atan2(R10, R00)``; at gimbal lock roll 0,
-    ``yaw = atan2(-R01, R11)``."""
-    w, x, y, z = q
-    sp = -(2.0 * (x * z - w * y))
-    sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
-    pitch = math.asin(sp)
-    if abs(sp) > 1.0 - 1e-12:
-        return 0.0, pitch, math.atan2(-(2.0 * (x * y - w * z)), 1.0 - 2.0 * (x * x + z * z))
-    return (math.atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)), pitch,
-            math.atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z)))
-
-
 def _level(quat_wxyz) -> tuple[float, float, float, float]:
     """Same heading, roll = pitch = 0 (the floor's attitude)."""
     _, _, yaw = euler_from_quat(quat_wxyz)

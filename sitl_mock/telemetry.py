@@ -15,7 +15,7 @@ import math
 from typing import Sequence
 
 from nrd.link.mavlink_ids import MAV_AUTOPILOT_PX4, MAV_FRAME_LOCAL_NED, MAV_TYPE_QUADROTOR
-from sitl_mock.physics import euler_from_quat_floats as euler_from_quat
+from nrd.core.frames import euler_from_quat
 
 __all__ = ["heartbeat", "attitude", "attitude_quaternion", "local_position_ned", "odometry",
            "extended_sys_state", "sys_status", "battery_status", "rc_channels", "highres_imu", "statustext_chunks",

@@ -30,6 +30,7 @@ import numpy as np
 
 __all__ = [
     "GRAVITY_MPS2",
+    "quat_from_rotmat_rows",
     "ned_from_enu",
     "enu_from_ned",
     "yaw_ned_from_enu",
@@ -218,6 +219,29 @@ def quat_from_rotmat(R) -> np.ndarray:
     return quat_normalize(q)
 
 
+def quat_from_rotmat_rows(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float, float]:
+    """:func:`quat_from_rotmat` (Shepperd's method, then normalized, w >= 0) of R given row by row as plain
+    floats: a tuple, no array (hot paths: sitl_mock's PX4 position control)."""
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not (n - n == 0.0 and n >= 1e-12):
+        raise ValueError(f"quaternion {[w, x, y, z]} has no direction (norm {n}); expected (w, x, y, z) of unit norm")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return (-w, -x, -y, -z) if w < 0.0 else (w, x, y, z)
+
+
 # --- Euler angles (Z-Y-X) -----------------------------------------------------------
 
 
@@ -270,8 +294,16 @@ def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.nda
 
 
 def euler_from_quat(q) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in rad of a unit quaternion (w, x, y, z)."""
-    return euler_from_rotmat(rotmat_from_quat(q))
+    """(roll, pitch, yaw) in rad of a unit quaternion (w, x, y, z): :func:`euler_from_rotmat` of ``R(q)``
+    on plain floats (no array; the same numbers)."""
+    w, x, y, z = q
+    r00, r01, _, r10, r11, _, r20, r21, r22 = rotmat_rows_from_quat(float(w), float(x), float(y), float(z))
+    sp = -r20
+    sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
+    pitch = math.asin(sp)
+    if abs(sp) > 1.0 - 1e-12:
+        return 0.0, pitch, math.atan2(-r01, r11)
+    return math.atan2(r21, r22), pitch, math.atan2(r10, r00)
 
 
 def euler_rates_from_body_rates_matrix(roll_rad: float, pitch_rad: float) -> np.ndarray:

@@ -31,7 +31,6 @@ from typing import Optional, Sequence
 
 from nrd.core.frames import euler_from_quat
 from sitl_mock.commander import LAND, LOITER, OFFBOARD, POSCTL, RTL, TAKEOFF
-from sitl_mock.physics import euler_from_quat_floats
 from sitl_mock.px4.allocation import Allocator
 from sitl_mock.px4.attitude_control import AttitudeController
 from sitl_mock.px4.params import Px4Params
@@ -129,7 +128,7 @@ class ControlChain:
                 if self._k % self.pos_every == 0 or self._k == 1:
                     if not armed or landed and self.thrust_sp < 1e-3:
                         self.pos_state = self.position.initial_state()
-                    yaw = euler_from_quat_floats(estimate.quat_wxyz)[2]
+                    yaw = euler_from_quat(estimate.quat_wxyz)[2]
                     self.pos_state, out = self.position.update(self.pos_state, sp, estimate.pos_ned_m,
                                                                estimate.vel_ned_mps, yaw, self.dt_s * self.pos_every)
                     self.quat_sp, self.thrust_sp = out.quat_sp_wxyz, out.thrust

@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Optional, Sequence
 
-from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2, quat_from_rotmat_rows
 
 from sitl_mock.px4.params import Px4Params
 
@@ -169,29 +169,7 @@ def thrust_to_attitude(thrust_ned: Sequence[float], yaw_rad: float) -> tuple[flo
     else:
         xx, xy, xz = 0.0, 0.0, 1.0
     yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx  # body_z x body_x
-    return _quat_from_rotmat(xx, yx, zx, xy, yy, zy, xz, yz, zz)
-
-
-def _quat_from_rotmat(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[float, float, float, float]:
-    """:func:`nrd.core.frames.quat_from_rotmat` (Shepperd's method, then normalized, w >= 0) on plain floats."""
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not (n - n == 0.0 and n >= 1e-12):
-        raise ValueError(f"quaternion {[w, x, y, z]} has no direction (norm {n}); expected (w, x, y, z) of unit norm")
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return (-w, -x, -y, -z) if w < 0.0 else (w, x, y, z)
+    return quat_from_rotmat_rows(xx, yx, zx, xy, yy, zy, xz, yz, zz)
 
 
 class PositionController:

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from nrd.core.frames import euler_from_quat, quat_from_rotmat, rotmat_from_quat
+from nrd.core.frames import (euler_from_quat, euler_from_rotmat, quat_from_rotmat, quat_from_rotmat_rows,
+                             rotmat_from_quat)
 from nrd.core.thrust_models import THRUST_MODEL_NAMES, make_thrust_model
 from sitl_mock import battery as bt
 from sitl_mock import physics as ph
@@ -15,7 +16,6 @@ from sitl_mock import wind as wd
 from sitl_mock.px4.allocation import Allocator
 from sitl_mock.px4.attitude_control import AttitudeController
 from sitl_mock.px4.params import Px4Params
-from sitl_mock.px4.position_control import _quat_from_rotmat
 from sitl_mock.sim import SitlMock, _NormalBuffer
 from sitl_mock.vehicle import list_vehicles, load_vehicle
 
@@ -67,9 +67,9 @@ def test_fast_step_takes_the_checked_path_for_a_command_outside_0_1():
 def test_scalar_euler_and_quaternion_match_frames():
     for i in range(2000):
         q = _unit_quat() if i % 100 else (math.sqrt(0.5), 0.0, math.sqrt(0.5) * (1 if i % 200 else -1), 0.0)
-        assert ph.euler_from_quat_floats(q) == euler_from_quat(q)
+        assert euler_from_quat(q) == euler_from_rotmat(rotmat_from_quat(q))  # the scalar path, the array path
         R = rotmat_from_quat(q)
-        assert _quat_from_rotmat(*(float(v) for v in R.ravel())) == tuple(float(v) for v in quat_from_rotmat(R))
+        assert quat_from_rotmat_rows(*(float(v) for v in R.ravel())) == tuple(float(v) for v in quat_from_rotmat(R))
 
 
 @pytest.mark.parametrize("name", THRUST_MODEL_NAMES)
