@@ -408,6 +408,11 @@ def _print_summary(summary: dict, as_json: bool) -> None:
         s = summary.get(key) or {}
         if s.get("median") is not None:
             print(f"  {label}: median {s['median']:.3f} {unit}, p99 {s['p99']:.3f} {unit}")
+    stages = summary.get("tick_stages_us")
+    if stages:  # where a tick's time goes (nrd.daemon.stages), medians
+        parts = ", ".join(f"{k} {v['median']:.0f}" for k, v in stages.items() if k != "tick" and v.get("median"))
+        print(f"  tick stages, median us: {parts}; whole tick {stages['tick']['median']:.0f} "
+              f"(p99 {stages['tick']['p99']:.0f})")
     print(f"  landed {summary.get('landed')}, disarmed {summary.get('disarmed')}; "
           f"real-time factor {summary.get('realtime_factor')}; log {summary.get('log_dir')}")
 

@@ -132,11 +132,13 @@ async def _run_daemon(daemon, state) -> dict:
         return await daemon.run()
 
 
-def _open_log(traj_name: str, controller: str, run_root, clock):
+def _open_log(traj_name: str, controller: str, run_root, clock, *, background: bool = False):
+    """The run's flight log; ``background``: its writes on a writer thread (real time: the loop never waits on
+    the disk, nrd.records.flightlog)."""
     from nrd.records.flightlog import FlightLog, make_run_dir
 
     run_dir = make_run_dir(run_root or "runs", f"{traj_name}-{controller}")
-    return FlightLog(run_dir, LOG_COLUMNS, clock)
+    return FlightLog(run_dir, LOG_COLUMNS, clock, background=background)
 
 
 def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None, scenario: Optional[str] = None,
@@ -268,7 +270,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
 
     transport, session = open_link(cfg, clock, state, connect, on_received=on_received, on_event=on_transport_event)
     await transport.open()
-    log = _open_log(traj.name, controller.name, run_root, clock)
+    log = _open_log(traj.name, controller.name, run_root, clock, background=True)
     mock = None
     mocap_proto = None
     if connect is None:

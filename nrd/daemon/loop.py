@@ -352,4 +352,4 @@ class Daemon:
         self._checkpoint_phase = self.mission.phase
         partial = {**flight_summary(self, t - self._t_start, time.monotonic() - self._wall_start),
                    **self.summary_extra, "partial": True, "phase": self.mission.phase}
-        self.log.write_summary(partial)
+        self.log.write_summary(partial, wait=False)  # queued behind the rows: the tick never waits on its fsync

@@ -16,6 +16,15 @@ Files in the run directory:
   in the same directory, fsync, ``os.replace``): a reader sees the old or the new
   summary, never half of one.
 
+``background=True`` (the real-time daemon's logs): every file write -- the rows'
+flush, each event line, the summaries -- is done in order by one writer thread, so
+the control loop never waits on the disk.  Under a machine's fsync storm a write or
+an fsync blocks for 100+ ms (measured: ``nrd bench loop --stress`` with two ``dd
+conv=fsync`` writers; the phase-change checkpoint's fsync on the loop aborted the
+flight, pose 104-164 ms stale).  A failed background write is raised as
+:class:`FlightLogError` by the next call into the log (and by :meth:`FlightLog.close`,
+which waits for the writer); the text that failed is kept and written again first.
+
 Metric helpers (pure, numpy): :func:`rmse_m`, :func:`axis_rmse` (paper: RMSE of
 the position error sqrt(mean |p - r|^2) over the tracking phase with the start-up
 transient cut; see NR_FLOW.md "How they measured") and :func:`summarize_samples`
@@ -29,7 +38,9 @@ import dataclasses
 import json
 import math
 import os
+import queue
 import re
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
@@ -152,7 +163,7 @@ class FlightLog:
     """
 
     def __init__(self, run_dir: str | Path, columns: Sequence[str], clock: Any = None, *,
-                 flush_interval_s: float = 1.0, fsync: bool = False):
+                 flush_interval_s: float = 1.0, fsync: bool = False, background: bool = False):
         if not (isinstance(flush_interval_s, (int, float)) and flush_interval_s >= 0.0 and
                 math.isfinite(flush_interval_s)):
             raise ValueError(f"flush_interval_s must be a finite number >= 0, got {flush_interval_s!r}")
@@ -172,6 +183,7 @@ class FlightLog:
         self.closed = False
         self._ticks = None
         self._events = None
+        self._writer: Optional[_Writer] = _Writer(self) if background else None
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             self._ticks = open(self.ticks_path, "w", encoding="utf-8", newline="")
@@ -227,6 +239,8 @@ class FlightLog:
         if len(row) != len(self.columns):
             raise ValueError(f"flight log row has {len(row)} values for {len(self.columns)} columns")
         self._buffer.append(_csv_line(row))
+        if self._writer is not None:
+            self._writer.raise_error()  # a background write failed: said here, this row kept in the buffer
         now = self._now()
         if self._t_flush is None:
             self._t_flush = now
@@ -244,7 +258,15 @@ class FlightLog:
         self._t_flush = self._now()
 
     def _write_text(self, text: str) -> None:
-        """One write: on a failure the buffer is kept (nothing is lost)."""
+        """One write of ticks text (to the writer thread when in the background); on a failure nothing is lost."""
+        if self._writer is not None:
+            self._writer.submit(self._write_ticks_now, text)
+            return
+        self._write_ticks_now(text)
+
+    def _write_ticks_now(self, text: str) -> None:
+        if self._ticks is None:
+            raise FlightLogError(f"cannot write {self.ticks_path}: the log is closed")
         try:
             self._ticks.write(text)
             self._ticks.flush()
@@ -266,6 +288,12 @@ class FlightLog:
         for k, v in fields.items():
             record[f"{kind}_{k}" if k in ("t", "kind") else k] = v
         line = _dumps(record) + "\n"
+        if self._writer is not None and not self.closed:
+            self._writer.submit(self._write_event_now, line)
+            return
+        self._write_event_now(line)
+
+    def _write_event_now(self, line: str) -> None:
         try:
             if self._events is not None:
                 self._events.write(line)
@@ -278,9 +306,20 @@ class FlightLog:
         except OSError as exc:
             raise FlightLogError(f"cannot write {self.events_path}: {_oserror_text(exc)}") from None
 
-    def write_summary(self, summary: Mapping[str, Any]) -> Path:
-        """Write ``summary.json`` atomically (tmp + fsync + rename); returns its path."""
+    def write_summary(self, summary: Mapping[str, Any], *, wait: bool = True) -> Path:
+        """Write ``summary.json`` atomically (tmp + fsync + rename); returns its path.
+
+        In the background with ``wait=False`` (the daemon's checkpoints) the write is queued behind the
+        others; otherwise everything queued is written first, then this, before returning."""
         text = _dumps(summary, indent=2) + "\n"  # serialize first: a bad value leaves the old file
+        if self._writer is not None and not self.closed:
+            if not wait:
+                self._writer.submit(self._write_summary_now, text)
+                return self.summary_path
+            self._writer.drain()
+        return self._write_summary_now(text)
+
+    def _write_summary_now(self, text: str) -> Path:
         target = self.summary_path
         tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
         try:
@@ -307,8 +346,14 @@ class FlightLog:
             self.flush()
         finally:
             self.closed = True
-            self._close_files()
-            atexit.unregister(self._atexit)
+            try:
+                if self._writer is not None:
+                    self._writer.drain()  # every queued write done (or its error raised) before the files close
+            finally:
+                if self._writer is not None:
+                    self._writer.stop()
+                self._close_files()
+                atexit.unregister(self._atexit)
 
     def _close_files(self) -> None:
         for name in ("_ticks", "_events"):
@@ -342,6 +387,72 @@ class FlightLog:
     def __repr__(self) -> str:
         state = "closed" if self.closed else f"{self.rows_written} rows written, {len(self._buffer)} buffered"
         return f"FlightLog({self.run_dir}, {state})"
+
+
+class _Writer:
+    """One daemon thread doing a FlightLog's writes in the order they were submitted.
+
+    A write that fails (FlightLogError) is kept at the head and retried before the next one; its error is
+    raised once by :meth:`raise_error` (the log's next call) or by :meth:`drain`."""
+
+    def __init__(self, log: FlightLog) -> None:
+        self._q: "queue.Queue" = queue.Queue()
+        self._failed: list = []  # (fn, arg) that failed, written again first
+        self._error: Optional[FlightLogError] = None
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name=f"nrd-log-{log.run_dir.name}", daemon=True)
+        self._thread.start()
+
+    def submit(self, fn, arg) -> None:
+        self._q.put((fn, arg))
+
+    def _run(self) -> None:
+        while True:
+            job = self._q.get()
+            try:
+                if job is None:
+                    return
+                self._do(job)
+            finally:
+                self._q.task_done()
+
+    def _do(self, job) -> None:
+        with self._lock:
+            pending = self._failed + [job]
+            self._failed = []
+        for i, (fn, arg) in enumerate(pending):
+            try:
+                fn(arg)
+            except FlightLogError as exc:
+                with self._lock:
+                    self._failed = pending[i:] + self._failed
+                    if self._error is None:
+                        self._error = exc
+                return
+
+    def stop(self) -> None:
+        """End the thread once the queue is empty (the log is closed; later event lines are written in place)."""
+        self._q.put(None)
+        self._thread.join(timeout=5.0)
+
+    def raise_error(self) -> None:
+        with self._lock:
+            exc, self._error = self._error, None
+        if exc is not None:
+            raise exc
+
+    def drain(self) -> None:
+        """Wait for every queued write; then retry what failed once more, and raise its error if it fails again."""
+        self._q.join()
+        with self._lock:
+            failed, self._failed, self._error = self._failed, [], None
+        for i, (fn, arg) in enumerate(failed):
+            try:
+                fn(arg)
+            except FlightLogError:
+                with self._lock:
+                    self._failed = failed[i:]
+                raise
 
 
 # --- summary metrics (pure) ----------------------------------------------------------------------

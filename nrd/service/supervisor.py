@@ -344,7 +344,7 @@ class Service:
         cfg, clock = self.cfg, self.clock
         self._pending = None
         self.order = order
-        log = _open_log(order.traj.name, order.controller.name, self.run_root, clock)
+        log = _open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
         viewer = self.viewer_factory(order.traj, order.duration_s) if self.viewer_factory is not None else None
         summary: dict = {}
         try:

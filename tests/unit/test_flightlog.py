@@ -230,3 +230,55 @@ def test_summarize_samples_percentiles():
     assert s["median"] == pytest.approx(50.5) and s["p99"] == pytest.approx(99.01)
     assert summarize_samples([1e-6, 2e-6, math.nan, 3e-6], scale=1e6) == pytest.approx({"median": 2.0, "p99": 2.98})
     assert summarize_samples([]) == {"median": None, "p99": None}
+
+
+# --- background writes (the real-time daemon's logs) -------------------------------------------------------
+
+
+def test_background_log_writes_everything_in_order_and_close_waits(tmp_path):
+    log = FlightLog(tmp_path / "run", ["t", "x"], background=True, flush_interval_s=0.0)
+    for k in range(50):
+        log.append((float(k), 0.5 * k))
+        log.event(float(k), "mark", k=k)
+        if k % 10 == 0:
+            log.write_summary({"partial": True, "k": k}, wait=False)
+    log.close()
+    rows = (tmp_path / "run" / "ticks.csv").read_text().splitlines()
+    assert rows[0] == "t,x" and rows[1:] == [f"{float(k)!r},{0.5 * k!r}" for k in range(50)]
+    events = [json.loads(ln) for ln in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    assert [e["k"] for e in events] == list(range(50))
+    assert json.loads((tmp_path / "run" / "summary.json").read_text()) == {"partial": True, "k": 40}
+    assert log._writer._thread.is_alive() is False  # the thread ended with the log
+
+
+def test_background_final_summary_comes_after_the_queued_checkpoints(tmp_path):
+    log = FlightLog(tmp_path / "run", ["t"], background=True)
+    for k in range(20):
+        log.write_summary({"k": k}, wait=False)
+    log.write_summary({"final": True})  # waits for the queue, then writes: the last word
+    assert json.loads((tmp_path / "run" / "summary.json").read_text()) == {"final": True}
+    log.close()
+
+
+def test_a_failed_background_write_is_raised_by_the_next_call_and_nothing_is_lost(tmp_path):
+    log = FlightLog(tmp_path / "run", ["t"], background=True, flush_interval_s=0.0)
+    real = log._write_ticks_now
+    calls = {"n": 0}
+
+    def flaky(text):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise FlightLogError(f"cannot write {log.ticks_path}: No space left on device")
+        real(text)
+
+    log._write_ticks_now = flaky
+    log.append((1.0,))
+    log.append((2.0,))  # the first flush: rows 1 and 2
+    log.append((3.0,))  # the second: fails in the writer thread
+    log._writer._q.join()
+    with pytest.raises(FlightLogError, match="No space left"):
+        log.append((4.0,))  # the next call says so; its row is kept
+    log.append((5.0,))
+    log.close()  # the failed text is written again first, then the rest
+    rows = (tmp_path / "run" / "ticks.csv").read_text().splitlines()[1:]
+    assert rows == ["1.0", "2.0", "3.0", "4.0", "5.0"]
