@@ -379,20 +379,6 @@ class SqrtFitThrust(ThrustModel):
         d = throttle - self._c
         return 2.0 * d / (self._b + math.sqrt(self._bb + self._a4 * d))
 
-    def force_from_throttle(self, throttle: float) -> float:
-        """As :meth:`ThrustModel.force_from_throttle`, ``F = s^2`` inlined (one call per evaluation)."""
-        u = float(throttle)
-        if u - u != 0.0:  # NaN or +-inf
-            raise ValueError(f"throttle must be a finite number, got {throttle!r}")
-        if u <= self._u_min:
-            return self._f_min
-        if u >= 1.0:
-            return self._f_max
-        d = u - self._c
-        s = 2.0 * d / (self._b + math.sqrt(self._bb + self._a4 * d))
-        f = s * s
-        return self._f_min if f < self._f_min else (self._f_max if f > self._f_max else f)
-
     def _throttle(self, thrust_n: float) -> float:
         return self._a * thrust_n + self._b * math.sqrt(thrust_n) + self._c
 
