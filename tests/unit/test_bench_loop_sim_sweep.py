@@ -265,6 +265,8 @@ def test_table_marks_aborts_and_defaults():
     (["bench", "sim", "--duration", "nan"], "must be a positive finite number"),
     (["bench", "sweep", "--workers", "0"], "positive whole number"),
     (["bench", "sweep", "--workers", "two"], "is not a whole number"),
+    (["bench", "loop", "--stress", "-1"], "must be 0 or more"),
+    (["bench", "robustness", "--workers", "0"], "is not a worker count"),
 ])
 def test_bad_flags_are_one_clear_error(argv, needle, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -283,6 +285,8 @@ def test_bad_values_found_before_running(tmp_path, capsys):
         (["bench", "sweep", "--quick", "--duration", "3", "--out", str(tmp_path / "o")], "no RMSE window"),
         (["bench", "sim", "--quick", "--scenario", "no_such"], "scenario not found"),
         (["bench", "loop", "--config", "/nonexistent.yaml"], "file not found"),
+        (["bench", "loop", "--quick", "--controller", "bogus"], "'bogus' is not allowed"),
+        (["bench", "loop", "--quick", "--rerun", "bogus"], "is not one of spawn, connect, save"),
     ]
     for argv, needle in cases:
         assert main(argv) == 2, argv
