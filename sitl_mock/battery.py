@@ -48,7 +48,7 @@ class BatteryState:
 
 def open_circuit_voltage_per_cell(soc: float) -> float:
     """Piecewise-linear LiPo OCV curve."""
-    return _ocv_per_cell(min(max(soc, 0.0), 1.0))
+    return _ocv_per_cell(soc)
 
 
 #: per segment i: (SoC_{i-1}, SoC_i, SoC_i - SoC_{i-1}, OCV_{i-1}, OCV_i - OCV_{i-1})
@@ -71,39 +71,14 @@ def _ocv_per_cell(soc: float) -> float:
 
 
 def battery_step(state: BatteryState, rotor_thrusts_n, dt_s: float, p: BatteryParams) -> BatteryState:
-    """Advance the battery by dt with the given rotor thrusts (N each)."""
-    area = math.pi * p.rotor_radius_m ** 2
-    k = 1.0 / math.sqrt(2.0 * AIR_DENSITY_KGPM3 * area)
-    power = p.avionics_w + sum(max(t, 0.0) ** 1.5 * k for t in rotor_thrusts_n) / (p.figure_of_merit * p.drive_efficiency)
-    ocv = p.cells * open_circuit_voltage_per_cell(state.soc)
-    # V = ocv - I R and I = P / V  =>  V^2 - ocv V + P R = 0 (take the high root)
-    disc = ocv * ocv - 4.0 * power * p.internal_resistance_ohm
-    voltage = 0.5 * (ocv + math.sqrt(disc)) if disc > 0 else 0.5 * ocv
-    current = power / voltage if voltage > 0 else 0.0
-    soc = max(0.0, state.soc - current * dt_s / (3600.0 * p.capacity_ah))
-    return BatteryState(soc, voltage, current)
+    """Advance the battery by dt with the given rotor thrusts (N each).
 
-
-_CONSTS: list = [None, None]  # (params, (k, fm * eta, R, cells, 3600 C)) of the last fast step
-
-
-def _constants(p: BatteryParams) -> tuple:
-    """``(k = 1 / sqrt(2 rho A), FM eta, R, cells, 3600 C)``, as :func:`battery_step` forms them."""
-    if _CONSTS[0] is not p:
-        area = math.pi * p.rotor_radius_m ** 2
-        _CONSTS[0] = p
-        _CONSTS[1] = (1.0 / math.sqrt(2.0 * AIR_DENSITY_KGPM3 * area), p.figure_of_merit * p.drive_efficiency,
-                      p.internal_resistance_ohm, p.cells, 3600.0 * p.capacity_ah)
-    return _CONSTS[1]
-
-
-def _battery_step_fast(state: BatteryState, rotor_thrusts_n, dt_s: float, p: BatteryParams) -> BatteryState:
-    """:func:`battery_step` for 4 rotor thrusts, its constants formed once per parameter set (the same numbers)."""
+    Electrical power ``P = P_avionics + sum max(T, 0)^1.5 k / (FM eta)`` (momentum theory, ``k = 1 / sqrt(2 rho
+    A)``); terminal voltage from ``V = ocv - I R`` and ``I = P / V``: ``V^2 - ocv V + P R = 0``, the high root."""
     k, fm_eta, r_int, cells, charge_as = _constants(p)
-    t0, t1, t2, t3 = rotor_thrusts_n
-    # max(t, 0) written out (the same value, NaN included)
-    induced = ((0.0 if t0 < 0.0 else t0) ** 1.5 * k + (0.0 if t1 < 0.0 else t1) ** 1.5 * k
-               + (0.0 if t2 < 0.0 else t2) ** 1.5 * k + (0.0 if t3 < 0.0 else t3) ** 1.5 * k)  # fmt: skip
+    induced = 0.0
+    for t in rotor_thrusts_n:
+        induced += (0.0 if t < 0.0 else t) ** 1.5 * k  # max(t, 0), NaN kept
     power = p.avionics_w + induced / fm_eta
     ocv = cells * _ocv_per_cell(state.soc)
     disc = ocv * ocv - 4.0 * power * r_int
@@ -111,6 +86,19 @@ def _battery_step_fast(state: BatteryState, rotor_thrusts_n, dt_s: float, p: Bat
     current = power / voltage if voltage > 0 else 0.0
     soc = state.soc - current * dt_s / charge_as
     return BatteryState(soc if soc > 0.0 else 0.0, voltage, current)  # max(0, soc)
+
+
+_CONSTS: list = [None, None]  # (params, (k, fm * eta, R, cells, 3600 C)) of the last step
+
+
+def _constants(p: BatteryParams) -> tuple:
+    """``(k = 1 / sqrt(2 rho A), FM eta, R, cells, 3600 C)``, formed once per parameter set."""
+    if _CONSTS[0] is not p:
+        area = math.pi * p.rotor_radius_m ** 2
+        _CONSTS[0] = p
+        _CONSTS[1] = (1.0 / math.sqrt(2.0 * AIR_DENSITY_KGPM3 * area), p.figure_of_merit * p.drive_efficiency,
+                      p.internal_resistance_ohm, p.cells, 3600.0 * p.capacity_ah)
+    return _CONSTS[1]
 
 
 def initial_battery(p: BatteryParams) -> BatteryState:

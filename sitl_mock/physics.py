@@ -114,16 +114,7 @@ def specific_force_frd(
     fall without drag: 0.
     """
     del motor_cmd  # the force depends on the lagged state, not on the new command
-    wn, we, wd = _floats(wind_ned_mps, 3, "wind_ned_mps")
-    qw, qx, qy, qz = state.quat_wxyz
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotmat_rows_from_quat(qw, qx, qy, qz)
-    thrust, *_ = _wrench(model, rotor_thrusts_n(model, state.motor_u))
-    inv_m = 1.0 / model.mass_kg
-    if state.on_ground and not _lifts_off(state, thrust, wn, we, wd, model):
-        return (-_G * r20, -_G * r21, -_G * r22)
-    vx, vy, vz = state.vel_ned_mps
-    fx, fy, fz = _drag_body(model, r00, r01, r02, r10, r11, r12, r20, r21, r22, vx - wn, vy - we, vz - wd)
-    return (fx * inv_m, fy * inv_m, (fz - thrust) * inv_m)
+    return _specific_force_fast(state, _floats(wind_ned_mps, 3, "wind_ned_mps"), model)
 
 
 def step(
@@ -189,14 +180,13 @@ class _Kernel:
     for the sub-step ``h`` last asked for, ``e_up/e_dn = exp(-h / (2 tau))`` (the exact lag over half a step).
     """
 
-    __slots__ = ("model", "force", "q", "geometry", "m_inv", "rigid", "h", "e_up", "e_dn")
+    __slots__ = ("model", "force", "q", "m_inv", "rigid", "h", "e_up", "e_dn")
 
     def __init__(self, model: VehicleModel):
         self.model = model
         self.force = model.thrust._force_function()
         s = model.rotor_thrust_scale
         self.q = (0.25 * s[0], 0.25 * s[1], 0.25 * s[2], 0.25 * s[3])
-        self.geometry = (*model.rotor_px_m, *model.rotor_py_m, *model.rotor_km)
         self.m_inv = 1.0 / model.mass_kg
         ixx, iyy, izz = model.inertia_kgm2
         c1x, c1y, c1z = model.drag_linear_n_per_mps
@@ -230,10 +220,8 @@ def _thrusts(k: _Kernel, u) -> tuple[tuple, tuple]:
     force = k.force
     q0, q1, q2, q3 = k.q
     u0, u1, u2, u3 = u
-    f0, f1, f2, f3 = q0 * force(u0), q1 * force(u1), q2 * force(u2), q3 * force(u3)
-    px0, px1, px2, px3, py0, py1, py2, py3, km0, km1, km2, km3 = k.geometry
-    return (f0, f1, f2, f3), (f0 + f1 + f2 + f3, -(py0 * f0 + py1 * f1 + py2 * f2 + py3 * f3),
-                              px0 * f0 + px1 * f1 + px2 * f2 + px3 * f3, km0 * f0 + km1 * f1 + km2 * f2 + km3 * f3)
+    f = (q0 * force(u0), q1 * force(u1), q2 * force(u2), q3 * force(u3))
+    return f, _wrench(k.model, f)
 
 
 _LAST_THRUSTS: list = [None, None, None, None]  # (model, u, thrusts, wrench) of the last actuator state evaluated
@@ -436,8 +424,8 @@ def _step_fast(state: PhysicsState, motor_cmd, wind_ned_mps, dt_s: float, model:
 
 
 def _specific_force_fast(state: PhysicsState, wind_ned_mps, model: VehicleModel) -> tuple[float, float, float]:
-    """:func:`specific_force_frd` for a 3-tuple wind of finite floats (the simulator's own):
-    ``(F_drag(R^T (v - wind)) + (0, 0, -T)) / m`` in the air."""
+    """:func:`specific_force_frd` without its checks (a 3-tuple wind of finite floats, the simulator's own):
+    ``(F_drag(R^T (v - wind)) + (0, 0, -T)) / m`` in the air, ``R^T (0, 0, -g)`` resting on the floor."""
     k = _kernel(model)
     thrust = _thrusts_and_wrench(k, state.motor_u)[1][0]
     wn, we, wd = wind_ned_mps

@@ -39,7 +39,7 @@ from nrd.link.px4_modes import BASE_MODE_ARMED, BASE_MODE_AUTO, BASE_MODE_CUSTOM
     BASE_MODE_STABILIZE, AutoSubMode, MainMode, custom_mode
 from nrd.link.timesync import TimeSync
 from sitl_mock import telemetry as tm
-from sitl_mock.battery import _battery_step_fast, initial_battery
+from sitl_mock.battery import battery_step, initial_battery
 from sitl_mock.commander import LANDED, OFFBOARD, POSCTL, TAKEOFF, Ack, Commander, Text
 from sitl_mock.estimator import Estimator
 from sitl_mock.physics import _rotor_thrusts_fast, _specific_force_fast, initial_state
@@ -439,7 +439,7 @@ class SitlMock:
 
     def _battery_tick(self) -> None:
         thrusts = _rotor_thrusts_fast(self.model, self.state.motor_u) if self.commander.armed else _NO_THRUST
-        self.battery = _battery_step_fast(self.battery, thrusts, self.dt_s, self.scenario.battery)
+        self.battery = battery_step(self.battery, thrusts, self.dt_s, self.scenario.battery)
         self.consumed_mah += self.battery.current_a * self.dt_s / 3.6
 
     # --- scenario events --------------------------------------------------------------------

@@ -128,13 +128,7 @@ def wind_step(wind_state: WindState, dt: float, rng) -> WindState:
         return wind_state
     if rng is None:
         raise ValueError("wind_step: gusts need a random Generator (numpy.random.default_rng(seed)); got None")
-    n = rng.standard_normal(3)
-    g = wind_state.gust_ned_mps
-    out = []
-    for k in range(3):
-        a = math.exp(-h / model.gust_tau_s[k])
-        out.append(a * g[k] + model.gust_sigma_mps[k] * math.sqrt(1.0 - a * a) * float(n[k]))
-    return WindState(model, (out[0], out[1], out[2]))
+    return _wind_step_fast(wind_state, h, rng)
 
 
 _GUST_COEF: list = [None, None, None]  # (model, dt, per-axis (a, b) or None when calm) of the last fast step
@@ -156,7 +150,8 @@ def _gust_coefficients(model: WindModel, h: float):
 
 
 def _wind_step_fast(wind_state: WindState, h: float, rng) -> WindState:
-    """:func:`wind_step` for the simulator's own ``dt > 0`` and Generator (no checks; the same draws)."""
+    """:func:`wind_step` without its checks (the simulator's own ``dt > 0`` and Generator): per axis
+    ``g' = a g + b n`` with the coefficients of :func:`_gust_coefficients`, one normal per axis."""
     model = wind_state.model
     coef = _gust_coefficients(model, h)
     if coef is None:

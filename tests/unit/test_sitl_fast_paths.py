@@ -52,7 +52,25 @@ def test_fast_step_is_the_checked_step(name, dt):
         push = None if i % 3 else tuple(float(v) for v in RNG.normal(0.0, 5.0, 3))
         assert ph._step_fast(s, cmd, wind, dt, model, push) == ph.step(s, cmd, wind, dt, model, ext_force_ned_n=push)
         assert ph._specific_force_fast(s, wind, model) == ph.specific_force_frd(s, cmd, wind, model)
+        assert ph.specific_force_frd(s, cmd, wind, model) == pytest.approx(_specific_force_ref(s, wind, model),
+                                                                            rel=1e-12, abs=1e-12)
         assert ph._rotor_thrusts_fast(model, s.motor_u) == ph.rotor_thrusts_n(model, list(s.motor_u))
+
+
+def _specific_force_ref(s, wind, model):
+    """The accelerometer written out: (R^T drag(v - w) + (0, 0, -sum s_i F(u_i) / 4)) / m, or R^T (0, 0, -g) at rest."""
+    R = rotmat_from_quat(s.quat_wxyz)
+    thrust = sum(0.25 * si * model.thrust.force_from_throttle(u) for si, u in zip(model.rotor_thrust_scale, s.motor_u))
+    g = 9.80665
+    if s.on_ground:
+        b = R.T @ (-np.asarray(wind))
+        drag = -(np.asarray(model.drag_linear_n_per_mps) + np.asarray(model.drag_quadratic_n_per_mps2) * np.abs(b)) * b
+        down = model.mass_kg * g + R[2] @ (drag - np.array([0.0, 0.0, thrust]))
+        if not down < 0.0:
+            return tuple(R.T @ np.array([0.0, 0.0, -g]))
+    b = R.T @ (np.asarray(s.vel_ned_mps) - np.asarray(wind))
+    drag = -(np.asarray(model.drag_linear_n_per_mps) + np.asarray(model.drag_quadratic_n_per_mps2) * np.abs(b)) * b
+    return tuple((drag + np.array([0.0, 0.0, -thrust])) / model.mass_kg)
 
 
 def test_fast_step_takes_the_checked_path_for_a_command_outside_0_1():
@@ -107,27 +125,47 @@ def test_attitude_rate_setpoint_matches_the_matrix_form():
                 assert rate[i] - no_ff[i] == pytest.approx(float(R[2, i]) * ys, abs=1e-12)
 
 
-def test_fast_wind_step_is_wind_step():
+def test_fast_wind_step_is_the_gauss_markov_update():
+    # g' = a g + sigma sqrt(1 - a^2) n, a = exp(-dt / tau), n ~ N(0, 1) per axis from the same Generator
     model = wd.WindModel((0.5, 0.0, 0.1), (0.3, 0.3, 0.1), (2.0, 1.0, 0.5))
     a = b = wd.initial_wind_state(model, np.random.default_rng(3))
-    ra, rb = np.random.default_rng(4), _NormalBuffer(np.random.default_rng(4))
+    ra, rb, rr = np.random.default_rng(4), _NormalBuffer(np.random.default_rng(4)), np.random.default_rng(4)
+    g = a.gust_ned_mps
     for _ in range(2000):
         a, b = wd.wind_step(a, 0.002, ra), wd._wind_step_fast(b, 0.002, rb)
+        n = rr.standard_normal(3)
+        g = tuple(math.exp(-0.002 / tau) * gk + sig * math.sqrt(1.0 - math.exp(-0.002 / tau) ** 2) * nk
+                  for gk, tau, sig, nk in zip(g, model.gust_tau_s, model.gust_sigma_mps, n))
         assert a == b
+        assert a.gust_ned_mps == pytest.approx(g, rel=1e-12, abs=1e-15)
     calm = wd.initial_wind_state(wd.WindModel((1.0, 2.0, 0.0)))
     assert wd._wind_step_fast(calm, 0.002, None) is calm
 
 
-def test_fast_battery_step_is_battery_step():
+def _battery_ref(state, thrusts, dt, p):
+    """Momentum-theory power and the high root of V^2 - ocv V + P R = 0, written out."""
+    k = 1.0 / math.sqrt(2.0 * bt.AIR_DENSITY_KGPM3 * math.pi * p.rotor_radius_m ** 2)
+    power = p.avionics_w + sum(max(t, 0.0) ** 1.5 * k for t in thrusts) / (p.figure_of_merit * p.drive_efficiency)
+    ocv = p.cells * float(np.interp(min(max(state.soc, 0.0), 1.0), bt._SOC, bt._OCV))
+    disc = ocv * ocv - 4.0 * power * p.internal_resistance_ohm
+    v = 0.5 * (ocv + math.sqrt(disc)) if disc > 0 else 0.5 * ocv
+    i = power / v if v > 0 else 0.0
+    return max(0.0, state.soc - i * dt / (3600.0 * p.capacity_ah)), v, i
+
+
+def test_battery_step_is_the_written_out_model():
     p = bt.BatteryParams(initial_soc=0.9)
-    a = b = bt.initial_battery(p)
+    a = bt.initial_battery(p)
     for _ in range(5000):
         thrusts = tuple(float(v) for v in RNG.uniform(-1.0, 30.0, 4))
-        a, b = bt.battery_step(a, thrusts, 0.5, p), bt._battery_step_fast(b, thrusts, 0.5, p)
-        assert a == b
+        ref = _battery_ref(a, thrusts, 0.5, p)
+        a = bt.battery_step(a, thrusts, 0.5, p)
+        assert (a.soc, a.voltage_v, a.current_a) == pytest.approx(ref, rel=1e-12, abs=1e-15)
     assert a.soc < 0.9
-    for soc in (0.0, 0.05, 0.1, 0.2, 0.5, 0.8, 1.0, -1.0, 2.0, math.nan):
-        assert bt._ocv_per_cell(soc) == bt.open_circuit_voltage_per_cell(soc)
+    for soc in (0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.8, 1.0, -1.0, 2.0):
+        assert bt.open_circuit_voltage_per_cell(soc) == pytest.approx(float(np.interp(min(max(soc, 0.0), 1.0),
+                                                                                    bt._SOC, bt._OCV)), rel=1e-14)
+    assert bt.open_circuit_voltage_per_cell(math.nan) == bt._OCV[-1]
 
 
 def test_tick_uses_latest_publications_and_stays_deterministic():
