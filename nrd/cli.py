@@ -22,24 +22,23 @@ class UserError(Exception):
     """An error caused by the user's input, reported without a traceback."""
 
 
-def _positive_int(text: str) -> int:
+def _whole_number(text: str, minimum: int) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"{v} must be a positive whole number")
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"{v} must be a positive whole number" if minimum == 1 else
+                                         f"{v} must be {minimum} or more")
     return v
+
+
+def _positive_int(text: str) -> int:
+    return _whole_number(text, 1)
 
 
 def _nonnegative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v} must be 0 or more")
-    return v
+    return _whole_number(text, 0)
 
 
 def _positive_float(text: str) -> float:

@@ -20,18 +20,16 @@ from typing import Callable, Optional
 __all__ = ["batch_preexec"]
 
 
-def batch_preexec(then: Optional[Callable[[], None]] = None) -> Optional[Callable[[], None]]:
-    """A preexec_fn that makes the child SCHED_BATCH (unprivileged; skipped where unsupported), then ``then``."""
+def batch_preexec() -> Optional[Callable[[], None]]:
+    """A preexec_fn that makes the child SCHED_BATCH (unprivileged); None where the platform has no such policy."""
     policy = getattr(os, "SCHED_BATCH", None)
     if policy is None or not hasattr(os, "sched_setscheduler"):
-        return then
+        return None
 
     def preexec() -> None:  # pragma: no cover - runs in the child between fork and exec
         try:
             os.sched_setscheduler(0, policy, os.sched_param(0))
         except OSError:
             pass
-        if then is not None:
-            then()
 
     return preexec

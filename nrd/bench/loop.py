@@ -184,7 +184,7 @@ def tick_ratios(row: Mapping, linear_step_us: Optional[float]) -> dict:
     ``overhead_us`` = median compute (tick start to setpoint written) - median controller stage (its whole
     ``track`` call); ``overhead_ratio`` = that / the linear NR step's median (``linear_step_us``, measured in
     the same run by :func:`nrd.bench.controller.bench_controller`); ``tick_p99_us``: the whole tick's p99
-    (compute + log + viewer)."""
+    (compute + link + log + viewer)."""
     stages = row.get("stages_us") or {}
     compute = (row.get("compute_us") or {}).get("median")
     ctl = (stages.get("controller") or {}).get("median")

@@ -37,12 +37,12 @@ import math
 import time
 from typing import Callable, Optional
 
-
 from nrd.controllers.registry import make_controller
 from nrd.core.clock import Wake
 from nrd.core.quantiles import BoundedQuantiles
 from nrd.daemon.log_rows import tick_row
 from nrd.daemon.metrics import FlightMetrics
+from nrd.daemon.stages import LOG, STAGES, VIEWER
 from nrd.daemon.summary import flight_summary
 from nrd.flight.mission import Mission, MissionTimes, Phase
 from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MAV_SEVERITY_NAMES, MavCmd
@@ -102,7 +102,7 @@ class Daemon:
         self._last_phase = None
         self._poses_seen = 0
         self._c2s_ms = math.nan
-        self._stages = [0.0] * 9
+        self._stages = [0.0] * len(STAGES)
         self.capture_to_send_ms = BoundedQuantiles()  #: per setpoint: the pose's capture (its source's mapping) to the wire
         #: called on tracking ticks after the transient with (time the pose describes, reference position): the shell
         #: compares the reference with a simulator's truth there (the RMSE against truth, not against the measurement)
@@ -204,7 +204,6 @@ class Daemon:
         if self._land_reason is not None:
             self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
             self._land_reason = None
-        c1 = c0
         mission.step(t, v)
         self._drain_mission_events()
         if self.on_progress is not None and mission.phase != self._last_phase:
@@ -256,8 +255,9 @@ class Daemon:
         self.session.tick(t)
         self._drain_link(t)
         c7 = perf()
-        # stage durations (nrd.daemon.stages.STAGES order; log and viewer filled in by _record)
-        self._stages = [*self.session.take_rx_times(), c7 - c6, c2 - c1, (c3 - c2) + (c5 - c4), c4 - c3, c6 - c5,
+        # stage durations (nrd.daemon.stages.STAGES order; log and viewer filled in by _record); the mission's
+        # stage counts from the tick's start (the operator's requests taken before its step)
+        self._stages = [*self.session.take_rx_times(), c7 - c6, c2 - c0, (c3 - c2) + (c5 - c4), c4 - c3, c6 - c5,
                         0.0, 0.0]
         self._record(t, jitter_ms, compute_us, latency_ms, sp, r_now, err)
         if self.tick_hook is not None:
@@ -325,7 +325,7 @@ class Daemon:
         self.log.append(row)
         stages = self._stages
         v0 = perf()
-        stages[7] = v0 - l0
+        stages[LOG] = v0 - l0
         metrics = self.metrics
         if self.viewer is not None:  # after the setpoint left; its cost is measured apart from compute_us
             fields = dict(zip(LOG_COLUMNS, row))
@@ -333,8 +333,8 @@ class Daemon:
                 fields["p_meas"], fields["q_meas"], fields["r_meas"] = pose.omega_frd_radps
             fields["capture_to_send_ms"] = self._c2s_ms  # the latency budget's whole: capture -> the wire
             self.viewer.on_tick(t, fields)
-            stages[8] = perf() - v0
-            metrics.viewer_cost(stages[8] * 1e6)
+            stages[VIEWER] = perf() - v0
+            metrics.viewer_cost(stages[VIEWER] * 1e6)
         if mission.phase in Phase.STREAMING:
             metrics.timing(compute_us, jitter_ms, latency_ms)
             metrics.stages.add(stages)

@@ -5,7 +5,8 @@ Stages (:meth:`nrd.daemon.loop.Daemon._tick`), us:
 * ``receive`` -- MAVLink bytes parsed into messages since the previous tick (the transport calls the
   session between ticks: :meth:`nrd.link.session.MavSession.on_bytes`, :meth:`take_rx_times`);
 * ``state`` -- those messages applied to the state cache and the session (pose checks, TIMESYNC answers);
-* ``mission`` -- the mission's step, the reference at the pose's time and the tracking error;
+* ``mission`` -- the operator's requests (kill, stop, land), the mission's step, the reference at the pose's
+  time and the tracking error;
 * ``guard`` -- the safety guard's checks of the vehicle and of the setpoint;
 * ``controller`` -- :meth:`nrd.controllers.base.Controller.track` (or ``idle``): the controller's whole call;
 * ``send`` -- the setpoint encoded (MAVLink 2) and written to the transport;
@@ -25,11 +26,13 @@ from typing import Optional, Sequence
 
 from nrd.core.quantiles import BoundedQuantiles
 
-__all__ = ["STAGES", "COMPUTE_STAGES", "TickStages"]
+__all__ = ["STAGES", "COMPUTE_STAGES", "LOG", "VIEWER", "TickStages"]
 
 STAGES = ("receive", "state", "link", "mission", "guard", "controller", "send", "log", "viewer")
 #: the stages inside ``compute_us`` (tick start to setpoint written); ``link`` runs after the setpoint
 COMPUTE_STAGES = ("mission", "guard", "controller", "send")
+#: the positions the daemon fills after the row is built
+LOG, VIEWER = STAGES.index("log"), STAGES.index("viewer")
 
 
 class TickStages:

@@ -321,3 +321,10 @@ def test_the_loaded_config_pickles_for_worker_processes():
     cfg = load_app_config(None)
     back = pickle.loads(pickle.dumps(cfg))
     assert back == cfg and isinstance(back.link.stream_rates_hz, types.MappingProxyType)
+
+
+def test_mock_batch_must_be_a_boolean(tmp_path):
+    data = default_data()
+    data["sim"]["mock_batch"] = "maybe"
+    with pytest.raises(ConfigError, match="sim.mock_batch: expected true or false, got str"):
+        load_app_config(write(tmp_path, data))

@@ -660,3 +660,55 @@ def test_a_corrupt_unknown_id_copy_reports_no_phantom_loss():
     assert (c.frames_received, c.unknown_msgid, c.dropped, c.out_of_order) == (10, 1, 0, 0)
     rx.feed(frames[0], datagram=True)  # a real (verified) repeat still counts as out of order
     assert rx.counters.out_of_order == 1
+
+
+# --- whole frames without the byte-wise parser (MavCodec._whole_frames) ---------------------------------------
+
+
+def _frames(seed_list):
+    tx = MavCodec(1, 1)
+    out = []
+    for k in seed_list:
+        if k % 3 == 0:
+            out.append(tx.pack("HEARTBEAT", type=2, autopilot=12, base_mode=81, custom_mode=k, system_status=4,
+                               mavlink_version=3))
+        elif k % 3 == 1:
+            out.append(tx.pack("ODOMETRY", time_usec=k, frame_id=1, child_frame_id=12, x=0.1 * k, y=-0.2, z=-1.0,
+                               q=[1.0, 0.0, 0.0, 0.0], vx=0.0, vy=0.0, vz=0.0, rollspeed=0.0, pitchspeed=0.0,
+                               yawspeed=0.0, pose_covariance=[0.0] * 21, velocity_covariance=[0.0] * 21,
+                               reset_counter=0, estimator_type=0, quality=100))
+        else:
+            out.append(tx.pack("STATUSTEXT", severity=6, text=f"msg {k}"))
+    return out
+
+
+def _seen(msgs):
+    return [(m.get_type(), m.get_srcSystem(), m.get_srcComponent(), m.get_seq(), m.to_dict()) for m in msgs]
+
+
+@given(st.lists(st.integers(0, 1000), min_size=1, max_size=12), st.lists(st.integers(1, 5), max_size=3))
+@settings(max_examples=60, deadline=None)
+def test_whole_frames_give_what_the_byte_wise_parser_gives(ks, gaps):
+    frames = _frames(ks)
+    for g in gaps:  # losses: frames left out, as a lossy link would
+        if len(frames) > g:
+            del frames[g]
+    chunk = b"".join(frames)
+    fast, slow = MavCodec(255, 190), MavCodec(255, 190)
+    fast._feed = lambda *a: pytest.fail("whole frames went to the byte-wise parser")
+    got = fast.feed(chunk, datagram=True)  # one datagram of whole frames: the fast path
+    want = []
+    for i in range(len(chunk)):  # one byte at a time: the parser
+        want += slow.feed(chunk[i:i + 1])
+    assert _seen(got) == _seen(want)
+    assert fast.counters.as_dict() == slow.counters.as_dict()
+
+
+def test_a_damaged_frame_sends_the_whole_chunk_to_the_parser():
+    good = _frames([0, 1, 3])
+    bad = bytearray(good[1])
+    bad[15] ^= 0xFF  # a payload byte: the CRC fails
+    c = MavCodec(255, 190)
+    got = c.feed(good[0] + bytes(bad) + good[2], datagram=True)
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "HEARTBEAT"]
+    assert c.counters.bad_crc == 1 and c.counters.frames_received == 2

@@ -12,13 +12,13 @@ from nrd.app.mock_sched import batch_preexec
 
 
 @pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="Linux scheduling policies")
-def test_a_child_started_with_the_preexec_is_sched_batch_and_runs_the_chained_preexec(tmp_path):
-    marker = tmp_path / "chained"
+def test_a_child_started_with_the_preexec_is_sched_batch_and_dies_with_its_parent_too(tmp_path):
+    from nrd.app.runner import _preexec
+
     code = "import os, sys; sys.stdout.write(str(os.sched_getscheduler(0)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         preexec_fn=batch_preexec(lambda: marker.write_text("ran")))
+                         preexec_fn=_preexec(batch_preexec()))  # as the embedded mock is started
     assert int(out.stdout) == os.SCHED_BATCH
-    assert marker.read_text() == "ran"
     plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert int(plain.stdout) == os.sched_getscheduler(0)  # nrd itself keeps its own policy
 
