@@ -2,7 +2,8 @@
 real-time test runs in one group, one after another on one worker, while the other workers run the lockstep and
 unit tests beside it: the real-time flights share the machine with a busy neighbour, as they must pass on a busy
 machine anyway (issue #14), but never with each other (their ports, their embedded mocks, their wall clock).
-The service-layer tests (SERVICE) form a second such group: functional bounds, no timing figures."""
+The service-layer tests (SERVICE) form a second such group: functional bounds, no timing figures. The tests on
+real PX4 firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL) form a third: one PX4 at a time, beside the others."""
 
 from __future__ import annotations
 
@@ -15,12 +16,17 @@ REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_she
 SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py",
            "e2e/test_mocap_fly.py", "e2e/test_signing_fly.py", "e2e/test_sigkill.py")
 
+#: tests that fly on real PX4 SITL (tests/px4/conftest.py marks them px4 and skips them where NRD_PX4_SITL is unset)
+PX4 = ("px4/",)
+
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.path.as_posix()
         rel = path.split("/tests/", 1)[-1]
-        if rel.startswith(SERVICE):
+        if rel.startswith(PX4):
+            item.add_marker(pytest.mark.xdist_group("px4"))
+        elif rel.startswith(SERVICE):
             item.add_marker(pytest.mark.xdist_group("service"))
         elif rel.startswith(REALTIME):
             item.add_marker(pytest.mark.xdist_group("realtime"))
