@@ -58,10 +58,68 @@ def nrd(*args, timeout=180, **kw) -> subprocess.CompletedProcess:
 
 
 def fly_summary(px4: Px4Sitl, tmp_path: Path, *args, config: str = SIH_CONFIG, connect: str | None = None,
-                timeout=180) -> dict:
-    """``nrd fly --config sih.yaml --connect PX4 ARGS --json``: the summary (asserting nrd exited 0)."""
+                timeout=180, ok: bool = True) -> dict:
+    """``nrd fly --config sih.yaml --connect PX4 ARGS --json``: the summary (asserting nrd exited 0, or non-zero
+    where ``ok`` is False: an aborted mission)."""
     r = nrd("fly", "--config", config, "--connect", connect or px4.connect, "--json", "--log-root",
             str(tmp_path / "runs"), *args, timeout=timeout)
-    assert r.returncode == 0, f"nrd fly failed ({r.returncode}):\n{r.stderr[-3000:]}\n{r.stdout[-2000:]}\n" \
-                              f"PX4 console tail:\n{px4.console()[-1500:]}"
+    assert (r.returncode == 0) == ok, (f"nrd fly exit code {r.returncode}, expected {'0' if ok else 'non-zero'}:\n"
+                                       f"{r.stderr[-3000:]}\n{r.stdout[-2000:]}\n"
+                                       f"PX4 console tail:\n{px4.console()[-1500:]}")
     return json.loads(r.stdout)
+
+
+def sih_config(tmp_path: Path, **sections) -> str:
+    """configs/sih.yaml with some keys replaced (``guard={"max_tracking_error_m": 0.03}``), written under tmp_path."""
+    import yaml
+
+    cfg = yaml.safe_load(Path(SIH_CONFIG).read_text())
+    for section, keys in sections.items():
+        cfg[section].update(keys)
+    path = tmp_path / "sih_edited.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return str(path)
+
+
+class Mav:
+    """A plain pymavlink peer on PX4's offboard port (another program than nrd: a GCS script, a pilot's tool)."""
+
+    def __init__(self, px4: Px4Sitl) -> None:
+        from pymavlink import mavutil
+
+        self.mavutil = mavutil
+        self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + px4.instance}", source_system=250,
+                                            source_component=190)
+        hb = self.m.wait_heartbeat(timeout=10)
+        assert hb is not None, "no PX4 HEARTBEAT on the offboard port"
+        self.target = (self.m.target_system, self.m.target_component)
+
+    def command(self, cmd: int, *params: float) -> int:
+        """COMMAND_LONG until its COMMAND_ACK (re-sent every 0.5 s, 5 times); the result."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for confirmation in range(5):
+            self.m.mav.command_long_send(*self.target, cmd, confirmation, *p)
+            ack = self.m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+            while ack is not None and ack.command != cmd:
+                ack = self.m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+            if ack is not None:
+                return int(ack.result)
+        raise AssertionError(f"no COMMAND_ACK for command {cmd}")
+
+    def wait(self, pred, timeout: float, what: str):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.m.recv_match(blocking=True, timeout=0.5)
+            if msg is not None and pred(msg):
+                return msg
+        raise AssertionError(f"timed out ({timeout} s) waiting for {what}")
+
+    def armed(self, timeout: float = 3.0) -> bool:
+        hb = self.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout, "a HEARTBEAT")
+        return bool(hb.base_mode & 128)
+
+    def close(self) -> None:
+        self.m.close()
+
+
+import time  # noqa: E402  (used by Mav)
