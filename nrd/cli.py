@@ -666,6 +666,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_mocap_parser(bench_sub)  # nrd bench mocap
     from nrd.bench.identified import add_parser as _add_bench_identified_parser
     _add_bench_identified_parser(bench_sub)  # nrd bench identified
+    from nrd.bench.px4 import add_parser as _add_bench_px4_parser
+    _add_bench_px4_parser(bench_sub)  # nrd bench px4
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
     return parser
 
