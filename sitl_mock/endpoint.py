@@ -55,6 +55,7 @@ class MockEndpoint:
     def __init__(self, mock: SitlMock, config: EndpointConfig = EndpointConfig(), *,
                  clock: Callable[[], float] = time.monotonic, seed: Optional[int] = None):
         self.mock = mock
+        self._rate = float(mock.scenario.clock_rate)  # autopilot seconds per wall second (Scenario.clock_rate)
         self.config = config
         self.clock = clock
         rng = np.random.default_rng(mock.scenario.seed + 104729 if seed is None else seed)
@@ -109,12 +110,13 @@ class MockEndpoint:
         self.t0 = self.clock()
 
     def _now(self) -> float:
-        return self.clock() - self.t0
+        """Mock time: wall time since start x the scenario's ``clock_rate`` (PX4 SITL's lockstep SIH: 0.99)."""
+        return (self.clock() - self.t0) * self._rate
 
     def _on_bytes(self, data: bytes, t_recv: float) -> None:
-        t = t_recv - self.t0
+        t = (t_recv - self.t0) * self._rate
         for t_arrive, chunk in self.uplink.schedule(data, t):
-            delay = t_arrive - t
+            delay = (t_arrive - t) / self._rate
             if delay <= 0.0:
                 self._deliver_late(chunk, t)
             else:
@@ -140,7 +142,7 @@ class MockEndpoint:
                 break
             for t_send, frame in self.mock.advance(now):
                 for t_arrive, chunk in self.downlink.schedule(frame, t_send):
-                    delay = t_arrive - now
+                    delay = (t_arrive - now) / self._rate
                     if delay <= 0.0:
                         self._send(chunk)
                     else:
@@ -150,7 +152,7 @@ class MockEndpoint:
             if self.truth_log is not None and self.mock.t_s - self._truth_t >= 0.01:
                 self._truth_t = self.mock.t_s
                 p = self.mock.state.pos_ned_m  # on the clock nrd reads too (monotonic): t0 + mock time
-                self._truth.append((self.t0 + self.mock.t_s, p[0], p[1], p[2]))
+                self._truth.append((self.t0 + self.mock.t_s / self._rate, p[0], p[1], p[2]))
             next_deadline += tick
             wait = next_deadline - self.clock()
             if wait < -0.05:  # far behind (machine busy): resynchronise instead of bursting
@@ -164,7 +166,7 @@ class MockEndpoint:
         state = self.mock.state
         send = self.mocap_server.send
         for frame in self.mocap_model.step(self.mock.t_s, state.pos_ned_m, state.quat_wxyz):
-            delay = frame.t_send_s - now
+            delay = (frame.t_send_s - now) / self._rate
             if delay <= 0.0:
                 send(frame)
             else:

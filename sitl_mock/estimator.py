@@ -16,7 +16,21 @@ rate), plus:
 * attitude: the Z-Y-X Euler angles offset by ``att_bias_rad`` (roll, pitch, yaw),
   then a body-frame rotation by ``N(0, std^2)`` per body axis
   (``q_est = q_biased * exp(delta/2)``);
-* body rates: ``+ bias + N(0, std^2)`` per FRD axis.
+* body rates: ``+ bias + N(0, std^2)`` per FRD axis;
+* position / velocity drift (``drift_vel_std_mps``, off by default): what EKF2 on a GNSS-aided PX4
+  (SITL's SIH with its simulated GPS) reports is not the truth plus white noise but a slowly
+  wandering error.  Measured on real PX4 SITL (``vehicle_local_position`` minus SIH's
+  ``vehicle_local_position_groundtruth`` in PX4's own .ulg, 25 s of tracking): position error
+  2.3-2.4 cm (x, y) and 1.4 cm (z) 1-sigma with correlation times of 2-4 s, velocity error
+  1.8-2.3 cm/s (x, y) and 0.7 cm/s (z) with 1-2 s.  Modelled per NED axis as a velocity error
+  ``e_v``, a first-order Gauss-Markov process (stationary std ``drift_vel_std_mps``, time constant
+  ``drift_vel_tau_s``), and a position error ``e_p`` that is its leaky integral,
+  ``e_p' = e_v - e_p / drift_pos_tau_s``: then ``std(e_p) = std(e_v) / sqrt(b (a + b))`` with
+  ``a = 1 / drift_vel_tau_s``, ``b = 1 / drift_pos_tau_s`` (the stationary variance of two first-order
+  filters in cascade), the velocity the estimator reports is consistent with its position, and
+  both wander on the measured time scales.  Advanced once per ODOMETRY grid step (exact for
+  ``e_v``, zero-order hold of ``e_v`` into ``e_p``) from a Generator of its own (``drift_seed``),
+  so switching it on leaves every other draw of the mock unchanged.
 
 Noise comes from the numpy Generator passed in, drawn when a sample is
 published (in time order, one block of 12 standard normals per publication,
@@ -82,6 +96,11 @@ class EstimatorConfig:
     accel_bias_mps2: _F3 = bounded(_Z3, -5.0, 5.0, unit="m/s^2", doc="accelerometer bias of the vision fusion's IMU, NED")
     accel_noise_std_mps2: float = bounded(0.0, 0.0, 10.0, unit="m/s^2",
                                           doc="accelerometer noise (1-sigma) of the vision fusion's IMU, per NED axis")
+    drift_vel_std_mps: _F3 = bounded(_Z3, 0.0, 1.0, unit="m/s",
+                                     doc="stationary 1-sigma of the wandering velocity error, NED (0 = off)")
+    drift_vel_tau_s: float = bounded(1.5, 0.05, 100.0, unit="s", doc="correlation time of the velocity error")
+    drift_pos_tau_s: float = bounded(2.0, 0.05, 100.0, unit="s", doc="leak time of the position error")
+    drift_seed: int = bounded(0, 0, 2**31 - 1, doc="seed of the drift's own Generator")
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -91,6 +110,43 @@ class EstimatorConfig:
         """True if any noise standard deviation is non-zero."""
         return any(any(v != 0.0 for v in t) for t in
                    (self.pos_noise_std_m, self.vel_noise_std_mps, self.att_noise_std_rad, self.rate_noise_std_radps))  # fmt: skip
+
+    @property
+    def drifting(self) -> bool:
+        """True if the wandering position / velocity error is on."""
+        return any(v != 0.0 for v in self.drift_vel_std_mps)
+
+    def drift_pos_std_m(self) -> _F3:
+        """Stationary 1-sigma of the position error the drift gives, per axis (module docstring)."""
+        a, b = 1.0 / self.drift_vel_tau_s, 1.0 / self.drift_pos_tau_s
+        k = 1.0 / math.sqrt(b * (a + b))
+        return tuple(v * k for v in self.drift_vel_std_mps)  # type: ignore[return-value]
+
+
+class Drift:
+    """The wandering estimator error of :class:`EstimatorConfig` (module docstring): ``step(dt)`` -> (e_p, e_v)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self.std = tuple(map(float, config.drift_vel_std_mps))
+        self.tau_v, self.tau_p = float(config.drift_vel_tau_s), float(config.drift_pos_tau_s)
+        self._rng = np.random.default_rng(int(config.drift_seed))
+        self.e_v = [s * float(n) for s, n in zip(self.std, self._rng.standard_normal(3))]  # stationary start
+        p_std = config.drift_pos_std_m()
+        self.e_p = [s * float(n) for s, n in zip(p_std, self._rng.standard_normal(3))]
+        self._dt = None
+
+    def step(self, dt_s: float) -> tuple[list, list]:
+        if dt_s != self._dt:
+            self._dt = dt_s
+            self._phi_v = math.exp(-dt_s / self.tau_v)
+            self._phi_p = math.exp(-dt_s / self.tau_p)
+            self._q_v = math.sqrt(1.0 - self._phi_v * self._phi_v)
+            self._g_p = self.tau_p * (1.0 - self._phi_p)  # ZOH of e_v into the leaky integral
+        n = self._rng.standard_normal(3)
+        for i in range(3):
+            self.e_p[i] = self._phi_p * self.e_p[i] + self._g_p * self.e_v[i]
+            self.e_v[i] = self._phi_v * self.e_v[i] + self.std[i] * self._q_v * float(n[i])
+        return self.e_p, self.e_v
 
 
 class Aid(NamedTuple):
@@ -140,6 +196,7 @@ class Estimator:
         c = self.config
         self._has_att_bias = any(v != 0.0 for v in c.att_bias_rad)
         self._derived = (None, False, False)  # (config, noisy, attitude noise) of the config last published with
+        self._drift = Drift(c) if c.drifting else None
         self._schedule()
 
     def _schedule(self) -> None:
@@ -166,7 +223,10 @@ class Estimator:
             for stream, period in self._period_us.items():
                 while self._next_us[stream] <= t_us:
                     stamp = self._next_us[stream]
-                    self._published[stream].append(self._publish(stamp))
+                    est = self._publish(stamp)
+                    if stream == "odometry" and self._drift is not None:
+                        est = self._drifted(est, period)
+                    self._published[stream].append(est)
                     self._next_us[stream] = stamp + period
             self._schedule()
         # keep the last record at or before the oldest time a future publication needs
@@ -208,6 +268,14 @@ class Estimator:
             if rec[0] <= t_us:
                 return rec
         return hist[0]
+
+    def _drifted(self, est: Estimate, period_us: int) -> Estimate:
+        """``est`` with the drift's next step added to its position and velocity (one step per ODOMETRY stamp;
+        the attitude stream, which reports no position, carries none)."""
+        ep, ev = self._drift.step(period_us * 1e-6)  # type: ignore[union-attr]
+        p, v = est.pos_ned_m, est.vel_ned_mps
+        return est._replace(pos_ned_m=(p[0] + ep[0], p[1] + ep[1], p[2] + ep[2]),
+                            vel_ned_mps=(v[0] + ev[0], v[1] + ev[1], v[2] + ev[2]))
 
     def _noise_flags(self) -> tuple[bool, bool]:
         """(any noise, attitude noise) of the current config (it may be replaced, e.g. by ``pose_jump``)."""

@@ -5,6 +5,10 @@ scenario's impairments (``link.uplink`` companion -> autopilot, ``link.downlink`
 autopilot -> companion; :class:`nrd.link.memory.MemoryLink`).  Nothing reads
 wall time: a 30 s mission takes as long as its computation.
 
+The autopilot's clock may run at another rate than the companion's (the scenario's ``clock_rate``,
+PX4 SITL's lockstep SIH: 0.99): the mock then lives at ``clock_rate * t`` when the companion is at
+``t``; its frames leave at the companion time of their mock send time.
+
 Use: ``bench = Lockstep(SitlMock(...))``; each companion step calls
 ``bench.run_until(t)`` (the autopilot simulates up to t and its frames travel
 the link), then ``bench.companion_receive(t)`` for what reached the companion,
@@ -32,21 +36,35 @@ class Lockstep:
         self.companion_end = self.link.a  # a -> b is the uplink
         self.autopilot_end = self.link.b
         self.t_s = 0.0
+        self.rate = float(mock.scenario.clock_rate)
 
     def run_until(self, t_s: float) -> None:
         """Deliver companion bytes that arrive by ``t_s`` (each at its arrival time) and simulate to ``t_s``."""
         mock = self.mock
-        for t_arrive, data in self.autopilot_end.deliver(t_s):
-            if t_arrive > mock.t_s:
-                self._forward(mock.advance(t_arrive))
-            mock.receive(data, max(t_arrive, mock.t_s))
-        self._forward(mock.advance(t_s))
+        k = self.rate
+        if k == 1.0:
+            for t_arrive, data in self.autopilot_end.deliver(t_s):
+                if t_arrive > mock.t_s:
+                    self._forward(mock.advance(t_arrive))
+                mock.receive(data, max(t_arrive, mock.t_s))
+            self._forward(mock.advance(t_s))
+        else:
+            for t_arrive, data in self.autopilot_end.deliver(t_s):
+                if k * t_arrive > mock.t_s:
+                    self._forward(mock.advance(k * t_arrive))
+                mock.receive(data, max(k * t_arrive, mock.t_s))
+            self._forward(mock.advance(k * t_s))
         self.t_s = t_s
 
     def _forward(self, frames) -> None:
         send = self.autopilot_end.send
-        for t, data in frames:
-            send(data, t)
+        k = self.rate
+        if k == 1.0:
+            for t, data in frames:
+                send(data, t)
+        else:
+            for t, data in frames:
+                send(data, t / k)
 
     def companion_send(self, data: bytes, t_s: float) -> None:
         self.companion_end.send(data, t_s)

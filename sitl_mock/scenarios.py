@@ -21,7 +21,10 @@ autopilot stops sending HEARTBEAT), ``link_outage`` (duration_s, direction
 uplink|downlink|both), ``wind`` (mean_ned_mps), ``mass_scale`` (scale), ``push`` (a force impulse on the
 TRUE body: ``impulse_ns`` N s, or ``dv_mps``, the equivalent velocity change J / m of the true mass; ``duration_s``
 0 = instantaneous, else a constant force J / duration over that window), ``pose_jump`` (``offset_ned_m``: from
-``t_s`` on, the reported position is shifted by the offset, like an estimator reset; the truth is untouched).
+``t_s`` on, the reported position is shifted by the offset, like an estimator reset; the truth is untouched),
+``clock_stall`` (duration_s > 0: PX4 and its simulator stand still, as a SIGSTOP or a host stall does to lockstep
+SIH: nothing runs or is sent, bytes wait, and every stamp afterwards is behind by the time stood still;
+:mod:`sitl_mock.sim`).
 
 Telemetry faults (``nrd bench faults``; only what goes out on the link changes, PX4's own estimate and control do
 not): ``pose_nan`` (duration_s: every ODOMETRY sent has x, y, z NaN), ``pose_future_stamp`` (duration_s: every
@@ -74,11 +77,13 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 EVENT_KINDS = ("pose_dropout", "rc_offboard_switch", "battery_soc", "motor_efficiency", "reject_arm", "reject_mode",
                "heartbeat_stop", "link_outage", "wind", "mass_scale", "push", "pose_jump", "pilot_takeoff",
                "autopilot_reboot", "force_disarm", "pose_nan", "pose_future_stamp", "spoof_heartbeat",
-               "foreign_autopilot") + MOCAP_EVENT_KINDS
+               "foreign_autopilot", "clock_stall") + MOCAP_EVENT_KINDS
 #: ``pose_future_stamp``: ODOMETRY.time_usec this far ahead (2^62 us, ~146 000 years after boot)
 FUTURE_STAMP_US = 2**62
 #: longest push (s): a push is a short impulse, not a steady force (that is ``wind``)
 PUSH_MAX_DURATION_S = 2.0
+#: longest clock_stall (s): beyond it PX4's own offboard-loss failsafe and nrd's guards have long acted
+CLOCK_STALL_MAX_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -142,6 +147,9 @@ class Event:
                                                     "(0 = instantaneous; a steady force is wind)")
         elif self.kind == "pose_jump" and not any(v != 0.0 for v in self.offset_ned_m):
             raise ConfigError("", "offset_ned_m", "a pose_jump needs a non-zero offset_ned_m, within -5..5 m per axis")
+        elif self.kind == "clock_stall" and not 0.0 < self.duration_s <= CLOCK_STALL_MAX_S:
+            raise ConfigError("", "duration_s", f"a clock_stall needs a duration_s in (0, {CLOCK_STALL_MAX_S:g}] s "
+                                                "(how long PX4 stands still)")
         elif self.kind in MOCAP_EVENT_KINDS:
             if self.duration_s <= 0.0:
                 raise ConfigError("", "duration_s", f"a {self.kind} needs a duration_s > 0 s")
@@ -166,6 +174,10 @@ class Scenario:
     px4: Px4Params = field(default_factory=Px4Params)
     mocap: MocapConfig = field(default_factory=MocapConfig)
     events: tuple[Event, ...] = ()
+    #: autopilot seconds per companion second: PX4 SITL's SIH runs in lockstep with its own scheduler and its time
+    #: advances at 0.987-0.992x wall time (the PX4 recording: 0.990-0.992; nrd's flights on this machine: 0.987),
+    #: so its stamps, its physics and its TIMESYNC drift against the companion's clock; 1.0 = a flight controller
+    clock_rate: float = bounded(1.0, 0.5, 1.5)
 
     def __post_init__(self):
         times = [e.t_s for e in self.events]
