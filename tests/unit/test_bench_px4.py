@@ -284,3 +284,61 @@ def test_without_nrd_px4_sitl_one_error_line_naming_it(capsys, monkeypatch, tmp_
     assert err.count("\n") == 1 and err.startswith("nrd: error:")
     assert "NRD_PX4_SITL is not set" in err and "export NRD_PX4_SITL=" in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()  # nothing flown, nothing written
+
+
+# ----------------------------------------------------------------------------------------------- host stalls, resume
+
+
+def test_a_host_timing_abort_decides_nothing_and_is_flown_again(monkeypatch, tmp_path):
+    stale = _run(None, "aborted", abort_reason="pose_stale: pose is 101.1 ms old (bound 100 ms)")
+    assert bench.host_abort(stale) and not bench.host_abort(_run(None, "aborted", abort_reason="tracking_error: x"))
+    assert bench.cell_verdict("nr", stale, _run(0.2)) == (None, None)
+    calls = []
+
+    def once(job):
+        calls.append(job["log_dir"])
+        return dict(stale, log_dir=job["log_dir"]) if len(calls) == 1 else _run(0.21, log_dir=job["log_dir"])
+
+    monkeypatch.setattr(bench, "_fly_px4_once", once)
+    res = bench.fly_px4_cell({"log_dir": str(tmp_path / "c" / "px4")})
+    assert calls == [str(tmp_path / "c" / "px4"), str(tmp_path / "c" / "px4") + "_attempt2"]
+    assert res["rmse_m"] == 0.21 and res["earlier_attempts"][0]["abort_reason"].startswith("pose_stale")
+    calls.clear()
+    monkeypatch.setattr(bench, "_fly_px4_once", lambda job: calls.append(1) or dict(stale))
+    assert bench.host_abort(bench.fly_px4_cell({"log_dir": str(tmp_path / "d")})) and len(calls) == bench.PX4_ATTEMPTS
+
+
+def test_resume_keeps_final_runs_and_flies_the_rest(tmp_path):
+    cells = bench.select_cells(["circle_vertical_3.14|nr|nominal", "circle_vertical_3.14|nr|drag_x3",
+                                "circle_vertical_3.14|nr|wind_n3"])
+    stale = _run(None, "aborted", abort_reason="pose_stale: pose is 103 ms old")
+    first = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a", log_root=tmp_path / "l",
+                                fly_px4=lambda j: stale if "drag" in j["key"] else _run(0.3),
+                                fly_mock=lambda j: _run(None, "error") if "wind" in j["key"] else _run(0.31))
+    assert [c["held"] for c in first["cells"]] == [True, None, None]
+    flown = []
+    again = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a", log_root=tmp_path / "l",
+                                fly_px4=lambda j: flown.append(("px4", j["key"])) or _run(0.3),
+                                fly_mock=lambda j: flown.append(("mock", j["key"])) or _run(0.32),
+                                previous=first, previous_path="a/results.json")
+    assert flown == [("mock", cells[2].key), ("px4", cells[1].key)]  # a bench error and a host stall, no more
+    assert [c["held"] for c in again["cells"]] == [True, True, True] and again["complete"]
+    assert again["resumed"]["px4_kept"] == 2 and again["resumed"]["mock_kept"] == 2
+    assert "Resumed (`--resume`) from a/results.json" in bench.render_markdown(again)
+    d = tmp_path / "l" / "cell" / "px4"
+    assert bench._fresh(d) == d
+    d.mkdir(parents=True)
+    assert bench._fresh(d) == d.with_name("px4_2")  # a reflown cell never wipes the earlier flight's logs
+    with pytest.raises(ValueError, match="same --duration"):
+        bench.kept_runs(first, cells, 10.0)
+    with pytest.raises(ValueError, match="not a results.json of nrd bench px4"):
+        bench.kept_runs({"cells": []}, cells, 20.0)
+
+
+def test_resume_of_an_unreadable_file_is_one_error_line(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("NRD_PX4_SITL", str(tmp_path))
+    bad = tmp_path / "r.json"
+    bad.write_text("{not json")
+    assert main(["bench", "px4", "--resume", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--resume" in err and "cannot read it as JSON" in err
