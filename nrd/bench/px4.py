@@ -251,7 +251,7 @@ def fly_mock_cell(job: Mapping[str, Any]) -> dict:
         from nrd.trajectories import make_trajectory
 
         cfg = load_app_config(job["config"])
-        scen = ",".join(s for s in (cfg.sim.scenario, job.get("scenario_path")) if s) or None
+        scen = ",".join(s for s in (job.get("mock_scenario"), job.get("scenario_path")) if s) or None
         s = run_sim(cfg, make_trajectory(job["traj"], period_s=job["period_s"]), job["controller"],
                     vehicle=job.get("vehicle_path"), scenario=scen, duration_s=job["duration_s"],
                     run_root=job["log_dir"])
@@ -438,7 +438,7 @@ def _mock_text(plant_json: Mapping) -> str:
         parts += [f"vehicle `{k}: {v}`" for k, v in m["vehicle"].items()]
     for sec, vals in (m.get("scenario") or {}).items():
         parts += [f"scenario `{sec}.{k}: {v}`" for k, v in vals.items()]
-    return "; ".join(parts) or "`sih_quadx` as shipped, nominal scenario"
+    return "; ".join(parts) or "`sih_quadx` as shipped"
 
 
 def render_markdown(results: Mapping) -> str:
@@ -454,7 +454,8 @@ def render_markdown(results: Mapping) -> str:
         f"{results['duration_s']:g} s tracking, return, land, disarm) flown twice on the same vehicle: on **real PX4 "
         "SITL** (a fresh PX4 per cell, its SIH quadrotor X, the vehicle's parameters set at boot; nrd as a subprocess, "
         f"`nrd fly --config {results['config']} --connect ... --json`) and on **sitl_mock** in lockstep (`nrd sim "
-        f"--config {results['config']}`: vehicle `sih_quadx`, the same change expressed on it).  nrd is never told of "
+        f"--config {results['config']}`: vehicle `sih_quadx`, scenario "
+        f"`{results.get('mock_scenario') or 'nominal'}`, the same change composed over it).  nrd is never told of "
         f"the change: it flies `{results['config']}` as shipped.  RMSE: the summary's `rmse_m`, the 3D position RMSE "
         f"over the tracking phase after its {results.get('transient_s', 5.0):g} s transient; max: the largest "
         "|p - r| in that window.  ratio = sitl_mock / PX4.  Target (issue #23): within "
@@ -619,10 +620,12 @@ def _fresh(path: Path) -> Path:
     return p
 
 
-def kept_runs(previous: Mapping, cells: Sequence[Cell], duration_s: float) -> tuple[dict, dict]:
+def kept_runs(previous: Mapping, cells: Sequence[Cell], duration_s: float,
+              mock_scenario: Optional[str] = None) -> tuple[dict, dict]:
     """(PX4 runs, sitl_mock runs) by cell key that an earlier results.json already has for ``cells``: flown, not a
-    bench error, not a host-timing abort (:func:`host_abort`).  ValueError if it was flown another way (tracking
-    time, config) or is not a ``nrd bench px4`` results file."""
+    bench error, not a host-timing abort (:func:`host_abort`); its sitl_mock runs only if flown from the same
+    ``mock_scenario`` (else every one is flown again).  ValueError if it was flown another way (tracking time,
+    config) or is not a ``nrd bench px4`` results file."""
     if previous.get("benchmark") != "nrd bench px4" or not isinstance(previous.get("cells"), list):
         raise ValueError("--resume: not a results.json of nrd bench px4 (no benchmark/cells); pass the results.json "
                          "an earlier run wrote to its --out")
@@ -631,10 +634,11 @@ def kept_runs(previous: Mapping, cells: Sequence[Cell], duration_s: float) -> tu
                          f"{previous.get('duration_s')}; resume with the same --duration ({duration_s:g} s now)")
     wanted = {c.key for c in cells}
     px4, mock = {}, {}
+    sides = (("px4", px4), ("sitl_mock", mock)) if previous.get("mock_scenario") == mock_scenario else (("px4", px4),)
     for c in previous["cells"]:
         if c.get("key") not in wanted:
             continue
-        for side, store in (("px4", px4), ("sitl_mock", mock)):
+        for side, store in sides:
             run = c.get(side) or {}
             if run.get("outcome") not in (None, "error", "not flown") and not host_abort(run):
                 store[c["key"]] = dict(run)
@@ -652,12 +656,14 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
                   on_progress: Optional[Callable[[str], None]] = None,
                   fly_px4: Callable[[Mapping], dict] = fly_px4_cell,
                   fly_mock: Callable[[Mapping], dict] = fly_mock_cell,
-                  previous: Optional[Mapping] = None, previous_path: Optional[str] = None) -> dict:
+                  previous: Optional[Mapping] = None, previous_path: Optional[str] = None,
+                  mock_scenario: Optional[str] = "config") -> dict:
     """Fly ``cells`` on sitl_mock (lockstep, a process pool) and then on real PX4 (``workers`` side by side); write
     ``results.json`` (after every cell) and ``px4.md`` to ``out_dir``; the results (:func:`assemble`).
 
     ``previous`` (an earlier results.json, ``--resume``): its final runs of these cells are kept
-    (:func:`kept_runs`), only the rest is flown."""
+    (:func:`kept_runs`), only the rest is flown.  ``mock_scenario``: the sitl_mock scenario(s) every lockstep flight
+    starts from, the plant's change composed over it ("config": the config's ``sim.scenario``, as ``nrd sim``)."""
     import yaml
 
     from nrd.app.config import load_app_config
@@ -665,6 +671,8 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
     from sitl_mock.vehicle import VEHICLES_DIR
 
     cfg = load_app_config(SIH_CONFIG)
+    if mock_scenario == "config":
+        mock_scenario = cfg.sim.scenario
     veh = cfg.sim.vehicle
     vpath = Path(veh) if str(veh).endswith((".yaml", ".yml")) else VEHICLES_DIR / f"{veh}.yaml"
     base_vehicle = yaml.safe_load(vpath.read_text(encoding="utf-8"))
@@ -684,12 +692,13 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
         "nrd": _nrd_build(), "px4_sitl": _px4_build(px4_root), "config": SIH_CONFIG_SHOWN,
         "duration_s": float(duration_s),
         "transient_s": cfg.mission.transient_s, "tolerance": dict(TOLERANCE), "workers": workers,
+        "mock_scenario": mock_scenario,
         "plants": [{"key": p.key, "label": p.label, "px4_params": p.px4_params(),
                     "sitl_mock": {"vehicle": files[p.key]["vehicle"], "scenario": files[p.key]["scenario"]}}
                    for p in plants],
         "log_root": None if tmp is not None else str(root),
     }
-    px4_res, mock_res = kept_runs(previous, cells, duration_s) if previous is not None else ({}, {})
+    px4_res, mock_res = kept_runs(previous, cells, duration_s, mock_scenario) if previous is not None else ({}, {})
     if previous is not None:
         meta["resumed"] = {"from": previous_path, "px4_kept": len(px4_res), "mock_kept": len(mock_res),
                            "previous_wall_s": previous.get("wall_s"), "previous_date": previous.get("date")}
@@ -700,7 +709,7 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
         f = files[c.plant.key]
         return {"key": c.key, "traj": c.row.traj, "period_s": c.row.period_s, "controller": c.controller,
                 "duration_s": float(duration_s), "config": str(SIH_CONFIG), "px4_params": c.plant.px4_params(),
-                "vehicle_path": f["vehicle_path"], "scenario_path": f["scenario_path"],
+                "vehicle_path": f["vehicle_path"], "scenario_path": f["scenario_path"], "mock_scenario": mock_scenario,
                 "log_dir": str(_fresh(Path(root) / c.key.replace("|", "__") / side))}
 
     def save(**extra) -> dict:
@@ -770,7 +779,13 @@ def _cmd(args) -> int:
         raise ValueError("--write-docs needs the full run (docs/px4.md holds the whole table): drop --quick / --cells")
     keys = [k.strip() for k in args.cells.split(",") if k.strip()] if args.cells is not None else None
     cells = select_cells(keys, quick=args.quick)
-    transient = load_app_config(SIH_CONFIG).mission.transient_s
+    cfg = load_app_config(SIH_CONFIG)
+    transient = cfg.mission.transient_s
+    mock_scenario = cfg.sim.scenario if args.mock_scenario is None else (args.mock_scenario.strip() or None)
+    if mock_scenario:
+        from sitl_mock.scenarios import load_scenarios
+
+        load_scenarios(mock_scenario)  # a bad one is one error line (ConfigError) before anything flies
     duration = args.duration if args.duration is not None else (QUICK_DURATION_S if args.quick else DEFAULT_DURATION_S)
     if duration <= transient:
         raise ValueError(f"--duration {duration:g}: the RMSE starts after {SIH_CONFIG_SHOWN}'s {transient:g} s "
@@ -792,11 +807,13 @@ def _cmd(args) -> int:
     cmd += "" if args.duration is None else f" --duration {args.duration:g}"
     cmd += "" if args.cells is None else f" --cells '{args.cells}'"
     cmd += f" --out {args.out}" + ("" if args.log_root is None else f" --log-root {args.log_root}")
+    cmd += "" if args.mock_scenario is None else f" --mock-scenario {args.mock_scenario}"
     cmd += "" if args.resume is None else f" --resume {args.resume}"
     if args.write_docs:
         cmd += " --write-docs" + ("" if args.write_docs == "docs/px4.md" else f" {args.write_docs}")
     results = run_px4_bench(cells, duration_s=duration, workers=args.workers, out_dir=out, log_root=args.log_root,
                             command=cmd, quick=args.quick, previous=previous, previous_path=args.resume,
+                            mock_scenario=mock_scenario,
                             on_progress=lambda s: print(s, file=sys.stderr, flush=True))
     if args.write_docs:
         doc = Path(args.write_docs)
@@ -832,6 +849,9 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--out", default="bench_out/px4", help="output directory (default bench_out/px4)")
     p.add_argument("--log-root", default=None, help="keep the flight logs (nrd's and PX4's) here "
                                                     "(default: a temporary directory)")
+    p.add_argument("--mock-scenario", default=None, metavar="SPEC",
+                   help="sitl_mock scenario(s) every lockstep flight starts from, the vehicle's change composed over "
+                        "it (default: configs/sih.yaml's sim.scenario, as nrd sim; e.g. px4_sitl)")
     p.add_argument("--resume", default=None, metavar="RESULTS_JSON",
                    help="keep the final flights of an earlier run's results.json (same --duration) and fly only the "
                         "rest: cells not flown, bench errors, host-timing aborts")

@@ -342,3 +342,39 @@ def test_resume_of_an_unreadable_file_is_one_error_line(capsys, monkeypatch, tmp
     assert main(["bench", "px4", "--resume", str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--resume" in err and "cannot read it as JSON" in err
+
+
+def test_mock_scenario_is_the_base_of_every_lockstep_flight_and_a_new_one_reflies_the_mock(tmp_path):
+    cells = bench.select_cells(["circle_vertical_3.14|nr|nominal", "circle_vertical_3.14|nr|wind_n3"])
+    jobs = []
+    first = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a",
+                                fly_px4=lambda j: _run(0.3), fly_mock=lambda j: jobs.append(j) or _run(0.3))
+    assert first["mock_scenario"] is None and [j["mock_scenario"] for j in jobs] == [None, None]  # sih.yaml: nominal
+    jobs.clear()
+    flown = []
+    again = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a",
+                                fly_px4=lambda j: flown.append(j["key"]) or _run(0.3),
+                                fly_mock=lambda j: jobs.append(j) or _run(0.33), previous=first,
+                                mock_scenario="px4_sitl")
+    assert flown == [] and [j["mock_scenario"] for j in jobs] == ["px4_sitl", "px4_sitl"]
+    assert again["mock_scenario"] == "px4_sitl" and [c["ratio"] for c in again["cells"]] == [1.1, 1.1]
+    assert "scenario `px4_sitl`" in bench.render_markdown(again)
+
+
+def test_real_mock_flight_composes_the_base_scenario_and_the_plant(tmp_path):
+    """One short lockstep flight through fly_mock_cell: the summary names the composed scenario and the vehicle."""
+    cell = bench.select_cells(["lemniscate_horizontal_6.28|nr|wind_n3"])[0]
+    files = bench._plant_files([cell.plant], tmp_path, SIH_QUADX, "sih_quadx")
+    res = bench.fly_mock_cell({"traj": cell.row.traj, "period_s": cell.row.period_s, "controller": "nr",
+                               "duration_s": 6.0, "config": str(bench.SIH_CONFIG), "mock_scenario": "nominal",
+                               "vehicle_path": None, "scenario_path": files["wind_n3"]["scenario_path"],
+                               "log_dir": str(tmp_path / "m")})
+    assert res["outcome"] in ("completed", "aborted"), res
+    assert res["scenario"] == "nominal+scenario_wind_n3" and res["vehicle"] == "sih_quadx"
+
+
+def test_bad_mock_scenario_is_one_error_line(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("NRD_PX4_SITL", str(tmp_path))
+    assert main(["bench", "px4", "--mock-scenario", "no_such", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "scenario not found" in err
