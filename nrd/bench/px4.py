@@ -231,9 +231,12 @@ def _track_stats(ticks_csv: Path, transient_s: float) -> tuple[Optional[float], 
 def _figures(summary: Mapping[str, Any]) -> dict:
     out = {k: summary.get(k) for k in _FIGURES}
     out["guard_events"] = len(summary.get("guard_events") or [])
-    for k in ("latency_ms", "loop_jitter_ms"):
+    for k in ("latency_ms", "loop_jitter_ms", "compute_us"):
         s = summary.get(k) or {}
         out[f"{k}_p99"] = s.get("p99")
+    stalls = summary.get("clock_stalls")
+    if isinstance(stalls, Mapping):  # PX4's clock behind nrd's (the daemon's stall report, where it has one)
+        out["clock_stalls"] = {k: stalls.get(k) for k in ("count", "longest_s", "held_s", "max_lag_s")}
     log_dir = summary.get("log_dir")
     out["log_dir"] = log_dir
     out["max_err_m"], out["track_s"] = (_track_stats(Path(log_dir) / "ticks.csv",
@@ -312,6 +315,7 @@ def _fly_px4_once(job: Mapping[str, Any]) -> dict:
         if why:
             raise Px4SitlError(why)
         t_fly = time.perf_counter()
+        res["nrd"] = _nrd_build()
         r = subprocess.run(_fly_cmd(job, px4.connect), capture_output=True, text=True,
                            timeout=FLY_TIMEOUT_S + float(job["duration_s"]), cwd=str(SIH_CONFIG.parents[1]))
         res["fly_wall_s"] = round(time.perf_counter() - t_fly, 2)
@@ -469,7 +473,9 @@ def render_markdown(results: Mapping) -> str:
     lines += [
         "",
         f"- nrd {(results.get('nrd') or {}).get('version', '?')} at commit "
-        f"{(results.get('nrd') or {}).get('commit') or '?'}.",
+        f"{(results.get('nrd') or {}).get('commit') or '?'}"
+        + (f", with {len(results['nrd']['modified'])} uncommitted file(s) in nrd/, sitl_mock/, configs/ at the start "
+           "(each PX4 cell records the tree it flew)" if (results.get("nrd") or {}).get("modified") else "") + ".",
         f"- PX4: `{px4.get('root', '?')}`, PX4-Autopilot {px4.get('commit') or '(commit not stated)'}; SIH_WIND_N is "
         "the wind FROM the north (sih_params.yaml; sih.cpp adds it to the vehicle's velocity), so the mock's air "
         "moves south.",
@@ -562,14 +568,19 @@ def _load() -> Optional[str]:
 
 
 def _nrd_build() -> dict:
-    """nrd's version and, in a git checkout, its commit (the daemon each PX4 flight runs is this tree's)."""
+    """nrd's version and, in a git checkout, its commit and the files of nrd/, sitl_mock/ and configs/ that differ
+    from it (each PX4 flight runs this tree's daemon as it is at the flight's start)."""
     from nrd import __version__
 
-    out: dict = {"version": __version__, "commit": None}
+    out: dict = {"version": __version__, "commit": None, "modified": None}
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                           cwd=str(SIH_CONFIG.parents[1]))
+        here = str(SIH_CONFIG.parents[1])
+        r = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, cwd=here)
         out["commit"] = r.stdout.strip() or None if r.returncode == 0 else None
+        r = subprocess.run(["git", "status", "--porcelain", "--", "nrd", "sitl_mock", "configs"], capture_output=True,
+                           text=True, timeout=5, cwd=here)
+        out["modified"] = sorted(line[3:] for line in r.stdout.splitlines() if line.strip()) if r.returncode == 0 \
+            else None
     except (OSError, subprocess.SubprocessError):
         pass
     return out
