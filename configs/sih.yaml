@@ -105,6 +105,8 @@ guard:
   geofence_min_ned_m: [-3.0, -3.0, -3.0]  # box corner, NED: 3 m up at most
   geofence_max_ned_m: [3.0, 3.0, 0.3]     # box corner, NED: 0.3 m below the origin (the ground)
   max_tracking_error_m: 1.0      # |p - r(t)| above this -> abort and land
+  max_clock_stall_s: 1.0         # a stall of PX4's clock longer than this -> PX4 holds, then lands; shorter
+                                 # ones the reference waits out (nrd/flight/clock_hold.py: lockstep SITL)
   max_command_gap_s: 0.25        # last setpoint sent older than this -> abort and land (PX4 COM_OF_LOSS_T is 1 s)
   min_rate_fraction: 0.5         # setpoints sent per rate_window_s below this fraction of loop.rate_hz -> abort and land
   rate_window_s: 1.0             # window of that achieved-rate check (late ticks alone never abort: nrd.flight.guard)

@@ -15,6 +15,12 @@ its grid.  Command answers and texts go out on the next tick (recorded ACK
 latency 1.5-15 ms).  STATUSTEXT is held until ``statustext_ready_s``
 (rec. §3: none delivered before ~2.6 s after boot).
 
+A ``clock_stall`` event stops the autopilot for its ``duration_s`` on the caller's clock, as a SIGSTOP of PX4
+SITL or a host stall does to lockstep SIH (measured on PX4 SITL, 0.5 s: nothing sent meanwhile, the stamps resume
+where they stopped, 0.5 s behind the wall clock from then on): no physics, control, estimator or telemetry; bytes
+received wait (a socket's buffer) and are handled when it resumes, the requests answered then; every stamp sent
+afterwards (time since boot, TIMESYNC's tc1) is behind by the time stood still.
+
 Vision from the companion (ODOMETRY with estimator_type VISION/VIO in LOCAL_NED/LOCAL_FRD,
 VISION_POSITION_ESTIMATE) is fused by :mod:`sitl_mock.vision_fusion` when ``vision_fusion``
 is on (constructor or YAML ``estimator.vision_fusion``), per EKF2_EV_CTRL / EKF2_HGT_REF;
@@ -151,6 +157,8 @@ class SitlMock:
         self._text_id = 0
         self._events = list(self.scenario.events)
         self._pose_blocked_until = -math.inf
+        self._frozen_until = -math.inf  # clock_stall: PX4 stands still until then (caller's clock)
+        self._held_bytes: list = []  # (bytes, datagram) received while it stood still
         self._heartbeat_blocked_until = -math.inf
         self._uplink_blocked_until = -math.inf
         self._downlink_blocked_until = -math.inf
@@ -221,6 +229,9 @@ class SitlMock:
         """Bytes from the companion arriving at PX4 time ``t_s`` (any chunking; ``datagram``:
         the chunk holds whole frames, as a UDP datagram does)."""
         if t_s < self._uplink_blocked_until:
+            return
+        if t_s < self._frozen_until:  # clock_stall: PX4 reads them when it runs again
+            self._held_bytes.append((data, datagram))
             return
         for msg in self.codec.feed(data, datagram=datagram):
             self._handle(msg, t_s)
@@ -368,6 +379,13 @@ class SitlMock:
             self._buffer_rng()
         if (self._events and self._events[0].t_s <= t) or t >= self._forced_until:
             self._apply_events(t)
+        if t < self._frozen_until:  # clock_stall: nothing runs; the time since boot falls behind by this tick
+            self._boot_t0_s = round(self._boot_t0_s / self.dt_s + 1.0) * self.dt_s  # whole ticks, as t_s is
+            return
+        if self._held_bytes:
+            held, self._held_bytes = self._held_bytes, []
+            for data, datagram in held:
+                self.receive(data, t, datagram=datagram)
         cmdr = self.commander
         state = self.state
         cmdr.update(t, state.on_ground)
@@ -485,6 +503,8 @@ class SitlMock:
             elif ev.kind == "force_disarm":  # another system's MAV_CMD_COMPONENT_ARM_DISARM(0, 21196), no ACK to us
                 self.commander.on_command(int(MavCmd.COMPONENT_ARM_DISARM), (0.0, 21196.0), (255, 190), t)
                 self.commander.outbox = [m for m in self.commander.outbox if not isinstance(m, Ack)]
+            elif ev.kind == "clock_stall":
+                self._frozen_until = max(self._frozen_until, until)
             elif ev.kind == "autopilot_reboot":
                 self._reboot(t)
             elif ev.kind == "pilot_takeoff":  # another system arms it and takes off (AUTO.TAKEOFF, then LOITER)

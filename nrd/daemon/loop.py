@@ -24,6 +24,13 @@ Tracking error: the received pose against the reference at the time that pose
 describes, mapped by the pose's own source (``VehicleState.pose_time_s``; PX4: its stamp
 via TIMESYNC, or its receive time minus half the round trip), as a motion-capture log compares them.
 
+The mission clock: the reference runs on the mission's time (:meth:`nrd.flight.mission.Mission.reference_time`,
+:mod:`nrd.flight.clock_hold`), the local clock held while the autopilot's clock stands still.  The controller gets
+that time and its step (0 while held), and sees the vehicle through :class:`MissionClockVehicle` (a pose's time
+mapped onto it), so the reference, the pose ages and the command history share one clock; the guard gets the
+autopilot's lag (``clock_stall`` beyond ``guard.max_clock_stall_s``).  With nothing held every time is the local
+one, bit for bit.
+
 Schedules: ``deadline`` wakes at t0 + k * period (an overrun skips deadlines when
 more than 5 periods behind, rather than bursting); ``pose`` wakes on each new
 pose or 2 periods after the last tick (watchdog), and its 'jitter' is the wake-up
@@ -49,7 +56,7 @@ from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MAV_SEVERITY_NAMES, MavCmd
 from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.trajectories.base import output_at
 
-__all__ = ["Daemon"]
+__all__ = ["Daemon", "MissionClockVehicle"]
 
 
 def _mission_times(cfg, duration_s: Optional[float]) -> MissionTimes:
@@ -59,6 +66,23 @@ def _mission_times(cfg, duration_s: Optional[float]) -> MissionTimes:
                         takeoff_duration_s=m.takeoff_duration_s, settle_s=m.settle_s,
                         duration_s=duration_s if duration_s is not None else m.default_duration_s,
                         return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s)
+
+
+class MissionClockVehicle:
+    """The vehicle-state cache as a controller sees it on the mission clock: ``pose_time_s`` mapped by
+    ``reference_time`` (local -> mission time); everything else is the cache's own."""
+
+    __slots__ = ("_vehicle", "_to_mission")
+
+    def __init__(self, vehicle, reference_time: Callable[[float], float]) -> None:
+        self._vehicle = vehicle
+        self._to_mission = reference_time
+
+    def __getattr__(self, name):
+        return getattr(self._vehicle, name)
+
+    def pose_time_s(self, pose=None, default_latency_s: float = 0.0) -> float:
+        return self._to_mission(self._vehicle.pose_time_s(pose, default_latency_s))
 
 
 def _json_float(v: float):
@@ -88,6 +112,8 @@ class Daemon:
         self.controller_name = self.controller.name
         self.timesync = getattr(session, "timesync", None)
         self.controller.bind_timesync(self.timesync)
+        self._vehicle_on_mission_clock = MissionClockVehicle(vehicle, self.mission.reference_time)
+        self._tau = 0.0  # the mission time of the tick being run
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.schedule = cfg.loop.schedule
         self.metrics = FlightMetrics(viewer=viewer is not None, transient_s=cfg.mission.transient_s)
@@ -213,9 +239,10 @@ class Daemon:
         ref = mission.reference
         pose = v.pose
         airborne = mission.flying  # airborne phases, and a takeover's hold before OFFBOARD
+        tau = self._tau = mission.reference_time(t)  # the mission clock (t itself unless the autopilot stalled)
         # the reference at the time the pose describes: the tracking error compares like with like
         t_ref = min(v.pose_time_s(pose), t) if pose is not None else t
-        r_now = output_at(ref, max(t_ref, 0.0)) if airborne else None  # (x, y, z, yaw)
+        r_now = output_at(ref, max(mission.reference_time(t_ref), 0.0)) if airborne else None  # (x, y, z, yaw)
         err = math.nan
         if r_now is not None and pose is not None:
             p, rp = pose.pos_ned_m, r_now
@@ -223,7 +250,8 @@ class Daemon:
         c2 = perf()
         if mission.phase in Phase.STREAMING and mission.outcome is None:
             ev = self.guard.check(t, v, phase=mission.phase, tracking_error_m=err, overrun=self._overran,
-                                  expect_offboard=mission.phase in Phase.AIRBORNE and mission.phase != Phase.HOLD)
+                                  expect_offboard=mission.phase in Phase.AIRBORNE and mission.phase != Phase.HOLD,
+                                  clock_stall_s=mission.clock.stall_s if mission.clock.started else None)
             if ev is not None:
                 self._guard_event(t, ev)
         c3 = c4 = c5 = c6 = perf()
@@ -232,7 +260,13 @@ class Daemon:
         self._c2s_ms = math.nan
         if mission.streaming and pose is not None:
             dt = self.period_s if jitter_ms < 1000.0 * self.period_s else self.period_s + jitter_ms / 1000.0
-            sp = self.controller.track(t, dt, v, ref) if airborne else self.controller.idle(t, v)
+            if airborne:
+                held = mission.clock.held_last_s if mission.phase in Phase.AIRBORNE else 0.0
+                if held != 0.0:  # the mission clock's step: none while held, a little more while paying back
+                    dt = max(0.0, dt - held)
+                sp = self.controller.track(tau, dt, self._vehicle_on_mission_clock, ref)
+            else:
+                sp = self.controller.idle(t, v)
             for note in self.controller.drain_notes():
                 self._event(t, "controller", note=note)
             c4 = perf()
@@ -269,6 +303,9 @@ class Daemon:
         """The mission's phase changes, aborts and takeover into events.jsonl (a handful per flight)."""
         evs = self.mission.events
         for t_ev, kind, what, note in evs[self._mission_drained:]:
+            if isinstance(what, dict):  # fields of their own (clock_stall: what, lag_s, held_s, ...)
+                self._event(t_ev, kind, **what, note=note)
+                continue
             key = {"phase": "phase", "abort": "action", "takeover": "found", "disarmed_in_air": "mode",
                    "autopilot_reboot": "detail"}.get(kind, "what")
             self._event(t_ev, kind, **{key: what}, note=note)
@@ -315,7 +352,7 @@ class Daemon:
         if sp is not None and sp.r_future is not None:
             r_future = sp.r_future
         elif r_now is not None:
-            r_future = output_at(mission.reference, t + self.controller.horizon_s)
+            r_future = output_at(mission.reference, self._tau + self.controller.horizon_s)
         latched = self.guard.latched
         perf = self.perf
         l0 = perf()
@@ -339,8 +376,8 @@ class Daemon:
             metrics.timing(compute_us, jitter_ms, latency_ms)
             metrics.stages.add(stages)
         if mission.phase == Phase.TRACK and r_now is not None and pose is not None:
-            metrics.tracking(t - mission.reference.t_track, pose.pos_ned_m, r_now, sp)
-            if self.truth_probe is not None and t - mission.reference.t_track >= metrics.transient_s:
+            metrics.tracking(self._tau - mission.reference.t_track, pose.pos_ned_m, r_now, sp)
+            if self.truth_probe is not None and self._tau - mission.reference.t_track >= metrics.transient_s:
                 self.truth_probe(min(v.pose_time_s(pose), t), r_now[:3])
         if mission.phase != self._checkpoint_phase:
             self._checkpoint(t)

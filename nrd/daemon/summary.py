@@ -4,7 +4,8 @@ Fields: the trajectory, controller (name, its :meth:`describe` fields) and the
 barrier box of the config's ``controller`` section (what ``nrd report`` draws);
 the metrics (:class:`nrd.daemon.metrics.FlightMetrics`: RMSE, timing, input
 ranges); the guard's record (latched events in order, overrun count); the
-mission's outcome; the vehicle's last landed and armed state; the link counters;
+mission's outcome; the autopilot's clock stalls (``clock_stalls``, :meth:`nrd.flight.clock_hold.ClockHold.summary`:
+count, longest, total reference time held, the largest lag); the vehicle's last landed and armed state; the link counters;
 where the log is; simulated time and the real-time factor; ``partial`` (true in
 the checkpoints the daemon writes at each phase change, false in the final one).
 """
@@ -31,6 +32,7 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         "overruns": guard.overruns,
         "outcome": mission.outcome or "aborted",
         "abort_reason": mission.abort_reason,
+        "clock_stalls": mission.clock.summary(),
         "guard_events": [{"t_s": round(e.t, 3), "kind": e.kind, "reason": e.reason, "action": e.action}
                          for e in guard.events],
         "landed": landed is not None and bool(landed.on_ground),

@@ -19,6 +19,14 @@ pose_stale     px4_hold_land     pose age > ``pose_timeout_s`` (no pose: age inf
                                  seconds; the companion must react in ~0.1 s
                                  (PX4_MAVLINK.md "Pitfalls"), so PX4 is told to
                                  hold (AUTO.LOITER) on its own estimate, then land.
+clock_stall    px4_hold_land     a stall of the autopilot's clock (``clock_stall_s``
+                                 from the loop: the reference time held by the stall
+                                 in progress, :mod:`nrd.flight.clock_hold`; the
+                                 reference waits for the vehicle until then) longer
+                                 than ``max_clock_stall_s``: PX4 or its simulator
+                                 stands still, or the link holds its messages back;
+                                 nrd's reference and commands no longer keep time with
+                                 the vehicle, so PX4 holds on its own.
 geofence       abort_land        position outside the box
                                  [``geofence_min_ned_m``, ``geofence_max_ned_m``]
                                  (closed: a face itself is inside).
@@ -107,6 +115,7 @@ __all__ = [
 ACTIONS: dict[str, str] = {
     "pose_stale": "px4_hold_land",
     "pose_divergence": "px4_hold_land",
+    "clock_stall": "px4_hold_land",
     "geofence": "abort_land",
     "tracking_error": "abort_land",
     "bad_command": "abort_land",
@@ -166,6 +175,9 @@ class GuardConfig:
     geofence_max_ned_m: tuple[float, float, float] = bounded((3.0, 3.0, 0.3), unit="m",
                                                              doc="box corner, NED (z max = lowest point)")
     max_tracking_error_m: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="m", doc="|p - r(t)| above this -> abort")
+    max_clock_stall_s: float = bounded(1.0, 0.05, 10.0, unit="s",
+                                       doc="a stall of the autopilot's clock longer than this -> PX4 hold/land; "
+                                           "shorter ones the reference waits out (nrd.flight.clock_hold)")
     max_command_gap_s: float = bounded(0.25, 0.02, 0.9, unit="s",
                                        doc="last setpoint sent older than this -> abort (below PX4's COM_OF_LOSS_T, 1 s)")
     min_rate_fraction: float = bounded(0.5, 0.05, 1.0, hi_open=True,
@@ -343,11 +355,13 @@ class Guard:
     # --- the per-tick check ---------------------------------------------------------------------
 
     def check(self, t: float, vehicle: Any, *, phase: str, tracking_error_m: Optional[float] = None,
-              overrun: bool = False, expect_offboard: bool = False) -> Optional[GuardEvent]:
+              overrun: bool = False, expect_offboard: bool = False,
+              clock_stall_s: Optional[float] = None) -> Optional[GuardEvent]:
         """Evaluate every rule on ``vehicle`` at ``t``; the new latched event, if it changed.
 
         ``overrun``: whether the tick before this one overran its deadline.
         ``expect_offboard``: the mission has seen PX4 in OFFBOARD and expects it to stay.
+        ``clock_stall_s``: reference time held by the autopilot's clock stall in progress (None: not applicable).
         Of several triggers in one tick the most severe is latched (all go to :attr:`history`).
         """
         if phase in INACTIVE_PHASES:
@@ -359,7 +373,8 @@ class Guard:
             self._hb_t = hb.t_recv
             off = bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
             self.mode_lost_streak = self.mode_lost_streak + 1 if off else 0
-        found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard)
+        found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard,
+                              clock_stall_s=clock_stall_s)
         result = None
         for kind, reason in found:
             ev = self.trigger(t, kind, reason, phase=phase)
@@ -368,7 +383,7 @@ class Guard:
         return result
 
     def findings(self, t: float, vehicle: Any, *, tracking_error_m: Optional[float] = None,
-                 expect_offboard: bool = False) -> list[tuple[str, str]]:
+                 expect_offboard: bool = False, clock_stall_s: Optional[float] = None) -> list[tuple[str, str]]:
         """Every rule that fires on ``vehicle`` at ``t``, as (kind, reason), most severe first.
 
         Prunes the window of sent setpoints to ``t``; otherwise changes nothing.
@@ -410,6 +425,11 @@ class Guard:
         health = getattr(vehicle, "pose_health", None)
         if health is not None:
             out += health.findings(t, vehicle)
+        # the autopilot's clock (None / NaN: not applicable this tick)
+        if clock_stall_s is not None and float(clock_stall_s) > c.max_clock_stall_s:
+            out.append(("clock_stall", (f"PX4's clock has fallen {float(clock_stall_s):.2f} s behind nrd's in one stall "
+                                        f"(bound {c.max_clock_stall_s:g} s): PX4 or its simulator stands still, or "
+                                        "the link holds its messages back")))
         # tracking error (None / NaN: not applicable)
         if tracking_error_m is not None:
             e = float(tracking_error_m)

@@ -41,7 +41,11 @@ when another abort (the tracking error of the fall) came first; nrd stops comman
 
 The reference is one piecewise function of absolute time built when TAKEOFF
 starts, so r(t + T) looks ahead across phase boundaries and the controller sees no
-steps.  Safe paths (guard events, Ctrl-C / SIGTERM) end in LAND / WAIT_LANDED,
+steps.  Its time is the mission clock (:mod:`nrd.flight.clock_hold`): the local clock,
+held while the autopilot's clock stands still (a stalled PX4 SITL, whose physics stand
+still with it), so the reference waits for the vehicle; :meth:`Mission.reference_time`
+maps a local time onto it, the phases follow it, and each stall is an event
+(``clock_stall``: start, end with the time held).  Safe paths (guard events, Ctrl-C / SIGTERM) end in LAND / WAIT_LANDED,
 never in "stop streaming in the air", except where PX4 must take over (RC
 override, lost autopilot).  Commands leave through the ``send_command`` callback;
 the mission reads the vehicle state and command results, nothing else.
@@ -55,6 +59,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from nrd.flight.clock_hold import ClockHold
 from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavCmd, MavResult, result_name
 from nrd.link.px4_modes import BASE_MODE_CUSTOM, AutoSubMode, MainMode
 from nrd.trajectories.base import RefSample, output_at
@@ -224,6 +229,7 @@ class Mission:
     _force_disarm: bool = False
     _land_resends: int = 0
     refused: Optional[str] = None  # a preflight refusal of the pose source's health (a configuration to fix)
+    clock: ClockHold = field(default_factory=ClockHold)  #: the mission clock the reference runs on
 
     # --- helpers -----------------------------------------------------------------------
 
@@ -242,6 +248,28 @@ class Mission:
     @property
     def finished(self) -> bool:
         return self.phase == Phase.DONE
+
+    def reference_time(self, t: float) -> float:
+        """The reference's time (the mission clock) at local time ``t``: ``t`` less the time held so far while the
+        autopilot's clock stood still (:mod:`nrd.flight.clock_hold`); ``t`` itself while nothing was held."""
+        return self.clock.reference_time(t)
+
+    def _clock_step(self, t: float, vehicle) -> None:
+        """The mission clock's tick: stepped in the airborne phases, with the autopilot's lag from the state cache
+        (``vehicle.autopilot_clock``: its stamps; none, no lag); its stalls go to :attr:`events`."""
+        clock = self.clock
+        if self.phase in Phase.AIRBORNE:
+            ac = getattr(vehicle, "autopilot_clock", None)
+            clock.step(t, ac.lag_s(t) if ac is not None else 0.0)
+        else:
+            clock.finish()
+        if clock.events:
+            for t_ev, what, fields in clock.events:
+                note = ("PX4's clock stands still or runs slow: the reference waits for it" if what == "start" else
+                        f"reference held {fields['held_s']:.3f} s (PX4's clock at most {fields['max_lag_s']:.3f} s "
+                        "behind nrd's)")
+                self.events.append((t_ev, "clock_stall", {"what": what, **fields}, note))
+            clock.events.clear()
 
     def _go(self, t: float, phase: str, note: str = "") -> None:
         self.events.append((t, "phase", phase, note))
@@ -314,20 +342,21 @@ class Mission:
             self._go(t, Phase.DONE, "not airborne: nothing to land")
             return
         pose = vehicle.pose if vehicle is not None else None
+        tau = self.reference_time(t)  # the reference's own clock (held while the autopilot's stalled)
         if action == "return_land" and self.reference is not None and pose is not None:
-            self.reference.return_from(t, self.times.return_duration_s)
+            self.reference.return_from(tau, self.times.return_duration_s)
             self._go(t, Phase.RETURN, "battery low: returning")
             return
         if action == "px4_hold_land":
             self._pending = self.send_command(MavCmd.DO_SET_MODE, *_AUTO_LOITER)  # AUTO.LOITER: PX4 holds on its own estimate
-            self._go(t, Phase.HOLD, "pose stale: PX4 holds")
+            self._go(t, Phase.HOLD, "PX4 holds on its own estimate")
             return
         if action == "abort_land":
             self._land(t)
             return
         # hold_land (signals): hold where we are briefly, then land
         if self.reference is not None and pose is not None:
-            self.reference.hold_from(t, pose.pos_ned_m, _yaw(pose))
+            self.reference.hold_from(tau, pose.pos_ned_m, _yaw(pose))
         self._go(t, Phase.HOLD, "holding before landing")
 
     def _send_disarm(self, t: float) -> None:
@@ -359,6 +388,8 @@ class Mission:
         if self.disarmed_in_air_t is None and ph in _AFTER_ARMING and _disarmed_in_air(vehicle):
             self._on_disarmed_in_air(t, vehicle)
             ph = self.phase
+        if self.clock.started:
+            self._clock_step(t, vehicle)
         if ph == Phase.WAIT_LINK:
             if self._started is None:
                 self._started = t
@@ -404,6 +435,7 @@ class Mission:
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.mode_name == "OFFBOARD":
                 if self._held is not None and vehicle.heartbeat.armed:  # takeover: fly on from the hold
                     self.reference = MissionReference(self.traj, t, self._held[0], self._held[1], tm)
+                    self.clock.start(t)
                     self._go(t, Phase.TAKEOFF, "takeover: already armed, flying from the hold")
                 else:
                     self._held = None
@@ -417,9 +449,10 @@ class Mission:
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.armed:
                 pose = vehicle.pose
                 self.reference = MissionReference(self.traj, t, pose.pos_ned_m, _yaw(pose), tm)
+                self.clock.start(t)
                 self._go(t, Phase.TAKEOFF)
         elif ph in (Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN):
-            want = self.reference.phase_at(t)
+            want = self.reference.phase_at(self.clock.tau)
             if want == Phase.LAND:
                 self._land(t)
             elif want != ph:

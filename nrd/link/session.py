@@ -257,6 +257,7 @@ class MavSession:
             bind(self.timesync)  # the PX4 pose source maps its stamps with this link's TIMESYNC
         self._timesync_converged = False
         self._timesync_resets = 0
+        self._timesync_restarts = 0
         self._hb = _Schedule(heartbeat_hz)
         self._ts = _Schedule(timesync_hz)
         self.streams: dict[str, StreamRequest] = {}
@@ -484,6 +485,10 @@ class MavSession:
         if resets != self._timesync_resets:
             self._timesync_resets = resets
             self._event(t, "timesync_reset", resets=resets)
+        restarts = int(ts.counters.get("restarts", 0))
+        if restarts != self._timesync_restarts:  # the state cache saw the autopilot's clock step (its stamps)
+            self._timesync_restarts = restarts
+            self._event(t, "timesync_restart", restarts=restarts)
         if ts.converged != self._timesync_converged:
             self._timesync_converged = ts.converged
             if ts.converged:

@@ -19,7 +19,10 @@ reply to another node's request on a shared link is ignored); the offset is the
 median of the last ``window`` good samples; a good sample more than
 ``reset_threshold_s`` from that median is an outlier, and ``max_consecutive_outliers``
 in a row mean the remote clock jumped (reboot): the window restarts from them.
-``converged`` once ``min_samples`` good samples are in the window.
+``converged`` once ``min_samples`` good samples are in the window.  :meth:`TimeSync.restart` empties
+the window at once when the caller has seen the remote clock jump by other means (the autopilot's
+stamps, :mod:`nrd.telemetry.autopilot_clock`: a 0.5 s stall of PX4 SITL is in them 20 ms after it
+ends, in 5 TIMESYNC outliers only 0.97 s after it).
 """
 
 from __future__ import annotations
@@ -90,6 +93,7 @@ class TimeSync:
             "outliers": 0,
             "unmatched": 0,
             "resets": 0,
+            "restarts": 0,
             "requests_received": 0,
             "requests_answered": 0,
         }
@@ -153,6 +157,16 @@ class TimeSync:
             c["good"] += 1
         self.last = TimesyncSample(t, rtt_s, offset_s, good)
         return self.last
+
+    def restart(self) -> None:
+        """The remote clock jumped (the caller saw it in the autopilot's stamps): every sample so far measured
+        another offset or round trip, so the window starts again (unconverged until ``min_samples`` new ones;
+        :func:`pose_time_s` meanwhile maps by the receive time).  Outstanding requests stay matchable."""
+        self._offsets.clear()
+        self._rtts.clear()
+        self._rtts_all.clear()
+        self._outliers = 0
+        self.counters["restarts"] += 1
 
     # ------------------------------------------------------------------ estimate
 

@@ -71,6 +71,7 @@ from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
 from nrd.pose import DEFAULT_POSE_SOURCE
 from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSource
 from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose, next_mark
+from nrd.telemetry.autopilot_clock import AutopilotClock
 from nrd.telemetry.boot import BootClock, boot_stamp_s
 from nrd.telemetry.foreign import ForeignTraffic
 
@@ -282,6 +283,9 @@ class VehicleState:
         self._times: dict[str, deque] = {name: deque() for name in AGE_NAMES}
         self._unordered: set[str] = set()  # fields whose receive times ever went backwards
         self.boot = BootClock()  #: the autopilot's boot clock, from its stamps: ``boot.reboots``
+        #: how far the autopilot's clock is behind ours, from the same stamps (nrd.telemetry.autopilot_clock)
+        self.autopilot_clock = AutopilotClock()
+        self._link_timesync: Any = None  # restarted when the autopilot's clock steps (set_link_timesync)
         self.foreign = ForeignTraffic()  #: what other systems sent (counted, never used): nrd.telemetry.foreign
         self.counters: dict[str, int] = {
             "messages": 0,
@@ -290,6 +294,7 @@ class VehicleState:
             "ignored_no_target": 0,
             "foreign_heartbeats": 0,
             "autopilot_reboots": 0,  # its time since boot went back (nrd.telemetry.boot); the guard ends the mission
+            "autopilot_clock_steps": 0,  # its clock fell behind ours at once (nrd.telemetry.autopilot_clock)
             "malformed": 0,
             "poses": 0,  # accepted poses of the authoritative source (the pose_* counters below: its rejections)
             "pose_rejected_nonfinite": 0,
@@ -342,7 +347,8 @@ class VehicleState:
 
     def set_link_timesync(self, timesync: Any) -> None:
         """The autopilot link's TIMESYNC estimator, for the message-fed sources' clock mapping (the session
-        calls this)."""
+        calls this); the state cache restarts it when the autopilot's stamps show its clock stepping back."""
+        self._link_timesync = timesync
         for source in self.sources.values():
             if getattr(source, "message_types", ()) and hasattr(source, "timesync"):
                 source.timesync = timesync
@@ -430,8 +436,8 @@ class VehicleState:
                     c["ignored_source"] += 1
                     return False
                 stamp = boot_stamp_s(msg, kind)
-                if stamp is not None and self.boot.observe(t_recv, stamp) is not None:
-                    c["autopilot_reboots"] += 1
+                if stamp is not None:
+                    self._observe_stamp(t_recv, stamp)
                 used = handler(msg, t_recv)
         except (AttributeError, TypeError, ValueError, OverflowError, IndexError):
             c["malformed"] += 1  # safety net: a field of an unexpected type
@@ -439,6 +445,19 @@ class VehicleState:
         if used:
             c["used"] += 1
         return used
+
+    def _observe_stamp(self, t_recv: float, stamp: float) -> None:
+        """An autopilot stamp for its boot clock (a restart: counted, the lag estimate starts again) and its lag
+        (a step: counted, and the link's TIMESYNC restarted, its samples measured the old offset)."""
+        c = self.counters
+        if self.boot.observe(t_recv, stamp) is not None:
+            c["autopilot_reboots"] += 1
+            self.autopilot_clock.reset()
+        if self.autopilot_clock.observe(t_recv, stamp) is not None:
+            c["autopilot_clock_steps"] += 1
+            restart = getattr(self._link_timesync, "restart", None)
+            if restart is not None:
+                restart()
 
     def _stamp(self, name: str, t_recv: float) -> None:
         self._t[name] = t_recv
