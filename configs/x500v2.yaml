@@ -223,5 +223,5 @@ identify:
   thrust_step_s: 0.3             # each throttle step, s
   leg_speed_mps: 1.0             # constant-velocity legs along x and y (drag), m/s
   leg_length_m: 2.5              # out and back, m (0: no legs, no drag fit); checked against the geofence
-  min_r2: 0.8                    # a lag fit below this R^2 is refused (nothing written)
-  max_rel_ci: 0.5                # a number whose 95 % interval is wider than this fraction of it is refused
+  min_r2: 0.8                    # a lag fit below this R^2 is not used: the base config's numbers stay
+  max_rel_ci: 0.5                # a number whose 95 % interval is wider than this fraction of it: the same

@@ -165,6 +165,38 @@ model is a dead time and a first-order lag. On the PX4 SIH recording in the test
 pulses, `tests/unit/test_identify_fits.py`) the first-order fit gives a dead time of 32.5-40 ms and a lag of
 50-56 ms (R^2 0.993); BIC prefers the second order there too (zeta 0.70-0.73, wn 19.4 rad/s).
 
+**Fall-backs**: a number the flight does not identify -- its channel not excited (no legs flown: no drag), a fit
+below `identify.min_r2`, an interval wider than `identify.max_rel_ci` of it, or an interval that reaches the edge
+of the search grid -- keeps the base config's value; `nrd identify` says so in a warning and in the written
+config's comment (`r base (not identified: ...)`), and every number it did identify is written. Only a flight that
+did not complete, or one that identified nothing, writes no config. The search grids are wide enough for PX4's
+real loops (`nrd.identify.fits`): dead time 0-300 ms, first-order lag 4 ms-1.5 s, second-order wn 1-250 rad/s.
+
+**On real PX4 firmware** (PX4 SITL, SIH quadx, PX4 main 2026-08; `configs/sih.yaml`, the full flight,
+`--thrust-known` since SIH's thrust curve is the config's 4 x 5 N; truth: the simulator's parameters). The old
+0.3 s lag grid refused both vehicles ("r lag: 95 % CI of tau_s reaches the edge of the search grid": PX4's yaw loop
+is a 120 ms + ~300 ms first order); now:
+
+| number | nominal PX4 | truth | SIH_MASS 1.15, MC_ROLL/PITCHRATE_K 0.6 | truth |
+|---|---|---|---|---|
+| mass (kg) | 1.0003 [1.000, 1.001] | 1.0 | 1.1503 [1.150, 1.151] | 1.15 |
+| drag x / y (N/(m/s), d m) | 1.005 / 1.001 | 1.0 (SIH_KDV) | 1.0015 / 0.983 | 1.0 |
+| thrust: dead / lag (ms) | 0 [0, 2.5] / 30 [24, 34] | motors 50 (*) | 0 [0, 5] / 30 [24, 36] | motors 50 (*) |
+| p: dead / lag (ms) | 27.5 [22.5, 30] / 52 [50, 56] | | 35 [32.5, 40] / 90 [84, 92] | ~52 / 0.6 = 87 |
+| q: dead / lag (ms) | 27.5 [25, 35] / 54 [46, 56] | | 32.5 [30, 37.5] / 92 [86, 96] | ~54 / 0.6 = 90 |
+| r: dead / lag (ms) | 120 [110, 125] / 298 [284, 318] | | 120 [112.5, 130] / 298 [280, 314] | (yaw not perturbed) |
+
+(*) SIH's motor time constant SIH_T_TAU; the fit, on EKF2's vertical acceleration, finds 30 ms: not
+resolved here. The roll/pitch lag has no exact truth (PX4's rate loop is not a first order); it scales with
+1 / MC_ROLLRATE_K as its gain does (52-54 ms x 1 / 0.6 = 87-90 ms, measured 90-92 ms).
+
+The fit takes 6-7 s for a flight (13.7 s before, on a narrower grid: the second order's dead time is now searched
+only up to the first order's upper bound + 50 ms, where it must lie). Reproduce (one PX4 at a time):
+`NRD_PX4_SITL=../shared/px4-sitl`, start PX4 with `nrd.bench.px4_sitl.Px4Sitl(run_dir, params={...})`, then
+`nrd identify --config configs/sih.yaml --connect udpin:127.0.0.1:<14540+N> --thrust-known --out sih_identified.yaml`.
+A record of the perturbed flight is `tests/data/px4_identify/` (`tests/unit/test_identify_px4_record.py`); the short
+flight of `tests/px4/test_px4_doctor_identify.py` (no legs) gives 1.147 kg, p/q lag 92 / 88 ms on it.
+
 Reproduce: `nrd bench identified --write-docs` (the numbers below are that run's).
 
 """

@@ -9,14 +9,18 @@ so the dead times are the vehicle's (rate loop, motors, estimator), not the link
 * **thrust**: the base thrust curve's scale s with ``s F(u_h) = m g`` (mass given: the config's or ``--mass``), or
   the effective mass ``F(u_h) / g`` (``--thrust-known``);
 * **thrust lag**: dead time and lag of the vertical specific force ``(g - a_z) / R_33`` (a from PX4's velocity)
-  after the throttle, over the throttle-step window (``fit_lag``);
+  after the throttle, over the throttle-step window (:func:`~nrd.identify.fits.fit_lag`);
 * **rate loop** p, q, r: dead time and first-order lag of the body rate after the rate command, over the axis's
   pulses (nr-plus's model form); the second order (underdamped) is fitted too and BIC's choice reported;
 * **drag** x, y: ``a_drag = a - f_thrust`` against the velocity over the legs' cruise: ``a_drag = -d v``; in N/(m/s)
   with the mass (nr-plus's ``drag_n_per_mps``).
 
-A number is refused (``Result.problems``) when its fit is poor (R^2 below ``identify.min_r2``) or its interval
-wider than ``identify.max_rel_ci`` of it: nothing is written then (:mod:`nrd.identify.run`).
+A number whose fit is not usable -- its channel not excited by the flight, R^2 below ``identify.min_r2``, an
+interval wider than ``identify.max_rel_ci`` of it, or an interval reaching the edge of the search grid (a lag
+beyond :data:`nrd.identify.fits.TAU_GRID_S`) -- is not identified: ``Result.fallbacks`` names it with the reason,
+``Result.warnings`` says so, and the written config keeps the base config's value for it; every number that was
+identified is kept.  Only a record too short to fit anything, or a flight that identified nothing, is a problem
+(``Result.problems``: nothing is written, :mod:`nrd.identify.run`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import numpy as np
 
 from nrd.core.frames import GRAVITY_MPS2
 from nrd.identify.excite import RECORD_COLUMNS
-from nrd.identify.fits import (Estimate, Fit, effective_mass, fit_drag, fit_lag, fit_mean,
+from nrd.identify.fits import (Estimate, Fit, effective_mass, fit_drag, fit_lag_pair, fit_mean,
                                 hover_thrust_scale)
 from nrd.identify.plan import cruise_windows, excitations
 
@@ -54,6 +58,13 @@ class Result:
     link_rtt_s: float = math.nan
     problems: list = field(default_factory=list)  #: any of these: nothing is written
     warnings: list = field(default_factory=list)  #: a number not identified, the base config's kept
+    #: what was not identified and why: 'thrust', 'p', 'q', 'r' (a lag channel), 'drag_x', 'drag_y', 'hover'
+    fallbacks: dict = field(default_factory=dict)
+
+    def fall_back(self, key: str, label: str, why: str, kept: str) -> None:
+        """``key`` is not identified (``why``): the base config's ``kept`` stays, with a warning."""
+        self.fallbacks[key] = why
+        self.warnings.append(f"{label}: {why}; the base config's {kept} is kept")
 
     def to_dict(self) -> dict:
         est = lambda e: None if e is None else e.to_dict()  # noqa: E731
@@ -63,7 +74,8 @@ class Result:
                 "drag_per_s": {k: est(v) for k, v in self.drag_per_s.items()},
                 "fits": {k: v.to_dict() for k, v in self.fits.items()},
                 "link_rtt_ms": None if not math.isfinite(self.link_rtt_s) else round(self.link_rtt_s * 1e3, 2),
-                "problems": list(self.problems), "warnings": list(self.warnings)}
+                "problems": list(self.problems), "warnings": list(self.warnings),
+                "fallbacks": dict(self.fallbacks)}
 
 
 def record_array(rows: Sequence[tuple]) -> tuple[np.ndarray, list]:
@@ -142,8 +154,11 @@ def analyze(rows: Sequence[tuple], settings, thrust_model, mass_kg: float, *, th
     hw = _window(t_rel, 0.5 * s.hover_s, s.hover_s)
     fit = fit_mean(R[hw, _C["throttle"]], unit="")
     res.fits["hover_throttle"] = fit
-    res.hover_throttle = fit.params.get("mean") or next(iter(fit.params.values()), None)
-    if res.hover_throttle is not None:
+    res.hover_throttle = fit.params.get("mean") if fit.problem is None else None
+    if res.hover_throttle is None:
+        res.fall_back("hover", "hover throttle", f"no steady hover was recorded ({fit.problem})",
+                      "mass and thrust curve")
+    else:
         if thrust_known:
             res.mass_kg = effective_mass(thrust_model, res.hover_throttle, GRAVITY_MPS2)
         else:
@@ -188,20 +203,26 @@ def analyze(rows: Sequence[tuple], settings, thrust_model, mass_kg: float, *, th
                 why = (f"d = {d.value:.3g} 1/s has a 95 % interval [{d.lo:.3g}, {d.hi:.3g}], wider than "
                        f"identify.max_rel_ci {s.max_rel_ci:g} of it (gusts? fly longer legs, leg_length_m)")
             if why is not None:
-                res.warnings.append(f"drag {name}: {why}; the base config's drag is kept")
+                res.fall_back(f"drag_{name}", f"drag {name}", why, "drag")
             elif d is not None:
                 res.drag_per_s[name] = d
+    else:
+        for name in ("x", "y"):
+            res.fall_back(f"drag_{name}", f"drag {name}", "not excited: identify.leg_length_m is 0 (no legs flown)",
+                          "drag")
 
-    # the quality gates
+    # the quality gates: a channel that fails one keeps the base config's numbers; the others are kept
     for key in ("thrust", "p", "q", "r"):
         f = res.fits.get(f"fopdt_{key}")
         if f is None:
             continue
         why = _lag_gate(f, s)
         if why is not None:
-            res.problems.append(f"{key} lag: {why}")
-    if res.hover_throttle is None:
-        res.problems.append("hover throttle: no steady hover was recorded")
+            res.dead_s.pop(key, None)
+            res.tau_s.pop(key, None)
+            res.fall_back(key, f"{key} lag", why, f"{key} dead time and lag")
+    if res.hover_throttle is None and not res.dead_s and not res.drag_per_s:
+        res.problems.append("nothing was identified: " + "; ".join(res.warnings))
     return res
 
 
@@ -239,10 +260,9 @@ def _take_lag(res: Result, name: str, t_cmd, u, t_y, y, min_r2: float) -> None:
     and lag nr-plus's model takes (``dead_s``, ``tau_s``, ``fits['fopdt_<name>']``): nr-plus models a dead time
     and a first-order lag, and the best such pair is the FOPDT least-squares fit, not the second order's
     equivalent."""
-    best = fit_lag(t_cmd, u, t_y, y, min_r2=min_r2)
+    first, best = fit_lag_pair(t_cmd, u, t_y, y, min_r2=min_r2)
     res.fits[f"lag_{name}"] = best
     res.models[name] = best.model
-    first = best if best.model == "fopdt" else fit_lag(t_cmd, u, t_y, y, min_r2=min_r2, second_order=False)
     res.fits[f"fopdt_{name}"] = first
     if first.params.get("dead_s") is not None:
         res.dead_s[name] = first.params["dead_s"]

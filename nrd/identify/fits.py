@@ -23,6 +23,11 @@ import numpy as np
 from scipy import optimize, stats
 
 __all__ = [
+    "DEAD_GRID_S",
+    "TAU_GRID_S",
+    "WN_GRID_RADPS",
+    "ZETA_GRID",
+    "SOPDT_DEAD_MARGIN_S",
     "Estimate",
     "Fit",
     "check_quality",
@@ -30,6 +35,7 @@ __all__ = [
     "fit_drag",
     "fit_gain_through_origin",
     "fit_lag",
+    "fit_lag_pair",
     "fit_linear",
     "fit_mean",
     "hover_thrust_scale",
@@ -387,14 +393,24 @@ def _lag_fit(model, t_y, y, te, du, lam, c, thetas, axes, min_r2, joint_ci):
     return fit, (im, inside)
 
 
-def fit_lag(t_cmd, u_cmd, t_y, y, *,
-            dead_grid_s=np.arange(0.0, 0.2005, 0.0025),
-            tau_grid_s=np.arange(0.004, 0.3005, 0.002),
-            second_order: bool = True,
-            wn_grid_radps=np.geomspace(4.0, 250.0, 56),
-            zeta_grid=np.arange(0.1, 0.9501, 0.025),
-            min_r2: float = 0.8,
-            joint_ci: bool = True) -> Fit:
+#: the lag models' search grids, wide enough for PX4's real loops.  Measured on PX4 SITL (SIH quadx, PX4 main
+#: 2026-08): yaw's first-order fit 117 ms dead + 286-323 ms lag at MC_YAWRATE_K 1 (the old 0.3 s grid's edge),
+#: roll/pitch 25-33 ms + 54-92 ms (MC_ROLLRATE_K 1 and 0.6), the thrust 0 ms + 26-30 ms.  Dead time 0-300 ms in
+#: 2.5 ms steps; lag 4-300 ms in 2 ms steps, then 1.5 % steps to 1.5 s (a yaw loop several times slower than
+#: SIH's); wn 1-250 rad/s in geometric steps of (250 / 4)^(1/55), 7.8 % (4-250 rad/s as before, 18 steps below).
+DEAD_GRID_S = np.arange(0.0, 0.3005, 0.0025)
+TAU_GRID_S = np.r_[np.arange(0.004, 0.3005, 0.002), 0.3 * 1.015 ** np.arange(1, 109)]
+_WN = np.geomspace(4.0, 250.0, 56)
+WN_GRID_RADPS = np.r_[_WN[0] * (_WN[1] / _WN[0]) ** -np.arange(18, 0, -1), _WN]
+ZETA_GRID = np.arange(0.1, 0.9501, 0.025)
+#: the second order's dead time is searched up to the first order's upper 95 % bound plus this much: its response
+#: starts with zero slope, so it needs no more delay than the first order's (which starts at full slope) to fit
+#: the same rise; the margin keeps the region's edge clear of it.  It spares the search over dead times no second
+#: order can take (the sum's cost is linear in the dead-time grid).
+SOPDT_DEAD_MARGIN_S = 0.05
+
+
+def fit_lag(t_cmd, u_cmd, t_y, y, **options) -> Fit:
     """Dead time and lag from a held command ``u`` (value u_cmd[i] from t_cmd[i] until the next, u_cmd[0]
     before) and its response ``y`` sampled at ``t_y`` (any times, the same clock).
 
@@ -404,19 +420,42 @@ def fit_lag(t_cmd, u_cmd, t_y, y, *,
     The second order is the underdamped one because a PX4 rate loop overshoots (~8 % on SIH): two
     equal real poles cannot.  ``offset`` (the level of y before the first change, in y's units) is
     fitted with the gain in closed form at each grid point.  dead, tau / (wn, zeta) are searched on
-    their grids; the model with the lower BIC n ln(SSE/n) + p ln n is returned.  CIs: projections of
-    the F-test joint region SSE <= SSE_min (1 + p/(n-p) F(p, n-p, 0.95)) (Bates & Watts 1988): along a
-    grid axis widened to the nearest grid values outside the region, for gain and offset the union of
-    the exact linear projections at the grid points inside.  A CI reaching a grid end (other than
-    dead = 0) is reported in ``problem``.  Projected from the p-dimensional region the intervals are
-    simultaneous and conservative (each covers ~99 %); ``joint_ci=False`` uses the profile region
-    SSE <= SSE_min (1 + F(1, n-p, 0.95) / (n-p)) instead, one parameter at a time (~95 % each,
+    their grids (defaults: :data:`DEAD_GRID_S`, :data:`TAU_GRID_S`, :data:`WN_GRID_RADPS`,
+    :data:`ZETA_GRID`; the second order's dead time only up to the first order's upper bound +
+    ``sopdt_dead_margin_s``, None: the whole grid); the model with the lower BIC n ln(SSE/n) + p ln n is
+    returned. CIs: projections of the F-test joint region SSE <= SSE_min (1 + p/(n-p) F(p, n-p, 0.95)) (Bates &
+    Watts 1988): along a grid axis widened to the nearest grid values outside the region, for gain and offset
+    the union of the exact linear projections at the grid points inside. A CI reaching a grid end (other than
+    dead = 0) is reported in ``problem``. Projected from the p-dimensional region the intervals are simultaneous
+    and conservative (each covers ~99 %); ``joint_ci=False`` uses the profile region SSE <= SSE_min (1 + F(1,
+    n-p, 0.95) / (n-p)) instead, one parameter at a time (~95 % each,
     Bates & Watts 1988 sec. 6.1).
+
+    ``options``, the keywords of :func:`fit_lag_pair`: dead_grid_s, tau_grid_s, second_order (True),
+    wn_grid_radps, zeta_grid, min_r2 (0.8), joint_ci (True), sopdt_dead_margin_s.
 
     params: fopdt {dead_s, tau_s, gain, offset}; sopdt {dead_s, wn_radps, zeta, gain, offset, tau_eq_s}
     where tau_eq_s is the 63 % rise time minus the dead time of the fitted step response (its CI: the
     range over the region's grid modes and their grid neighbours), for consumers of a first-order lag.
     """
+    return fit_lag_pair(t_cmd, u_cmd, t_y, y, **options)[1]
+
+
+def _pair(fit: Fit) -> tuple[Fit, Fit]:
+    return fit, fit
+
+
+def fit_lag_pair(t_cmd, u_cmd, t_y, y, *,
+            dead_grid_s=DEAD_GRID_S,
+            tau_grid_s=TAU_GRID_S,
+            second_order: bool = True,
+            wn_grid_radps=WN_GRID_RADPS,
+            zeta_grid=ZETA_GRID,
+            min_r2: float = 0.8,
+            joint_ci: bool = True,
+            sopdt_dead_margin_s: float | None = SOPDT_DEAD_MARGIN_S) -> tuple[Fit, Fit]:
+    """(the first-order fit, the fit BIC prefers) of :func:`fit_lag` (the same arguments): the first order
+    is the fit nr-plus's lag model takes, and is computed on the way to the choice anyway."""
     t_y = np.asarray(t_y, float).ravel()
     y = np.asarray(y, float).ravel()
     if t_y.shape != y.shape:
@@ -432,13 +471,13 @@ def fit_lag(t_cmd, u_cmd, t_y, y, *,
     units = ("s", "s", "", "")
     n = y.size
     if te.size == 0:
-        return _failed("fopdt", n, "not excited: the command never changes", names, units)
+        return _pair(_failed("fopdt", n, "not excited: the command never changes", names, units))
     after = int(np.sum(t_y > te[0] + thetas[0]))
     if n < 10 or after < 5:
-        return _failed("fopdt", n, f"too few samples ({n}, {after} after the first command change; need 10 and 5)",
-                       names, units)
+        return _pair(_failed("fopdt", n, f"too few samples ({n}, {after} after the first command change; need 10 "
+                                         "and 5)", names, units))
     if float(np.ptp(y)) == 0.0:
-        return _failed("fopdt", n, "no response: y is constant", names, units)
+        return _pair(_failed("fopdt", n, "no response: y is constant", names, units))
     for name, rate in (("tau_grid_s", 1.0 / taus.min()),
                        ("wn_grid_radps", float(np.max(wn_grid_radps)) if second_order else 0.0)):
         if rate * (thetas.max() - thetas.min()) > 300.0:
@@ -447,18 +486,23 @@ def fit_lag(t_cmd, u_cmd, t_y, y, *,
     fit1, _ = _lag_fit("fopdt", t_y, y, te, du, lam1, np.ones(taus.size, complex), thetas,
                        [("tau_s", taus, np.arange(taus.size), "s")], min_r2, joint_ci)
     if not second_order:
-        return fit1
+        return fit1, fit1
     wn = np.unique(np.asarray(wn_grid_radps, float))
     zeta = np.unique(np.asarray(zeta_grid, float))
     if not (zeta.min() > 0.0 and zeta.max() < 1.0):
         raise ValueError("zeta_grid must lie in (0, 1): the second order is the underdamped form")
+    d_hi = fit1.params["dead_s"].hi
+    thetas2 = thetas
+    if sopdt_dead_margin_s is not None and math.isfinite(d_hi):
+        near1 = thetas <= d_hi + float(sopdt_dead_margin_s) + 1e-12
+        thetas2 = thetas[near1] if near1.sum() >= 2 else thetas
     W, Z = np.meshgrid(wn, zeta, indexing="ij")
     W, Z = W.ravel(), Z.ravel()
     bt = np.sqrt(1.0 - Z * Z)
     lam2 = -Z * W + 1j * W * bt
     c2 = 1.0 - 1j * Z / bt
     iw, iz = np.unravel_index(np.arange(W.size), (wn.size, zeta.size))
-    fit2, (im, inside) = _lag_fit("sopdt", t_y, y, te, du, lam2, c2, thetas,
+    fit2, (im, inside) = _lag_fit("sopdt", t_y, y, te, du, lam2, c2, thetas2,
                                   [("wn_radps", wn, iw, "rad/s"), ("zeta", zeta, iz, "")], min_r2, joint_ci)
     tau_eq = _x63(zeta)[iz] / W
     grid = np.pad(inside.any(axis=1).reshape(wn.size, zeta.size), 1)
@@ -470,4 +514,4 @@ def fit_lag(t_cmd, u_cmd, t_y, y, *,
     params = dict(fit2.params)
     params["tau_eq_s"] = Estimate(float(tau_eq[im]), float(sel.min()), float(sel.max()), "s")
     fit2 = Fit(fit2.model, params, fit2.r2, fit2.nrmse, fit2.n, fit2.bic, fit2.problem)
-    return fit2 if fit2.bic < fit1.bic else fit1
+    return fit1, (fit2 if fit2.bic < fit1.bic else fit1)

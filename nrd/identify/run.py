@@ -3,8 +3,9 @@
 Real time over ``connect`` (PX4 SITL, hardware), or the embedded sitl_mock when there is none (as ``nrd fly``);
 ``lockstep``: sitl_mock in-process, faster than real time (benchmarks and tests).  The flight is an ordinary
 mission (take-off, settle, the sequence of :mod:`nrd.identify.plan` as its tracking part, return, land) under the
-ordinary guard; its record goes to ``identify.csv`` beside the flight log.  A flight that did not complete, or a
-fit that fails its quality gate, writes no config: the result says why.
+ordinary guard; its record goes to ``identify.csv`` beside the flight log.  A flight that did not complete, or one
+that identified nothing, writes no config (the result says why); a number whose fit fails its quality gate keeps
+the base config's value, said in the result's warnings and in the config's comments, the others are written.
 """
 
 from __future__ import annotations
@@ -85,7 +86,8 @@ def run_identify(cfg, *, config_path: Optional[str] = None, out: Optional[Path] 
     header = (f"Identified by nrd identify on {when}\n"
               f"vehicle: {summary.get('vehicle')} over {summary.get('connect') or 'lockstep sitl_mock'}; "
               f"base config: {config_path or 'configs/sim.yaml'}\n"
-              f"flight log: {log_dir} (record {IDENTIFY_CSV}); numbers with their 95 % intervals in the comments")
+              f"flight log: {log_dir} (record {IDENTIFY_CSV}); numbers with their 95 % intervals in the comments"
+              + "".join(f"\nnot identified, the base config's value kept: {w}" for w in result.warnings))
     text = render_config(data, notes, header)
     from nrd.app.config import AppConfig
     from nrd.core.config import from_mapping

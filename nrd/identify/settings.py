@@ -33,9 +33,10 @@ class IdentifySettings:
     thrust_step_s: float = bounded(0.3, 0.1, 1.0, unit="s", doc="length of each throttle step")
     leg_speed_mps: float = bounded(1.0, 0.2, 3.0, unit="m/s", doc="cruise speed of the constant-velocity legs")
     leg_length_m: float = bounded(2.5, 0.0, 20.0, unit="m", doc="length of each leg (0: no legs, no drag fit)")
-    min_r2: float = bounded(0.8, 0.0, 1.0, doc="a lag fit below this R^2 is refused")
+    min_r2: float = bounded(0.8, 0.0, 1.0, doc="a lag fit below this R^2 is not used: that channel keeps the base "
+                                               "config's numbers (a warning)")
     max_rel_ci: float = bounded(0.5, 0.01, 10.0, doc="a number whose 95 % interval is wider than this fraction of "
-                                                     "it is refused")
+                                                     "it is not used: the base config's stays (a warning)")
 
     def __post_init__(self) -> None:
         check_ranges(self)

@@ -4,7 +4,8 @@ identified number commented with where it came from and when.  Pure (text in, te
 Thrust: with the mass given, the base thrust curve is scaled by s (s F(u) is the vehicle's thrust), in the
 model's own parameters (:func:`scaled_thrust_model`): ``linear`` F_max * s; ``generic_kw2`` and its presets
 k * s; ``x500v2_paper`` (u = a F + b sqrt(F) + c) a / s and b / sqrt(s).  With the thrust curve given, the mass is
-the effective one, F(u_h) / g.
+the effective one, F(u_h) / g.  A number the flight did not identify (``Result.fallbacks``: not excited, a poor
+fit, an interval at the search grid's edge) keeps the base config's value, and its comment says why.
 """
 
 from __future__ import annotations
@@ -44,7 +45,12 @@ def identified_sections(base: Mapping[str, Any], result, cfg, *, mass_kg: float,
     notes = {}
     r = result
     ci = lambda e, unit="", k=1.0, fmt=".4g": f"{e.value * k:{fmt}}{unit} [{e.lo * k:{fmt}}, {e.hi * k:{fmt}}]"  # noqa
-    if thrust_known:
+    kept = lambda key: f"base (not identified: {r.fallbacks[key]})" if key in r.fallbacks else "base"  # noqa: E731
+    if (r.mass_kg if thrust_known else r.thrust_scale) is None:  # no hover recorded: the base curve and mass stay
+        data["vehicle"]["mass_kg"] = data["controller"]["mass_kg"] = round(mass_kg, 4)
+        notes["vehicle.mass_kg"] = "given (not identified)"
+        notes["vehicle.thrust_model"] = kept("hover")
+    elif thrust_known:
         m = r.mass_kg.value
         data["vehicle"]["mass_kg"] = data["controller"]["mass_kg"] = round(m, 4)
         notes["vehicle.mass_kg"] = notes["controller.mass_kg"] = (
@@ -75,11 +81,11 @@ def identified_sections(base: Mapping[str, Any], result, cfg, *, mass_kg: float,
     data["nr_plus"]["actuator_dead_s"] = dead
     data["nr_plus"]["actuator_tau_s"] = tau
     notes["nr_plus.actuator_dead_s"] = "[thrust, p, q, r] " + "; ".join(
-        f"{c} {ci(r.dead_s[c], ' ms', 1e3, '.1f')}" if c in r.dead_s else f"{c} base" for c in order) + (
+        f"{c} {ci(r.dead_s[c], ' ms', 1e3, '.1f')}" if c in r.dead_s else f"{c} {kept(c)}" for c in order) + (
         f"; link round trip {r.link_rtt_s * 1e3:.1f} ms taken out")
     notes["nr_plus.actuator_tau_s"] = "[thrust, p, q, r] " + "; ".join(
         f"{c} {ci(r.tau_s[c], ' ms', 1e3, '.1f')} (first order; BIC prefers {r.models.get(c)})" if c in r.tau_s
-        else f"{c} base"
+        else f"{c} {kept(c)}"
         for c in order)
     m_drag = data["controller"]["mass_kg"]
     drag = list(cfg.nr_plus.drag_n_per_mps)
@@ -88,7 +94,7 @@ def identified_sections(base: Mapping[str, Any], result, cfg, *, mass_kg: float,
             drag[i] = round(r.drag_per_s[axis].value * m_drag, 4)
     data["nr_plus"]["drag_n_per_mps"] = drag
     notes["nr_plus.drag_n_per_mps"] = "[x, y, z] N/(m/s) = d m; " + "; ".join(
-        f"{a} d = {ci(r.drag_per_s[a], ' 1/s')}" if a in r.drag_per_s else f"{a} base"
+        f"{a} d = {ci(r.drag_per_s[a], ' 1/s')}" if a in r.drag_per_s else f"{a} {kept('drag_' + a)}"
         for a in ("x", "y")) + "; z base (not excited)"
     return data, notes
 

@@ -192,13 +192,57 @@ def test_truth_outside_the_grid_and_poor_fits_are_flagged():
     tc, uc, edges = pulse_command(10.0, (1.0, 4.0, 7.0), width=2.0)
     t = np.arange(0.0, 10.0, 0.01)
     rng = np.random.default_rng(2)
-    y = fopdt_response(t, edges, 0.02, 0.6, 1.0, 0.0) + rng.normal(0.0, 0.01, t.size)  # tau beyond the 0.3 s grid
+    y = fopdt_response(t, edges, 0.02, 0.6, 1.0, 0.0) + rng.normal(0.0, 0.01, t.size)  # tau beyond a 0.3 s grid
+    f = fit_lag(tc, uc, t, y, second_order=False, tau_grid_s=np.arange(0.004, 0.3005, 0.002))
+    assert f.problem and "tau_s" in f.problem and "edge" in f.problem
+    y = fopdt_response(t, edges, 0.02, 3.0, 1.0, 0.0) + rng.normal(0.0, 0.01, t.size)  # beyond the default 1.5 s
     f = fit_lag(tc, uc, t, y, second_order=False)
     assert f.problem and "tau_s" in f.problem and "edge" in f.problem
     y = fopdt_response(t, edges, 0.02, 0.05, 1.0, 0.0) + rng.normal(0.0, 0.5, t.size)  # drowned in noise
     f = fit_lag(tc, uc, t, y, second_order=False)
     assert f.problem and "r2" in f.problem and f.r2 < 0.8
     assert check_quality(f, min_r2=0.8, max_rel_ci=0.2) == f.problem
+
+
+@pytest.mark.parametrize("dead,tau", [(0.1175, 0.3045), (0.14, 0.6), (0.25, 1.2)])
+def test_the_default_grids_hold_px4s_yaw_loop_and_slower_ones(dead, tau):
+    """PX4 SITL's yaw loop (SIH quadx, MC_YAWRATE_K 1) fits 117.5 ms + 304.5 ms first order (nrd identify on it):
+    beyond the old 0.3 s lag grid.  It and loops 2x and 4x slower fit inside the default grids, the truth covered,
+    no edge reported; yaw's pulses as nrd identify flies them (0.25 s at +-0.8 rad/s, 1.5 s apart)."""
+    tc, uc, edges = pulse_command(6.0, (1.0, 3.5), amp=0.8, width=0.25)
+    uc = np.where((tc >= 3.5 - 1e-9) & (tc < 3.75 - 1e-9), -0.8, uc)
+    edges = [(1.0, 0.8), (1.25, 0.0), (3.5, -0.8), (3.75, 0.0)]
+    t = np.arange(0.0, 6.0, 0.01) + 0.003
+    y = fopdt_response(t, edges, dead, tau, 0.95, 0.0) + np.random.default_rng(4).normal(0.0, 0.005, t.size)
+    f = fit_lag(tc, uc, t, y, second_order=False)
+    assert f.problem is None and f.r2 > 0.99, f.problem
+    assert covers(f.params["dead_s"], dead) and covers(f.params["tau_s"], tau), f.params
+    assert f.params["tau_s"].value == pytest.approx(tau, rel=0.1)
+
+
+def test_the_second_orders_dead_time_search_stops_past_the_first_orders_bound():
+    """The SOPDT's dead time is searched up to the FOPDT's upper bound + SOPDT_DEAD_MARGIN_S: on a second-order
+    response the result equals the search over the whole dead-time grid and recovers the truth, the FOPDT's dead
+    time being the larger."""
+    from nrd.identify.fits import SOPDT_DEAD_MARGIN_S, WN_GRID_RADPS, fit_lag_pair
+
+    tc, uc, edges = pulse_command(10.0, (1.0, 4.0, 7.0), width=1.0)
+    t = np.arange(0.0, 10.0, 0.01)
+    on_grid = lambda w: float(WN_GRID_RADPS[np.argmin(abs(WN_GRID_RADPS - w))])  # noqa: E731  (no grid bias)
+    for dead, wn, zeta in ((0.03, on_grid(20.9), 0.75), (0.03, on_grid(5.4), 0.875), (0.12, on_grid(2.0), 0.7)):
+        y = sopdt_response(t, edges, dead, wn, zeta, 1.0, 0.0) + np.random.default_rng(6).normal(0.0, 0.005, t.size)
+        f1, best = fit_lag_pair(tc, uc, t, y)
+        assert best.model == "sopdt" and best.problem is None, best.problem
+        assert f1.params["dead_s"].value >= best.params["dead_s"].value
+        assert best.params["dead_s"].hi < f1.params["dead_s"].hi + SOPDT_DEAD_MARGIN_S
+        assert covers(best.params["dead_s"], dead) and covers(best.params["zeta"], zeta), best.params
+        assert best.params["wn_radps"].value == pytest.approx(wn, rel=0.1)
+        whole = fit_lag(tc, uc, t, y, sopdt_dead_margin_s=None)  # the second order over the whole grid
+        assert whole.model == "sopdt"
+        for k in ("dead_s", "wn_radps", "zeta", "tau_eq_s"):  # grid values: equal; gain, offset: to rounding
+            assert whole.params[k] == best.params[k]
+        for k in ("gain", "offset"):
+            assert whole.params[k].value == pytest.approx(best.params[k].value, rel=1e-9, abs=1e-12)
 
 
 def test_fit_lag_on_a_30_s_record_takes_under_a_second():

@@ -1,5 +1,5 @@
 """nrd identify in lockstep against sitl_mock: the numbers against the airframe files' truth (the nominal x500 v2
-and the perturbed validation airframe the identifier is not told about), the written config, the refusals, and
+and the perturbed validation airframe the identifier is not told about), the written config, the fall-backs, and
 nr-plus flown with the result (issue #16's closed-loop table, docs/identify.md: nrd bench identified)."""
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def test_the_written_config_loads_and_says_where_each_number_came_from(identifie
     assert cfg.thrust_model().force_from_throttle(u_h) == pytest.approx(1.69 * 9.80665, rel=1e-3)
 
 
-def test_a_poor_fit_is_refused_and_nothing_is_written(tmp_path, identified):
+def test_a_poor_fit_falls_back_to_the_base_value_and_the_other_numbers_are_kept(tmp_path, identified):
     from nrd.identify import analyze as an
     from nrd.identify.excite import RECORD_COLUMNS
 
@@ -89,7 +89,9 @@ def test_a_poor_fit_is_refused_and_nothing_is_written(tmp_path, identified):
     noisy = [r[:i] + (float(rng.normal(0.0, 0.5)),) + r[i + 1:] for r in rows]  # the roll rate is pure noise
     cfg = load_app_config()
     res = an.analyze(noisy, cfg.identify, cfg.thrust_model(), 1.69)
-    assert any(p.startswith("p lag:") for p in res.problems), res.problems
+    assert res.problems == [] and "p" in res.fallbacks and "p" not in res.dead_s
+    assert any(w.startswith("p lag:") and "base config's p dead time and lag is kept" in w for w in res.warnings)
+    assert {"thrust", "q", "r"} <= set(res.dead_s) and res.thrust_scale is not None
 
 
 def test_a_flight_that_does_not_complete_writes_nothing(tmp_path):
