@@ -14,16 +14,24 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
-__all__ = ["CheckResult", "LinkReport", "VehicleSnapshot", "PARAMS", "PASS", "WARN", "FAIL", "run_checks",
-           "param_checks", "count_seq_gaps", "percentile", "worst_level", "failures"]
+from nrd.core.frames import GRAVITY_MPS2
+
+__all__ = ["CheckResult", "LinkReport", "VehicleSnapshot", "PARAMS", "SIH_PARAMS", "PASS", "WARN", "FAIL", "run_checks",
+           "param_checks", "count_seq_gaps", "percentile", "worst_level", "failures", "sih_hover",
+           "hte_bounds"]
 
 PASS, WARN, FAIL = "pass", "warn", "fail"
 _RANK = {PASS: 0, WARN: 1, FAIL: 2}
 
-#: every PX4 parameter the checks read (the probe asks for each with PARAM_REQUEST_READ)
+#: the parameters that say whether PX4's own simulator SIH flies the vehicle, and which: SYS_AUTOSTART (PX4's SITL
+#: SIH airframes are 10040-10049, ROMFS init.d-posix/airframes), SYS_HITL (2: SIH on a flight controller),
+#: SIH_VEHICLE_TYPE (0 quadcopter, 4 hexacopter), SIH_MASS (kg), SIH_T_MAX (N per rotor at full throttle)
+SIH_PARAMS = ("SYS_AUTOSTART", "SYS_HITL", "SIH_VEHICLE_TYPE", "SIH_MASS", "SIH_T_MAX")
+#: every PX4 parameter the checks read (the probe asks for each with PARAM_REQUEST_READ); names as in PX4 main
+#: (2026-08: MPC_USE_HTE is gone, the hover thrust estimator always runs, bounded by HTE_THR_RANGE)
 PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX",
-          "MPC_THR_HOVER", "MPC_USE_HTE", "MPC_TILTMAX_AIR", "EKF2_EV_CTRL", "EKF2_HGT_REF", "EKF2_EV_DELAY",
-          "SER_TEL2_BAUD", "RC_MAP_OFFB_SW")
+          "MPC_THR_HOVER", "HTE_THR_RANGE", "MPC_TILTMAX_AIR", "EKF2_EV_CTRL", "EKF2_HGT_REF", "EKF2_EV_DELAY",
+          "SER_TEL2_BAUD", "RC_MAP_OFFB_SW") + SIH_PARAMS
 
 #: COM_OBL_RC_ACT values (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving")
 OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land", 5: "Hold", 6: "Terminate",
@@ -53,8 +61,9 @@ class LinkReport:
     window_s: float = 0.0
     refused: Mapping[str, str] = field(default_factory=dict)  #: SET_MESSAGE_INTERVAL refusals, name -> reason
     rtts_s: tuple = ()  #: TIMESYNC round trips (every matched reply)
-    received: int = 0  #: autopilot frames counted by sequence number
+    received: int = 0  #: autopilot frames counted by sequence number (every frame, decoded by nrd or not)
     lost: int = 0  #: frames missing from the sequence numbers
+    undecoded: int = 0  #: of ``received``, the frames of message ids nrd's dialect lacks (no CRC to check)
 
 
 @dataclass(frozen=True)
@@ -183,31 +192,115 @@ def rate_limits(px4_deg_s: Sequence[Optional[float]], barrier_radps: Sequence[fl
     return CheckResult(name, PASS, detail)
 
 
-def hover_throttle(mpc_thr_hover: Optional[float], model_hover: float, mass_kg: float,
-                   mpc_use_hte: Optional[float] = None) -> CheckResult:
-    """MPC_THR_HOVER against the throttle nrd's thrust model needs to hover ``vehicle.mass_kg``
-    (``vehicle.thrust_model``: ThrustModel.hover_throttle).
+#: PX4's SITL SIH airframes (ROMFS init.d-posix/airframes: 10040 sihsim_quadx ... 10045 sihsim_rover_ackermann)
+SIH_SITL_AIRFRAMES = range(10040, 10050)
+#: SIH_VEHICLE_TYPE -> (rotors, thrust exponent): simulator_sih's generate_force_and_torques, quadcopter
+#: T = SIH_T_MAX * sum(u_i), hexacopter T = SIH_T_MAX * sum(u_i |u_i|)
+_SIH_ROTORS = {0: (4, 1.0), 4: (6, 2.0)}
 
-    PX4's own modes (every hand-back) start from MPC_THR_HOVER; with MPC_USE_HTE = 1 (PX4's default)
-    the hover thrust estimator re-learns it in flight.  Rule: |difference| <= 0.05 pass, <= 0.15 warn,
-    above fail.  Fix: MPC_THR_HOVER = the model's value, or vehicle.mass_kg / vehicle.thrust_model.
+
+def sih_hover(params: Mapping[str, Optional[float]]) -> Optional[tuple]:
+    """(hover throttle, SIH_MASS, how) when PX4's own simulator SIH flies the vehicle, else None.
+
+    SIH flies it when SYS_HITL is 2 (SIH on a flight controller) or SYS_AUTOSTART is one of PX4's SITL SIH airframes
+    (:data:`SIH_SITL_AIRFRAMES`), with a multicopter SIH_VEHICLE_TYPE.  Hover: every rotor at the same u,
+    n SIH_T_MAX u^k = SIH_MASS g (n, k of :data:`_SIH_ROTORS`; g standard gravity, SIH's WGS-84 gravity at its
+    latitude differs by < 0.1 %)."""
+    g = params.get
+    autostart, hitl, kind, mass, t_max = (g(n) for n in SIH_PARAMS)
+    if mass is None or t_max is None or not float(t_max) > 0 or not float(mass) > 0:
+        return None
+    if not ((hitl is not None and int(hitl) == 2) or (autostart is not None and int(autostart) in SIH_SITL_AIRFRAMES)):
+        return None
+    rotors = _SIH_ROTORS.get(int(kind) if kind is not None else 0)
+    if rotors is None:
+        return None
+    n, k = rotors
+    u = (float(mass) * GRAVITY_MPS2 / (n * float(t_max))) ** (1.0 / k)
+    how = f"SIH flies SIH_MASS {float(mass):g} kg on {n} x SIH_T_MAX {float(t_max):g} N"
+    return u, float(mass), how
+
+
+def hte_bounds(mpc_thr_hover: float, hte_thr_range: float) -> tuple:
+    """The interval PX4's hover thrust estimator keeps its estimate in (mc_hover_thrust_estimator updateParams):
+    [MPC_THR_HOVER - HTE_THR_RANGE clamped to 0..0.8, MPC_THR_HOVER + HTE_THR_RANGE clamped to 0.2..0.9]."""
+    h, r = float(mpc_thr_hover), float(hte_thr_range)
+    return min(max(h - r, 0.0), 0.8), min(max(h + r, 0.2), 0.9)
+
+
+def _graded(name: str, size: float, warn_above: float, fail_above: float, detail: str, fix: str, fail_note: str,
+            warn_note: str) -> CheckResult:
+    if size > fail_above:
+        return CheckResult(name, FAIL, detail + fail_note, fix)
+    if size > warn_above:
+        return CheckResult(name, WARN, detail + warn_note, fix)
+    return CheckResult(name, PASS, detail)
+
+
+def hover_throttle(mpc_thr_hover: Optional[float], model_hover: float, mass_kg: float,
+                   hte_thr_range: Optional[float] = None, sih: Optional[tuple] = None,
+                   force_at=None) -> CheckResult:
+    """The hover throttle: what nrd's thrust model needs to hover ``vehicle.mass_kg`` (``model_hover``,
+    ThrustModel.hover_throttle) against what the vehicle needs, where PX4 says it.
+
+    PX4 estimates its hover thrust in flight only (mc_hover_thrust_estimator: armed and in the air, reset to
+    MPC_THR_HOVER on disarm) and sends no MAVLink message of it, so a doctor on the ground compares with:
+
+    * **SIH flies the vehicle** (:func:`sih_hover`): the simulator's own hover throttle, from SIH_MASS and SIH_T_MAX,
+      the vehicle's truth.  Rule on e = F(u_sih) / (vehicle.mass_kg g) - 1, nrd's thrust model F (``force_at``) at
+      that throttle against the weight nrd assumes (the mass error, for a right thrust curve): pass |e| <= 5 %,
+      warn <= 20 %, fail beyond.  MPC_THR_HOVER is not the vehicle's hover throttle here (SIH_MASS does not change
+      it; PX4's estimator learns the difference in flight); it fails only when SIH's hover throttle lies outside
+      :func:`hte_bounds`, beyond what that estimator can reach.
+    * **otherwise, MPC_THR_HOVER**, PX4's starting value for its estimate, which stays within
+      :func:`hte_bounds` (MPC_THR_HOVER +- HTE_THR_RANGE).  fail: nrd's value outside those bounds (PX4's estimate
+      cannot reach it: its own modes -- every hand-back, its land detector -- fly a wrong hover thrust); warn: more
+      than 0.15 from MPC_THR_HOVER (PX4 starts that far off after a hand-back); pass otherwise, saying that this
+      does not check vehicle.mass_kg (``nrd identify`` measures the hover throttle).  Without HTE_THR_RANGE (a PX4
+      without the estimator) MPC_THR_HOVER is PX4's hover thrust: warn beyond 0.05, fail beyond 0.15.
     """
     name = "hover-throttle"
+    model = f"nrd's thrust model hovers vehicle.mass_kg {mass_kg:g} kg at throttle {model_hover:.3f}"
+    if sih is not None:
+        u, sih_mass, how = sih
+        f_model = force_at(u) if force_at is not None else None
+        if f_model is None or not f_model > 0:
+            e = u / model_hover - 1.0  # a thrust linear in u
+        else:
+            e = f_model / (mass_kg * GRAVITY_MPS2) - 1.0
+        detail = (f"{how}: it hovers at throttle {u:.3f}; {model} ({100 * e:+.1f} % thrust at SIH's hover throttle"
+                  f"{'' if f_model is None else f': {f_model:.2f} N, the weight of {f_model / GRAVITY_MPS2:.3g} kg'})")
+        fix = (f"set vehicle.mass_kg and controller.mass_kg {sih_mass:g} (SIH_MASS), and a thrust model of "
+               f"SIH_T_MAX per rotor, or run nrd identify")
+        if mpc_thr_hover is not None and hte_thr_range is not None:
+            lo, hi = hte_bounds(mpc_thr_hover, hte_thr_range)
+            if not lo <= u <= hi:
+                return CheckResult(name, FAIL, detail + f"; PX4's hover thrust estimate stays within [{lo:.2f}, "
+                                                        f"{hi:.2f}] (MPC_THR_HOVER +- HTE_THR_RANGE): it cannot "
+                                                        "reach SIH's (PX4's own modes fly a wrong hover thrust)",
+                                   f"set MPC_THR_HOVER {u:.2f}")
+        return _graded(name, abs(e), 0.05, 0.20, detail, fix, ": beyond 20 %", ": beyond 5 %")
     if mpc_thr_hover is None:
         return _absent(name, "MPC_THR_HOVER")
     h = float(mpc_thr_hover)
     d = h - model_hover
-    learn = (" (MPC_USE_HTE is 1: PX4 re-learns it in flight, starting from this value)" if mpc_use_hte is not None
-             and int(mpc_use_hte) == 1 else "; MPC_USE_HTE 1 lets PX4 learn it in flight")
-    fix = (f"set MPC_THR_HOVER {model_hover:.2f}{learn}; if PX4's value is right, check vehicle.mass_kg and "
-           "vehicle.thrust_model")
-    detail = (f"MPC_THR_HOVER {h:g}, nrd's thrust model hovers {mass_kg:g} kg at {model_hover:.3f} "
-              f"({d:+.3f})")
+    fix = (f"set MPC_THR_HOVER {model_hover:.2f}; if PX4's value is right, check vehicle.mass_kg and "
+           "vehicle.thrust_model (nrd identify measures the hover throttle)")
+    if hte_thr_range is None:
+        detail = (f"MPC_THR_HOVER {h:g} (no HTE_THR_RANGE: no hover thrust estimator, PX4 hovers on this value); "
+                  f"{model} ({d:+.3f})")
+        return _graded(name, abs(d), 0.05, 0.15, detail, fix, ": beyond 0.15, PX4's own modes sag or jump at "
+                                                              "hand-back", ": beyond 0.05")
+    lo, hi = hte_bounds(h, hte_thr_range)
+    detail = (f"MPC_THR_HOVER {h:g}, where PX4's hover thrust estimator starts; in flight it learns within "
+              f"[{lo:.2f}, {hi:.2f}] (+- HTE_THR_RANGE {float(hte_thr_range):g}); {model} ({d:+.3f})")
+    if not lo <= model_hover <= hi:
+        return CheckResult(name, FAIL, detail + ": outside, PX4's estimate cannot reach it (its own modes, every "
+                                                "hand-back and its land detector, fly a wrong hover thrust)", fix)
     if abs(d) > 0.15:
-        return CheckResult(name, FAIL, detail + ": beyond 0.15, PX4's own modes sag or jump at hand-back", fix)
-    if abs(d) > 0.05:
-        return CheckResult(name, WARN, detail + ": beyond 0.05", fix)
-    return CheckResult(name, PASS, detail)
+        return CheckResult(name, WARN, detail + ": beyond 0.15, PX4 starts that far off after a hand-back", fix)
+    return CheckResult(name, PASS, detail + ": inside. PX4 sends no hover thrust estimate over MAVLink, so this does "
+                                            "not check vehicle.mass_kg (nrd identify measures the hover throttle)")
 
 
 def tilt_limit(mpc_tiltmax_air: Optional[float], max_tilt_deg: float) -> CheckResult:
@@ -280,25 +373,31 @@ def ekf2_vision(params: Mapping[str, Optional[float]], *, mocap: bool, relay: bo
 
 
 def serial_baud(baud: Optional[int], ser_tel2_baud: Optional[float], pose_rate_hz: float) -> CheckResult:
-    """SER_TEL2_BAUD (TELEM2, the companion port; PX4 default 921600) against the serial connection's baud.
+    """The serial connection's baud against SER_TEL2_BAUD (TELEM2, the companion port on Pixhawk boards; PX4 default
+    921600) and the pose rate.
 
-    Rule: UDP -> pass "not serial"; a different baud -> fail (the frames are garbage; a companion on
-    another port has that port's SER_*_BAUD); below 921600 with a pose stream of >= 100 Hz -> warn (ODOMETRY
-    at 100 Hz plus the rest does not fit: PX4_MAVLINK.md "Serial stream rates").
+    Rule: UDP -> pass "not serial".  A serial link the doctor heard a HEARTBEAT on decodes at nrd's baud, so the
+    two ends agree whatever PX4's parameter says (a wrong baud gives no frames: the doctor stops before its checks,
+    "no autopilot HEARTBEAT"): SER_TEL2_BAUD absent -> pass (PX4 runs MAVLink on the device itself, as SITL's
+    ``--serial``); another baud -> warn (nrd is on another port than TELEM2, whose SER_*_BAUD is the one that
+    counts).  Below 921600 with a pose stream of >= 100 Hz -> warn (ODOMETRY at 100 Hz plus the rest does not fit:
+    PX4_MAVLINK.md "Serial stream rates").
     """
     name = "serial-baud"
     if baud is None:
         return CheckResult(name, PASS, "not serial (UDP)")
-    if ser_tel2_baud is None:
-        return _absent(name, "SER_TEL2_BAUD")
-    px4 = int(ser_tel2_baud)
-    if px4 != int(baud):
-        return CheckResult(name, FAIL, f"nrd opens the port at {baud} baud, PX4's TELEM2 runs at {px4} "
-                                       "(SER_TEL2_BAUD)", f"set SER_TEL2_BAUD {baud}, or connect at :{px4}")
     if baud < FAST_BAUD and pose_rate_hz >= 100.0:
         return CheckResult(name, WARN, f"{baud} baud for a {pose_rate_hz:g} Hz pose stream: below {FAST_BAUD}, "
                                        "the streams will not all fit",
                            f"set SER_TEL2_BAUD {FAST_BAUD} and connect at :{FAST_BAUD}")
+    if ser_tel2_baud is None:
+        return CheckResult(name, PASS, f"frames decode at nrd's {baud} baud; PX4 has no SER_TEL2_BAUD (MAVLink started "
+                                       "on the device itself, as PX4 SITL's --serial)")
+    px4 = int(ser_tel2_baud)
+    if px4 != int(baud):
+        return CheckResult(name, WARN, f"frames decode at nrd's {baud} baud, but PX4's TELEM2 runs at {px4} "
+                                       "(SER_TEL2_BAUD): nrd is on another port than TELEM2",
+                           "check the SER_*_BAUD of the port nrd is wired to (MAV_x_CONFIG names it)")
     return CheckResult(name, PASS, f"{baud} baud on both ends")
 
 
@@ -418,36 +517,24 @@ def timesync(rtts_s: Sequence[float]) -> CheckResult:
 
 
 def count_seq_gaps(seqs: Iterable[int]) -> tuple:
-    """(received, lost) from one sender's MAVLink sequence numbers (uint8, +1 per frame sent).
+    """(received, lost) from one sender's MAVLink sequence numbers (uint8, +1 per frame sent), every frame
+    verified: :func:`nrd.doctor.seqcount.count_frames`'s rule (d = (seq - last) mod 256: 1 in order, 2..128
+    d - 1 frames lost, 0 a duplicate, above 128 a late frame, one of those counted lost arriving after all)."""
+    from nrd.doctor.seqcount import count_frames
 
-    A step d = (seq - last) mod 256: 1 in order, 2..128 means d - 1 frames lost, 0 a duplicate (received,
-    loses nothing), above 128 a late (reordered) frame: one of those counted lost arrived after all.
-    """
-    received = lost = 0
-    last = None
-    for s in seqs:
-        s = int(s) & 0xFF
-        received += 1
-        if last is None:
-            last = s
-            continue
-        d = (s - last) & 0xFF
-        if 1 <= d <= 128:
-            lost += d - 1
-            last = s
-        elif d > 128 and lost > 0:
-            lost -= 1
-    return received, lost
+    return count_frames((0, s, True) for s in seqs)
 
 
-def message_loss(received: int, lost: int) -> CheckResult:
-    """Loss of the autopilot's frames from MAVLink sequence-number gaps: warn > 1 %, fail > 10 %."""
+def message_loss(received: int, lost: int, undecoded: int = 0) -> CheckResult:
+    """Loss of the autopilot's frames from its MAVLink sequence numbers, every frame counted whether nrd decodes
+    its message id or not (:mod:`nrd.doctor.seqcount`): warn > 1 %, fail > 10 %."""
     name = "message-loss"
     total = received + lost
     if total == 0:
         return CheckResult(name, WARN, "no autopilot frames counted", "check the link")
     frac = lost / total
-    detail = f"{lost} of {total} autopilot frames lost ({100 * frac:.1f} %)"
+    detail = (f"{lost} of {total} autopilot frames lost ({100 * frac:.1f} %; {undecoded} of those received are of "
+              "message ids nrd does not decode, counted by their sequence numbers too)")
     fix = "check the cable / radio and the link's data rate (MAV_x_RATE, baud)"
     if frac > 0.10:
         return CheckResult(name, FAIL, detail + ": above 10 %", fix)
@@ -488,11 +575,13 @@ def param_checks(params: Mapping[str, Optional[float]], cfg: Any, vehicle: Vehic
     preflight runs.  ``params``: PX4 name -> value, None (or missing) when PX4 does not have it."""
     g = params.get
     barrier = _barrier(cfg)
-    model_hover = cfg.vehicle.build_thrust_model().hover_throttle(cfg.vehicle.mass_kg)
+    model = cfg.vehicle.build_thrust_model()
+    model_hover = model.hover_throttle(cfg.vehicle.mass_kg)
     out = [offboard_loss_timeout(g("COM_OF_LOSS_T"), cfg.guard.max_command_gap_s, max(barrier)),
            offboard_loss_action(g("COM_OBL_RC_ACT")),
            rate_limits((g("MC_ROLLRATE_MAX"), g("MC_PITCHRATE_MAX"), g("MC_YAWRATE_MAX")), barrier),
-           hover_throttle(g("MPC_THR_HOVER"), model_hover, cfg.vehicle.mass_kg, g("MPC_USE_HTE")),
+           hover_throttle(g("MPC_THR_HOVER"), model_hover, cfg.vehicle.mass_kg, g("HTE_THR_RANGE"), sih_hover(params),
+                          model.force_from_throttle),
            tilt_limit(g("MPC_TILTMAX_AIR"), cfg.vehicle.max_tilt_deg)]
     mocap = bool(getattr(cfg.pose, "mocap", False))
     out += ekf2_vision(params, mocap=mocap, relay=bool(cfg.pose.relay), timesync_answered=mocap and cfg.pose.relay,
@@ -517,5 +606,5 @@ def run_checks(params: Mapping[str, Optional[float]], cfg: Any, link: LinkReport
     skip = {pose} | (set() if vehicle.rc_present else {"RC_CHANNELS"})  # PX4 sends RC_CHANNELS only with RC
     out.append(stream_rates(req, link.counts, link.window_s, link.refused, skip=skip - {None}))
     out.append(timesync(link.rtts_s))
-    out.append(message_loss(link.received, link.lost))
+    out.append(message_loss(link.received, link.lost, link.undecoded))
     return out

@@ -7,7 +7,8 @@ and PARAM_REQUEST_READ, nothing that arms or commands.  The checks themselves ar
 * :func:`probe`: ``nrd doctor`` -- the HEARTBEAT, every parameter of :data:`nrd.doctor.checks.PARAMS`
   (PARAM_REQUEST_READ re-asked every 0.5 s until a PARAM_VALUE or PARAM_ERROR answers), then the achieved
   stream rates over a window after the stream requests settled, the TIMESYNC round trips and the
-  autopilot's sequence-number gaps (:class:`LinkMeter`, wrapped around the session's ``on_bytes``).
+  autopilot's sequence-number gaps over every frame it sent, decoded by nrd or not (:class:`LinkMeter`, wrapped
+  around the session's ``on_bytes``; :mod:`nrd.doctor.seqcount`).
 * :func:`preflight_doctor`: the parameter checks only, on an open session (``nrd fly``), ticking it while
   it waits; :func:`preflight_problem`: the same, synchronously on what a state cache already holds
   (``nrd serve``, whose idle loop asks with a :class:`ParamReader`).
@@ -72,16 +73,22 @@ class ParamReader:
 
 
 class LinkMeter:
-    """Everything the target autopilot sends, seen through the session: (t, name) and (t, seq) per frame,
-    the TIMESYNC round trips (each new ``session.timesync.last``) and PARAM_ERROR names.
+    """Everything the target autopilot sends, seen through the session: (t, name, seq) per decoded message, the
+    TIMESYNC round trips (each new ``session.timesync.last``) and PARAM_ERROR names; with ``scan``, also every
+    frame's header from the raw bytes, decoded by nrd or not (:class:`nrd.doctor.seqcount.FrameScanner`), for
+    the loss count (:meth:`loss`).
 
     It replaces the session's ``on_bytes`` by a wrapper (the transport's callback looks it up per datagram),
     so nothing in nrd.link changes; :meth:`detach` puts the original back."""
 
-    def __init__(self, session: Any, state: Any, reader: Optional[ParamReader] = None) -> None:
+    def __init__(self, session: Any, state: Any, reader: Optional[ParamReader] = None, scan: bool = False) -> None:
+        from nrd.doctor.seqcount import FrameScanner
+
         self.session, self.state, self.reader = session, state, reader
         self.frames: list = []  # (t, name, seq)
+        self.headers: list = []  # FrameHeader of every frame on the link (scan)
         self.rtts: list = []  # (t, rtt_s)
+        self._scanner = FrameScanner() if scan else None
         self._last_sample = session.timesync.last
         self._orig = session.on_bytes
         session.on_bytes = self._on_bytes
@@ -91,6 +98,8 @@ class LinkMeter:
             del self.session.on_bytes
 
     def _on_bytes(self, data: bytes, t_recv: float, datagram: bool = False) -> list:
+        if self._scanner is not None:
+            self.headers += self._scanner.feed(data, datagram=datagram)
         msgs = self._orig(data, t_recv, datagram=datagram)
         target = self.state.target
         for m in msgs:
@@ -114,8 +123,14 @@ class LinkMeter:
                 out[kind] = out.get(kind, 0) + 1
         return out
 
-    def seqs(self) -> list:
-        return [s for _, _, s in self.frames]
+    def loss(self, sysid: int) -> tuple:
+        """(received, lost, undecoded) over every frame system ``sysid`` sent (each of its components by its own
+        sequence numbers: :func:`nrd.doctor.seqcount.count_frames`); undecoded: those of ids nrd's dialect lacks."""
+        from nrd.doctor.seqcount import count_frames
+
+        mine = [h for h in self.headers if h.sysid == sysid]
+        received, lost = count_frames(((h.sysid, h.compid), h.seq, h.verified) for h in mine)
+        return received, lost, sum(1 for h in mine if not h.verified)
 
 
 def snapshot(state: Any, t: float, rc_timeout_s: float) -> VehicleSnapshot:
@@ -164,7 +179,7 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
     state = _vehicle_state(cfg, clock)
     transport, session = open_link(cfg, clock, state, connect, on_received=lambda: None, on_event=lambda ev: None)
     reader = ParamReader(PARAMS)
-    meter = LinkMeter(session, state, reader)
+    meter = LinkMeter(session, state, reader, scan=True)
     mock, tmp = None, None
     try:
         await transport.open()
@@ -195,13 +210,11 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
         t_w0 = clock.now()
         await _tick_for(session, clock, window_s, each=ask)
         t_w1 = clock.now()
-        from nrd.doctor.checks import count_seq_gaps
-
-        received, lost = count_seq_gaps(meter.seqs())
+        received, lost, undecoded = meter.loss(state.target[0])
         link = LinkReport(connect=label, serial_baud=spec.baud if spec is not None and spec.kind == "serial" else None,
                           requested_hz=dict(cfg.link.stream_rates_hz), counts=meter.counts(t_w0, t_w1),
                           window_s=t_w1 - t_w0, refused=session.refused_streams(),
-                          rtts_s=tuple(r for _, r in meter.rtts), received=received, lost=lost)
+                          rtts_s=tuple(r for _, r in meter.rtts), received=received, lost=lost, undecoded=undecoded)
         return reader.values(state.params), link, snapshot(state, clock.now(), cfg.guard.rc_timeout_s)
     finally:
         meter.detach()

@@ -133,8 +133,9 @@ class Px4Params:
     ekf2_acc_noise: float = bounded(0.35, 0.01, 1.0, unit="m/s^2", doc="EKF2_ACC_NOISE, default 0.35 (covariance prediction)")
 
     # --- read by ``nrd doctor`` (nrd.doctor.checks); PX4 main's parameter reference --------------
-    mpc_use_hte: int = bounded(1, 0, 1, doc="MPC_USE_HTE, default 1: the hover thrust estimator learns MPC_THR_HOVER in "
-                                            "flight (mc_hover_thrust_estimator)")
+    hte_thr_range: float = bounded(0.2, 0.01, 0.4, doc="HTE_THR_RANGE, default 0.2: the hover thrust estimator "
+                                                       "(mc_hover_thrust_estimator, always on in PX4 main: no "
+                                                       "MPC_USE_HTE) keeps its estimate within MPC_THR_HOVER +- this")
     rc_map_offb_sw: int = bounded(0, 0, 18, doc="RC_MAP_OFFB_SW, default 0 (unassigned): RC channel of the offboard "
                                                "switch (rc_update)")
     ser_tel2_baud: int = bounded(921600, 0, 3000000, unit="baud",

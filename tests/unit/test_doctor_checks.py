@@ -1,10 +1,11 @@
 """nrd doctor's checks (nrd.doctor.checks), pure: every check's pass, warn and fail from hand-built parameters.
 
-The independent facts: PX4 main's defaults (written out here, not read from sitl_mock: COM_OF_LOSS_T 1.0 s,
-COM_OBL_RC_ACT 0 Position, MC_ROLL/PITCH/YAWRATE_MAX 220/220/200 deg/s, MPC_THR_HOVER 0.5, MPC_TILTMAX_AIR
-45 deg, MPC_USE_HTE 1, EKF2_EV_CTRL 0, EKF2_HGT_REF 1, EKF2_EV_DELAY 0 ms, SER_TEL2_BAUD 921600,
-RC_MAP_OFFB_SW 0), the paper's thrust fit (hover of 1.69 kg at throttle 0.4709) and MAVLink's uint8
-sequence numbers.
+The independent facts: PX4 main's defaults (written out here, not read from sitl_mock; as PX4 SITL (main, 2026-08)
+answered PARAM_REQUEST_LIST: COM_OF_LOSS_T 1.0 s, COM_OBL_RC_ACT 0 Position, MC_ROLL/PITCH/YAWRATE_MAX 220/220/200
+deg/s, MPC_THR_HOVER 0.5, HTE_THR_RANGE 0.2 (no MPC_USE_HTE any more), MPC_TILTMAX_AIR 45 deg, EKF2_EV_CTRL 0,
+EKF2_HGT_REF 1, EKF2_EV_DELAY 0 ms, RC_MAP_OFFB_SW 0; SER_TEL2_BAUD 921600 on a Pixhawk, absent in SITL; SIH's
+SIH_MASS 1.0 kg, SIH_T_MAX 5 N, SIH_VEHICLE_TYPE 0, SYS_AUTOSTART 10040, SYS_HITL 0), the paper's thrust fit (hover of
+1.69 kg at throttle 0.4709), SIH's rotor model (4 x SIH_T_MAX u) and MAVLink's uint8 sequence numbers.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from nrd.doctor import checks as C
 from nrd.doctor.checks import FAIL, PASS, WARN, LinkReport, VehicleSnapshot
 
 PX4_MAIN_DEFAULTS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "MC_ROLLRATE_MAX": 220.0, "MC_PITCHRATE_MAX": 220.0,
-                     "MC_YAWRATE_MAX": 200.0, "MPC_THR_HOVER": 0.5, "MPC_USE_HTE": 1, "MPC_TILTMAX_AIR": 45.0,
+                     "MC_YAWRATE_MAX": 200.0, "MPC_THR_HOVER": 0.5, "HTE_THR_RANGE": 0.2, "MPC_TILTMAX_AIR": 45.0,
                      "EKF2_EV_CTRL": 0, "EKF2_HGT_REF": 1, "EKF2_EV_DELAY": 0.0, "SER_TEL2_BAUD": 921600,
                      "RC_MAP_OFFB_SW": 0}
+#: PX4 SITL's SIH quadx (airframe 10040) adds these (and has no SER_TEL2_BAUD)
+SIH_DEFAULTS = {"SYS_AUTOSTART": 10040, "SYS_HITL": 0, "SIH_VEHICLE_TYPE": 0, "SIH_MASS": 1.0, "SIH_T_MAX": 5.0}
 #: the paper's fit th = 0.00705385 F + 0.0807474 sqrt(F) + 0.0252576 at F = 1.69 kg * 9.80665 m/s^2
 PAPER_HOVER = 0.00705385 * 16.5732 + 0.0807474 * 16.5732 ** 0.5 + 0.0252576
 
@@ -55,7 +58,8 @@ def test_sitl_mock_serves_px4_mains_defaults():
 
     values = Px4Params().to_param_values()
     assert {n: values[n] for n in PX4_MAIN_DEFAULTS} == PX4_MAIN_DEFAULTS
-    assert set(C.PARAMS) == set(PX4_MAIN_DEFAULTS)
+    assert set(C.PARAMS) == set(PX4_MAIN_DEFAULTS) | set(SIH_DEFAULTS)
+    assert "MPC_USE_HTE" not in values  # PX4 main has none ("Unknown param name: MPC_USE_HTE")
 
 
 # --- offboard loss -----------------------------------------------------------------------------------------
@@ -112,19 +116,62 @@ def test_rate_limit_barrier_includes_nr_plus(cfg):
                                                      cfg.nr_plus.apply(cfg.controller).rate_limit_radps))
 
 
-@pytest.mark.parametrize("hover,level", [(0.5, PASS), (0.44, PASS), (0.55, WARN), (0.38, WARN), (0.7, FAIL),
-                                         (0.3, FAIL)])
-def test_hover_throttle_against_the_papers_fit(cfg, hover, level):
+@pytest.mark.parametrize("hover,level", [(0.5, PASS), (0.44, PASS), (0.62, PASS), (0.64, WARN), (0.3, WARN),
+                                         (0.7, FAIL), (0.25, FAIL)])
+def test_hover_throttle_against_pxs_estimator_bounds(cfg, hover, level):
+    """Not SIH: MPC_THR_HOVER is where PX4's estimator starts, HTE_THR_RANGE 0.2 how far it may go: the model's 0.4709
+    outside [h - 0.2, h + 0.2] (clamped to 0..0.8 / 0.2..0.9) fails, more than 0.15 from h warns."""
     model = cfg.vehicle.build_thrust_model().hover_throttle(cfg.vehicle.mass_kg)
     assert model == pytest.approx(PAPER_HOVER, abs=1e-3)  # README: hover at u = 0.4709
-    r = C.hover_throttle(hover, model, cfg.vehicle.mass_kg, 1)
-    assert r.level == level
+    r = C.hover_throttle(hover, model, cfg.vehicle.mass_kg, 0.2)
+    assert r.level == level, r
     if level != PASS:
-        assert r.fix.startswith("set MPC_THR_HOVER 0.47") and "MPC_USE_HTE is 1" in r.fix
+        assert r.fix.startswith("set MPC_THR_HOVER 0.47")
+    else:
+        assert "does not check vehicle.mass_kg" in r.detail  # it says what it compares
 
 
-def test_hover_fix_suggests_the_estimator_when_off():
-    assert "MPC_USE_HTE 1 lets PX4 learn it" in C.hover_throttle(0.7, 0.47, 1.69, 0).fix
+def test_hte_bounds_are_px4s_clamps():
+    assert C.hte_bounds(0.5, 0.2) == pytest.approx((0.3, 0.7))
+    assert C.hte_bounds(0.75, 0.2) == pytest.approx((0.55, 0.9))  # the top clamped to 0.9
+    assert C.hte_bounds(0.1, 0.2) == pytest.approx((0.0, 0.3))  # the bottom clamped to 0
+    assert C.hte_bounds(0.1, 0.05) == pytest.approx((0.05, 0.2))  # the top at least 0.2
+
+
+def test_hover_throttle_without_the_estimator_compares_mpc_thr_hover_itself():
+    assert C.hover_throttle(0.5, 0.47, 1.69).level == PASS
+    assert C.hover_throttle(0.55, 0.47, 1.69).level == WARN
+    assert C.hover_throttle(0.7, 0.47, 1.69).level == FAIL
+
+
+def _sih(**kw):
+    return {**PX4_MAIN_DEFAULTS, **SIH_DEFAULTS, **kw}
+
+
+def test_sih_hover_from_the_simulators_rotor_model():
+    u, m, how = C.sih_hover(_sih())
+    assert u == pytest.approx(1.0 * 9.80665 / (4 * 5.0)) and m == 1.0 and "SIH_MASS 1 kg" in how  # 0.4903
+    assert C.sih_hover(_sih(SIH_MASS=1.15))[0] == pytest.approx(1.15 * 9.80665 / 20.0)  # 0.5639
+    assert C.sih_hover(_sih(SIH_VEHICLE_TYPE=4))[0] == pytest.approx((9.80665 / 30.0) ** 0.5)  # hex: 6 T u^2 = m g
+    assert C.sih_hover(_sih(SIH_VEHICLE_TYPE=1)) is None  # fixed wing: no hover
+    assert C.sih_hover(_sih(SYS_AUTOSTART=4001)) is None  # SIH compiled in, but gz flies the vehicle
+    assert C.sih_hover(_sih(SYS_AUTOSTART=1100, SYS_HITL=2)) is not None  # SIH on a flight controller
+    assert C.sih_hover(PX4_MAIN_DEFAULTS) is None  # no SIH parameters
+
+
+@pytest.mark.parametrize("config_mass,sih_mass,level", [(1.0, 1.0, PASS), (1.0, 1.15, WARN), (1.15, 1.15, PASS),
+                                                        (1.0, 1.3, FAIL), (1.2, 1.15, PASS)])
+def test_hover_throttle_on_sih_compares_the_simulators_mass(config_mass, sih_mass, level):
+    """On SIH the truth is the simulator's: 4 x 5 N linear, as configs/sih.yaml's thrust model; SIH_MASS 1.15 with a
+    config saying 1.0 kg is 15 % of thrust off (warn), the right 1.15 kg passes; MPC_THR_HOVER (0.5) plays no part."""
+    cfg = load_app_config("sih")
+    cfg = dataclasses.replace(cfg, vehicle=dataclasses.replace(cfg.vehicle, mass_kg=config_mass))
+    r = {x.name: x for x in C.param_checks(_sih(SIH_MASS=sih_mass), cfg, GOOD_VEHICLE)}["hover-throttle"]
+    assert r.level == level, r
+    e = sih_mass / config_mass - 1.0  # the thrust curve is right: the error is the mass ratio's
+    assert f"{100 * e:+.1f} %" in r.detail and f"SIH_MASS {sih_mass:g} kg" in r.detail
+    if level != PASS:
+        assert r.fix.startswith(f"set vehicle.mass_kg and controller.mass_kg {sih_mass:g} (SIH_MASS)")
 
 
 def test_tilt_limit():
@@ -177,11 +224,11 @@ def test_ekf2_not_used_when_the_relay_is_off():
 def test_serial_baud():
     assert C.serial_baud(None, 921600, 100.0).level == PASS
     assert C.serial_baud(921600, 921600, 100.0).level == PASS
-    r = C.serial_baud(57600, 921600, 100.0)
-    assert r.level == FAIL and r.fix == "set SER_TEL2_BAUD 57600, or connect at :921600"
+    r = C.serial_baud(460800, 921600, 30.0)  # frames decode at 460800: nrd is not on TELEM2
+    assert r.level == WARN and "another port than TELEM2" in r.detail
     assert C.serial_baud(115200, 115200, 100.0).level == WARN
     assert C.serial_baud(115200, 115200, 30.0).level == PASS
-    assert C.serial_baud(921600, None, 100.0).level == WARN
+    assert C.serial_baud(921600, None, 100.0).level == PASS  # PX4 SITL's --serial: MAVLink on the device itself
 
 
 def test_rc_offboard_switch():

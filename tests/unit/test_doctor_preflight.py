@@ -11,7 +11,7 @@ import pytest
 from nrd.app.config import load_app_config
 from nrd.app.runner import _session, _vehicle_state
 from nrd.core.clock import SimClock
-from nrd.doctor.checks import FAIL, PARAMS
+from nrd.doctor.checks import FAIL, PARAMS, SIH_PARAMS
 from nrd.doctor.probe import ParamReader, preflight_doctor, preflight_problem, refusal
 from nrd.link.codec import MavCodec
 
@@ -52,7 +52,8 @@ def test_preflight_doctor_in_lockstep(scenario, failed):
     mock, clock, state, session, sent = _lockstep(cfg, scenario)
     results = asyncio.run(preflight_doctor(cfg, session, state, clock))
     assert [r.name for r in results if r.level == FAIL] == failed
-    assert all(n in state.params for n in PARAMS)  # every parameter read (PARAM_REQUEST_READ by name)
+    # every parameter read (PARAM_REQUEST_READ by name); SIH's (and SYS_*) are not sitl_mock's: PARAM_ERROR
+    assert all(n in state.params for n in PARAMS if n not in SIH_PARAMS)
     assert clock.now() < 3.0  # it stops once answered
     kinds = {m.get_type() for m in sent}
     assert kinds <= {"HEARTBEAT", "TIMESYNC", "COMMAND_LONG", "PARAM_REQUEST_READ"}
