@@ -419,14 +419,27 @@ def _m(v: Optional[float]) -> str:
 def _run_text(run: Mapping) -> str:
     s = _m(run.get("rmse_m"))
     if run.get("outcome") != "completed":
-        why = run.get("abort_reason") or ""
-        s += f" **{run.get('outcome')}**" + (f" ({' '.join(str(why).split())[:120]})" if why else "")
+        why = " ".join(str(run.get("abort_reason") or "").split())[:120]
+        if run.get("outcome") == "aborted":
+            t = run.get("track_s")
+            why += " before tracking" if t is None else f" after {t:.1f} s of tracking"
+        s += f" **{run.get('outcome')}**" + (f" ({why.strip()})" if why.strip() else "")
+    if run.get("earlier_attempts"):
+        s += f" (attempt {len(run['earlier_attempts']) + 1})"
     return s
 
 
 def _held_text(c: Mapping) -> str:
     tol = f"{100 * c['tolerance']:g} %"
-    return {True: f"yes (±{tol})", False: f"**no** (±{tol})", None: "n/a"}[c["held"]]
+    if c["held"] is not None:
+        return f"yes (±{tol})" if c["held"] else f"**no** (±{tol})"
+    p, m = c["px4"], c["sitl_mock"]
+    if host_abort(p) or host_abort(m):
+        return "n/a (host stall)"
+    for why in ("error", "not flown"):
+        if why in (p.get("outcome"), m.get("outcome")):
+            return f"n/a ({why})"
+    return "n/a (both aborted)" if p.get("outcome") == m.get("outcome") == "aborted" else "n/a"
 
 
 def _params_text(plant_json: Mapping) -> str:
@@ -492,7 +505,7 @@ def render_markdown(results: Mapping) -> str:
                                                 "'not flown'.**"),
         "",
         f"**Within the target: {n['held']} of {n['cells']} cells; missed {n['missed']}; undecided {n['undecided']}** "
-        "(a bench error or neither run completed).  Per controller: "
+        "(both aborted, a host stall, a bench error or not flown).  Per controller: "
         + ", ".join(f"`{k}` {v['held']}/{v['cells']}" for k, v in n["per_controller"].items())
         + "; per vehicle: " + ", ".join(f"{k} {v['held']}/{v['cells']}" for k, v in n["per_vehicle"].items()) + ".",
         "",

@@ -378,3 +378,17 @@ def test_bad_mock_scenario_is_one_error_line(capsys, monkeypatch, tmp_path):
     assert main(["bench", "px4", "--mock-scenario", "no_such", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "scenario not found" in err
+
+
+def test_undecided_cells_say_why():
+    c = bench.select_cells(["circle_vertical_3.14|nr|wind_n3"])[0]
+    both = bench._cell_json(c, _run(None, "aborted", abort_reason="tracking_error: 1.0 m", track_s=None),
+                            _run(None, "aborted", abort_reason="tracking_error: 1.0 m", track_s=2.7))
+    assert bench._held_text(both) == "n/a (both aborted)"
+    assert "before tracking" in bench._run_text(both["px4"]) and "after 2.7 s of tracking" in \
+        bench._run_text(both["sitl_mock"])
+    stall = bench._cell_json(c, _run(None, "aborted", abort_reason="pose_stale: 101 ms"), _run(0.2))
+    assert bench._held_text(stall) == "n/a (host stall)"
+    assert bench._held_text(bench._cell_json(c, _run(0.2), _run(None, "error"))) == "n/a (error)"
+    retried = dict(_run(0.2), earlier_attempts=[{"outcome": "aborted"}])
+    assert bench._run_text(retried) == "0.200 (attempt 2)"
