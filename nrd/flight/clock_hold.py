@@ -13,25 +13,31 @@ drift, followed, never held):
 
     floor  F = min(F, L)                         (from L at the start: a lag from before take-off is not held)
     hold   H += L - F - JITTER_S, F = L - JITTER_S    whenever L - F > JITTER_S
-           and a stall, once it holds more than JITTER_S, holds the JITTER_S it began with too
+           and a stall, once its lag rose more than JITTER_S, holds the JITTER_S it began with too
+    give   H -= Lambda - L                      whenever L < Lambda - ABSORB dt - JITTER_S
+           (Lambda: the lag the hold accounts for, following L down no faster than ABSORB)
     tau    = max(tau_prev, t - H)
 
 So the hold grows by what the autopilot's lag gains beyond :data:`JITTER_S` (its stamps' jitter; PX4 SITL: 9.6 ms
 at most), and only then; while PX4 stands still it grows with the local clock; a stall beyond doubt is held for
 its whole lag (leaving its first 20 ms out kept the reference 20 ms ahead after a 0.5 s stall: sitl_mock, nr-plus,
-RMSE 0.0305 m against 0.0276 m with it held).  The mission clock ``tau`` never runs ahead of the local clock nor
-backwards, and a hold is never paid back: PX4 SITL does not catch up after a stall, and paying back at the 2 % the
-lag estimate follows drift with ran the reference 2 % faster than the vehicle for 25 s after a 0.5 s stall,
-doubling nr-plus's error meanwhile (sitl_mock, 0.027 -> 0.055 m).  With no lag ``tau`` is ``t`` exactly, bit for
-bit.
+RMSE 0.0305 m against 0.0276 m with it held).  A lag that falls faster than the lag estimate can absorb it
+(:data:`ABSORB`, 2 %/s) was the autopilot's time coming back, not standing still: its stamps were late (a link that
+delayed them, the real-time sitl_mock catching up after it starved: 0.116 s on a busy host, a tick that ran
+between the datagrams of one burst), so the hold gives it back at once.  What PX4 SITL
+loses it never gets back (it does not catch up), and that hold is never paid back: paying it back at the 2 % the
+lag estimate absorbs it with ran the reference 2 % faster than the vehicle for 25 s after a 0.5 s stall, doubling
+nr-plus's error meanwhile (sitl_mock, 0.027 -> 0.055 m).  The mission clock ``tau`` never runs ahead of the local
+clock nor backwards.  With no lag ``tau`` is ``t`` exactly, bit for bit.
 
 The reference, the mission's phases, the tracking error and the controller all run on ``tau``
 (:meth:`ClockHold.reference_time` maps a recent local time, a pose's, onto it), so during a stall the reference
 waits for the vehicle and the controller's input stands still (its ``dt`` is the mission time's: 0 while held), as
-PX4 and its simulator do.  A stall is an episode of the hold growing by more than ``JITTER_S``
-(a hold of less stays but is no stall: 21 ms of lag on a busy host held 1 ms); it ends once the hold has not grown
-for :data:`END_S` (PX4 running in bursts is one stall).  Each is an event (start, end); :meth:`ClockHold.summary`
-gives their count, the longest, the total held and the largest lag.  A stall longer than the guard's
+PX4 and its simulator do.  A stall is an episode of the hold changing; it counts (an event, the summary) once the
+mission clock has held more than ``JITTER_S`` in it, less what it gave back (21 ms of lag on a busy host held 1 ms:
+no stall), and ends once the hold has not changed for :data:`END_S` (PX4 running in bursts is one stall).  Each
+is an event (start, end); :meth:`ClockHold.summary` gives their count, the longest, the reference time held and the
+largest lag.  A stall longer than the guard's
 ``max_clock_stall_s`` is the guard's (``clock_stall``: PX4 holds, then lands).
 """
 
@@ -42,25 +48,32 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Optional
 
-__all__ = ["JITTER_S", "END_S", "ClockStall", "ClockHold"]
+from nrd.telemetry.autopilot_clock import DRIFT_MAX
+
+__all__ = ["JITTER_S", "END_S", "ABSORB", "ClockStall", "ClockHold"]
 
 #: lag (s) gained that is not held: the autopilot's stamps' jitter (PX4 SITL, ODOMETRY: p99 8.4 ms, max 9.6 ms)
 JITTER_S = 0.02
-#: a stall ends once the hold has not grown for this long, s
+#: a stall ends once the hold has not changed for this long, s
 END_S = 0.25
+#: the fastest the lag estimate's baseline takes a stall back (s per s, nrd.telemetry.autopilot_clock): a lag that
+#: falls faster is the autopilot's time coming back (a link that delayed it, a clock that caught up)
+ABSORB = DRIFT_MAX
 #: steps kept for :meth:`ClockHold.reference_time` (2.56 s at 100 Hz)
 _HISTORY = 256
 
 
 @dataclass
 class ClockStall:
-    """One stall: the hold growing from ``t_start`` to ``t_end`` (local s) by ``held_s``; the largest lag in it."""
+    """One stall: the mission clock held from ``t_start`` to ``t_end`` (local s), ``held_s`` in all (what it held
+    less what it gave back); the largest lag in it."""
 
     t_start: float
     t_end: float
     held_s: float
     max_lag_s: float
-    unheld: float = 0.0  #: the dead zone it began with, held too once it holds more than JITTER_S
+    unheld: float = 0.0  #: the dead zone it began with, held too once its lag rose more than JITTER_S
+    risen: float = 0.0  #: how much its lag rose beyond the dead zone
     confirmed: bool = False  #: it held more than JITTER_S: a stall (smaller holds are the stamps' jitter)
 
     def to_dict(self) -> dict:
@@ -78,17 +91,18 @@ class ClockHold:
         self.started = False
         self.t = 0.0  #: the local time of the last step
         self.tau = 0.0  #: the mission time at it
-        self.hold_s = 0.0  #: H: reference time held so far (all stalls), s
+        self.hold_s = 0.0  #: H: the hold target (the lag the autopilot lost), s; the clock follows it
         self.lag_s = 0.0  #: the autopilot's lag beyond its lowest since start, at the last step, s
         self.max_lag_s = 0.0
-        self.held_last_s = 0.0  #: reference time held in the last step, s
+        self.held_last_s = 0.0  #: reference time held in the last step (negative: given back), s
         self.stalls: list[ClockStall] = []
         self.events: list[tuple[float, str, dict]] = []  #: (t, "start" | "end", fields), for events.jsonl
         self._top: Optional[float] = None  # the floor F plus JITTER_S (module docstring)
         self._low = math.inf  # the lowest lag since the last rise
+        self._level = 0.0  # the lag the hold accounts for, decaying no faster than the baseline absorbs it
         self._lag0 = math.inf
         self._open: Optional[ClockStall] = None
-        self._t_grew = -math.inf
+        self._t_changed = -math.inf
         # (t, tau) of the steps since the first hold (none before it: the mapping is the identity)
         self._hist: deque = deque(maxlen=_HISTORY)
 
@@ -119,46 +133,64 @@ class ClockHold:
         self.lag_s = lag - self._lag0
         if self.lag_s > self.max_lag_s:
             self.max_lag_s = self.lag_s
+        absorbed = self._level - ABSORB * dt  # the most the lag estimate's baseline takes back in dt
+        changed = False
         if lag > self._top:
             rise, unheld = lag - self._top, self._top - self._low  # unheld: the dead zone this rise passed over
-            self._top = self._low = lag
+            self._top = self._low = self._level = lag
             self.hold_s += rise
-            self._grow(t, rise, unheld)
-        elif self._open is not None:
-            if self.lag_s > self._open.max_lag_s:
-                self._open.max_lag_s = self.lag_s
-            if t - self._t_grew > END_S:
-                self._close()
+            self._rise(t, rise, unheld)
+            changed = True
+        elif self.hold_s > 0.0 and lag < absorbed - self.jitter_s:  # the autopilot's time came back: give it back
+            self.hold_s -= min(self.hold_s, self._level - lag)
+            self._level = lag
+            changed = True
+        else:
+            self._level = min(self._level, max(lag, absorbed))
         tau_prev = self.tau
         tau = t - self.hold_s
         if tau < tau_prev:
             tau = tau_prev
         if not self._hist and tau < t:
             self._hist.append((self.t, tau_prev))  # the last step with nothing held: the mapping's anchor
-        self.t, self.tau, self.held_last_s = t, tau, dt - (tau - tau_prev)
+        held = dt - (tau - tau_prev)
+        self.t, self.tau, self.held_last_s = t, tau, held
         if self._hist:
             self._hist.append((t, tau))
+        self._account(t, held, changed)
         return tau
 
-    def _grow(self, t: float, rise: float, unheld: float) -> None:
+    def _rise(self, t: float, rise: float, unheld: float) -> None:
         s = self._open
         if s is None:
             s = self._open = ClockStall(self.t, t, 0.0, self.lag_s)
             s.unheld = unheld
-        s.held_s += rise
-        if not s.confirmed and s.held_s > self.jitter_s:  # a stall beyond doubt: the dead zone it began with, too
-            s.confirmed = True
-            s.held_s += s.unheld
+        s.risen += rise
+        if s.unheld > 0.0 and s.risen > self.jitter_s:  # a stall beyond doubt: the dead zone it began with too
             self.hold_s += s.unheld
-            self.events.append((t, "start", {"t_start_s": round(s.t_start, 3), "lag_s": round(self.lag_s, 4)}))
-        s.t_end = t
+            s.unheld = 0.0
+
+    def _account(self, t: float, held: float, changed: bool) -> None:
+        """The stall in progress: what the mission clock held in it (less what it gave back); reported (an event,
+        the summary) once that passes JITTER_S; ended END_S after the hold last changed."""
+        s = self._open
+        if s is None:
+            return
+        s.held_s += held
         if self.lag_s > s.max_lag_s:
             s.max_lag_s = self.lag_s
-        self._t_grew = t
+        if changed or held != 0.0:
+            self._t_changed = t
+            s.t_end = t
+        if not s.confirmed and s.held_s > self.jitter_s:
+            s.confirmed = True
+            self.events.append((t, "start", {"t_start_s": round(s.t_start, 3), "lag_s": round(self.lag_s, 4)}))
+        if t - self._t_changed > END_S:
+            self._close()
 
     def _close(self) -> None:
         s, self._open = self._open, None
-        if s.confirmed:  # a hold of JITTER_S or less stays in force but is no stall (nothing reported)
+        if s.confirmed:  # a hold of JITTER_S or less, or one given back, is no stall (nothing reported)
             self.stalls.append(s)
             self.events.append((s.t_end, "end", s.to_dict()))
 
@@ -168,6 +200,11 @@ class ClockHold:
             self._close()
 
     # ------------------------------------------------------------------ reading it
+
+    @property
+    def held_s(self) -> float:
+        """Reference time held now: local minus mission time, s."""
+        return self.t - self.tau
 
     @property
     def stall_s(self) -> float:
@@ -199,5 +236,5 @@ class ClockHold:
         the stalls (at most 20)."""
         stalls = self.stalls + ([self._open] if self._open is not None and self._open.confirmed else [])
         return {"count": len(stalls), "longest_s": round(max((s.held_s for s in stalls), default=0.0), 4),
-                "held_s": round(self.hold_s, 4), "max_lag_s": round(self.max_lag_s, 4),
+                "held_s": round(self.t - self.tau, 4), "max_lag_s": round(self.max_lag_s, 4),
                 "stalls": [s.to_dict() for s in stalls[:20]]}

@@ -56,13 +56,16 @@ def test_with_no_lag_the_mission_clock_is_the_local_clock_bit_for_bit(n, t0, dts
 @given(lags=st.lists(st.floats(0.0, 3.0), min_size=1, max_size=300), jitter=st.sampled_from([0.0, JITTER_S, 0.05]))
 def test_the_mission_clock_never_runs_backwards_nor_ahead_of_the_local_clock(lags, jitter):
     h = ClockHold(jitter)
+    h.start(10.0)
     prev = 10.0
-    for t, tau in _run(h, lags):
-        assert prev <= tau <= t
-        assert tau == pytest.approx(t - h.hold_s, abs=1e-9) or tau > t - h.hold_s  # held, or still catching the hold
+    for k, lag in enumerate(lags, start=1):
+        t = 10.0 + k * DT
+        tau = h.step(t, lag)
+        assert prev <= tau <= t and h.hold_s >= 0.0
+        assert tau >= t - h.hold_s - 1e-12  # the hold in force, or catching up with a larger one
         prev = tau
     s = h.summary()
-    assert s["held_s"] == pytest.approx(h.hold_s, abs=1e-4) and s["longest_s"] <= s["held_s"] + 1e-4
+    assert s["held_s"] == pytest.approx(h.t - h.tau, abs=1e-4)
     # the mapping of local times onto it is monotone too
     ts = [10.0 + 0.0037 * k for k in range(int(len(lags) * DT / 0.0037))]
     taus = [h.reference_time(x) for x in ts]
@@ -100,21 +103,35 @@ def test_a_freeze_is_held_for_its_whole_length_then_the_clock_runs_on():
 
 
 def test_bursts_close_together_are_one_stall_and_far_apart_two():
-    burst = [0.0] * 100 + [0.06] * 30  # 60 ms gained: held (60 ms, beyond 20 ms)
+    burst = [0.0] * 100 + [0.06] * 40  # 60 ms gained: held (60 ms, beyond 20 ms) within 60 ms, then nothing changes
     h = ClockHold()
-    _run(h, burst + [0.12] * 10 + [0.12] * 200)  # 60 ms more 0.3 s later: within END_S of the last growth?
-    assert 0.3 > END_S and h.summary()["count"] == 2 and h.hold_s == pytest.approx(0.12, abs=1e-9)
+    _run(h, burst + [0.12] * 200)  # 60 ms more 0.4 s later, 0.34 s after the hold last changed: another stall
+    assert 0.34 > END_S and h.summary()["count"] == 2 and h.hold_s == pytest.approx(0.12, abs=1e-9)
     h = ClockHold()
     _run(h, [0.0] * 100 + [0.06] * 10 + [0.12] * 200)  # 0.1 s later: the same stall
     assert h.summary()["count"] == 1 and h.summary()["longest_s"] == pytest.approx(0.12, abs=1e-4)
 
 
 def test_a_hold_of_no_more_than_the_jitter_stays_but_is_no_stall():
-    """Measured on PX4 SITL on a busy host: its stamps 21 ms late once, 1 ms held; that is no stall to report."""
+    """Measured on PX4 SITL on a busy host: its stamps 21 ms late, 1 ms held; that is no stall to report."""
     h = ClockHold()
-    _run(h, [0.0] * 50 + [JITTER_S + 0.001] * 5 + [0.0] * 100)
+    _run(h, [0.0] * 50 + [JITTER_S + 0.001] * 100)
     assert h.hold_s == pytest.approx(0.001, abs=1e-9) and h.summary()["count"] == 0 and h.events == []
     assert h.summary()["held_s"] == pytest.approx(0.001, abs=1e-4)
+
+
+@pytest.mark.parametrize("late,ticks,after,kept", [(0.116, 1, 0.0, 0.0), (0.3, 50, 0.0, 0.0), (0.021, 5, 0.0, 0.0),
+                                                   (0.021, 5, 0.005, 0.001)])
+def test_a_lag_that_comes_back_is_given_back_and_is_no_stall(late, ticks, after, kept):
+    """Stamps late, not stopped (a link delay, the real-time sitl_mock catching up after it starved, a tick between
+    the datagrams of one burst): the lag falls back faster than the baseline absorbs (2 %/s) and the hold with it,
+    all of it once the fall passes the jitter (21 ms to 0); a fall within the jitter (21 to 5 ms) keeps it (1 ms)."""
+    h = ClockHold()
+    steps = _run(h, [0.0] * 50 + [late] * ticks + [after] * 100)
+    assert h.hold_s == pytest.approx(kept, abs=1e-12)
+    assert steps[-1][0] - steps[-1][1] == pytest.approx(kept, abs=1e-12)
+    if ticks * DT < 0.02:  # held one tick (10 ms: not beyond JITTER_S) and given back: no stall reported
+        assert h.summary()["count"] == 0
 
 
 def test_the_hold_is_never_paid_back_and_a_lag_from_before_take_off_is_not_held():
@@ -136,7 +153,9 @@ def test_the_guard_bounds_the_stall_in_progress():
     for k in range(1, 200):  # PX4 silent: the lag grows with our clock from 0.1 s on
         h.step(k * DT, max(0.0, k * DT - 0.1))
         stall.append(h.stall_s)
-    assert stall[0] == 0.0 and stall[-1] == pytest.approx(1.99 - 0.1, abs=1e-9)
+    # derived: the reference runs on for the 20 ms dead zone (the lag passes it at t = 0.12 s), then stands still;
+    # the 20 ms it ran on is held back once PX4 runs again (tau cannot go back meanwhile)
+    assert stall[0] == 0.0 and stall[-1] == pytest.approx(1.99 - 0.12, abs=1e-9)
     g = Guard(GuardConfig(max_clock_stall_s=1.0))
     vehicle = SimpleNamespace(age=lambda name, t=None: 0.0, rate_hz=lambda name="pose", t=None: 100.0,
                               pose=SimpleNamespace(pos_ned_m=(0.0, 0.0, -1.0), vel_ned_mps=(0.0, 0.0, 0.0),
