@@ -5,8 +5,10 @@ clock and its physics stand still and resume 0.5 s behind nrd's; the mission clo
 Measured on real PX4 SITL (configs/sih.yaml with guard.pose_timeout_s 1 s so that the silence is not a stale pose,
 nr-plus, horizontal circle, 12 s of tracking, PX4 stopped 6 s into it): before the hold the reference ran 0.5 s
 ahead once TIMESYNC took the new offset (0.97 s after the resume) and the guard aborted on a 1.003 m tracking
-error (RMSE so far 0.293 m); with it the flight completed, 0.4957 s held, RMSE 0.0527 m, largest error 0.096 m,
-the same as the flight without a stop (RMSE 0.0536 m, largest 0.081 m).
+error (RMSE so far 0.293 m); with it (two flights) it completed, 0.496 / 0.507 s held, RMSE 0.053 / 0.062 m,
+largest error 0.096 / 0.159 m (the flight without a stop: RMSE 0.054 m, largest 0.081 m).  The largest error is at
+the resume: the reference ran on for the 70 ms it takes to see PX4 stopped (50 ms without a stamp, 20 ms of
+jitter), then waits that long for PX4 to catch up with it.
 """
 
 from __future__ import annotations
