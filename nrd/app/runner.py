@@ -186,13 +186,14 @@ def run_sim(cfg, traj, controller: str = "nr", *, vehicle: Optional[str] = None,
         while pending and pending[0][0] <= t and "signals" in holder:
             holder["signals"](pending.pop(0)[1])
         bench.run_until(t)
-        truth.add_truth(mock.t_s, mock.state.pos_ned_m)
+        t_truth = mock.t_s / bench.rate  # on nrd's clock (the autopilot's may run at Scenario.clock_rate of it)
+        truth.add_truth(t_truth, mock.state.pos_ned_m)
         got = bench.companion_receive(t)
         for t_arrive, data in got:
             session.on_bytes(data, t_arrive)
         fresh = False
         if model is not None:
-            frames.extend(model.step(mock.t_s, mock.state.pos_ned_m, mock.state.quat_wxyz))
+            frames.extend(model.step(t_truth, mock.state.pos_ned_m, mock.state.quat_wxyz))  # mocap: nrd's clock
             while frames and frames[0].t_send_s <= t:
                 f = frames.pop(0)
                 fresh |= parts.source.on_frame(f, f.t_send_s)
