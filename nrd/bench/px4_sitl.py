@@ -53,7 +53,7 @@ def px4_sitl_unavailable(env: Optional[Mapping[str, str]] = None) -> Optional[st
         p = root / name
         if not p.is_file():
             return f"{ENV_VAR}={value}: {p} is missing (expected a prebuilt PX4 SITL folder with start, stop, bin/px4)"
-        if name != "bin/px4" and not os.access(p, os.X_OK) and not os.access(p, os.R_OK):
+        if not os.access(p, os.R_OK):
             return f"{ENV_VAR}={value}: {p} cannot be read"
     return None
 
@@ -158,7 +158,7 @@ class Px4Sitl:
         env = dict(os.environ)
         env.update({f"PX4_PARAM_{k}": repr(float(v)) if not float(v).is_integer() else str(int(v))
                     for k, v in self.params.items()})
-        cmd = [str(self.root / "start"), str(self.run_dir), "--instance", str(self.instance),
+        cmd = ["bash", str(self.root / "start"), str(self.run_dir), "--instance", str(self.instance),
                "--timeout", str(int(self.timeout_s))]
         if self.serial:
             cmd += ["--serial", self.serial]
@@ -209,7 +209,7 @@ class Px4Sitl:
                 os.kill(self.pid, signal.SIGCONT)
             except OSError:
                 pass
-            subprocess.run([str(self.root / "stop"), str(self.run_dir)], capture_output=True, timeout=20)
+            subprocess.run(["bash", str(self.root / "stop"), str(self.run_dir)], capture_output=True, timeout=20)
             self.pid = None
         self._release()
 
