@@ -125,6 +125,11 @@ QUICK_CELLS = tuple(c.key for c in CELLS if c.row.key in QUICK_ROW_KEYS and c.co
 _CELL = {c.key: c for c in CELLS}
 
 
+#: the sitl_mock scenario a lockstep cell starts from: configs/scenarios/px4_sitl.yaml, sitl_mock's model of PX4 SITL
+#: as it really runs (SIH's lockstep clock at 0.991x the companion's, EKF2's wandering estimate; both measured on it)
+MOCK_SCENARIO = "px4_sitl"
+
+
 def select_cells(keys: Optional[Sequence[str]] = None, *, quick: bool = False) -> list[Cell]:
     """The cells named (table order kept), else the quick set or all; ValueError naming an unknown key."""
     if keys is None:
@@ -681,13 +686,14 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
                   fly_px4: Callable[[Mapping], dict] = fly_px4_cell,
                   fly_mock: Callable[[Mapping], dict] = fly_mock_cell,
                   previous: Optional[Mapping] = None, previous_path: Optional[str] = None,
-                  mock_scenario: Optional[str] = "config") -> dict:
+                  mock_scenario: Optional[str] = MOCK_SCENARIO) -> dict:
     """Fly ``cells`` on sitl_mock (lockstep, a process pool) and then on real PX4 (``workers`` side by side); write
     ``results.json`` (after every cell) and ``px4.md`` to ``out_dir``; the results (:func:`assemble`).
 
     ``previous`` (an earlier results.json, ``--resume``): its final runs of these cells are kept
     (:func:`kept_runs`), only the rest is flown.  ``mock_scenario``: the sitl_mock scenario(s) every lockstep flight
-    starts from, the plant's change composed over it ("config": the config's ``sim.scenario``, as ``nrd sim``)."""
+    starts from, the plant's change composed over it (default :data:`MOCK_SCENARIO`; "config": the config's
+    ``sim.scenario``, as ``nrd sim``; None: nominal)."""
     import yaml
 
     from nrd.app.config import load_app_config
@@ -805,7 +811,7 @@ def _cmd(args) -> int:
     cells = select_cells(keys, quick=args.quick)
     cfg = load_app_config(SIH_CONFIG)
     transient = cfg.mission.transient_s
-    mock_scenario = cfg.sim.scenario if args.mock_scenario is None else (args.mock_scenario.strip() or None)
+    mock_scenario = MOCK_SCENARIO if args.mock_scenario is None else (args.mock_scenario.strip() or None)
     if mock_scenario:
         from sitl_mock.scenarios import load_scenarios
 
@@ -875,7 +881,8 @@ def add_parser(bench_sub) -> None:
                                                     "(default: a temporary directory)")
     p.add_argument("--mock-scenario", default=None, metavar="SPEC",
                    help="sitl_mock scenario(s) every lockstep flight starts from, the vehicle's change composed over "
-                        "it (default: configs/sih.yaml's sim.scenario, as nrd sim; e.g. px4_sitl)")
+                        f"it (default {MOCK_SCENARIO}: sitl_mock's model of PX4 SITL as it runs, its 0.991x "
+                        "clock and EKF2's drift; 'nominal': a flight controller's ideal)")
     p.add_argument("--resume", default=None, metavar="RESULTS_JSON",
                    help="keep the final flights of an earlier run's results.json (same --duration) and fly only the "
                         "rest: cells not flown, bench errors, host-timing aborts")

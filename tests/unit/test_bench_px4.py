@@ -348,8 +348,10 @@ def test_mock_scenario_is_the_base_of_every_lockstep_flight_and_a_new_one_reflie
     cells = bench.select_cells(["circle_vertical_3.14|nr|nominal", "circle_vertical_3.14|nr|wind_n3"])
     jobs = []
     first = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a",
-                                fly_px4=lambda j: _run(0.3), fly_mock=lambda j: jobs.append(j) or _run(0.3))
+                                fly_px4=lambda j: _run(0.3), fly_mock=lambda j: jobs.append(j) or _run(0.3),
+                                mock_scenario="config")
     assert first["mock_scenario"] is None and [j["mock_scenario"] for j in jobs] == [None, None]  # sih.yaml: nominal
+    assert bench.MOCK_SCENARIO == "px4_sitl"  # what the bench compares PX4 SITL with unless told otherwise
     jobs.clear()
     flown = []
     again = bench.run_px4_bench(cells, duration_s=20.0, workers=1, out_dir=tmp_path / "a",
