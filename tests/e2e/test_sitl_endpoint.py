@@ -92,8 +92,15 @@ def test_pymavlink_generic_client_flies_the_mock_over_udp(quick_boot):
             while time.monotonic() < t_end:
                 setpoint(0.6)
                 time.sleep(0.01)
-            conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            # the MAVLink command protocol, as a GCS follows it: re-sent (confirmation + 1) while unanswered; on a
+            # busy 2-core machine (the real-PX4 group beside this one) a first answer has taken longer than 2 s
+            ack = None
+            for confirmation in range(3):
+                conn.mav.command_long_send(1, 1, 176, confirmation, 1, 6, 0, 0, 0, 0, 0)
+                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+                if ack is not None:
+                    break
+                setpoint(0.6)
             assert ack is not None and ack.command == 176 and ack.result == 0
             conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
             deadline = time.monotonic() + 3.0
