@@ -5,8 +5,7 @@ hover check against SIH's own mass; no frame lost on 127.0.0.1, the undecoded id
 the same link) and on a misconfigured one (Hold on offboard loss, a 30 deg/s roll-rate limit, SIH_MASS 1.15: failed,
 failed, warned for the 1.0 kg config, passed for a 1.15 kg one).  identify: a short flight on a perturbed PX4 (SIH_MASS
 1.15, MC_ROLL/PITCHRATE_K 0.6, nrd not told) writes a config whose numbers match the simulator's, drag (no legs flown)
-falling back to the base with a warning.  (nr-plus flown with the written config is left to tests/e2e/test_identify_fly.py
-on sitl_mock: on PX4 it adds ~20 s to the serial px4 group and is exposed to the host-timing guards under load.)"""
+falling back to the base with a warning; then nr-plus flown with the written config on the same PX4."""
 
 from __future__ import annotations
 
@@ -22,7 +21,7 @@ from nrd.app.config import load_app_config
 from nrd.doctor.checks import FAIL, PASS, WARN, run_checks
 from nrd.doctor.probe import probe
 
-from .conftest import SIH_CONFIG, nrd, sih_config
+from .conftest import SIH_CONFIG, fly_summary, nrd, sih_config
 
 #: the link checks: their level depends on the machine's load, never on PX4's parameters
 LINK = {"pose-stream", "stream-rates", "timesync"}
@@ -120,3 +119,8 @@ def test_identify_on_perturbed_px4_writes_a_config_with_its_numbers(px4_sitl, tm
     assert ident.nr_plus.drag_n_per_mps == shipped.nr_plus.drag_n_per_mps
     print(f"identified on PX4 (SIH_MASS 1.15, rate K 0.6): mass {ident.vehicle.mass_kg} kg, lag "
           f"{dict(zip('Tpqr', ident.nr_plus.actuator_tau_s))}, dead {dict(zip('Tpqr', ident.nr_plus.actuator_dead_s))}")
+    # the chain a user runs next: nr-plus flown with what identify wrote, on the same PX4 (landed, disarmed again)
+    s = fly_summary(px4, tmp_path, "--traj", "lemniscate", "--controller", "nr-plus", "--duration", "6",
+                    config=str(out))
+    assert s["outcome"] == "completed" and s["landed"] and s["disarmed"], s.get("abort_reason")
+    assert s["rmse_m"] is not None and s["rmse_m"] < 0.3
