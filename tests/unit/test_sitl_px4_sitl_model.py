@@ -128,3 +128,13 @@ def test_clock_rate_out_of_range_is_an_error_naming_the_key(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_scenarios(str(p))
     assert "clock_rate" in str(e.value) and "1.5" in str(e.value)
+
+
+@pytest.mark.parametrize("key,value,bound", [("drift_vel_tau_s", 0.0, "0.05"), ("drift_vel_std_mps", "[2.0, 0, 0]", "1"),
+                                             ("drift_pos_tau_s", 500.0, "100")])
+def test_bad_drift_values_are_errors_naming_the_key(tmp_path, key, value, bound):
+    p = tmp_path / "bad.yaml"
+    p.write_text(f"name: bad\nestimator:\n  {key}: {value}\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenarios(str(p))
+    assert key in str(e.value) and bound in str(e.value)
