@@ -85,6 +85,11 @@ class AttitudeController:
             math.radians(params.mc_yawrate_max),
         )
 
+    def clip(self, rates: Sequence[float]) -> tuple[float, float, float]:
+        """Each axis within +-MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MC_YAWRATE_MAX (rule 5)."""
+        lim = self.rate_max
+        return tuple(min(max(float(r), -m), m) for r, m in zip(rates, lim))  # type: ignore[return-value]
+
     def rate_setpoint(
         self, quat_wxyz: Sequence[float], quat_sp_wxyz: Sequence[float], yawspeed_sp_radps: float = 0.0
     ) -> tuple[float, float, float]:

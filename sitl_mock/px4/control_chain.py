@@ -33,6 +33,7 @@ from nrd.core.frames import euler_from_quat
 from sitl_mock.commander import LAND, LOITER, OFFBOARD, POSCTL, RTL, TAKEOFF
 from sitl_mock.px4.allocation import Allocator
 from sitl_mock.px4.attitude_control import AttitudeController
+from sitl_mock.px4.attitude_reference import AttitudeReference
 from sitl_mock.px4.params import Px4Params
 from sitl_mock.px4.position_control import (PositionController, hold_setpoint, land_setpoint, takeoff_setpoint)
 from sitl_mock.px4.rate_control import RateLoop
@@ -60,6 +61,10 @@ class ControlChain:
         self.allocator = Allocator(model, params.mc_airmode)
         self.rate_loop = RateLoop(params, self.allocator, dt_s)
         self.attitude = AttitudeController(params)
+        self.att_ref = AttitudeReference(params.mc_ref_w_n, params.mc_ref_ff, math.radians(params.mc_ref_ff_max))
+        self.q_ref = (1.0, 0.0, 0.0, 0.0)  # what the attitude law tracks (sitl_mock.px4.attitude_reference)
+        self._att_msg = None  # the attitude-mode setpoint last fed to the reference model, and when
+        self._att_msg_t = 0.0
         self.position = PositionController(params, hover_thrust=model.hover_throttle)
         self.rate_state = self.rate_loop.initial_state()
         self.pos_state = self.position.initial_state()
@@ -118,10 +123,14 @@ class ControlChain:
             self.position_active = False
             self.rate_sp = sp.rates_frd_radps
             self.thrust_sp = sp.thrust
+            self.att_ref.reset()
         else:
             if kind == "attitude":
                 self.position_active = False
                 self.quat_sp, self.thrust_sp, self.yawspeed_sp = sp.quat_wxyz, sp.thrust, sp.yaw_rate_radps
+                if sp is not self._att_msg:  # a new setpoint: PX4 moves its reference once per setpoint
+                    self.q_ref = self.att_ref.setpoint(self.quat_sp, self.yawspeed_sp, t_s - self._att_msg_t)
+                    self._att_msg, self._att_msg_t = sp, t_s
             else:
                 self.position_active = True
                 self.last_traj = sp
@@ -133,10 +142,16 @@ class ControlChain:
                                                                estimate.vel_ned_mps, yaw, self.dt_s * self.pos_every)
                     self.quat_sp, self.thrust_sp = out.quat_sp_wxyz, out.thrust
                     self.yawspeed_sp = out.yawspeed_sp_radps if math.isfinite(out.yawspeed_sp_radps) else 0.0
+                    self.q_ref = self.att_ref.setpoint(self.quat_sp, self.yawspeed_sp, self.dt_s * self.pos_every)
             if self._k % self.att_every == 0 or self._k == 1:
-                self.rate_sp = self.attitude.rate_setpoint(estimate.quat_wxyz, self.quat_sp, self.yawspeed_sp)
+                rate_sp = self.attitude.rate_setpoint(estimate.quat_wxyz, self.q_ref, self.yawspeed_sp)
+                if self.att_ref.ff_gain != 0.0:
+                    ff = self.att_ref.feed_forward(estimate.quat_wxyz)
+                    rate_sp = self.attitude.clip(tuple(r + f for r, f in zip(rate_sp, ff)))
+                self.rate_sp = rate_sp
         if not armed:
             self.pos_state = self.position.initial_state()
+            self.att_ref.reset()
         rate_sp, thrust_sp = self._actuator_mismatch(self.rate_sp, self.thrust_sp) if self._mismatch else \
             (self.rate_sp, self.thrust_sp)
         self.rate_state, motors = self.rate_loop.step(self.rate_state, truth.omega_frd_radps, rate_sp,

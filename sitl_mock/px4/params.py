@@ -69,6 +69,10 @@ class Px4Params:
     mc_rollrate_max: float = bounded(220.0, 0.0, 1800.0, unit="deg/s", doc="MC_ROLLRATE_MAX, default 220")
     mc_pitchrate_max: float = bounded(220.0, 0.0, 1800.0, unit="deg/s", doc="MC_PITCHRATE_MAX, default 220")
     mc_yawrate_max: float = bounded(200.0, 0.0, 1800.0, unit="deg/s", doc="MC_YAWRATE_MAX, default 200")
+    mc_ref_w_n: float = bounded(50.0, 1.0, 200.0, unit="rad/s",
+                                doc="MC_REF_W_N, default 50 rad/s (attitude reference model, PX4 main)")
+    mc_ref_ff: float = bounded(0.0, 0.0, 1.0, doc="MC_REF_FF, default 0 (reference-model rate feed-forward gain)")
+    mc_ref_ff_max: float = bounded(100.0, 0.0, 1800.0, unit="deg/s", doc="MC_REF_FF_MAX, default 100 (0 = no cap)")
 
     # --- sensors: vehicle_angular_velocity (imu_gyro_parameters.yaml) -----------------------
     imu_gyro_cutoff: float = bounded(40.0, 0.0, 1000.0, unit="Hz", doc="IMU_GYRO_CUTOFF, default 40 Hz (2nd-order Butterworth)")
