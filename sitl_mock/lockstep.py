@@ -41,30 +41,19 @@ class Lockstep:
     def run_until(self, t_s: float) -> None:
         """Deliver companion bytes that arrive by ``t_s`` (each at its arrival time) and simulate to ``t_s``."""
         mock = self.mock
-        k = self.rate
-        if k == 1.0:
-            for t_arrive, data in self.autopilot_end.deliver(t_s):
-                if t_arrive > mock.t_s:
-                    self._forward(mock.advance(t_arrive))
-                mock.receive(data, max(t_arrive, mock.t_s))
-            self._forward(mock.advance(t_s))
-        else:
-            for t_arrive, data in self.autopilot_end.deliver(t_s):
-                if k * t_arrive > mock.t_s:
-                    self._forward(mock.advance(k * t_arrive))
-                mock.receive(data, max(k * t_arrive, mock.t_s))
-            self._forward(mock.advance(k * t_s))
+        k = self.rate  # x 1.0 and / 1.0 are exact: at the default rate every time is as before, bit for bit
+        for t_arrive, data in self.autopilot_end.deliver(t_s):
+            if k * t_arrive > mock.t_s:
+                self._forward(mock.advance(k * t_arrive))
+            mock.receive(data, max(k * t_arrive, mock.t_s))
+        self._forward(mock.advance(k * t_s))
         self.t_s = t_s
 
     def _forward(self, frames) -> None:
         send = self.autopilot_end.send
         k = self.rate
-        if k == 1.0:
-            for t, data in frames:
-                send(data, t)
-        else:
-            for t, data in frames:
-                send(data, t / k)
+        for t, data in frames:
+            send(data, t / k)
 
     def companion_send(self, data: bytes, t_s: float) -> None:
         self.companion_end.send(data, t_s)
