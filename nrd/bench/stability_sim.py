@@ -31,7 +31,8 @@ from nrd.control.reference_inputs import ReferenceInputs
 from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import make_trajectory
 
-__all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "growth_rate_per_s"]
+__all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "growth_rate_per_s", "px4_config",
+           "matched_rate_plant", "px4_table", "SIH_LAG", "PX4_SITL_RATE_RESPONSE", "PX4_SITL_LAG", "SIH_VEHICLE"]
 
 
 @dataclass(frozen=True)
@@ -188,6 +189,25 @@ def growth_rate_per_s(res: SimResult, skip_s: float = 1.0) -> float:
 
 SIH_LAG = dict(actuator_dead_s=(0.0, 0.033, 0.033, 0.141), actuator_tau_s=(0.05, 0.05, 0.05, 0.25),
                drag_n_per_mps=(1.0, 1.0, 1.0))
+#: PX4's real loops on SIH (PX4 SITL, sih_quadx, default MC_*RATE gains, SIH_T_TAU 0.05): dead time + first-order
+#: lag [thrust, p, q, r] of SIH's true body rate (vehicle_angular_velocity_groundtruth) and true body-z specific
+#: force (drag removed) to the setpoint nrd sent (vehicle_rates_setpoint, PX4's clock: no link latency), fitted by
+#: nrd.identify.fits.fit_lag_pair (first order) over the tracking window of 5 nr-plus flights at T 0.3 s
+#: (/tmp/nrd_work/e24/h03_nole, 2026-12-24), pooled; PX4's logged 50 Hz setpoints completed to nrd's 100 Hz
+#: commands from ticks.csv (docs/stability.md section 7 has the per-flight spread and the script's recipe).
+PX4_SITL_LAG = dict(actuator_dead_s=(0.0075, 0.0425, 0.0425, 0.115), actuator_tau_s=(0.044, 0.038, 0.038, 0.328),
+                    drag_n_per_mps=(1.0, 1.0, 1.0))
+#: the SIH vehicle of configs/sih.yaml's controller section (SIH_MASS 1 kg); the other fields as NR_PLUS_DEFAULTS
+SIH_VEHICLE = dict(mass_kg=1.0, thrust_min_n=0.3, thrust_max_n=16.0)
+#: PX4's rate loop measured in the frequency domain (the same 5 flights, roll and pitch averaged): (Hz, |H|, phase deg)
+#: of SIH's true rate over nrd's command, Welch (8.2 s segments at 250 Hz), coherence >= 0.98.  Up to 2 Hz the real
+#: loop is stronger than PX4_SITL_LAG's lag (|H| > 1 up to 1.3 Hz: MC_*RATE_I's zero) and from 1.4 Hz it lags more
+#: (at 1.71 Hz: 0.975 / -51 deg against the lag's 0.93 / -48 deg), so one first-order lag cannot be right at every
+#: horizon's critical frequency: :func:`matched_rate_plant`.
+PX4_SITL_RATE_RESPONSE = ((0.488, 1.047, -8.5), (0.732, 1.051, -19.1), (0.977, 1.037, -28.1), (1.221, 1.026, -35.9),
+                          (1.465, 0.988, -44.0), (1.709, 0.975, -51.1), (1.953, 0.941, -58.9), (2.197, 0.895, -67.4),
+                          (2.441, 0.860, -74.1), (2.686, 0.830, -81.3), (2.930, 0.733, -87.8), (3.174, 0.702, -93.7),
+                          (3.418, 0.638, -99.7), (3.662, 0.576, -105.7), (3.906, 0.538, -112.0))
 
 
 def boundary_table() -> list[str]:
@@ -212,29 +232,88 @@ def boundary_table() -> list[str]:
 def horizon_table() -> list[str]:
     """Per horizon: delay margin per channel, worst decay over the robustness matrix (one factor at a time, with
     0/20/40/80 ms on the nominal plant), and lag x2 + 80 ms combined."""
-    from nrd.control.stability import (closed_loop_matrix, max_extra_delay, nominal_plant_lag,
-                                       predictor_linearisation, robustness_plants)
-
     rows = ["| lag model | T (s) | delay margin x / z / yaw (ms) | worst decay rate over the matrix (1/s; > 0 decays) | worst case | "
             "decay, lag x2 + 80 ms (1/s) |", "|---|---|---|---|---|---|"]
     for name, over in (("x500v2_paper", {}), ("sih_quadx", SIH_LAG)):
         for T in (0.3, 0.4, 0.5, 0.6, 0.8):
             cfg = nr_plus_config(horizon_s=T, large_error_horizon_s=0.0, **over)
-            dms = [1000 * max_extra_delay(cfg, ch) for ch in ("x", "z", "yaw")]
-            worst, where, comb = -1e9, None, -1e9
-            for ch in ("x", "z", "yaw"):
-                lin = predictor_linearisation(cfg, ch)
-                for pname, p in robustness_plants(cfg):
-                    for L in ((0.0, 0.02, 0.04, 0.08) if pname == "nominal" else (0.0,)):
-                        r = max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p, L, lin=lin))))
-                        if math.log(r) / 0.01 > worst:
-                            worst, where = math.log(r) / 0.01, f"{ch}, {pname}, {1000 * L:.0f} ms"
-                p2 = dataclasses.replace(nominal_plant_lag(cfg), dead_s=tuple(2 * v for v in cfg.actuator_dead_s),
-                                         tau_s=tuple(2 * v for v in cfg.actuator_tau_s))
-                comb = max(comb, math.log(max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p2, 0.08, lin=lin)))))
-                           / 0.01)
-            dm = " / ".join(">300" if v >= 299.9 else f"{v:.0f}" for v in dms)
-            rows.append(f"| {name} | {T:g} | {dm} | {-worst:.2f} | {where} | {-comb:+.2f} |")
+            rows.append(f"| {name} | {T:g} | " + " | ".join(_matrix_row(cfg)) + " |")
+    return rows
+
+
+def _matrix_row(cfg: NRConfig, plant_lag: Optional[dict] = None) -> list[str]:
+    """[delay margin x / z / yaw (ms), worst decay over the matrix (1/s), its case, decay with lag x2 + 80 ms] of
+    ``cfg`` flying a plant whose lag is ``plant_lag`` (actuator_dead_s / actuator_tau_s; None: the one cfg models),
+    with cfg's drag and mass; the matrix is built around that plant."""
+    from nrd.control.stability import closed_loop_matrix, max_extra_delay, predictor_linearisation, robustness_plants
+
+    plants = robustness_plants(dataclasses.replace(cfg, **plant_lag) if plant_lag else cfg)
+    nominal = plants[0][1]
+    dms = [1000 * max_extra_delay(cfg, ch, plant=nominal) for ch in ("x", "z", "yaw")]
+    worst, where, comb = -1e9, None, -1e9
+    for ch in ("x", "z", "yaw"):
+        lin = predictor_linearisation(cfg, ch)
+        for pname, p in plants:
+            for L in ((0.0, 0.02, 0.04, 0.08) if pname == "nominal" else (0.0,)):
+                r = max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p, L, lin=lin))))
+                if math.log(r) / 0.01 > worst:
+                    worst, where = math.log(r) / 0.01, f"{ch}, {pname}, {1000 * L:.0f} ms"
+        p2 = dataclasses.replace(nominal, dead_s=tuple(2 * v for v in nominal.dead_s),
+                                 tau_s=tuple(2 * v for v in nominal.tau_s))
+        comb = max(comb, math.log(max(abs(np.linalg.eigvals(closed_loop_matrix(cfg, ch, p2, 0.08, lin=lin))))) / 0.01)
+    dm = " / ".join(">300" if v >= 299.9 else f"{v:.0f}" for v in dms)
+    return [dm, f"{-worst:.2f}", where, f"{-comb:+.2f}"]
+
+
+def px4_config(horizon_s: float, model: dict) -> NRConfig:
+    """nr-plus on the SIH vehicle (:data:`SIH_VEHICLE`) at ``horizon_s``, the blend off, the actuator model ``model``
+    (:data:`SIH_LAG`: configs/sih.yaml's, or :data:`PX4_SITL_LAG`)."""
+    return nr_plus_config(horizon_s=horizon_s, large_error_horizon_s=0.0, **SIH_VEHICLE, **model)
+
+
+def matched_rate_plant(cfg: NRConfig, plant, response=PX4_SITL_RATE_RESPONSE, iterations: int = 4):
+    """(plant, w): ``plant`` (a :class:`nrd.control.stability.PlantLag`) with the p, q dead time and a rate gain that
+    reproduce the measured rate-loop response |H| e^(j phi) at w, the frequency of the x loop's critical mode (the
+    eigenvalue on the unit circle at the delay margin), keeping the lag tau: k / sqrt(1 + (w tau)^2) = |H|,
+    -w d - atan(w tau) = phi.  The rate gain is the plant's thrust gain (x/y: thrust x tilt is what the rate
+    integrates into; this plant is for the x/y channels only).  Iterated: w moves with the plant."""
+    from nrd.control.stability import closed_loop_matrix, max_extra_delay
+
+    f, mag, ph = (np.asarray(c, float) for c in zip(*response))
+    p, tau, w = plant, plant.tau_s[2], math.nan
+    for _ in range(iterations):
+        F = closed_loop_matrix(cfg, "x", p, max_extra_delay(cfg, "x", plant=p))
+        ev = np.linalg.eigvals(F)
+        w = abs(float(np.angle(ev[np.argmax(np.abs(ev))]))) / 0.01
+        if not f[0] <= w / (2 * math.pi) <= f[-1]:
+            raise ValueError(f"critical mode at {w / (2 * math.pi):.2f} Hz is outside the measured response "
+                             f"({f[0]:.2f}-{f[-1]:.2f} Hz)")
+        m = float(np.interp(w / (2 * math.pi), f, mag))
+        phi = math.radians(float(np.interp(w / (2 * math.pi), f, ph)))
+        d = (-phi - math.atan(w * tau)) / w
+        p = dataclasses.replace(plant, dead_s=(plant.dead_s[0], d, d, plant.dead_s[3]),
+                                thrust_gain=plant.thrust_gain * m * math.sqrt(1.0 + (w * tau) ** 2))
+    return p, w
+
+
+def px4_table(horizons_s=(0.3, 0.4, 0.5, 0.6)) -> list[str]:
+    """Table 5 of docs/stability.md: table 2's columns with PX4's real loops (:data:`PX4_SITL_LAG`) as the plant and
+    the controller's actuator model (a) configs/sih.yaml's (:data:`SIH_LAG`, fitted on sitl_mock) or (b) the PX4
+    fit; and |J_x| q_max, the largest predicted error whose Newton fixed point fits the rate box (section 4)."""
+    from nrd.control.stability import max_extra_delay, nominal_plant_lag, predictor_linearisation
+
+    rows = ["| plant | controller's actuator model | T (s) | delay margin x / z / yaw (ms) | worst decay rate over the "
+            "matrix (1/s) | worst case | decay, lag x2 + 80 ms (1/s) | x margin, plant matched to PX4's response at "
+            "the critical frequency (ms, Hz) | abs(J_x) q_max (m) |", "|---|---|---|---|---|---|---|---|---|"]
+    lag = {k: PX4_SITL_LAG[k] for k in ("actuator_dead_s", "actuator_tau_s")}
+    for model_name, model in (("SIH_LAG (configs/sih.yaml)", SIH_LAG), ("PX4_SITL_LAG", PX4_SITL_LAG)):
+        for T in horizons_s:
+            cfg = px4_config(T, model)
+            matched, w = matched_rate_plant(cfg, nominal_plant_lag(dataclasses.replace(cfg, **lag)))
+            lm = 1000 * max_extra_delay(cfg, "x", plant=matched)
+            jq = abs(predictor_linearisation(cfg, "x").J) * cfg.rate_limit_radps[1]
+            rows.append(f"| PX4_SITL_LAG | {model_name} | {T:g} | " + " | ".join(_matrix_row(cfg, lag))
+                        + f" | {lm:.0f} at {w / (2 * math.pi):.2f} | {jq:.3f} |")
     return rows
 
 
@@ -307,11 +386,11 @@ def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
     return rows
 
 
-if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation]
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation|px4]
     import sys
 
     tables = {"boundary": boundary_table, "horizon": horizon_table, "blend": blend_table,
-              "perturbation": perturbation_table}
+              "perturbation": perturbation_table, "px4": px4_table}
     for w in sys.argv[1:] or list(tables):
         print("\n".join(tables[w]()))
         print()

@@ -185,3 +185,35 @@ def test_the_schedule_is_off_on_the_nominal_track_and_nr_has_no_schedule():
     finally:
         sim.NRPlusController = orig
     assert max(ctl_blends) == 0.0 and res.max_err_m < 0.01
+
+
+# ------------------------------------------------------------------ PX4's real loops (docs/stability.md section 7)
+
+
+def test_px4_real_loop_margin_at_the_short_horizon():
+    """nr-plus at T 0.3 s on the SIH vehicle with configs/sih.yaml's lag model (SIH_LAG) flying PX4's real rate loop
+    as fitted from PX4's .ulg (PX4_SITL_LAG): x delay margin 28 ms, confirmed by simulating nrd's controller on
+    nrd's point-mass model either side (+-15 %); 80 ms of unmodelled delay diverges.  With the plant matched to
+    PX4's measured frequency response at the critical mode (~1.75 Hz) the margin is 20-21 ms (docs: the stated
+    margin), and the matched plant reproduces the measured |H| and phase there (closed form of the lag)."""
+    from nrd.bench.stability_sim import (PX4_SITL_LAG, PX4_SITL_RATE_RESPONSE, SIH_LAG, Plant, matched_rate_plant,
+                                         px4_config)
+    from nrd.control.stability import nominal_plant_lag
+
+    cfg = px4_config(0.3, SIH_LAG)
+    dead, tau = PX4_SITL_LAG["actuator_dead_s"], PX4_SITL_LAG["actuator_tau_s"]
+    px4 = dataclasses.replace(nominal_plant_lag(cfg), dead_s=dead, tau_s=tau)
+    L_star = max_extra_delay(cfg, "x", plant=px4)
+    assert 0.025 < L_star < 0.031  # 28 ms
+    sim_plant = Plant(dead, tau, cfg.drag_n_per_mps, cfg.mass_kg)
+    for f, grows in ((0.85, False), (1.15, True)):
+        res = simulate(cfg, sim_plant, cmd_delay_s=f * L_star, offset_m=(0.002, 0, 0), duration_s=6.0, diverge_m=0.05)
+        assert (growth_rate_per_s(res) > 0.0) == grows, (f, growth_rate_per_s(res))
+    assert spectral_radius(cfg, "x", px4, extra_delay_s=0.08) > 1.0
+    matched, w = matched_rate_plant(cfg, px4)
+    f_hz, mag, ph = (np.array(c) for c in zip(*PX4_SITL_RATE_RESPONSE))
+    d, k, tq = matched.dead_s[2], matched.thrust_gain, matched.tau_s[2]
+    assert k / math.sqrt(1 + (w * tq) ** 2) == pytest.approx(np.interp(w / (2 * math.pi), f_hz, mag), rel=1e-9)
+    assert math.degrees(-w * d - math.atan(w * tq)) == pytest.approx(np.interp(w / (2 * math.pi), f_hz, ph), abs=1e-6)
+    assert 1.6 < w / (2 * math.pi) < 1.9
+    assert 0.018 < max_extra_delay(cfg, "x", plant=matched) < 0.023  # 21 ms
