@@ -262,6 +262,8 @@ class Daemon:
             dt = self.period_s if jitter_ms < 1000.0 * self.period_s else self.period_s + jitter_ms / 1000.0
             if airborne:
                 held = mission.clock.held_last_s if mission.phase in Phase.AIRBORNE else 0.0
+                if mission.phase in Phase.AIRBORNE and mission.clock.rate != 1.0:
+                    dt *= mission.clock.rate  # the autopilot's time (nrd.flight.clock_hold: its clock's rate)
                 if held != 0.0:  # the mission clock's step: none while held, a little more while paying back
                     dt = max(0.0, dt - held)
                 sp = self.controller.track(tau, dt, self._vehicle_on_mission_clock, ref)

@@ -16,7 +16,15 @@ drift, followed, never held):
            and a stall, once its lag rose more than JITTER_S, holds the JITTER_S it began with too
     give   H -= Lambda - L                      whenever L < Lambda - ABSORB dt - JITTER_S
            (Lambda: the lag the hold accounts for, following L down no faster than ABSORB)
-    tau    = max(tau_prev, t - H)
+    tau    = max(tau_prev, t_r - H)
+
+``t_r`` is the local clock run at the autopilot clock's rate ``k`` (``t_r += k dt``; the link's TIMESYNC skew,
+:attr:`nrd.link.timesync.TimeSync.skew`, ``k = 1`` without one): the vehicle's physics run on the autopilot's
+clock, so the reference does too.  PX4 SITL's lockstep SIH runs at 0.987-0.992x wall time; on the local clock the
+reference ran ~1 % faster than the vehicle, 2 % more acceleration than the input profile predicts (sitl_mock,
+scenario px4_sitl, nr-plus at T 0.3 s, horizontal circle: 0.0113 m at clock 0.991 against 0.0063 m at 1.0).  A real
+autopilot's crystal is within 100 ppm of the companion's: ``k`` is 1 there to 1e-4.  ``k`` is kept within
++-:data:`nrd.telemetry.autopilot_clock.DRIFT_MAX`.
 
 So the hold grows by what the autopilot's lag gains beyond :data:`JITTER_S` (its stamps' jitter; PX4 SITL: 9.6 ms
 at most), and only then; while PX4 stands still it grows with the local clock; a stall beyond doubt is held for
@@ -28,12 +36,12 @@ between the datagrams of one burst), so the hold gives it back at once.  What PX
 loses it never gets back (it does not catch up), and that hold is never paid back: paying it back at the 2 % the
 lag estimate absorbs it with ran the reference 2 % faster than the vehicle for 25 s after a 0.5 s stall, doubling
 nr-plus's error meanwhile (sitl_mock, 0.027 -> 0.055 m).  The mission clock ``tau`` never runs ahead of the local
-clock nor backwards.  With no lag ``tau`` is ``t`` exactly, bit for bit.
+clock run at its rate nor backwards.  With no lag and rate 1 ``tau`` is ``t`` exactly, bit for bit.
 
 The reference, the mission's phases, the tracking error and the controller all run on ``tau``
 (:meth:`ClockHold.reference_time` maps a recent local time, a pose's, onto it), so during a stall the reference
 waits for the vehicle and the controller's input stands still (its ``dt`` is the mission time's: 0 while held), as
-PX4 and its simulator do.  A stall is an episode of the hold changing; it counts (an event, the summary) once the
+PX4 and its simulator do; while it runs, ``dt`` is the autopilot's: :attr:`ClockHold.rate` times the local one).  A stall is an episode of the hold changing; it counts (an event, the summary) once the
 mission clock has held more than ``JITTER_S`` in it, less what it gave back (21 ms of lag on a busy host held 1 ms:
 no stall), and ends once the hold has not changed for :data:`END_S` (PX4 running in bursts is one stall).  Each
 is an event (start, end); :meth:`ClockHold.summary` gives their count, the longest, the reference time held and the
@@ -61,6 +69,8 @@ END_S = 0.25
 ABSORB = DRIFT_MAX
 #: steps kept for :meth:`ClockHold.reference_time` (2.56 s at 100 Hz)
 _HISTORY = 256
+#: a step's "held" below this (s) is the rounding of t_r, not a hold
+_ROUNDING_S = 1e-9
 
 
 @dataclass
@@ -95,6 +105,8 @@ class ClockHold:
         self.lag_s = 0.0  #: the autopilot's lag beyond its lowest since start, at the last step, s
         self.max_lag_s = 0.0
         self.held_last_s = 0.0  #: reference time held in the last step (negative: given back), s
+        self.rate = 1.0  #: the autopilot clock's rate used in the last step (t_r advanced rate x dt)
+        self._slow = 0.0  # t - t_r: what the local clock ran ahead of the autopilot's rate so far, s
         self.stalls: list[ClockStall] = []
         self.events: list[tuple[float, str, dict]] = []  #: (t, "start" | "end", fields), for events.jsonl
         self._top: Optional[float] = None  # the floor F plus JITTER_S (module docstring)
@@ -112,16 +124,22 @@ class ClockHold:
         """The mission clock starts at local time ``t`` (the reference is built): tau = t, nothing held."""
         self.started = True
         self.t = self.tau = float(t)
+        self._slow = 0.0
         self._top, self._low = None, math.inf
 
-    def step(self, t: float, lag_s: float) -> float:
-        """The mission time at local time ``t`` given the autopilot's lag ``lag_s`` (s) (module docstring)."""
+    def step(self, t: float, lag_s: float, rate: float = 1.0) -> float:
+        """The mission time at local time ``t`` given the autopilot's lag ``lag_s`` (s) and its clock's rate
+        ``rate`` against the local one (module docstring)."""
         if not self.started:
             return t
         dt = t - self.t
         if not dt > 0.0:
             self.held_last_s = 0.0
             return self.tau
+        rate = min(max(float(rate), 1.0 - DRIFT_MAX), 1.0 + DRIFT_MAX) if math.isfinite(rate) else 1.0
+        self.rate = rate
+        if rate != 1.0:
+            self._slow += (1.0 - rate) * dt
         lag = lag_s if lag_s > 0.0 else 0.0
         top = lag + self.jitter_s  # F + JITTER_S kept as one number: a lag that stays put never "rises"
         if self._top is None or top < self._top:
@@ -148,12 +166,15 @@ class ClockHold:
         else:
             self._level = min(self._level, max(lag, absorbed))
         tau_prev = self.tau
-        tau = t - self.hold_s
+        t_r = t - self._slow
+        tau = t_r - self.hold_s
         if tau < tau_prev:
             tau = tau_prev
-        if not self._hist and tau < t:
+        if not self._hist and tau != t:
             self._hist.append((self.t, tau_prev))  # the last step with nothing held: the mapping's anchor
-        held = dt - (tau - tau_prev)
+        held = (dt - (1.0 - rate) * dt) - (tau - tau_prev) if rate != 1.0 else dt - (tau - tau_prev)
+        if rate != 1.0 and abs(held) < _ROUNDING_S:
+            held = 0.0  # the rate's own rounding, nothing held
         self.t, self.tau, self.held_last_s = t, tau, held
         if self._hist:
             self._hist.append((t, tau))
@@ -203,8 +224,8 @@ class ClockHold:
 
     @property
     def held_s(self) -> float:
-        """Reference time held now: local minus mission time, s."""
-        return self.t - self.tau
+        """Reference time held now: the local clock at the autopilot's rate minus mission time, s."""
+        return self.t - self._slow - self.tau
 
     @property
     def stall_s(self) -> float:
@@ -236,5 +257,5 @@ class ClockHold:
         the stalls (at most 20)."""
         stalls = self.stalls + ([self._open] if self._open is not None and self._open.confirmed else [])
         return {"count": len(stalls), "longest_s": round(max((s.held_s for s in stalls), default=0.0), 4),
-                "held_s": round(self.t - self.tau, 4), "max_lag_s": round(self.max_lag_s, 4),
+                "held_s": round(self.held_s, 4), "max_lag_s": round(self.max_lag_s, 4),
                 "stalls": [s.to_dict() for s in stalls[:20]]}

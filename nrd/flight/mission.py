@@ -256,11 +256,13 @@ class Mission:
 
     def _clock_step(self, t: float, vehicle) -> None:
         """The mission clock's tick: stepped in the airborne phases, with the autopilot's lag from the state cache
-        (``vehicle.autopilot_clock``: its stamps; none, no lag); its stalls go to :attr:`events`."""
+        (``vehicle.autopilot_clock``: its stamps; none, no lag) and its clock's rate (``vehicle.autopilot_rate()``:
+        TIMESYNC's skew; none, 1); its stalls go to :attr:`events`."""
         clock = self.clock
         if self.phase in Phase.AIRBORNE:
             ac = getattr(vehicle, "autopilot_clock", None)
-            clock.step(t, ac.lag_s(t) if ac is not None else 0.0)
+            rate = getattr(vehicle, "autopilot_rate", None)
+            clock.step(t, ac.lag_s(t) if ac is not None else 0.0, rate() if callable(rate) else 1.0)
         else:
             clock.finish()
         if clock.events:

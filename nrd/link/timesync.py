@@ -14,10 +14,20 @@ opposite sign, **remote - local**: ``tc1 - (ts1 + now) / 2``, so
 and a reply made ``p`` after arrival, the estimate is off by ``(a + p - b) / 2``:
 only round trips shorter than ``max_rtt_s`` (10 ms, as PX4) are used.
 
+Skew: the two clocks need not run at the same rate (PX4 SITL's lockstep SIH runs at 0.987-0.992x wall
+time: its offset falls 8-13 ms per second), so the offset is a line, not a constant:
+``offset(t) = m_new + k (t - t_new)``, with ``m_new``/``t_new`` the medians of the offsets and of the
+(mid-round-trip) times of the newer half of the window, ``m_old``/``t_old`` those of the older half and the skew
+``k = (m_new - m_old) / (t_new - t_old)`` (kept within +-:data:`MAX_SKEW`; 0 until both halves hold
+:data:`SKEW_MIN_SAMPLES` samples ``SKEW_MIN_SPAN_S`` apart).  Two medians keep the median's robustness: each is
+within ``w`` of the true line when every sample is (``w``: the worst (a - b)/2 of the module docstring), so
+``|k - k_true| <= 2 w / (t_new - t_old)``.  A constant median of a 2 s window lags a 1 % skew by 10 ms (measured
+on PX4 SITL: pose ages 10 ms wrong, nr-plus's latency compensation 2x worse on the horizontal circle).
+
 Robustness: replies are matched to our own outstanding requests by ``ts1`` (a
-reply to another node's request on a shared link is ignored); the offset is the
-median of the last ``window`` good samples; a good sample more than
-``reset_threshold_s`` from that median is an outlier, and ``max_consecutive_outliers``
+reply to another node's request on a shared link is ignored); the offset is
+fitted to the last ``window`` good samples; a good sample more than
+``reset_threshold_s`` from that fit's value at its time is an outlier, and ``max_consecutive_outliers``
 in a row mean the remote clock jumped (reboot): the window restarts from them.
 ``converged`` once ``min_samples`` good samples are in the window.  :meth:`TimeSync.restart` empties
 the window at once when the caller has seen the remote clock jump by other means (the autopilot's
@@ -32,10 +42,18 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Optional
 
-__all__ = ["TimeSync", "TimesyncSample", "ns_from_s", "MAX_RTT_S"]
+__all__ = ["TimeSync", "TimesyncSample", "ns_from_s", "MAX_RTT_S", "MAX_SKEW", "SKEW_MIN_SAMPLES",
+           "SKEW_MIN_SPAN_S"]
 
 #: PX4 uses only round trips below 10 ms (PX4_MAVLINK.md)
 MAX_RTT_S = 0.010
+#: the largest clock-rate difference fitted (s per s): the autopilot clock's drift bound
+#: (:data:`nrd.telemetry.autopilot_clock.DRIFT_MAX`, 2 %); a faster change is a step, not a skew
+MAX_SKEW = 0.02
+#: samples each half of the window needs before a skew is fitted
+SKEW_MIN_SAMPLES = 4
+#: the least time between the two halves' median times for a skew fit, s
+SKEW_MIN_SPAN_S = 0.5
 
 
 def ns_from_s(t_s: float) -> int:
@@ -79,6 +97,8 @@ class TimeSync:
         self.request_timeout_s = float(request_timeout_s)
         self.answer_requests = bool(answer_requests)
         self._offsets: deque[float] = deque(maxlen=int(window))
+        self._times: deque[float] = deque(maxlen=int(window))  # mid-round-trip local times of _offsets, s
+        self._fit: Optional[tuple[float, float, float]] = None  # (t_new, m_new, k) of the window (module docstring)
         self._rtts: deque[float] = deque(maxlen=int(window))
         self._rtts_all: deque[float] = deque(maxlen=int(window))
         self._outstanding: dict[int, float] = {}  # ts1 ns -> local send time s
@@ -133,19 +153,19 @@ class TimeSync:
         rtt_s = (now_ns - ts1_ns) * 1e-9
         offset_s = (2 * tc1_ns - ts1_ns - now_ns) * 0.5e-9
         t = now_ns * 1e-9 if t_local_s is None else t_local_s
+        t_mid = t - 0.5 * rtt_s  # the local time the remote clock read tc1 at (symmetric delays)
         c = self.counters
         good = 0.0 <= rtt_s < self.max_rtt_s
         if rtt_s >= 0.0:
             self._rtts_all.append(rtt_s)
         if not good:
             c["rejected_rtt"] += 1
-        elif len(self._offsets) >= self.min_samples and abs(offset_s - self.offset_s) > self.reset_threshold_s:
+        elif len(self._offsets) >= self.min_samples and abs(offset_s - self.offset_at(t_mid)) > self.reset_threshold_s:
             good = False
             c["outliers"] += 1
             self._outliers += 1
             if self._outliers >= self.max_consecutive_outliers:
-                self._offsets.clear()
-                self._rtts.clear()
+                self._clear()
                 self._outliers = 0
                 c["resets"] += 1
                 good = True
@@ -153,7 +173,9 @@ class TimeSync:
             self._outliers = 0
         if good:
             self._offsets.append(offset_s)
+            self._times.append(t_mid)
             self._rtts.append(rtt_s)
+            self._refit()
             c["good"] += 1
         self.last = TimesyncSample(t, rtt_s, offset_s, good)
         return self.last
@@ -162,18 +184,49 @@ class TimeSync:
         """The remote clock jumped (the caller saw it in the autopilot's stamps): every sample so far measured
         another offset or round trip, so the window starts again (unconverged until ``min_samples`` new ones;
         :func:`pose_time_s` meanwhile maps by the receive time).  Outstanding requests stay matchable."""
-        self._offsets.clear()
-        self._rtts.clear()
+        self._clear()
         self._rtts_all.clear()
         self._outliers = 0
         self.counters["restarts"] += 1
+
+    def _clear(self) -> None:
+        self._offsets.clear()
+        self._times.clear()
+        self._rtts.clear()
+        self._fit = None
+
+    def _refit(self) -> None:
+        """The window's line (module docstring "Skew"): medians of its two halves (the newer one holding the odd
+        sample), their slope within +-MAX_SKEW; a constant (k = 0) until both halves are big and far enough apart."""
+        offs, times = list(self._offsets), list(self._times)
+        half = len(offs) // 2
+        t_new, m_new = statistics.median(times[half:]), statistics.median(offs[half:])
+        k = 0.0
+        if half >= SKEW_MIN_SAMPLES:
+            t_old, m_old = statistics.median(times[:half]), statistics.median(offs[:half])
+            if t_new - t_old >= SKEW_MIN_SPAN_S:
+                k = min(max((m_new - m_old) / (t_new - t_old), -MAX_SKEW), MAX_SKEW)
+        self._fit = (t_new, m_new, k)
 
     # ------------------------------------------------------------------ estimate
 
     @property
     def offset_s(self) -> Optional[float]:
-        """Median remote - local offset of the recent good samples (None before the first)."""
-        return statistics.median(self._offsets) if self._offsets else None
+        """Remote - local offset at the newest good sample's time, from the window's line (module docstring;
+        the median of the recent good samples while no skew is fitted); None before the first."""
+        return self.offset_at(self._times[-1]) if self._times else None
+
+    def offset_at(self, t_local_s: float) -> float:
+        """Remote - local offset at local time ``t_local_s``: ``m_new + k (t - t_new)`` (module docstring)."""
+        if self._fit is None:
+            raise RuntimeError("TIMESYNC has no good sample yet")
+        t_new, m_new, k = self._fit
+        return m_new + k * (float(t_local_s) - t_new)
+
+    @property
+    def skew(self) -> float:
+        """The fitted rate of the offset (s per s): the remote clock's rate minus 1 (0 while not fitted)."""
+        return self._fit[2] if self._fit is not None else 0.0
 
     @property
     def rtt_s(self) -> Optional[float]:
@@ -200,18 +253,16 @@ class TimeSync:
         return len(self._offsets) >= self.min_samples
 
     def remote_from_local(self, t_local_s: float) -> float:
-        """Autopilot time of a local time (needs an estimate)."""
-        off = self.offset_s
-        if off is None:
-            raise RuntimeError("TIMESYNC has no good sample yet")
-        return float(t_local_s) + off
+        """Autopilot time of a local time (needs an estimate): ``t + offset(t)``."""
+        return float(t_local_s) + self.offset_at(t_local_s)
 
     def local_from_remote(self, t_remote_s: float) -> float:
-        """Local time of an autopilot timestamp (e.g. Pose.t_sample_s), for sample-age measurements."""
-        off = self.offset_s
-        if off is None:
+        """Local time of an autopilot timestamp (e.g. Pose.t_sample_s), for sample-age measurements: the ``t``
+        with ``t + offset(t) = t_remote``, i.e. ``(t_remote - m_new + k t_new) / (1 + k)``."""
+        if self._fit is None:
             raise RuntimeError("TIMESYNC has no good sample yet")
-        return float(t_remote_s) - off
+        t_new, m_new, k = self._fit
+        return (float(t_remote_s) - m_new + k * t_new) / (1.0 + k)
 
 
 

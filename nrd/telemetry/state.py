@@ -389,6 +389,14 @@ class VehicleState:
         if provider == self.pose_source:
             self._stamp("attitude", float(t_recv))
 
+    def autopilot_rate(self) -> float:
+        """The autopilot clock's rate against the local one: 1 + the link's TIMESYNC skew
+        (:attr:`nrd.link.timesync.TimeSync.skew`; PX4 SITL's lockstep SIH ~0.991), 1.0 until that has converged."""
+        ts = self._link_timesync
+        if ts is None or not getattr(ts, "converged", False):
+            return 1.0
+        return 1.0 + float(getattr(ts, "skew", 0.0))
+
     def pose_time_s(self, pose: Optional[Pose] = None, default_latency_s: float = 0.0) -> float:
         """The daemon-clock time ``pose`` (default: ``self.pose``) describes, mapped by the source that made it
         (PX4: TIMESYNC, :func:`nrd.link.timesync.pose_time_s`); never later than its receive time."""

@@ -144,3 +144,17 @@ def test_a_step_restarts_the_link_timesync_and_a_reboot_starts_the_estimate_agai
         state._observe_stamp(t0 + 0.01 * k, 0.5 + 0.01 * k)
     assert state.counters["autopilot_reboots"] == 1
     assert state.autopilot_clock.lag_s(t0 + 0.04) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_autopilot_rate_is_one_plus_the_link_timesync_skew():
+    """The mission clock's rate (nrd.flight.clock_hold): 1 without a converged TIMESYNC, else 1 + its fitted skew
+    (a remote clock at 0.991x: remote = 0.991 local + D, symmetric 1 ms delays)."""
+    state = VehicleState(clock=SimpleNamespace(now=lambda: 0.0))
+    assert state.autopilot_rate() == 1.0
+    ts = TimeSync()
+    state.set_link_timesync(ts)
+    assert state.autopilot_rate() == 1.0
+    for k in range(30):
+        t0 = 100.0 + 0.1 * k
+        ts.add_sample(int(round((7.0 + 0.991 * (t0 + 0.001)) * 1e9)), int(round(t0 * 1e9)), int(round((t0 + 0.002) * 1e9)))
+    assert ts.converged and state.autopilot_rate() == pytest.approx(0.991, abs=1e-6)

@@ -213,3 +213,50 @@ def test_a_half_second_freeze_on_a_drifting_px4_is_held_for_its_length():
     ticks, h = _fly(_px4_stamps(0.991, 20.0, freeze=(10.0, 0.5)))
     s = h.summary()
     assert s["count"] == 1 and abs(s["held_s"] - 0.5) < 0.008 + 0.001 and h.stall_s == 0.0
+
+
+# --- the autopilot clock's rate (TIMESYNC skew): the reference runs on the vehicle's time ---------------------------
+
+
+@pytest.mark.parametrize("rate", [0.991, 0.987, 1.005])
+def test_at_the_autopilot_s_rate_the_mission_clock_advances_rate_x_local_time(rate):
+    """tau = t0 + rate (t - t0) with nothing held (the closed form of t_r += rate dt); the controller's dt is the
+    autopilot's (held_last_s 0: the rate is no hold) and no stall is ever reported."""
+    h = ClockHold()
+    t0 = 100.0
+    h.start(t0)
+    for k in range(1, 2001):
+        t = t0 + k * DT
+        tau = h.step(t, 0.0, rate)
+        assert tau == pytest.approx(t0 + rate * (t - t0), abs=1e-9) and h.held_last_s == 0.0
+    assert h.rate == rate and h.summary()["count"] == 0 and h.held_s == pytest.approx(0.0, abs=1e-9)
+    # a pose 30 ms old maps onto the mission clock at the same rate (interpolated between steps)
+    assert h.reference_time(t - 0.03) == pytest.approx(t0 + rate * (t - 0.03 - t0), abs=1e-9)
+
+
+def test_the_rate_is_kept_within_the_drift_bound_and_a_bad_one_is_ignored():
+    from nrd.telemetry.autopilot_clock import DRIFT_MAX
+
+    h = ClockHold()
+    h.start(0.0)
+    h.step(1.0, 0.0, 0.5)
+    assert h.rate == 1.0 - DRIFT_MAX and h.tau == pytest.approx(1.0 - DRIFT_MAX)
+    h.step(2.0, 0.0, math.nan)
+    assert h.rate == 1.0 and h.tau == pytest.approx(2.0 - DRIFT_MAX)
+
+
+def test_a_freeze_on_a_drifting_px4_is_held_with_the_rate_followed():
+    """0.991x with a 0.5 s freeze: the rate and the hold add up, tau = t0 + 0.991 (t - t0) - 0.5 after it."""
+    stamps = _px4_stamps(0.991, 20.0, freeze=(10.0, 0.5))
+    ac, h = AutopilotClock(), ClockHold()
+    i, t = 0, stamps[0][0]
+    t0 = t
+    h.start(t)
+    while i < len(stamps):
+        t += DT
+        while i < len(stamps) and stamps[i][0] <= t:
+            ac.observe(*stamps[i])
+            i += 1
+        tau = h.step(t, ac.lag_s(t), 0.991)
+    assert h.summary()["count"] == 1
+    assert tau == pytest.approx(t0 + 0.991 * (t - t0) - 0.5, abs=0.01)

@@ -160,17 +160,100 @@ def test_bad_parameters():
 @given(D=st.floats(-1e6, 1e6), delays=st.lists(st.tuples(st.floats(0.0, 0.006), st.floats(0.0, 0.006)), min_size=1,
                                                 max_size=30))
 def test_estimate_error_is_bounded_by_half_the_round_trip(D, delays):
-    """Each sample errs by (a - b)/2 with |(a - b)/2| <= rtt/2; the median of such samples is within that bound too."""
+    """Each sample errs by (a - b)/2 with |(a - b)/2| <= rtt/2 =: w at most; the median of such samples is within
+    w too, and with a skew fitted (two half-window medians, each within w: the skew within 2 w / (t_new - t_old))
+    the offset at the newest sample within w (1 + 2 (t_last - t_new) / (t_new - t_old))."""
+    import statistics
+
+    from nrd.link.timesync import SKEW_MIN_SAMPLES, SKEW_MIN_SPAN_S
+
     ts = TimeSync(min_samples=1, window=30)
     t = 1000.0
     worst = 0.0
+    times = []
     for a, b in delays:
         exchange(ts, t, D, a, b)
         if a + b < MAX_RTT_S:
             worst = max(worst, abs(a - b) / 2.0)
+            times.append(t + (a + b) / 2.0)
         t += 0.1
     if ts.offset_s is None:
         assert all(a + b >= MAX_RTT_S - 2e-9 for a, b in delays)
     else:
-        assert abs(ts.offset_s - D) <= worst + 1e-6  # + float rounding of |D| up to 1e6 s in ns
+        bound, half = worst, len(times) // 2
+        if ts.skew != 0.0 and half >= SKEW_MIN_SAMPLES:
+            t_new, t_old = statistics.median(times[half:]), statistics.median(times[:half])
+            assert t_new - t_old >= SKEW_MIN_SPAN_S
+            bound = worst * (1.0 + 2.0 * (times[-1] - t_new) / (t_new - t_old))
+        assert abs(ts.offset_s - D) <= bound + 1e-6  # + float rounding of |D| up to 1e6 s in ns
         assert 0.0 <= ts.rtt_s < MAX_RTT_S
+
+
+def skewed_exchange(ts: TimeSync, t0: float, rate: float, D: float, a: float, b: float):
+    """A round trip with a remote clock remote(t) = D + rate t (local t): it reads tc1 at local t0 + a."""
+    req = ts.request(t0)
+    ts.on_timesync(ns_from_s(D + rate * (t0 + a)), req["ts1"], t0 + a + b)
+
+
+@pytest.mark.parametrize("rate", [0.991, 0.987, 1.0, 1.004])
+def test_a_clock_at_another_rate_is_followed_without_lag(rate):
+    """PX4 SITL's clock runs at 0.987-0.992x: the true offset remote - local at t is D + (rate - 1) t.  A constant
+    (the median of a 2 s window) lags it by (1 - rate) x 1 s = 9 ms at 0.991x; the fitted line is exact (symmetric
+    delays, ns rounding only)."""
+    ts = TimeSync()
+    D = 1234.0
+    for k in range(40):
+        skewed_exchange(ts, 100.0 + 0.1 * k, rate, D, 0.0015, 0.0015)
+    t = 100.0 + 0.1 * 39 + 0.05
+    assert ts.skew == pytest.approx(rate - 1.0, abs=1e-7)
+    assert ts.offset_at(t) == pytest.approx(D + (rate - 1.0) * t, abs=1e-7)
+    assert ts.remote_from_local(t) == pytest.approx(D + rate * t, abs=1e-7)
+    assert ts.local_from_remote(D + rate * t) == pytest.approx(t, abs=1e-7)
+    import statistics
+    lagging = statistics.median(D + (rate - 1.0) * (100.0 + 0.1 * k + 0.0015) for k in range(20, 40))
+    assert abs(lagging - (D + (rate - 1.0) * t)) == pytest.approx(abs(rate - 1.0) * 1.05, rel=0.05)
+
+
+def test_skew_is_kept_within_the_drift_bound_and_needs_a_span():
+    """A 5 % rate difference is no drift (MAX_SKEW 2 %); a window of 0.1 s spacing needs 8 samples before a skew."""
+    from nrd.link.timesync import MAX_SKEW, SKEW_MIN_SAMPLES
+
+    ts = TimeSync(reset_threshold_s=10.0)
+    for k in range(2 * SKEW_MIN_SAMPLES - 1):
+        skewed_exchange(ts, 10.0 + 0.1 * k, 0.95, 0.0, 0.001, 0.001)
+        assert ts.skew == 0.0
+    for k in range(2 * SKEW_MIN_SAMPLES - 1, 30):
+        skewed_exchange(ts, 10.0 + 0.1 * k, 0.95, 0.0, 0.001, 0.001)
+    assert ts.skew == -MAX_SKEW
+
+
+@settings(max_examples=200, deadline=None)
+@given(rate=st.floats(0.985, 1.015), delays=st.lists(st.tuples(st.floats(0.0, 0.004), st.floats(0.0, 0.004)),
+                                                      min_size=1, max_size=30))
+def test_skewed_estimate_error_is_bounded(rate, delays):
+    """Every sample's offset errs by w_i = (a_i - b_i)/2 (rate x a_i - a_i ~ 0 more); each half's median within
+    w = max |w_i| of the line, so the fitted skew within 2 w / (t_new - t_old) and the offset at the newest sample
+    within w (1 + 2 (t_last - t_new) / (t_new - t_old)) -- or within w of the median with no skew fitted."""
+    import statistics
+
+    from nrd.link.timesync import SKEW_MIN_SAMPLES, SKEW_MIN_SPAN_S
+
+    ts = TimeSync(min_samples=1, window=30)
+    D, t0 = 50.0, 1000.0
+    times, w = [], 0.0
+    for k, (a, b) in enumerate(delays):
+        t = t0 + 0.1 * k
+        skewed_exchange(ts, t, rate, D, a, b)
+        times.append(t + (a + b) / 2.0)  # the mid-round-trip time the estimator assigns
+        w = max(w, abs(a - b) / 2.0 + abs(rate - 1.0) * (a + b))
+    t_last = times[-1]
+    truth = D + (rate - 1.0) * t_last
+    half = len(times) // 2
+    bound = w
+    if half >= SKEW_MIN_SAMPLES:
+        t_new, t_old = statistics.median(times[half:]), statistics.median(times[:half])
+        if t_new - t_old >= SKEW_MIN_SPAN_S:
+            bound = w * (1.0 + 2.0 * (t_last - t_new) / (t_new - t_old)) + abs(rate - 1.0) * (t_last - t_new)
+    if ts.skew == 0.0:  # a constant: off by the skew over the window too
+        bound = w + abs(rate - 1.0) * (t_last - t0)
+    assert abs(ts.offset_s - truth) <= bound + 1e-6
