@@ -58,6 +58,8 @@ from typing import Any, Callable, Mapping, Optional
 
 import numpy as np
 
+from nrd.trajectories.base import output_at
+
 __all__ = ["Cell", "CELLS", "QUICK_CELLS", "CONTROLLERS", "EXPECTED", "StepTrajectory", "cell_trajectory",
            "cell_scenario", "run_cell", "run_robustness", "render_markdown"]
 
@@ -189,6 +191,13 @@ class StepTrajectory:
     def sample(self, t_s: float):
         s = self.inner.sample(t_s)
         return dataclasses.replace(s, pos_ned_m=np.asarray(s.pos_ned_m, dtype=float) + self._offset(t_s))
+
+    def output_at(self, t_s: float) -> tuple[float, float, float, float]:
+        """r(t) with the step (the inner's ``output_at`` would be found through ``__getattr__`` without it: the
+        tracking error measured against the un-stepped reference)."""
+        x, y, z, yaw = output_at(self.inner, t_s)
+        o = self._offset(t_s)
+        return (x + float(o[0]), y + float(o[1]), z + float(o[2]), yaw)
 
 
 def cell_trajectory(cell: Cell, disturb_after_s: float = DISTURB_AFTER_S):

@@ -147,6 +147,13 @@ def test_step_trajectory_and_cell_inputs():
     np.testing.assert_allclose(st.sample(3.99).pos_ned_m, (0.0, 0.0, -1.25))
     np.testing.assert_allclose(st.sample(4.0).pos_ned_m, (0.5, 0.0, -1.25))
     np.testing.assert_allclose(st.derivative_stack(4.0)[0, :3], (0.5, 0.0, -1.25))
+    # the daemon's tracking error reads output_at (trajectories.base): the stepped reference, not the inner's
+    from nrd.trajectories.base import output_at
+
+    np.testing.assert_allclose(output_at(st, 3.99), (0.0, 0.0, -1.25, 0.0))
+    np.testing.assert_allclose(output_at(st, 4.0), (0.5, 0.0, -1.25, 0.0))
+    np.testing.assert_allclose(output_at(cell_trajectory(CELLS["offset_start"]), 0.0)[:3],
+                               np.asarray(output_at(make_trajectory("circle_horizontal"), 0.0)[:3]) + (0.5, 0.0, 0.0))
     off = cell_trajectory(CELLS["offset_start"])
     base = make_trajectory("circle_horizontal")
     np.testing.assert_allclose(off.sample(0.0).pos_ned_m - base.sample(0.0).pos_ned_m, (0.5, 0.0, 0.0))
