@@ -31,8 +31,10 @@ from nrd.control.reference_inputs import ReferenceInputs
 from nrd.core.frames import GRAVITY_MPS2
 from nrd.trajectories import make_trajectory
 
-__all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "growth_rate_per_s", "px4_config",
-           "matched_rate_plant", "px4_table", "SIH_LAG", "PX4_SITL_RATE_RESPONSE", "PX4_SITL_LAG", "SIH_VEHICLE"]
+__all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "issue11_config", "growth_rate_per_s",
+           "px4_config", "matched_rate_plant", "px4_table", "thrust_gain_table", "thrust_gain_rows",
+           "thrust_gain_bandwidth_limit", "estimator_slowest_root", "SIH_LAG", "PX4_SITL_RATE_RESPONSE",
+           "PX4_SITL_LAG", "SIH_VEHICLE"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +70,16 @@ def nr_plus_config(**over) -> NRConfig:
     return dataclasses.replace(NRConfig(), **kw)
 
 
+#: what sections 2-7 of docs/stability.md analysed (issue #11): the T 0.6 s default, no middle rung, no thrust-gain
+#: estimator (the defaults moved on in #24: T 0.3 s, the 0.6 s rung, the estimator at 1 rad/s; section 8)
+ISSUE11 = dict(horizon_s=0.6, mid_error_horizon_s=0.0, thrust_gain_radps=0.0)
+
+
+def issue11_config(**over) -> NRConfig:
+    """:func:`nr_plus_config` with :data:`ISSUE11` first: the tables and tests of sections 2-7."""
+    return nr_plus_config(**{**ISSUE11, **over})
+
+
 def nominal_plant(cfg: NRConfig, **over) -> Plant:
     """The plant the config believes in (its lag, drag and mass)."""
     p = Plant(tuple(cfg.actuator_dead_s), tuple(cfg.actuator_tau_s), tuple(cfg.drag_n_per_mps), cfg.mass_kg)
@@ -100,7 +112,9 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
              yaw_offset_rad: float = 0.0, cmd_delay_s: float = 0.0, pose_delay_s: float = 0.0,
              on_reference: bool = True, paper: bool = False, substeps: int = 10, settle_tol_m: float = 0.05,
              tail_s: float = 2.0, diverge_m: float = 3.0, t0: float = 0.0) -> SimResult:
-    """Fly ``cfg`` against ``plant`` (module docstring).
+    """Fly ``cfg`` against ``plant`` (module docstring).  The thrust sent is u / k_hat with the controller's
+    thrust-gain estimate (``cfg.thrust_gain_radps``; :mod:`nrd.control.thrust_gain`), as ``--controller nr-plus``
+    sends it; ``extra``: k_hat and the z error per tick, the offset integral at the end.
 
     ``traj`` (default: hover at (0, 0, -1.25)); the vehicle starts at the reference at ``t0``
     (``on_reference``: its velocity too, tilted as the hover-linear flatness says; else at rest,
@@ -127,7 +141,7 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
     n_pose = int(round(pose_delay_s / dt))
     past = [list(x)] * (n_pose + 1)
     n = int(round(duration_s / dt))
-    ts, es = [], []
+    ts, es, khat, zs = [], [], [], []
     sat = 0
     peak = 0.0
     diverged = False
@@ -142,7 +156,9 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
         if any(e != 0.0 for e in step.eta[1:]):
             sat += 1
         peak = max(peak, max(abs(v) for v in step.u[1:]))
-        act.command(t + cmd_delay_s, step.u)
+        k_hat = 1.0 if paper else ctl.thrust_gain  # the thrust-gain estimator's (1 without it): send u / k_hat
+        act.command(t + cmd_delay_s, (step.u[0] / k_hat, *step.u[1:]))
+        khat.append(k_hat)
         for j in range(substeps):
             w = act.applied(t + (j + 0.5) * h)
             x = _rk4(x, w, h, plant.mass_kg, kd, plant.thrust_gain)
@@ -151,6 +167,7 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
         e = math.sqrt(sum((a - b) ** 2 for a, b in zip(x[:3], r)))
         ts.append(t + dt - t0)
         es.append(e)
+        zs.append(x[2] - r[2])
         if not math.isfinite(e) or e > diverge_m:
             diverged = True
             break
@@ -164,7 +181,9 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
         settle = float(ts[above[-1]]) if above[-1] + 1 < len(ts) else math.inf
     tail = es[ts > ts[-1] - tail_s] if len(ts) else es
     rmse = float(np.sqrt(np.mean(tail ** 2))) if not diverged and len(tail) else math.inf
-    return SimResult(ts, es, diverged, float(es.max()) if len(es) else 0.0, settle, rmse, sat / max(1, len(es)), peak)
+    return SimResult(ts, es, diverged, float(es.max()) if len(es) else 0.0, settle, rmse, sat / max(1, len(es)), peak,
+                     extra={"k_hat": np.asarray(khat), "z_err_m": np.asarray(zs),
+                            "integral_m": None if paper else tuple(ctl.z)})
 
 
 def growth_rate_per_s(res: SimResult, skip_s: float = 1.0) -> float:
@@ -219,7 +238,7 @@ def boundary_table() -> list[str]:
     for name, over, T, Ls in (("x500v2_paper", {}, 0.3, (0.030, 0.045, 0.052, 0.060)),
                               ("sih_quadx", SIH_LAG, 0.3, (0.015, 0.024, 0.029, 0.035)),
                               ("x500v2_paper", {}, 0.6, (0.120, 0.130, 0.142, 0.150))):
-        cfg = nr_plus_config(horizon_s=T, large_error_horizon_s=0.0, **over)
+        cfg = issue11_config(horizon_s=T, large_error_horizon_s=0.0, **over)
         Ls_star = max_extra_delay(cfg, "x")
         for L in Ls:
             pred = growth_per_s(cfg, "x", extra_delay_s=L)
@@ -236,7 +255,7 @@ def horizon_table() -> list[str]:
             "decay, lag x2 + 80 ms (1/s) |", "|---|---|---|---|---|---|"]
     for name, over in (("x500v2_paper", {}), ("sih_quadx", SIH_LAG)):
         for T in (0.3, 0.4, 0.5, 0.6, 0.8):
-            cfg = nr_plus_config(horizon_s=T, large_error_horizon_s=0.0, **over)
+            cfg = issue11_config(horizon_s=T, large_error_horizon_s=0.0, **over)
             rows.append(f"| {name} | {T:g} | " + " | ".join(_matrix_row(cfg)) + " |")
     return rows
 
@@ -268,15 +287,15 @@ def _matrix_row(cfg: NRConfig, plant_lag: Optional[dict] = None) -> list[str]:
 def px4_config(horizon_s: float, model: dict) -> NRConfig:
     """nr-plus on the SIH vehicle (:data:`SIH_VEHICLE`) at ``horizon_s``, the blend off, the actuator model ``model``
     (:data:`SIH_LAG`: configs/sih.yaml's, or :data:`PX4_SITL_LAG`)."""
-    return nr_plus_config(horizon_s=horizon_s, large_error_horizon_s=0.0, **SIH_VEHICLE, **model)
+    return issue11_config(horizon_s=horizon_s, large_error_horizon_s=0.0, **SIH_VEHICLE, **model)
 
 
 def matched_rate_plant(cfg: NRConfig, plant, response=PX4_SITL_RATE_RESPONSE, iterations: int = 4):
     """(plant, w): ``plant`` (a :class:`nrd.control.stability.PlantLag`) with the p, q dead time and a rate gain that
     reproduce the measured rate-loop response |H| e^(j phi) at w, the frequency of the x loop's critical mode (the
     eigenvalue on the unit circle at the delay margin), keeping the lag tau: k / sqrt(1 + (w tau)^2) = |H|,
-    -w d - atan(w tau) = phi.  The rate gain is the plant's thrust gain (x/y: thrust x tilt is what the rate
-    integrates into; this plant is for the x/y channels only).  Iterated: w moves with the plant."""
+    -w d - atan(w tau) = phi.  The rate gain is the plant's ``rate_gain`` (x/y channels only; not a thrust gain,
+    which the thrust-gain estimator would remove).  Iterated: w moves with the plant."""
     from nrd.control.stability import closed_loop_matrix, max_extra_delay
 
     f, mag, ph = (np.asarray(c, float) for c in zip(*response))
@@ -292,7 +311,7 @@ def matched_rate_plant(cfg: NRConfig, plant, response=PX4_SITL_RATE_RESPONSE, it
         phi = math.radians(float(np.interp(w / (2 * math.pi), f, ph)))
         d = (-phi - math.atan(w * tau)) / w
         p = dataclasses.replace(plant, dead_s=(plant.dead_s[0], d, d, plant.dead_s[3]),
-                                thrust_gain=plant.thrust_gain * m * math.sqrt(1.0 + (w * tau) ** 2))
+                                rate_gain=plant.rate_gain * m * math.sqrt(1.0 + (w * tau) ** 2))
     return p, w
 
 
@@ -317,10 +336,85 @@ def px4_table(horizons_s=(0.3, 0.4, 0.5, 0.6)) -> list[str]:
     return rows
 
 
+THRUST_GAIN_BANDWIDTHS = (0.0, 0.5, 1.0, 2.0, 4.0)
+
+
+def _rate(F) -> float:
+    """-ln rho(F) / dt at dt 10 ms: the slowest mode's decay rate (1/s; > 0 decays)."""
+    return -math.log(float(np.max(np.abs(np.linalg.eigvals(F))))) / 0.01
+
+
+def thrust_gain_rows(w_radps: float, horizon_s: float = 0.3, model: dict = PX4_SITL_LAG) -> dict:
+    """The z channel of nr-plus on the SIH vehicle with the thrust-gain estimator at ``w_radps`` (0 = off), plant =
+    controller's model = ``model`` (PX4's real loop): decay rate (1/s) per mass / thrust case, the worst over the
+    whole matrix (with 0/20/40/80 ms on the nominal plant), the z delay margin (ms) nominal / mass x0.8 / x1.2, and
+    the x channel's worst over the mass / thrust cases."""
+    from nrd.control.stability import closed_loop_matrix, max_extra_delay, predictor_linearisation, robustness_plants
+
+    cfg = dataclasses.replace(px4_config(horizon_s, model), thrust_gain_radps=float(w_radps))
+    plants = dict(robustness_plants(cfg))
+    cases = ("nominal", "mass x0.8", "mass x1.2", "thrust x0.85", "thrust x1.15")
+    lz, lx = predictor_linearisation(cfg, "z"), predictor_linearisation(cfg, "x")
+    rates = {c: _rate(closed_loop_matrix(cfg, "z", plants[c], lin=lz)) for c in cases}
+    worst, where = math.inf, None
+    for name, p in plants.items():
+        for L in ((0.0, 0.02, 0.04, 0.08) if name == "nominal" else (0.0,)):
+            r = _rate(closed_loop_matrix(cfg, "z", p, L, lin=lz))
+            if r < worst:
+                worst, where = r, f"{name}, {1000 * L:.0f} ms"
+    margins = [1000 * max_extra_delay(cfg, "z", plant=plants[c], hi_s=0.5) for c in ("nominal", "mass x0.8", "mass x1.2")]
+    x_worst = min(_rate(closed_loop_matrix(cfg, "x", plants[c], lin=lx)) for c in cases)
+    return dict(rates=rates, worst=worst, where=where, margins_ms=margins, x_worst=x_worst)
+
+
+def estimator_slowest_root(w_radps: float, k: float) -> float:
+    """Decay rate (1/s) of the estimator's slower pole with a matched lag model: s^2 + 2 w s + w^2 / k^2 = 0 (the
+    error e = v - v_hat and k_hat linearised at k_hat = k; docs/stability.md section 8)."""
+    return w_radps * (1.0 - math.sqrt(1.0 - 1.0 / (k * k))) if k > 1.0 else w_radps
+
+
+def thrust_gain_bandwidth_limit(delay_s: float = 0.08, plant_mass_factor: float = 1.0, lo: float = 0.5,
+                                hi: float = 20.0, tol: float = 0.01) -> float:
+    """The estimator bandwidth (rad/s) at which the z loop (T 0.3 s, PX4_SITL_LAG) with ``delay_s`` of unmodelled
+    delay reaches rho = 1 (bisection in [lo, hi]; inf if stable at hi, lo if unstable at lo)."""
+    from nrd.control.stability import closed_loop_matrix, nominal_plant_lag, predictor_linearisation
+
+    cfg0 = px4_config(0.3, PX4_SITL_LAG)
+    lin = predictor_linearisation(cfg0, "z")
+    plant = dataclasses.replace(nominal_plant_lag(cfg0), mass_kg=plant_mass_factor * cfg0.mass_kg)
+
+    def stable(w):
+        return _rate(closed_loop_matrix(dataclasses.replace(cfg0, thrust_gain_radps=w), "z", plant, delay_s,
+                                        lin=lin)) > 0.0
+
+    if stable(hi):
+        return math.inf
+    if not stable(lo):
+        return lo
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def thrust_gain_table(bandwidths=THRUST_GAIN_BANDWIDTHS) -> list[str]:
+    """Table 6 of docs/stability.md (:func:`thrust_gain_rows` per bandwidth)."""
+    rows = ["| w (rad/s) | z decay: nominal / mass x0.8 / x1.2 / thrust x0.85 / x1.15 (1/s) | estimator's slower root, "
+            "mass x0.8 (closed form, 1/s) | worst over the whole matrix (1/s) | worst case | z delay margin nominal / "
+            "mass x0.8 / x1.2 (ms) | x worst over mass / thrust (1/s) |", "|---|---|---|---|---|---|---|"]
+    for w in bandwidths:
+        r = thrust_gain_rows(w)
+        root = f"{estimator_slowest_root(w, 1.25):.2f}" if w > 0 else "-"
+        rows.append(f"| {w:g} | " + " / ".join(f"{v:.2f}" for v in r["rates"].values()) + f" | {root} | "
+                    f"{r['worst']:.2f} | {r['where']} | " + " / ".join(f"{v:.0f}" for v in r["margins_ms"])
+                    + f" | {r['x_worst']:.2f} |")
+    return rows
+
+
 def perturbation_table() -> list[str]:
     """Before (T 0.3 s, no schedule) / after (the defaults) on the point-mass sim: max error, settle time (5 cm),
     RMSE over the last 2 s."""
-    nom_cfg = nr_plus_config()
+    nom_cfg = issue11_config()
     nom = nominal_plant(nom_cfg)
 
     def lagf(f):
@@ -345,7 +439,7 @@ def perturbation_table() -> list[str]:
               dict(offset_m=(0.5, 0, 0.5))),
              ("thrust -15 %, step 0.5 m (x, z)", dataclasses.replace(nom, thrust_gain=0.85), dict(offset_m=(0.5, 0, 0.5)))]
     rows = ["| case | before: max / settle / RMSE | after: max / settle / RMSE |", "|---|---|---|"]
-    before = nr_plus_config(horizon_s=0.3, large_error_horizon_s=0.0)
+    before = issue11_config(horizon_s=0.3, large_error_horizon_s=0.0)
 
     def fmt(r):
         if r.diverged:
@@ -371,7 +465,7 @@ def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
     rows = ["| channel, T_long | " + " | ".join(f"lam {v:g}" if i == 0 else f"{v:g}" for i, v in enumerate(lams))
             + " |", "|---|" + "---|" * len(lams)]
     for t_long in long_horizons_s:
-        cfg = nr_plus_config(large_error_horizon_s=float(t_long))
+        cfg = issue11_config(large_error_horizon_s=float(t_long))
         long = dataclasses.replace(cfg, horizon_s=cfg.large_error_horizon_s)
         plants = robustness_plants(cfg)
         for ch in ("x", "z", "yaw"):
@@ -386,11 +480,11 @@ def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
     return rows
 
 
-if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation|px4]
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation|px4|thrust_gain]
     import sys
 
     tables = {"boundary": boundary_table, "horizon": horizon_table, "blend": blend_table,
-              "perturbation": perturbation_table, "px4": px4_table}
+              "perturbation": perturbation_table, "px4": px4_table, "thrust_gain": thrust_gain_table}
     for w in sys.argv[1:] or list(tables):
         print("\n".join(tables[w]()))
         print()

@@ -76,7 +76,7 @@ from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["CHANNELS", "PlantLag", "Linearisation", "predictor_linearisation", "hist_weights",
            "closed_loop_matrix", "spectral_radius", "growth_per_s", "stability_margin", "stable_horizon_range",
-           "max_extra_delay", "nominal_plant_lag", "robustness_plants"]
+           "max_extra_delay", "nominal_plant_lag", "robustness_plants", "closed_loop_layout"]
 
 #: channel name -> (input index in u = [F, p, q, r], output index in y = [x, y, z, yaw])
 CHANNELS = {"x": (2, 0), "y": (1, 1), "z": (0, 2), "yaw": (3, 3)}
@@ -91,7 +91,8 @@ class PlantLag:
     tau_s: tuple[float, float, float, float]
     drag_n_per_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mass_kg: Optional[float] = None  #: None: the controller's
-    thrust_gain: float = 1.0
+    thrust_gain: float = 1.0  #: thrust produced / thrust sent (thrust-curve error)
+    rate_gain: float = 1.0  #: x/y only: the rate loop's gain (a rate loop stronger than its lag model)
 
 
 def nominal_plant_lag(cfg: NRConfig, **over) -> PlantLag:
@@ -292,21 +293,27 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
     lin = lin or predictor_linearisation(cfg, channel, paper=paper)
     alpha = float(cfg.alpha[ui])
     ki = float(cfg.offset_ki_per_s[yi]) if not paper else 0.0
+    w_est = float(getattr(cfg, "thrust_gain_radps", 0.0)) if not paper else 0.0
     m_c = cfg.mass_kg
     m_p = plant.mass_kg or m_c
-    k_gain = plant.thrust_gain * (m_c / m_p if channel in ("x", "y") else 1.0)
+    k_total = plant.thrust_gain * m_c / m_p  # the estimator's k: plant acceleration per model newton / model's
+    if channel in ("x", "y"):
+        # tilt gain g k_total / (controller's g); with the estimator at its equilibrium k_hat = k_total the thrust
+        # sent balances the plant's weight and the controller's u is m_c g: the ratio is 1 (module docstring)
+        k_gain = plant.rate_gain * (1.0 if w_est > 0.0 else k_total)
+    else:
+        k_gain = plant.thrust_gain
     drag = plant.drag_n_per_mps[min(yi, 2)] / m_p if channel != "yaw" else 0.0
     A, B, n_chain = _chain(channel, g, k_gain, m_p, drag, plant.tau_s[ui])
     n_plant = A.shape[0]
     D_p = plant.dead_s[ui] + extra_delay_s
     d_c, tau_c = (cfg.actuator_dead_s[ui], cfg.actuator_tau_s[ui]) if lin.lagged else (0.0, 0.0)
     n_reg = max(int(math.floor(D_p / dt + _EPS)) + 2, math.ceil(d_c / dt - _EPS) + 2, 2)
-    # state layout
-    ip = slice(0, n_plant)
-    iw = n_plant  # controller's model state w_c
-    ir = n_plant + 1  # register c_{k-1} .. c_{k-n_reg}
-    iz = ir + n_reg
-    N = iz + (1 if ki > 0.0 else 0)
+    estimator = w_est > 0.0 and channel == "z"
+    lay = _layout(n_plant, n_reg, ki > 0.0, estimator)
+    ip, iw, ir, iz, N = slice(0, n_plant), lay["w_c"], lay["register"], lay.get("integral"), lay["size"]
+    if estimator:
+        i_sent, i_vh, i_kh = lay["sent"], lay["v_hat"], lay["k_hat"]
     # --- the controller's command u_k as a row over X_k
     urow = np.zeros(N)
     urow[ir] = 1.0
@@ -321,7 +328,7 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
             rho[ir: ir + n_reg] += wh[1:]
         rho[ir] += ln.J  # J u_{k-1}
         e = -rho
-        if ki > 0.0:
+        if iz is not None:
             e[iz] += 1.0
         urow += weight * alpha * dt * e / ln.J
     # --- next state
@@ -332,10 +339,19 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
     for i in range(1, n_reg):
         reg_new[i, ir + i - 1] = 1.0
     F[ir: ir + n_reg] = reg_new
+    plant_reg = reg_new
+    if estimator:
+        F[i_vh: i_kh + 1] = _thrust_gain_rows(cfg, N, iw if lin.lagged else ir, i_vh, i_kh, k_total, w_est, g, dt)
+        # F_k = u_k / k_hat_{k+1}, linearised at (u0, k_total): du / k - (m_c g / k^2) dk_hat
+        plant_reg = np.zeros((n_reg, N))
+        plant_reg[0] = urow / k_total - (m_c * g / k_total ** 2) * F[i_kh]
+        for i in range(1, n_reg):
+            plant_reg[i, i_sent + i - 1] = 1.0
+        F[i_sent: i_sent + n_reg] = plant_reg
     Phi, cols = _delayed_step(A, B, dt, D_p)
     F[ip, ip] = Phi
     for idx, col in cols.items():
-        F[ip] += np.outer(col, reg_new[idx])
+        F[ip] += np.outer(col, plant_reg[idx])
     # controller's actuator model over the tick (its commands act d_c after they are sent)
     if lin.lagged:
         if tau_c > 0.0:
@@ -348,10 +364,59 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
         else:  # w_c(t_{k+1}) = the command active then
             i_active = max(0, math.ceil(d_c / dt - _EPS) - 1)
             F[iw] = reg_new[i_active]
-    if ki > 0.0:
+    if iz is not None:
         F[iz, iz] = 1.0
         F[iz, 0] = -dt * ki  # measured position error (reference 0)
     return F
+
+
+def _layout(n_plant: int, n_reg: int, integral: bool, estimator: bool) -> dict:
+    """Indices of X: plant chain [0, n_plant), w_c, the command register (first index), the integral, and with the
+    thrust-gain estimator the register of the thrust sent, v_hat_z and k_hat (deviations from the equilibrium)."""
+    lay = {"w_c": n_plant, "register": n_plant + 1}
+    n = n_plant + 1 + n_reg
+    if integral:
+        lay["integral"], n = n, n + 1
+    if estimator:
+        lay["sent"], lay["v_hat"], lay["k_hat"], n = n, n + n_reg, n + n_reg + 1, n + n_reg + 2
+    lay["size"] = n
+    return lay
+
+
+def closed_loop_layout(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
+                       dt: float = 0.01) -> dict:
+    """Where each state sits in :func:`closed_loop_matrix`'s X (keys: w_c, register, integral, sent, v_hat, k_hat,
+    size, n_reg; the plant chain (pos, vel[, angle], lag state) first)."""
+    plant = plant or nominal_plant_lag(cfg)
+    ui, yi = CHANNELS[channel]
+    D_p = plant.dead_s[ui] + extra_delay_s
+    d_c = cfg.actuator_dead_s[ui] if cfg.lag_compensation else 0.0
+    n_reg = max(int(math.floor(D_p / dt + _EPS)) + 2, math.ceil(d_c / dt - _EPS) + 2, 2)
+    n_plant = {"x": 3, "y": 3, "z": 2, "yaw": 1}[channel] + (1 if plant.tau_s[ui] > 0.0 else 0)
+    est = channel == "z" and getattr(cfg, "thrust_gain_radps", 0.0) > 0.0
+    return {**_layout(n_plant, n_reg, cfg.offset_ki_per_s[yi] > 0.0, est), "n_reg": n_reg}
+
+
+def _thrust_gain_rows(cfg: NRConfig, N: int, iw: int, i_vh: int, i_kh: int, k: float, w: float,
+                      g: float, dt: float) -> np.ndarray:
+    """Rows of (v_hat_z, k_hat)_{k+1} over X_k: :class:`nrd.control.thrust_gain.ThrustGainEstimator` linearised at
+    hover, b = e3, k_hat = k.  The thrust it is given is the controller's actuator model's u (index ``iw``: w_c, or
+    the last command without the lag model) over k_hat, so
+    k_hat F / m = w_c / m_c exactly and F / m = g / k at the equilibrium (forward Euler, as the code):
+
+        v_hat' = v_hat + dt (-w_c / m_c - (D_c / m_c) v + l1 (v - v_hat)),   k_hat' = k_hat - dt gamma (g / k) (v - v_hat)
+    """
+    rows = np.zeros((2, N))
+    iv = 1  # chain (pos, vel[, w_p]): the measured velocity
+    l1, gamma = 2.0 * w, w * w / (g * g)
+    d_c = cfg.drag_n_per_mps[2] / cfg.mass_kg
+    rows[0, i_vh] = 1.0 - dt * l1
+    rows[0, iv] += dt * (l1 - d_c)
+    rows[0, iw] -= dt / cfg.mass_kg
+    rows[1, i_kh] = 1.0
+    rows[1, iv] -= dt * gamma * g / k
+    rows[1, i_vh] += dt * gamma * g / k
+    return rows
 
 
 def spectral_radius(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from nrd.bench.stability_sim import growth_rate_per_s, nr_plus_config, simulate
+from nrd.bench.stability_sim import growth_rate_per_s, simulate
+from nrd.bench.stability_sim import issue11_config as nr_plus_config  # sections 2-7: the T 0.6 s analysis
 from nrd.control.actuator_lag import ActuatorModel, LagParams, step_response
 from nrd.control.nr_flow import NRConfig
 from nrd.control.stability import (closed_loop_matrix, growth_per_s, hist_weights, max_extra_delay,
@@ -212,8 +213,93 @@ def test_px4_real_loop_margin_at_the_short_horizon():
     assert spectral_radius(cfg, "x", px4, extra_delay_s=0.08) > 1.0
     matched, w = matched_rate_plant(cfg, px4)
     f_hz, mag, ph = (np.array(c) for c in zip(*PX4_SITL_RATE_RESPONSE))
-    d, k, tq = matched.dead_s[2], matched.thrust_gain, matched.tau_s[2]
+    d, k, tq = matched.dead_s[2], matched.rate_gain, matched.tau_s[2]
     assert k / math.sqrt(1 + (w * tq) ** 2) == pytest.approx(np.interp(w / (2 * math.pi), f_hz, mag), rel=1e-9)
     assert math.degrees(-w * d - math.atan(w * tq)) == pytest.approx(np.interp(w / (2 * math.pi), f_hz, ph), abs=1e-6)
     assert 1.6 < w / (2 * math.pi) < 1.9
     assert 0.018 < max_extra_delay(cfg, "x", plant=matched) < 0.023  # 21 ms
+
+
+# ------------------------------------------------------------------ the thrust-gain estimator (section 8)
+
+
+def _tg_cfg(w, **over):
+    from nrd.bench.stability_sim import PX4_SITL_LAG, px4_config
+
+    return dataclasses.replace(px4_config(0.3, PX4_SITL_LAG), thrust_gain_radps=w, **over)
+
+
+def test_thrust_gain_spectrum_has_the_estimators_closed_form_root_and_leaves_x_decoupled():
+    """z: on a plant lighter than modelled (k = 1.25) the estimator's slower root w (1 - sqrt(1 - 1/k^2)) is the
+    slowest mode below the integral's ~0.6 /s.  x/y: at hover b_x = b_y = 0 and k_hat = k, so the tilt gain is the
+    model's: the thrust-error cases' x spectrum is the nominal one (without the estimator it is not)."""
+    from nrd.bench.stability_sim import estimator_slowest_root
+
+    for w in (0.5, 1.0):
+        cfg = _tg_cfg(w)
+        light = robustness_plants(cfg)[0][1]
+        light = dataclasses.replace(light, mass_kg=0.8 * cfg.mass_kg)
+        assert -growth_per_s(cfg, "z", light) == pytest.approx(estimator_slowest_root(w, 1.25), abs=0.02)
+    on, off = _tg_cfg(1.0), _tg_cfg(0.0)
+    for cfg, same in ((on, True), (off, False)):
+        nom = robustness_plants(cfg)[0][1]
+        ev = np.sort_complex(np.linalg.eigvals(closed_loop_matrix(cfg, "x", nom)))
+        ev_k = np.sort_complex(np.linalg.eigvals(closed_loop_matrix(cfg, "x", dataclasses.replace(nom, thrust_gain=0.85))))
+        assert np.allclose(ev, ev_k, atol=1e-12) == same
+
+
+def test_thrust_gain_bandwidth_limit():
+    """No bandwidth in 0.5..20 rad/s makes the delay-free z loop unstable on the mass / thrust cases; with 80 ms of
+    unmodelled delay rho = 1 at 5.9 rad/s (mass x1.2: 4.0); the default 1 rad/s keeps >= 115 ms of z delay margin."""
+    from nrd.bench.stability_sim import thrust_gain_bandwidth_limit
+
+    for w in (0.5, 2.0, 8.0, 20.0):
+        cfg = _tg_cfg(w)
+        for p in robustness_plants(cfg)[7:]:  # mass, thrust
+            assert spectral_radius(cfg, "z", p[1]) < 1.0, (w, p[0])
+    assert 5.5 < thrust_gain_bandwidth_limit(0.08) < 6.3
+    assert 3.7 < thrust_gain_bandwidth_limit(0.08, plant_mass_factor=1.2) < 4.3
+    assert max_extra_delay(_tg_cfg(1.0), "z") > 0.115
+
+
+def test_thrust_gain_linear_model_follows_the_simulation():
+    """Thrust x0.98, the vehicle at hover with k_hat = 1: nrd's linear z loop (X_{k+1} = F X_k from the deviation of
+    the thrust sent and of k_hat) against nrd's NRPlusController on the point-mass model, tick by tick."""
+    from nrd.bench.stability_sim import nominal_plant
+    from nrd.control.stability import closed_loop_layout
+
+    k = 0.98
+    cfg = _tg_cfg(1.0)
+    res = simulate(cfg, dataclasses.replace(nominal_plant(cfg), thrust_gain=k), duration_s=8.0)
+    plant = dataclasses.replace(robustness_plants(cfg)[0][1], thrust_gain=k)
+    F, lay = closed_loop_matrix(cfg, "z", plant), closed_loop_layout(cfg, "z", plant)
+    X = np.zeros(lay["size"])
+    d_f = cfg.mass_kg * G * (1.0 - 1.0 / k)  # thrust sent and applied: m g, the equilibrium's m g / k
+    X[2] = d_f
+    X[lay["sent"]: lay["sent"] + lay["n_reg"]] = d_f
+    X[lay["k_hat"]] = 1.0 - k
+    kh, zz = [], []
+    for _ in range(len(res.t)):
+        X = F @ X
+        kh.append(k + X[lay["k_hat"]])
+        zz.append(X[0])
+    assert np.max(np.abs(np.array(kh) - res.extra["k_hat"])) < 0.01 * (1.0 - k)  # measured 0.12 %
+    z = res.extra["z_err_m"]
+    assert np.max(np.abs(np.array(zz) - z)) < 0.02 * np.max(np.abs(z))  # measured 0.6 %
+
+
+def test_thrust_gain_removes_a_mass_error_in_simulation():
+    """Mass +20 % (k = 1/1.2), hover, nrd's point-mass model: k_hat -> 1/1.2 within 5/w and the z error -> 0, the
+    integral back to ~0 (without the estimator it holds the offset); with the z integral off the estimator alone
+    removes the offset that otherwise stays at (T^2 / 2) g (1/k - 1) = 88 mm."""
+    from nrd.bench.stability_sim import nominal_plant
+
+    for ki_z, w in ((0.5, 1.0), (0.0, 1.0), (0.0, 0.0)):
+        cfg = _tg_cfg(w, offset_ki_per_s=(0.5, 0.5, ki_z, 0.0))
+        res = simulate(cfg, dataclasses.replace(nominal_plant(cfg), mass_kg=1.2 * cfg.mass_kg), duration_s=8.0)
+        z, kh = res.extra["z_err_m"], res.extra["k_hat"]
+        if w > 0.0:
+            assert abs(kh[int(5.0 / w / 0.01)] - 1 / 1.2) < 0.005 and abs(kh[-1] - 1 / 1.2) < 5e-4
+            assert abs(z[-1]) < 0.002 and abs(res.extra["integral_m"][2]) < 0.002
+        else:
+            assert z[-1] == pytest.approx(0.3 ** 2 / 2 * G * 0.2, rel=0.02)
