@@ -53,9 +53,15 @@ controller:
   large_error_on: 0.5            # NR step / barrier-box room where the long horizon starts to blend in
   large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
   large_error_release_s: 0.5     # time constant of the return to the base horizon
+  mid_error_horizon_s: 0.0       # middle horizon between the base and the long one (0 = off)
+  mid_error_on: 0.5              # base NR step / box room where the middle horizon starts to blend in
+  mid_error_full: 1.0            # base NR step / box room where it takes over fully
   infeasible_horizon_s: 0.0      # horizon for a reference beyond the barrier box (0 = horizon_s)
   disturbance_observer_radps: 0.0  # acceleration-disturbance observer bandwidth (0 = off)
   disturbance_limit_mps2: 3.0    # bound on the estimated disturbance
+  thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
+  thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
+  velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
 
 # --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
 # docs/benchmarks.md "Beyond the paper"), applied on top of `controller` (its mass and limits).  The
@@ -65,8 +71,9 @@ controller:
 # gyro-filtered rate gives 38-39 ms + 51 ms (the true rate leads it by ~5 ms).
 nr_plus:
   predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
-  horizon_s: 0.6                 # T from the spectrum (docs/stability.md, SIH's lag: 116 ms of unmodelled delay
-                                 # tolerated; 0.3 s: 26 ms); shorter rejects wind better
+  horizon_s: 0.3                 # T, re-derived on real PX4 SITL (issue #24): 0.3 s flies the five paper rows at
+                                 # 0.009-0.012 m (0.6 s: 0.028-0.064); its delay margin on PX4's real loops is
+                                 # 20-28 ms of unmodelled delay (docs/stability.md section 7; 0.4 s: 51 ms)
   infeasible_horizon_s: 0.8      # a reference beyond the barrier box flies with the paper's T (0.3 s diverges there)
   alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper
   gamma: 1.0                     # integral-CBF gain, as the paper
@@ -74,13 +81,19 @@ nr_plus:
   input_profile: true            # predict with the reference's own thrust/rate profile (flatness) + feed-forward
   enhanced_feedforward: false    # the "enhanced" NR feed-forward J^-1 (r'(t+T) - drho/dt): measured, not better
   lag_compensation: true         # dead time + first-order lag of PX4's rate loop and the motors in the prediction
-  actuator_dead_s: [0.0, 0.033, 0.033, 0.141]  # [thrust, p, q, r]: nrd bench identify --vehicle sih_quadx
-  actuator_tau_s: [0.05, 0.05, 0.05, 0.25]   # [thrust, p, q, r]
+  actuator_dead_s: [0.0075, 0.0425, 0.0425, 0.115]  # [thrust, p, q, r]: PX4's own loops fitted on real PX4 SITL
+  actuator_tau_s: [0.044, 0.038, 0.038, 0.328]      # (.ulg of 5 nr-plus flights; stability_sim.PX4_SITL_LAG)
   drag_n_per_mps: [1.0, 1.0, 1.0]  # SIH_KDV (body drag, N/(m/s))
   offset_ki_per_s: [0.5, 0.5, 0.5, 0.0]  # integral of the measured error [x, y, z, yaw] (1.0 is worse, 2.0 unstable)
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
   disturbance_observer_radps: 0.0  # acceleration-disturbance observer (0 = off: measured no better than the integral)
   disturbance_limit_mps2: 3.0    # bound on its estimate
+  thrust_gain_radps: 0.0         # thrust-gain estimator (nrd/control/thrust_gain.py), off: on real PX4 SITL with
+                                 # SIH_MASS 1.15 + MC_ROLL/PITCHRATE_K 0.6 it made the vertical circle 0.156 m
+                                 # (off: 0.017); sitl_mock had it 1.6x better (docs/stability.md section 8)
+  thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
+  velocity_fusion_s: 0.0         # EKF2's velocity toward its position's derivative (EKF2 on SIH disagrees by 1-2
+                                 # cm/s), off: 1.0 s measured no better on real PX4 (horizontal circle 0.014 m)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)
@@ -91,6 +104,12 @@ nr_plus:
   large_error_on: 0.5            # NR step / barrier-box room where the long flow starts to blend in
   large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
   large_error_release_s: 0.5     # time constant of the return to horizon_s once the error has settled
+  mid_error_horizon_s: 0.6       # a middle rung: the 0.3 s flow's linear region is only 17 mm (|J| q_max), so a
+                                 # push, a step or an un-ramped start blends first into 0.6 s (0.2 m), then 1.15 s
+  mid_error_on: 2.0              # base NR step / box room where 0.6 s starts to blend in (~50 mm of error: at 0.5
+                                 # the blend fired on the horizontal circle's own 20 mm and froze the integral,
+                                 # real PX4: 0.050 m; at 2.0: 0.012 m)
+  mid_error_full: 4.0            # where it takes over fully; the 0.6 s rung blends into 1.15 s at large_error_on/full
 
 # The control loop: one task, fixed rate, absolute deadlines.
 loop:

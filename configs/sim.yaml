@@ -50,9 +50,15 @@ controller:
   large_error_on: 0.5            # NR step / barrier-box room where the long horizon starts to blend in
   large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
   large_error_release_s: 0.5     # time constant of the return to the base horizon
+  mid_error_horizon_s: 0.0       # middle horizon between the base and the long one (0 = off)
+  mid_error_on: 0.5              # base NR step / box room where the middle horizon starts to blend in
+  mid_error_full: 1.0            # base NR step / box room where it takes over fully
   infeasible_horizon_s: 0.0      # horizon for a reference beyond the barrier box (0 = horizon_s)
   disturbance_observer_radps: 0.0  # acceleration-disturbance observer bandwidth (0 = off)
   disturbance_limit_mps2: 3.0    # bound on the estimated disturbance
+  thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
+  thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
+  velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
 
 # --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
 # docs/benchmarks.md "Beyond the paper"), applied on top of `controller` (its mass and limits).  The
@@ -61,8 +67,8 @@ controller:
 # re-identify them on hardware (README "nr-plus") before trusting them there.
 nr_plus:
   predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
-  horizon_s: 0.6                 # T: the shortest with the stated stability margin (docs/stability.md: >= 120 ms of
-                                 # unmodelled delay; 0.3 s: 48 ms); shorter rejects wind better (0.3 s: 0.005 m)
+  horizon_s: 0.3                 # T: as configs/sih.yaml, re-derived on real PX4 SITL (issue #24); this vehicle's
+                                 # lighter loop gives 0.3 s 48 ms of unmodelled delay (docs/stability.md table 2)
   infeasible_horizon_s: 0.8      # a reference beyond the barrier box flies with the paper's T (0.3 s diverges there)
   alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper
   gamma: 1.0                     # integral-CBF gain, as the paper
@@ -77,6 +83,9 @@ nr_plus:
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
   disturbance_observer_radps: 0.0  # acceleration-disturbance observer (0 = off: measured no better than the integral)
   disturbance_limit_mps2: 3.0    # bound on its estimate
+  thrust_gain_radps: 0.0         # thrust-gain estimator, off as in configs/sih.yaml (worse on real PX4 SITL)
+  thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
+  velocity_fusion_s: 0.0         # velocity toward the position's derivative, off as in configs/sih.yaml
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)
@@ -87,6 +96,9 @@ nr_plus:
   large_error_on: 0.5            # NR step / barrier-box room where the long flow starts to blend in
   large_error_full: 1.0          # NR step / barrier-box room where it takes over fully
   large_error_release_s: 0.5     # time constant of the return to horizon_s once the error has settled
+  mid_error_horizon_s: 0.6       # a middle rung of the large-error schedule (configs/sih.yaml says why)
+  mid_error_on: 2.0              # base NR step / box room where 0.6 s starts to blend in
+  mid_error_full: 4.0            # where it takes over fully; 0.6 s blends into 1.15 s at large_error_on/full
 
 # The control loop: one task, fixed rate, absolute deadlines.
 loop:

@@ -68,6 +68,13 @@ class NRConfig:
                                                 doc="bandwidth of the acceleration-disturbance observer (0 = off)")
     disturbance_limit_mps2: float = bounded(3.0, 0.0, 20.0, lo_open=True, unit="m/s^2",
                                             doc="bound on the estimated disturbance")
+    thrust_gain_radps: float = bounded(0.0, 0.0, 10.0, unit="rad/s",
+                                       doc="bandwidth of the thrust-gain estimator (mass / thrust-curve error; 0 = off)")
+    thrust_gain_limit: float = bounded(0.3, 0.0, 0.9, lo_open=True,
+                                       doc="the estimated thrust gain is kept within 1 +- this")
+    velocity_fusion_s: float = bounded(0.0, 0.0, 10.0, unit="s",
+                                       doc="time constant of the velocity's correction toward the position's derivative "
+                                           "(an estimator whose velocity disagrees with its position; 0 = off)")
     latency_compensation: bool = False  #: predict the pose forward to the time the command reaches PX4
     latency_default_s: float = bounded(0.0, 0.0, 0.5, unit="s", doc="one-way link latency before TIMESYNC measures it")
     profile_limit: str = one_of("clip", ("clip", "scale"), doc="reference input profile beyond the limits: clip each "
@@ -86,6 +93,13 @@ class NRConfig:
                                       doc="NR step / box room at which the long horizon takes over fully")
     large_error_release_s: float = bounded(0.5, 0.0, 60.0, unit="s",
                                            doc="time constant of the blend's return to the base horizon")
+    mid_error_horizon_s: float = bounded(0.0, 0.0, 5.0, unit="s",
+                                         doc="middle horizon of the schedule, between horizon_s and large_error_horizon_s: "
+                                             "the base blends into it, it into the long one (0 = off)")
+    mid_error_on: float = bounded(0.5, 0.0, 20.0, doc="base NR step / box room at which the middle horizon starts to "
+                                                      "blend in")
+    mid_error_full: float = bounded(1.0, 0.0, 20.0, lo_open=True,
+                                    doc="base NR step / box room at which the middle horizon takes over fully")
 
     def __post_init__(self):
         g = self.gravity_mps2
@@ -97,6 +111,14 @@ class NRConfig:
         if self.large_error_horizon_s > 0.0 and not self.large_error_on < self.large_error_full:
             raise ValueError(f"large_error_on ({self.large_error_on}) must be below large_error_full "
                              f"({self.large_error_full})")
+        if self.mid_error_horizon_s > 0.0 and self.large_error_horizon_s > 0.0:
+            if not max(self.channel_horizons_s) < self.mid_error_horizon_s < self.large_error_horizon_s:
+                raise ValueError(f"mid_error_horizon_s ({self.mid_error_horizon_s} s) must lie between the horizon "
+                                 f"({max(self.channel_horizons_s)} s) and large_error_horizon_s "
+                                 f"({self.large_error_horizon_s} s), or be 0 (off)")
+            if not self.mid_error_on < self.mid_error_full:
+                raise ValueError(f"mid_error_on ({self.mid_error_on}) must be below mid_error_full "
+                                 f"({self.mid_error_full})")
         if self.predictor == "nonlinear" and self.rk4_step_s > self.horizon_s:
             raise ValueError(f"rk4_step_s ({self.rk4_step_s} s) must not exceed horizon_s ({self.horizon_s} s)")
         if self.variants:
@@ -130,6 +152,8 @@ class NRConfig:
             on.append("drag")
         if self.disturbance_observer_radps > 0.0:
             on.append("disturbance_observer")
+        if self.thrust_gain_radps > 0.0:
+            on.append("thrust_gain_radps")
         if self.large_error_horizon_s > 0.0:
             on.append("large_error_horizon_s")  # named as its key (nrd.controllers.nr maps other names to keys)
         return tuple(on)

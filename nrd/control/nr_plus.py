@@ -39,6 +39,12 @@ reaches PX4 (t_a = t without latency compensation):
    With an exact model the measured error is zero and so is z: it costs nothing.
 8. **NR step and barriers**: direction = J^-1 e + u_ref'/alpha, limited by the
    box I-CBF of :mod:`nrd.control.barriers` (u stays in the box, provably).
+9. **Large-error ladder** (``large_error_horizon_s``, ``mid_error_horizon_s``): while the
+   Newton step leaves the box the direction blends into a longer horizon's flow
+   (:meth:`NRPlusController._schedule`): base -> middle rung -> long, each rung on its own step.
+10. **Thrust gain** (``thrust_gain_radps``): the plant's thrust gain k_hat (mass or thrust-curve
+    error) estimated in flight (:mod:`nrd.control.thrust_gain`); the thrust to send is u[0] / k_hat
+    (:attr:`NRPlusController.thrust_gain`), so every rung's model holds.
 
 With every option off this module is not used: ``nr`` is the paper's
 :class:`nrd.control.nr_flow.NRController` exactly.
@@ -64,6 +70,7 @@ from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.nr_flow import NRConfig, NRStep, box_limited_euler, hover_input, wrap_yaw
 from nrd.control.profile_predictor import make_profile_predictor
 from nrd.control.reference_inputs import ReferenceInputs
+from nrd.control.thrust_gain import ThrustGainEstimator
 from nrd.control.yaw import yaw_error
 from nrd.core.frames import GRAVITY_MPS2
 
@@ -78,10 +85,10 @@ NR_PLUS_DEFAULTS: dict = {
     # with the input profile and the actuator model in the prediction a short horizon is stable and rejects
     # disturbances (wind) far better: T 0.8 / 0.6 / 0.4 / 0.3 s gave 0.023 / 0.012 / 0.006 / 0.005 m on the
     # vertical tall lemniscate (realistic); the rate-infeasible fast tall lemniscate diverges below 0.8 s.
-    # 0.6 s from the linearised spectrum (nrd.control.stability, docs/stability.md): the shortest horizon whose
-    # x/y loop tolerates 1.5 x 80 ms of unmodelled delay (0.3 s: 48 ms) and is stable on every case of the
-    # robustness matrix (lag and dead time x0.5 / x2, drag x0 / x3, mass +-20 %, thrust +-15 %)
-    "horizon_s": 0.6,
+    # 0.3 s re-derived on real PX4 SITL (issue #24: the five paper rows 0.009-0.012 m against 0.028-0.064 at 0.6 s;
+    # sitl_mock had made 0.6 s look as good): its margin is 48 ms of unmodelled delay on this vehicle's loop, 20-28 ms
+    # on PX4 SIH's (docs/stability.md sections 3 and 7); transients go to the 0.6 s and 1.15 s rungs below
+    "horizon_s": 0.3,
     "infeasible_horizon_s": 0.8,
     "alpha": (30.0, 30.0, 30.0, 30.0),
     "gamma": 1.0,
@@ -110,6 +117,18 @@ NR_PLUS_DEFAULTS: dict = {
     "large_error_on": 0.5,
     "large_error_full": 1.0,
     "large_error_release_s": 0.5,
+    # the ladder's middle rung (issue #24): 0.3 s's linear region is 17-26 mm of error (|J| q_max), 0.6 s's 0.2 m;
+    # blending straight into 1.15 s from 0.5 fired on the horizontal circle's own 20 mm errors (real PX4: 0.050 m,
+    # at 2.0: 0.012 m) and, with a mass error, latched the long flow's offset (PX4: 1 m low, aborted)
+    "mid_error_horizon_s": 0.6,
+    "mid_error_on": 2.0,
+    "mid_error_full": 4.0,
+    # mass / thrust-curve error estimated in flight (nrd.control.thrust_gain), off: sitl_mock x500v2_paper, T 0.3 s,
+    # had it better (mass +20 % 0.034 -> 0.021 m, thrust -15 % 0.030 -> 0.019 m) but real PX4 SITL with SIH_MASS 1.15
+    # and MC_ROLL/PITCHRATE_K 0.6 flew the vertical circle at 0.156 m with it, 0.017 m without (issue #24)
+    "thrust_gain_radps": 0.0,
+    "thrust_gain_limit": 0.3,
+    "velocity_fusion_s": 0.0,
 }
 
 
@@ -244,6 +263,11 @@ class NRPlusController:
                                             c.disturbance_limit_mps2, c.gravity_mps2) \
             if c.disturbance_observer_radps > 0.0 else None
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
+        #: thrust-gain estimator (nrd.control.thrust_gain): the thrust to send is u[0] / thrust_gain
+        self.gain_estimator = ThrustGainEstimator(c.thrust_gain_radps, c.mass_kg, c.drag_n_per_mps,
+                                                  c.thrust_gain_limit, c.gravity_mps2) \
+            if c.thrust_gain_radps > 0.0 else None
+        self.adapt_thrust_gain = True  #: False holds the estimate (on the ground: the adapter's mission phase)
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
@@ -254,19 +278,40 @@ class NRPlusController:
         self.blend = 0.0
         self._large = False
         self._long: Optional[NRPlusController] = None
+        #: the disturbance estimate this tick (the base's observer's), handed to the schedule's rungs, which have
+        #: none of their own: every horizon predicts with the same d_hat (a mass error is removed on each)
+        self._pose_prev = None  # (t, p, v) of the last new pose (velocity_fusion_s)
+        self._v_bias = [0.0, 0.0, 0.0]
+        self._d_now: Optional[list] = None
+        self._d_shared: Optional[list] = None
+        self._on, self._full = c.large_error_on, c.large_error_full
         if c.large_error_horizon_s > max(self.horizons_s):
             import dataclasses
 
-            self._long = NRPlusController(dataclasses.replace(c, horizon_s=c.large_error_horizon_s,
-                                                              horizons_s=(0.0, 0.0, 0.0, 0.0), large_error_horizon_s=0.0))
-            self._long.actuator = self.actuator
-            self._long.observer = None  # one observer update a tick (the base flow's); its estimate is not shared
+            zero = (0.0, 0.0, 0.0, 0.0)
+            if max(self.horizons_s) < c.mid_error_horizon_s < c.large_error_horizon_s:
+                # a ladder: the base blends into the middle flow (mid_error_on/full), which blends into the long one
+                # (large_error_on/full, on its own step) as its own schedule
+                nxt = dataclasses.replace(c, horizon_s=c.mid_error_horizon_s, horizons_s=zero, mid_error_horizon_s=0.0)
+                self._on, self._full = c.mid_error_on, c.mid_error_full
+            else:
+                nxt = dataclasses.replace(c, horizon_s=c.large_error_horizon_s, horizons_s=zero,
+                                          large_error_horizon_s=0.0, mid_error_horizon_s=0.0)
+            self._long = NRPlusController(nxt)
+            flow = self._long
+            while flow is not None:  # every rung shares the base's actuator model; one observer update a tick
+                flow.actuator, flow.observer, flow = self.actuator, None, flow._long
             hover = self.hover_input()[0]
             self._room = (min(c.thrust_max_n - hover, hover - c.thrust_min_n), *c.rate_limit_radps)
 
     def hover_input(self) -> tuple[float, float, float, float]:
         """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
         return hover_input(self.config)
+
+    @property
+    def thrust_gain(self) -> float:
+        """k_hat: the plant's thrust gain relative to the model's (1 without the estimator); send u[0] / k_hat N."""
+        return self.gain_estimator.k_hat if self.gain_estimator is not None else 1.0
 
     def reset(self, u0: Optional[Sequence[float]] = None, t_s: float = -math.inf) -> None:
         """Input to ``u0`` (default hover), integral to 0, actuator model at rest at u0 from ``t_s``."""
@@ -275,9 +320,14 @@ class NRPlusController:
         self.actuator.reset(self.u, t_s)
         if self.observer is not None:
             self.observer.reset()
+        if self.gain_estimator is not None:
+            self.gain_estimator.reset()
+        self._pose_prev, self._v_bias = None, [0.0, 0.0, 0.0]
         self._t_last = None
         self.blend = 0.0
         self._large = False
+        if self._long is not None and self._long._long is not None:
+            self._long.blend, self._long._large = 0.0, False
 
     # ------------------------------------------------------------------ pieces
 
@@ -361,6 +411,13 @@ class NRPlusController:
         t_a = meas.t_arrive_s
         if self._t_last is None:
             self.actuator.reset(u, t_a)
+        if c.velocity_fusion_s > 0.0:
+            meas = self._fuse_velocity(meas)
+        if self.gain_estimator is not None and dt > 0.0:
+            x = meas.x
+            k = self.gain_estimator.k_hat
+            self.gain_estimator.update(x[3:6], x[6], x[7], x[8], self.actuator.applied_at(meas.t_pose_s)[0] / k, dt,
+                                       adapt=self.adapt_thrust_gain)
         rho, err, nr, enh, ff = self._solve(meas, ref, dt, u)
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
@@ -382,6 +439,25 @@ class NRPlusController:
         self._t_last = t_a
         return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
 
+    def _fuse_velocity(self, meas: Measurement) -> Measurement:
+        """The measurement with its velocity made consistent with its position at low frequency: v + b, with b the
+        first-order low-pass (``velocity_fusion_s``) of (p_k - p_{k-1}) / dt - (v_k + v_{k-1}) / 2 over new poses
+        (the trapezoid rule: exact for a consistent estimate, whose b stays 0).  PX4 SITL's EKF2 (SIH's GPS) reports
+        a velocity that differs from its own position's derivative by 1-2 cm/s of bias and 1.7-2.4 cm/s (1 s windows)
+        of slow wander: 5-7 mm of prediction error at T 0.3 s, which the controller tracks."""
+        x = [float(v) for v in meas.x[:9]]
+        prev = self._pose_prev
+        if prev is None or meas.t_pose_s < prev[0]:
+            self._pose_prev, self._v_bias = (meas.t_pose_s, x[:3], x[3:6]), [0.0, 0.0, 0.0]
+        elif meas.t_pose_s - prev[0] > 1e-4:
+            dtp = meas.t_pose_s - prev[0]
+            a = dtp / (self.config.velocity_fusion_s + dtp)
+            self._v_bias = [b + a * ((p - q) / dtp - 0.5 * (v + w) - b)
+                            for b, p, q, v, w in zip(self._v_bias, x[:3], prev[1], x[3:6], prev[2])]
+            self._pose_prev = (meas.t_pose_s, x[:3], x[3:6])
+        x[3:6] = [v + b for v, b in zip(x[3:6], self._v_bias)]
+        return Measurement(x, meas.t_pose_s, meas.t_arrive_s)
+
     def _solve(self, meas: Measurement, ref, dt: float, u):
         """(rho, e, J^-1 e, the enhanced term or None, the profile's slope u_ref') of this flow at input ``u``."""
         c = self.config
@@ -400,8 +476,8 @@ class NRPlusController:
         base = self._effective_input(t_a, delta)
         target = self._target(t_a, ref)
         acc_extra = self._drag(x, V) if self.drag else None
-        if self.observer is not None:
-            d = self._observe(meas, dt)
+        d = self._d_now = self._observe(meas, dt) if self.observer is not None else self._d_shared
+        if d is not None:
             if acc_extra is None:
                 acc_extra = [d] * len(self.grid)
             else:
@@ -422,10 +498,12 @@ class NRPlusController:
         fixed point u + J^-1 e stays inside the box; the long horizon's J grows as T^3, so its step fits.  Weight
         lam = clip((s - on) / (full - on), 0, 1), taken at once when it rises, released with the time constant
         ``large_error_release_s`` (hysteresis: the base horizon returns only after the error has settled).
+        With a middle rung (``mid_error_horizon_s``) the thresholds here are ``mid_error_on``/``mid_error_full`` and
+        the rung's direction is its own schedule into the long flow (``large_error_on``/``full`` on its step).
         """
         c = self.config
         s = max(abs(n) / r for n, r in zip(nr, self._room))
-        target = min(1.0, max(0.0, (s - c.large_error_on) / (c.large_error_full - c.large_error_on)))
+        target = min(1.0, max(0.0, (s - self._on) / (self._full - self._on)))
         self._large = target > 0.0  # a transient: the offset integral waits (it is for steady offsets)
         if target >= self.blend:
             self.blend = target
@@ -435,14 +513,18 @@ class NRPlusController:
             if self.blend < 1e-4:
                 self.blend = 0.0
         lam = self.blend
-        if lam == 0.0:
-            return direction
         long = self._long
-        long.z = self.z
+        if lam == 0.0:
+            if long._long is not None:
+                long.blend = 0.0  # the middle rung's own blend starts afresh the next time it is engaged
+            return direction
+        long.z, long._d_shared = self.z, self._d_now
         _, _, nr_l, enh_l, ff_l = long._solve(meas, ref, dt, u)
         d_long = [n + f / a for n, f, a in zip(nr_l, ff_l, long.alpha)]
         if enh_l is not None:
             d_long = [d + v / a for d, v, a in zip(d_long, enh_l, long.alpha)]
+        if long._long is not None:  # the middle rung: its own schedule into the long flow
+            d_long = long._schedule(meas, ref, dt, u, nr_l, d_long)
         return [(1.0 - lam) * d + lam * dl for d, dl in zip(direction, d_long)]
 
     def _observe(self, meas: Measurement, dt: float) -> list[float]:
@@ -518,7 +600,7 @@ class NRPlus:
             # the reference itself keeps the box saturated: a large-error blend would fly it at the long
             # horizon all along (fast vertical tall lemniscate: 0.31 m against 0.22 m at the plain 0.8 s)
             slow = dataclasses.replace(c, horizon_s=c.infeasible_horizon_s, horizons_s=(0.0, 0.0, 0.0, 0.0),
-                                       large_error_horizon_s=0.0)
+                                       large_error_horizon_s=0.0, mid_error_horizon_s=0.0)
             self.flow = NRPlusController(slow)
             self.horizon_s = slow.horizon_s
             why = "; ".join(report.describe().splitlines())

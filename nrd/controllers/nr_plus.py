@@ -40,6 +40,10 @@ from nrd.link.timesync import one_way_latency_s
 
 __all__ = ["NRPlusController", "make", "make_variants"]
 
+#: mission phases in which the thrust-gain estimator adapts (hovering at the start, tracking, flying back): in the
+#: air, where the thrust accelerates the vehicle (nrd.control.thrust_gain)
+_ADAPT_PHASES = ("settle", "track", "return")
+
 
 class NRPlusController(NRController):
     """NR flow with variants (:mod:`nrd.control.nr_plus`; timing and feasibility: module docstring)."""
@@ -100,8 +104,11 @@ class NRPlusController(NRController):
             self.plus.choose_horizon(reference)
         if reference is not self.plus.reference:
             self.plus.set_reference(reference)
+        flow = self.plus.flow
+        phase_at = getattr(reference, "phase_at", None)  # the mission's: adapt the thrust gain in the air only
+        flow.adapt_thrust_gain = phase_at is None or phase_at(t) in _ADAPT_PHASES
         step = self.plus.step_measurement(meas, dt)
-        cmd = self.thrust_model.throttle_from_force(step.u[0])
+        cmd = self.thrust_model.throttle_from_force(step.u[0] / self.plus.flow.thrust_gain)
         sp = self._rates(t, step.u, cmd, step)
         sp.r_future = tuple(reference.sample(meas.t_arrive_s + self.horizon_s).output)
         return sp

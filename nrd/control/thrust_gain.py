@@ -1,0 +1,84 @@
+"""Thrust-gain estimator: the plant's acceleration per newton of commanded thrust, relative to the model's.  Pure.
+
+A mass error, a thrust-curve error or a weak battery scale every component of the thrust's acceleration by one
+factor k (plant) against the controller's model: a = g e3 - k (F / m) b - (D / m) v, with F the thrust sent
+(N, the controller's thrust model), b the body z axis in NED (R e3; the thrust acts along -b), m the model's
+mass.  An additive acceleration estimate (:mod:`nrd.control.disturbance`) sees that factor as a disturbance
+that turns with the attitude (on the horizontal circle: a 2 rad/s rotating one, which a 2 rad/s observer
+tracks with a large phase error); estimating k itself removes it in every direction at once, the way PX4's
+hover-thrust estimator (MPC_USE_HTE, mc_hover_thrust_estimator) removes a hover-throttle error.
+
+Adaptive observer on the measured velocity v (NED), with e = v - v_hat:
+
+    v_hat' = g e3 - k_hat (F / m) b - (D / m) v + l1 e
+    k_hat' = -gamma (F / m) (b . e)
+
+(gradient of the prediction error along d a / d k = -(F / m) b).  With k_tilde = k - k_hat the error obeys, along
+b at hover (F / m = g / k_hat ~ g): e' = -l1 e - g k_tilde, k_tilde' = gamma g e, i.e. s^2 + l1 s + gamma g^2 = 0:
+both poles at -w (bandwidth w rad/s) for l1 = 2 w, gamma = w^2 / g^2.  A constant k is estimated without bias.
+Forward Euler with the measured interval (w dt << 1); k_hat kept within 1 +- ``limit`` by the box barrier of
+:func:`nrd.control.barriers.box_limited_rate`.
+
+The controller then sends F = u / k_hat for its model-units thrust u, so the plant sees k / k_hat u -> u: its
+model is right again, on every horizon of its schedule.  Adapt only in the air (on the ground the thrust does
+not accelerate the vehicle and k_hat would run to its bound): :meth:`ThrustGainEstimator.update` with
+``adapt=False`` holds k_hat and keeps v_hat on the measurement.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from nrd.control.barriers import box_limited_rate
+from nrd.core.frames import GRAVITY_MPS2
+
+__all__ = ["ThrustGainEstimator"]
+
+
+class ThrustGainEstimator:
+    """k_hat (plant thrust gain / model's) from velocity, attitude and the thrust sent (module docstring)."""
+
+    def __init__(self, bandwidth_radps: float, mass_kg: float, drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0),
+                 limit: float = 0.3, g: float = GRAVITY_MPS2):
+        for name, value, ok in (("bandwidth_radps", bandwidth_radps, bandwidth_radps > 0.0),
+                                ("mass_kg", mass_kg, mass_kg > 0.0), ("limit", limit, 0.0 < limit < 1.0)):
+            if not ok:
+                raise ValueError(f"{name} must be {'in (0, 1)' if name == 'limit' else '> 0'}, got {value}")
+        self.l1 = 2.0 * bandwidth_radps
+        self.gamma = bandwidth_radps * bandwidth_radps / (g * g)
+        self.inv_m = 1.0 / mass_kg
+        self.drag = tuple(float(d) * self.inv_m for d in drag_n_per_mps)
+        self.limit = float(limit)
+        self.g = float(g)
+        self.v_hat = None
+        self.k_hat = 1.0
+
+    def reset(self, k_hat: float = 1.0) -> None:
+        self.v_hat = None
+        self.k_hat = float(k_hat)
+
+    def update(self, v: Sequence[float], roll: float, pitch: float, yaw: float, thrust_sent_n: float, dt: float,
+               adapt: bool = True) -> float:
+        """k_hat after a velocity measurement ``v`` (NED m/s) at attitude (Z-Y-X rad) with ``thrust_sent_n`` (N)
+        acting since the last one, ``dt`` s ago."""
+        v = [float(x) for x in v[:3]]
+        if self.v_hat is None or not dt > 0.0:
+            self.v_hat = v
+            return self.k_hat
+        sf, cf, st, ct, sp, cp = (math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch),
+                                  math.sin(yaw), math.cos(yaw))
+        b = (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)  # body z in NED (nrd.core.frames)
+        f = float(thrust_sent_n) * self.inv_m
+        e = [vi - hi for vi, hi in zip(v, self.v_hat)]
+        if not adapt:
+            self.v_hat = v
+            return self.k_hat
+        a = [-self.k_hat * f * b[0] - self.drag[0] * v[0], -self.k_hat * f * b[1] - self.drag[1] * v[1],
+             self.g - self.k_hat * f * b[2] - self.drag[2] * v[2]]
+        self.v_hat = [h + dt * (ai + self.l1 * ei) for h, ai, ei in zip(self.v_hat, a, e)]
+        rate = -self.gamma * f * (b[0] * e[0] + b[1] * e[1] + b[2] * e[2])
+        lo, hi = 1.0 - self.limit, 1.0 + self.limit
+        limited = box_limited_rate([self.k_hat], [rate], (lo,), (hi,), 1.0 / dt, (1.0,), dt)
+        self.k_hat = min(max(self.k_hat + dt * limited[0], lo), hi)
+        return self.k_hat
