@@ -62,6 +62,8 @@ controller:
   thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
   thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
   velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
+  drag_adapt_radps: 0.0          # bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)
+  drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
 
 # --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
 # docs/benchmarks.md "Beyond the paper"), applied on top of `controller` (its mass and limits).  The
@@ -94,6 +96,10 @@ nr_plus:
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
   velocity_fusion_s: 0.0         # EKF2's velocity toward its position's derivative (EKF2 on SIH disagrees by 1-2
                                  # cm/s), off: 1.0 s measured no better on real PX4 (horizontal circle 0.014 m)
+  drag_adapt_radps: 0.0          # drag estimator (nrd/control/drag_estimate.py), off by default: on real PX4
+                                 # SITL with SIH_KDV 3 it took the horizontal circle 0.548 -> 0.365 m (that
+                                 # circle needs 1.0 rad/s, beyond the 0.8 rad/s box); try 1.0 for a draggy vehicle
+  drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)

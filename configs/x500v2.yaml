@@ -60,6 +60,8 @@ controller:
   thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
   thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
   velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
+  drag_adapt_radps: 0.0          # bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)
+  drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
 
 # --controller nr-plus: the NR flow with the variants beyond the paper (nrd/control/nr_plus.py,
 # docs/benchmarks.md "Beyond the paper"), applied on top of `controller` (its mass and limits).  The
@@ -87,6 +89,8 @@ nr_plus:
   thrust_gain_radps: 0.0         # thrust-gain estimator, off as in configs/sih.yaml (worse on real PX4 SITL)
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
   velocity_fusion_s: 0.0         # velocity toward the position's derivative, off as in configs/sih.yaml
+  drag_adapt_radps: 0.0          # drag estimator, off by default as in configs/sih.yaml
+  drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it
   profile_limit: scale           # a reference input beyond the barrier box: scale the profile into it (clip: 2x worse)

@@ -72,6 +72,10 @@ class NRConfig:
                                        doc="bandwidth of the thrust-gain estimator (mass / thrust-curve error; 0 = off)")
     thrust_gain_limit: float = bounded(0.3, 0.0, 0.9, lo_open=True,
                                        doc="the estimated thrust gain is kept within 1 +- this")
+    drag_adapt_radps: float = bounded(0.0, 0.0, 10.0, unit="rad/s",
+                                      doc="bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)")
+    drag_adapt_limit_n_per_mps: float = bounded(5.0, 0.0, 100.0, lo_open=True, unit="N/(m/s)",
+                                                doc="the largest extra drag it may estimate")
     velocity_fusion_s: float = bounded(0.0, 0.0, 10.0, unit="s",
                                        doc="time constant of the velocity's correction toward the position's derivative "
                                            "(an estimator whose velocity disagrees with its position; 0 = off)")
@@ -95,7 +99,8 @@ class NRConfig:
                                            doc="time constant of the blend's return to the base horizon")
     mid_error_horizon_s: float = bounded(0.0, 0.0, 5.0, unit="s",
                                          doc="middle horizon of the schedule, between horizon_s and large_error_horizon_s: "
-                                             "the base blends into it, it into the long one (0 = off)")
+                                             "the base blends into it, it into the long one (0 = off; not used "
+                                             "at or below horizon_s)")
     mid_error_on: float = bounded(0.5, 0.0, 20.0, doc="base NR step / box room at which the middle horizon starts to "
                                                       "blend in")
     mid_error_full: float = bounded(1.0, 0.0, 20.0, lo_open=True,
@@ -112,10 +117,10 @@ class NRConfig:
             raise ValueError(f"large_error_on ({self.large_error_on}) must be below large_error_full "
                              f"({self.large_error_full})")
         if self.mid_error_horizon_s > 0.0 and self.large_error_horizon_s > 0.0:
-            if not max(self.channel_horizons_s) < self.mid_error_horizon_s < self.large_error_horizon_s:
-                raise ValueError(f"mid_error_horizon_s ({self.mid_error_horizon_s} s) must lie between the horizon "
-                                 f"({max(self.channel_horizons_s)} s) and large_error_horizon_s "
-                                 f"({self.large_error_horizon_s} s), or be 0 (off)")
+            # a rung at or below the base horizon (a longer horizon_s set over the defaults) is simply not used
+            if not self.mid_error_horizon_s < self.large_error_horizon_s:
+                raise ValueError(f"mid_error_horizon_s ({self.mid_error_horizon_s} s) must be below "
+                                 f"large_error_horizon_s ({self.large_error_horizon_s} s), or be 0 (off)")
             if not self.mid_error_on < self.mid_error_full:
                 raise ValueError(f"mid_error_on ({self.mid_error_on}) must be below mid_error_full "
                                  f"({self.mid_error_full})")
@@ -154,6 +159,8 @@ class NRConfig:
             on.append("disturbance_observer")
         if self.thrust_gain_radps > 0.0:
             on.append("thrust_gain_radps")
+        if self.drag_adapt_radps > 0.0:
+            on.append("drag_adapt_radps")
         if self.large_error_horizon_s > 0.0:
             on.append("large_error_horizon_s")  # named as its key (nrd.controllers.nr maps other names to keys)
         return tuple(on)

@@ -67,6 +67,7 @@ import numpy as np
 from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
 from nrd.control.barriers import barrier_box_report, box_limited_rate
 from nrd.control.disturbance import DisturbanceObserver
+from nrd.control.drag_estimate import DragEstimator
 from nrd.control.nr_flow import NRConfig, NRStep, box_limited_euler, hover_input, wrap_yaw
 from nrd.control.profile_predictor import make_profile_predictor
 from nrd.control.reference_inputs import ReferenceInputs
@@ -129,6 +130,8 @@ NR_PLUS_DEFAULTS: dict = {
     "thrust_gain_radps": 0.0,
     "thrust_gain_limit": 0.3,
     "velocity_fusion_s": 0.0,
+    "drag_adapt_radps": 0.0,
+    "drag_adapt_limit_n_per_mps": 5.0,
 }
 
 
@@ -267,7 +270,14 @@ class NRPlusController:
         self.gain_estimator = ThrustGainEstimator(c.thrust_gain_radps, c.mass_kg, c.drag_n_per_mps,
                                                   c.thrust_gain_limit, c.gravity_mps2) \
             if c.thrust_gain_radps > 0.0 else None
-        self.adapt_thrust_gain = True  #: False holds the estimate (on the ground: the adapter's mission phase)
+        #: drag estimator (nrd.control.drag_estimate): the prediction's drag is the model's plus its estimate
+        self.drag_estimator = DragEstimator(c.drag_adapt_radps, c.mass_kg, c.drag_n_per_mps,
+                                            c.drag_adapt_limit_n_per_mps, g=c.gravity_mps2) \
+            if c.drag_adapt_radps > 0.0 else None
+        if self.drag_estimator is not None and self.drag is None:
+            self.drag = (0.0, 0.0, 0.0)
+        #: False holds the estimators' estimates (on the ground: the adapter's mission phase)
+        self.adapt_thrust_gain = True
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
@@ -308,6 +318,13 @@ class NRPlusController:
         """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
         return hover_input(self.config)
 
+    def _set_drag(self, drag_n_per_mps) -> None:
+        """The prediction's drag (N/(m/s)) on this flow and every rung of its ladder."""
+        flow = self
+        while flow is not None:
+            flow.drag = tuple(d / flow.config.mass_kg for d in drag_n_per_mps)
+            flow = flow._long
+
     @property
     def thrust_gain(self) -> float:
         """k_hat: the plant's thrust gain relative to the model's (1 without the estimator); send u[0] / k_hat N."""
@@ -322,6 +339,9 @@ class NRPlusController:
             self.observer.reset()
         if self.gain_estimator is not None:
             self.gain_estimator.reset()
+        if self.drag_estimator is not None:
+            self.drag_estimator.reset()
+            self._set_drag(self.drag_estimator.drag_n_per_mps)
         self._pose_prev, self._v_bias = None, [0.0, 0.0, 0.0]
         self._t_last = None
         self.blend = 0.0
@@ -418,6 +438,11 @@ class NRPlusController:
             k = self.gain_estimator.k_hat
             self.gain_estimator.update(x[3:6], x[6], x[7], x[8], self.actuator.applied_at(meas.t_pose_s)[0] / k, dt,
                                        adapt=self.adapt_thrust_gain)
+        if self.drag_estimator is not None and dt > 0.0:
+            x = meas.x
+            self._set_drag(self.drag_estimator.update(x[3:6], x[6], x[7], x[8],
+                                                      self.actuator.applied_at(meas.t_pose_s)[0], dt,
+                                                      adapt=self.adapt_thrust_gain))
         rho, err, nr, enh, ff = self._solve(meas, ref, dt, u)
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")

@@ -183,7 +183,7 @@ def test_a_rate_infeasible_reference_is_said_once_across_reset():
     # the fast tall lemniscate needs ~3.1 rad/s against the 0.8 rad/s box: nr-plus falls back to 0.8 s, once
     ctrl = make_controller("nr-plus", CFG)
     notes = check_contract(ctrl, "nr-plus", "lemniscate_vertical_tall", period_s=3.14)
-    assert len(notes) == 1 and "horizon 0.8 s instead of 0.6 s" in notes[0]  # nr-plus's base horizon (docs/stability.md)
+    assert len(notes) == 1 and "horizon 0.8 s instead of 0.3 s" in notes[0]  # nr-plus's base horizon (docs/stability.md)
     assert ctrl.horizon_s == 0.8 and ctrl.describe()["controller_horizon_s"] == 0.8
 
 

@@ -28,10 +28,17 @@ def test_the_ladder_has_a_middle_rung_sharing_the_actuator_model():
     assert (off._on, off._full) == (c.large_error_on, c.large_error_full)
 
 
-@pytest.mark.parametrize("mid, why", [(0.2, "must lie between"), (1.3, "must lie between")])
-def test_a_middle_rung_outside_the_ladder_is_refused(mid, why):
-    with pytest.raises(ValueError, match=why):
+@pytest.mark.parametrize("mid", [1.15, 1.3])
+def test_a_middle_rung_beyond_the_long_horizon_is_refused(mid):
+    with pytest.raises(ValueError, match="must be below large_error_horizon_s"):
         nr_plus_config(horizon_s=0.3, mid_error_horizon_s=mid, large_error_horizon_s=1.15)
+
+
+def test_a_middle_rung_at_or_below_the_base_horizon_is_not_used():
+    """nrd bench variants and the feasibility fallback lengthen horizon_s over the defaults (0.8 s): the 0.6 s rung
+    is then no rung, the base blends straight into the long flow."""
+    flow = NRPlusController(nr_plus_config(horizon_s=0.8, mid_error_horizon_s=0.6, large_error_horizon_s=1.15))
+    assert flow._long.config.horizon_s == 1.15 and flow._long._long is None
     with pytest.raises(ValueError, match="mid_error_on"):
         nr_plus_config(horizon_s=0.3, mid_error_horizon_s=0.6, mid_error_on=3.0, mid_error_full=2.0)
 
@@ -97,3 +104,17 @@ def test_the_adapter_sends_the_thrust_divided_by_the_estimated_gain():
     assert k == pytest.approx(0.8, abs=1e-3)
     assert sp2.fields["thrust"] == pytest.approx(tm.throttle_from_force(u / k).throttle, abs=1e-9)
     assert sp.fields["thrust"] != sp2.fields["thrust"]
+
+
+def test_the_drag_estimate_reaches_every_rung_of_the_ladder():
+    """The prediction's drag is the model's plus the estimate on the base flow and both rungs (per unit mass)."""
+    c = nr_plus_config(horizon_s=0.3, mid_error_horizon_s=0.6, large_error_horizon_s=1.15, drag_adapt_radps=1.0,
+                       drag_n_per_mps=(0.0, 0.0, 0.0))
+    flow = NRPlusController(c)
+    assert flow.drag == (0.0, 0.0, 0.0) and flow.drag_estimator is not None
+    flow._set_drag((0.5, 0.25, 0.0))
+    m = c.mass_kg
+    for f in (flow, flow._long, flow._long._long):
+        assert f.drag == pytest.approx((0.5 / m, 0.25 / m, 0.0))
+    flow.reset()
+    assert flow._long._long.drag == (0.0, 0.0, 0.0)
