@@ -33,7 +33,8 @@ from nrd.trajectories import make_trajectory
 
 __all__ = ["Plant", "SimResult", "simulate", "nominal_plant", "nr_plus_config", "issue11_config", "growth_rate_per_s",
            "px4_config", "matched_rate_plant", "px4_table", "thrust_gain_table", "thrust_gain_rows",
-           "thrust_gain_bandwidth_limit", "estimator_slowest_root", "SIH_LAG", "PX4_SITL_RATE_RESPONSE",
+           "thrust_gain_bandwidth_limit", "estimator_slowest_root", "disturbance_rows", "disturbance_table",
+           "disturbance_bandwidth_limit", "disturbance_steady_rows", "SIH_LAG", "PX4_SITL_RATE_RESPONSE",
            "PX4_SITL_LAG", "SIH_VEHICLE"]
 
 
@@ -71,8 +72,9 @@ def nr_plus_config(**over) -> NRConfig:
 
 
 #: what sections 2-7 of docs/stability.md analysed (issue #11): the T 0.6 s default, no middle rung, no thrust-gain
-#: estimator (the defaults moved on in #24: T 0.3 s, the 0.6 s rung, the estimator at 1 rad/s; section 8)
-ISSUE11 = dict(horizon_s=0.6, mid_error_horizon_s=0.0, thrust_gain_radps=0.0)
+#: estimator, no disturbance observer (the defaults moved on in #24: T 0.3 s, the 0.6 s rung, the observer at 2 rad/s;
+#: sections 8 and 9 switch their estimator on explicitly)
+ISSUE11 = dict(horizon_s=0.6, mid_error_horizon_s=0.0, thrust_gain_radps=0.0, disturbance_observer_radps=0.0)
 
 
 def issue11_config(**over) -> NRConfig:
@@ -86,24 +88,24 @@ def nominal_plant(cfg: NRConfig, **over) -> Plant:
     return dataclasses.replace(p, **over)
 
 
-def _f(x, u, m, kd, kg, g=GRAVITY_MPS2):
+def _f(x, u, m, kd, kg, g=GRAVITY_MPS2, dist=(0.0, 0.0, 0.0)):
     F, p, q, r = u
     a = kg * F / m
     ph, th, psi = x[6], x[7], x[8]
     sf, cf, st, ct, sp, cp = math.sin(ph), math.cos(ph), math.sin(th), math.cos(th), math.sin(psi), math.cos(psi)
     w = q * sf + r * cf
     return (x[3], x[4], x[5],
-            -a * (cp * st * cf + sp * sf) - kd[0] * x[3],
-            -a * (sp * st * cf - cp * sf) - kd[1] * x[4],
-            g - a * ct * cf - kd[2] * x[5],
+            -a * (cp * st * cf + sp * sf) - kd[0] * x[3] + dist[0],
+            -a * (sp * st * cf - cp * sf) - kd[1] * x[4] + dist[1],
+            g - a * ct * cf - kd[2] * x[5] + dist[2],
             p + w * st / ct, q * cf - r * sf, w / ct)
 
 
-def _rk4(x, u, h, m, kd, kg):
-    k1 = _f(x, u, m, kd, kg)
-    k2 = _f([a + 0.5 * h * b for a, b in zip(x, k1)], u, m, kd, kg)
-    k3 = _f([a + 0.5 * h * b for a, b in zip(x, k2)], u, m, kd, kg)
-    k4 = _f([a + h * b for a, b in zip(x, k3)], u, m, kd, kg)
+def _rk4(x, u, h, m, kd, kg, dist=(0.0, 0.0, 0.0)):
+    k1 = _f(x, u, m, kd, kg, dist=dist)
+    k2 = _f([a + 0.5 * h * b for a, b in zip(x, k1)], u, m, kd, kg, dist=dist)
+    k3 = _f([a + 0.5 * h * b for a, b in zip(x, k2)], u, m, kd, kg, dist=dist)
+    k4 = _f([a + h * b for a, b in zip(x, k3)], u, m, kd, kg, dist=dist)
     return [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
@@ -111,10 +113,13 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
              offset_m: Sequence[float] = (0.0, 0.0, 0.0), kick_mps: Sequence[float] = (0.0, 0.0, 0.0),
              yaw_offset_rad: float = 0.0, cmd_delay_s: float = 0.0, pose_delay_s: float = 0.0,
              on_reference: bool = True, paper: bool = False, substeps: int = 10, settle_tol_m: float = 0.05,
-             tail_s: float = 2.0, diverge_m: float = 3.0, t0: float = 0.0) -> SimResult:
+             tail_s: float = 2.0, diverge_m: float = 3.0, t0: float = 0.0,
+             disturbance_mps2: Sequence[float] = (0.0, 0.0, 0.0)) -> SimResult:
     """Fly ``cfg`` against ``plant`` (module docstring).  The thrust sent is u / k_hat with the controller's
     thrust-gain estimate (``cfg.thrust_gain_radps``; :mod:`nrd.control.thrust_gain`), as ``--controller nr-plus``
-    sends it; ``extra``: k_hat and the z error per tick, the offset integral at the end.
+    sends it; ``disturbance_mps2``: a constant acceleration (NED) on the plant that no model contains (wind, a pull);
+    ``extra``: k_hat, the x and z error and the disturbance observer's d_hat (None without it) per tick, the offset
+    integral at the end.
 
     ``traj`` (default: hover at (0, 0, -1.25)); the vehicle starts at the reference at ``t0``
     (``on_reference``: its velocity too, tilted as the hover-linear flatness says; else at rest,
@@ -141,7 +146,8 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
     n_pose = int(round(pose_delay_s / dt))
     past = [list(x)] * (n_pose + 1)
     n = int(round(duration_s / dt))
-    ts, es, khat, zs = [], [], [], []
+    ts, es, khat, zs, xs, dh = [], [], [], [], [], []
+    dist = tuple(float(v) for v in disturbance_mps2)
     sat = 0
     peak = 0.0
     diverged = False
@@ -161,13 +167,16 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
         khat.append(k_hat)
         for j in range(substeps):
             w = act.applied(t + (j + 0.5) * h)
-            x = _rk4(x, w, h, plant.mass_kg, kd, plant.thrust_gain)
+            x = _rk4(x, w, h, plant.mass_kg, kd, plant.thrust_gain, dist)
         past = past[1:] + [list(x)]
         r = traj.sample(t + dt).pos_ned_m
         e = math.sqrt(sum((a - b) ** 2 for a, b in zip(x[:3], r)))
         ts.append(t + dt - t0)
         es.append(e)
         zs.append(x[2] - r[2])
+        xs.append(x[0] - r[0])
+        if not paper and ctl.observer is not None:
+            dh.append(list(ctl.observer.d_hat))
         if not math.isfinite(e) or e > diverge_m:
             diverged = True
             break
@@ -182,7 +191,8 @@ def simulate(cfg: NRConfig, plant: Optional[Plant] = None, *, traj=None, duratio
     tail = es[ts > ts[-1] - tail_s] if len(ts) else es
     rmse = float(np.sqrt(np.mean(tail ** 2))) if not diverged and len(tail) else math.inf
     return SimResult(ts, es, diverged, float(es.max()) if len(es) else 0.0, settle, rmse, sat / max(1, len(es)), peak,
-                     extra={"k_hat": np.asarray(khat), "z_err_m": np.asarray(zs),
+                     extra={"k_hat": np.asarray(khat), "z_err_m": np.asarray(zs), "x_err_m": np.asarray(xs),
+                            "d_hat": np.asarray(dh) if dh else None,
                             "integral_m": None if paper else tuple(ctl.z)})
 
 
@@ -377,14 +387,22 @@ def thrust_gain_bandwidth_limit(delay_s: float = 0.08, plant_mass_factor: float 
                                 hi: float = 20.0, tol: float = 0.01) -> float:
     """The estimator bandwidth (rad/s) at which the z loop (T 0.3 s, PX4_SITL_LAG) with ``delay_s`` of unmodelled
     delay reaches rho = 1 (bisection in [lo, hi]; inf if stable at hi, lo if unstable at lo)."""
+    return _bandwidth_limit("thrust_gain_radps", "z", delay_s, plant_mass_factor, lo, hi, tol)
+
+
+def _bandwidth_limit(field: str, channel: str, delay_s: float, plant_mass_factor: float, lo: float, hi: float,
+                     tol: float) -> float:
+    """The bandwidth ``field`` (rad/s) of an estimator at which ``channel``'s loop (T 0.3 s, PX4_SITL_LAG, SIH vehicle)
+    with ``delay_s`` of unmodelled delay reaches rho = 1 (bisection in [lo, hi]; inf if stable at hi, lo if
+    unstable at lo)."""
     from nrd.control.stability import closed_loop_matrix, nominal_plant_lag, predictor_linearisation
 
     cfg0 = px4_config(0.3, PX4_SITL_LAG)
-    lin = predictor_linearisation(cfg0, "z")
+    lin = predictor_linearisation(cfg0, channel)
     plant = dataclasses.replace(nominal_plant_lag(cfg0), mass_kg=plant_mass_factor * cfg0.mass_kg)
 
     def stable(w):
-        return _rate(closed_loop_matrix(dataclasses.replace(cfg0, thrust_gain_radps=w), "z", plant, delay_s,
+        return _rate(closed_loop_matrix(dataclasses.replace(cfg0, **{field: w}), channel, plant, delay_s,
                                         lin=lin)) > 0.0
 
     if stable(hi):
@@ -408,6 +426,99 @@ def thrust_gain_table(bandwidths=THRUST_GAIN_BANDWIDTHS) -> list[str]:
         rows.append(f"| {w:g} | " + " / ".join(f"{v:.2f}" for v in r["rates"].values()) + f" | {root} | "
                     f"{r['worst']:.2f} | {r['where']} | " + " / ".join(f"{v:.0f}" for v in r["margins_ms"])
                     + f" | {r['x_worst']:.2f} |")
+    return rows
+
+
+DISTURBANCE_BANDWIDTHS = (0.0, 1.0, 2.0, 4.0)
+#: the ladder's rungs (configs/sih.yaml nr_plus: horizon_s, mid_error_horizon_s, large_error_horizon_s)
+RUNG_HORIZONS_S = (0.3, 0.6, 1.15)
+
+
+def _dob_cfg(w_radps: float, horizon_s: float = 0.3, **over) -> NRConfig:
+    """nr-plus on the SIH vehicle, PX4_SITL_LAG model, ladder off, with the disturbance observer at ``w_radps``."""
+    return dataclasses.replace(px4_config(horizon_s, PX4_SITL_LAG), disturbance_observer_radps=float(w_radps), **over)
+
+
+def disturbance_rows(w_radps: float, horizon_s: float = 0.3) -> dict:
+    """x and z of nr-plus (SIH vehicle, plant = controller's model = PX4_SITL_LAG, ki 0.5) with the disturbance
+    observer at ``w_radps`` (0 = off): decay rate (1/s) nominal, the worst over the one-factor matrix (0 ms; the
+    cases unstable without the observer apart, ``<ch>_unstable_off``) and its case, the worst with 0 / 20 ms (x) or 0-80 ms (z) on the nominal plant added, and the delay margin (ms)."""
+    from nrd.control.stability import closed_loop_matrix, max_extra_delay, predictor_linearisation, robustness_plants
+
+    cfg = _dob_cfg(w_radps, horizon_s)
+    plants = robustness_plants(cfg)
+    out = {}
+    for ch, delays in (("x", (0.0, 0.02)), ("z", (0.0, 0.02, 0.04, 0.08))):
+        lin = predictor_linearisation(cfg, ch)
+        lin0 = predictor_linearisation(_dob_cfg(0.0, horizon_s), ch)
+        rates = {name: _rate(closed_loop_matrix(cfg, ch, p, lin=lin)) for name, p in plants}
+        # cases that diverge without the observer already (x at T 0.3 s: dead time x2, lag x2; section 7) apart
+        off = {name for name, p in plants if _rate(closed_loop_matrix(_dob_cfg(0.0, horizon_s), ch, p, lin=lin0)) < 0}
+        out[ch + "_unstable_off"] = {name: rates[name] for name in sorted(off)}
+        rates = {name: r for name, r in rates.items() if name not in off}
+        where = min(rates, key=rates.get)
+        with_delay = min(rates[where], *(_rate(closed_loop_matrix(cfg, ch, plants[0][1], L, lin=lin)) for L in delays))
+        out[ch] = dict(nominal=rates["nominal"], worst=rates[where], where=where, with_delay=with_delay,
+                       margin_ms=1000 * max_extra_delay(cfg, ch, plant=plants[0][1], hi_s=0.5))
+    return out
+
+
+def disturbance_bandwidth_limit(channel: str, delay_s: float = 0.0, plant_mass_factor: float = 1.0,
+                                lo: float = 0.05, hi: float = 100.0, tol: float = 0.01) -> float:
+    """The observer bandwidth (rad/s) at which ``channel``'s loop (T 0.3 s, PX4_SITL_LAG, SIH vehicle, ki 0.5) with
+    ``delay_s`` of unmodelled delay reaches rho = 1 (inf: stable at ``hi``; ``lo``: unstable already at ``lo``)."""
+    return _bandwidth_limit("disturbance_observer_radps", channel, delay_s, plant_mass_factor, lo, hi, tol)
+
+
+def disturbance_steady_rows(d_mps2: float = 3.0, w_radps: float = 2.0) -> list[dict]:
+    """The linear loop's fixed point under a constant ``d_mps2`` (x and z) per rung horizon, the offset integral on
+    (ki 0.5) and frozen (ki 0: the ladder's long flow), observer off and at ``w_radps``:
+    :func:`nrd.control.stability.disturbance_steady_state`."""
+    from nrd.control.stability import disturbance_steady_state
+
+    rows = []
+    for T in RUNG_HORIZONS_S:
+        for ki in (0.5, 0.0):
+            for w in (0.0, w_radps):
+                cfg = _dob_cfg(w, T, offset_ki_per_s=(ki, ki, ki, 0.0))
+                for ch in ("x", "z"):
+                    rows.append(dict(T=T, ki=ki, w=w, channel=ch, **disturbance_steady_state(cfg, ch, d_mps2)))
+    return rows
+
+
+def disturbance_table(bandwidths=DISTURBANCE_BANDWIDTHS) -> list[str]:
+    """Table 7 of docs/stability.md: :func:`disturbance_rows` per bandwidth, :func:`disturbance_steady_rows`, and the
+    bandwidth at rho = 1 (:func:`disturbance_bandwidth_limit`)."""
+    rows = ["| w (rad/s) | x decay nominal / worst over the matrix (1/s) | x worst case (unstable at w = 0 too) | "
+            "x worst with 20 ms (1/s) | "
+            "x delay margin (ms) | z decay nominal / worst over the matrix (1/s) | z worst case | z worst with 0-80 ms "
+            "(1/s) | z delay margin (ms) |", "|---|---|---|---|---|---|---|---|---|"]
+    for w in bandwidths:
+        r = disturbance_rows(w)
+        x, z = r["x"], r["z"]
+        bad = ", ".join(f"{k} {v:.2f}" for k, v in r["x_unstable_off"].items())
+        rows.append(f"| {w:g} | {x['nominal']:.2f} / {x['worst']:.2f} | {x['where']} ({bad}) | {x['with_delay']:.2f} | "
+                    f"{x['margin_ms']:.0f} | {z['nominal']:.2f} / {z['worst']:.2f} | {z['where']} | "
+                    f"{z['with_delay']:.2f} | {z['margin_ms']:.0f} |")
+    rows += ["", "| T (s) | ki | w (rad/s) | x error / d_hat / integral (m, m/s^2, m) | z error / d_hat / integral | "
+             "rho(F) x / z |", "|---|---|---|---|---|---|"]
+    st = disturbance_steady_rows()
+
+    def f(v):
+        return "-" if v is None else f"{v:+.3f}"
+
+    for a, b in zip(st[0::2], st[1::2]):
+        rows.append(f"| {a['T']:g} | {a['ki']:g} | {a['w']:g} | {f(a['position_m'])} / {f(a['d_hat'])} / "
+                    f"{f(a['integral_m'])} | {f(b['position_m'])} / {f(b['d_hat'])} / {f(b['integral_m'])} | "
+                    f"{a['rho']:.4f} / {b['rho']:.4f} |")
+    rows += ["", "| channel | unmodelled delay (ms) | w at rho = 1 (rad/s; z: nominal / mass x0.8 / x1.2) |", "|---|---|---|"]
+    for ch, delays in (("x", (0.0, 0.02, 0.04, 0.08)), ("z", (0.0, 0.04, 0.08))):
+        for L in delays:
+            txt = []
+            for mf in ((1.0,) if ch == "x" else (1.0, 0.8, 1.2)):
+                wl = disturbance_bandwidth_limit(ch, L, plant_mass_factor=mf)
+                txt.append(">100" if math.isinf(wl) else ("unstable at w = 0 already" if wl <= 0.05 else f"{wl:.2f}"))
+            rows.append(f"| {ch} | {1000 * L:.0f} | {' / '.join(txt)} |")
     return rows
 
 
@@ -480,11 +591,12 @@ def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
     return rows
 
 
-if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|horizon|blend|perturbation|px4|thrust_gain]
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|...|thrust_gain|disturbance]
     import sys
 
     tables = {"boundary": boundary_table, "horizon": horizon_table, "blend": blend_table,
-              "perturbation": perturbation_table, "px4": px4_table, "thrust_gain": thrust_gain_table}
+              "perturbation": perturbation_table, "px4": px4_table, "thrust_gain": thrust_gain_table,
+              "disturbance": disturbance_table}
     for w in sys.argv[1:] or list(tables):
         print("\n".join(tables[w]()))
         print()

@@ -54,6 +54,11 @@ nr-plus blends in a long flow (:meth:`nrd.control.nr_plus.NRPlusController._sche
 is the time the rate box needs to level the largest tilt (:func:`nrd.control.stopping.untilt_time_s`,
 1.14 s -> 1.15 s), stable at every frozen blend weight (``closed_loop_matrix(..., blend=...)``).
 
+With ``disturbance_observer_radps > 0`` X gains the observer's v_hat and d_hat on the channel's axis
+(:mod:`nrd.control.disturbance`, x/y/z) and the plant an unknown constant acceleration d as an input,
+X_{k+1} = F X_k + G d (:func:`disturbance_input`); the fixed point (:func:`disturbance_steady_state`) has d_hat = d
+and zero position error on every horizon, with the offset integral on or frozen (docs/stability.md section 9).
+
 Functions: :func:`closed_loop_matrix`, :func:`spectral_radius` (NRConfig fields such as alpha,
 horizon_s, actuator_dead_s / actuator_tau_s -- the controller's lag -- as keyword overrides; the
 plant's lag in :class:`PlantLag`), :func:`stability_margin`
@@ -76,7 +81,8 @@ from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["CHANNELS", "PlantLag", "Linearisation", "predictor_linearisation", "hist_weights",
            "closed_loop_matrix", "spectral_radius", "growth_per_s", "stability_margin", "stable_horizon_range",
-           "max_extra_delay", "nominal_plant_lag", "robustness_plants", "closed_loop_layout"]
+           "max_extra_delay", "nominal_plant_lag", "robustness_plants", "closed_loop_layout", "disturbance_input",
+           "disturbance_steady_state"]
 
 #: channel name -> (input index in u = [F, p, q, r], output index in y = [x, y, z, yaw])
 CHANNELS = {"x": (2, 0), "y": (1, 1), "z": (0, 2), "yaw": (3, 3)}
@@ -112,6 +118,7 @@ class Linearisation:
     gain: np.ndarray  #: G(s_j), the model's step response on the grid
     lagged: bool  #: the controller models the actuator (history response used)
     horizon_s: float
+    d_gain: float = 0.0  #: d rho / d d_hat: the disturbance observer's acceleration added on the grid (T^2 / 2)
 
 
 def _state_index(channel: str) -> list[int]:
@@ -166,8 +173,18 @@ def predictor_linearisation(cfg: NRConfig, channel: str, paper: bool = False, fd
         W[j] = (f(base0[j][ui] + fd_step) - f(base0[j][ui] - fd_step)) / (2 * fd_step)
     acc0 = ctl._drag(x0, V0) if ctl.drag else None
     J = float(pred.predict_with_jacobian(x0, u0, base0, gain, acc0)[1][yi][ui])
+    d_gain = 0.0
+    if yi < 3:  # d_hat on every grid point, as NRPlusController._solve adds it to the drag (or alone)
+        acc_base = acc0 if acc0 is not None else [[0.0, 0.0, 0.0] for _ in range(n)]
+
+        def rho_d(v):
+            acc = [list(row) for row in acc_base]
+            for row in acc:
+                row[yi] += v
+            return pred.predict_with_jacobian(x0, u0, base0, gain, acc)[0][yi]
+        d_gain = (rho_d(fd_step) - rho_d(-fd_step)) / (2 * fd_step)
     return Linearisation(a, W, J, tuple(grid), np.array([g[ui] for g in gain]), lagged,
-                         float(ctl.horizons_s[yi]))
+                         float(ctl.horizons_s[yi]), float(d_gain))
 
 
 def _cdiff(f, x0, i, h):
@@ -294,32 +311,30 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
     alpha = float(cfg.alpha[ui])
     ki = float(cfg.offset_ki_per_s[yi]) if not paper else 0.0
     w_est = float(getattr(cfg, "thrust_gain_radps", 0.0)) if not paper else 0.0
+    w_obs = _observer_bandwidth(cfg, channel, paper)
     m_c = cfg.mass_kg
-    m_p = plant.mass_kg or m_c
-    k_total = plant.thrust_gain * m_c / m_p  # the estimator's k: plant acceleration per model newton / model's
-    if channel in ("x", "y"):
-        # tilt gain g k_total / (controller's g); with the estimator at its equilibrium k_hat = k_total the thrust
-        # sent balances the plant's weight and the controller's u is m_c g: the ratio is 1 (module docstring)
-        k_gain = plant.rate_gain * (1.0 if w_est > 0.0 else k_total)
-    else:
-        k_gain = plant.thrust_gain
-    drag = plant.drag_n_per_mps[min(yi, 2)] / m_p if channel != "yaw" else 0.0
-    A, B, n_chain = _chain(channel, g, k_gain, m_p, drag, plant.tau_s[ui])
+    A, B, n_chain, k_total = _plant_chain(cfg, channel, plant, g, w_est)
     n_plant = A.shape[0]
     D_p = plant.dead_s[ui] + extra_delay_s
     d_c, tau_c = (cfg.actuator_dead_s[ui], cfg.actuator_tau_s[ui]) if lin.lagged else (0.0, 0.0)
     n_reg = max(int(math.floor(D_p / dt + _EPS)) + 2, math.ceil(d_c / dt - _EPS) + 2, 2)
     estimator = w_est > 0.0 and channel == "z"
-    lay = _layout(n_plant, n_reg, ki > 0.0, estimator)
+    lay = _layout(n_plant, n_reg, ki > 0.0, estimator, w_obs > 0.0)
     ip, iw, ir, iz, N = slice(0, n_plant), lay["w_c"], lay["register"], lay.get("integral"), lay["size"]
     if estimator:
         i_sent, i_vh, i_kh = lay["sent"], lay["v_hat"], lay["k_hat"]
+    F = np.zeros((N, N))
+    if w_obs > 0.0:  # (v_hat, d_hat)_{k+1}: updated before the prediction, which uses the new d_hat
+        i_ov, i_od = lay["obs_v_hat"], lay["d_hat"]
+        F[i_ov: i_od + 1] = _observer_rows(cfg, channel, N, iw if lin.lagged else ir, i_ov, i_od, w_obs, g, dt)
     # --- the controller's command u_k as a row over X_k
     urow = np.zeros(N)
     urow[ir] = 1.0
     flows = [(lin, 1.0)] if blend is None else [(lin, 1.0 - blend[1]), (blend[0], blend[1])]
     for ln, weight in flows:
         rho = np.zeros(N)
+        if w_obs > 0.0:  # every rung predicts with the one d_hat (NRPlusController._d_shared)
+            rho += ln.d_gain * F[i_od]
         rho[: n_chain] = ln.a  # plant chain states are (pos, vel, angle) in the linearisation's order
         if ln.lagged:
             H = hist_weights(ln.grid, d_c, tau_c, dt, n_reg)
@@ -332,7 +347,6 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
             e[iz] += 1.0
         urow += weight * alpha * dt * e / ln.J
     # --- next state
-    F = np.zeros((N, N))
     # register after this tick: [u_k, c_{k-1}, .., c_{k-n_reg+1}] as rows over X_k
     reg_new = np.zeros((n_reg, N))
     reg_new[0] = urow
@@ -370,23 +384,109 @@ def closed_loop_matrix(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
     return F
 
 
-def _layout(n_plant: int, n_reg: int, integral: bool, estimator: bool) -> dict:
-    """Indices of X: plant chain [0, n_plant), w_c, the command register (first index), the integral, and with the
-    thrust-gain estimator the register of the thrust sent, v_hat_z and k_hat (deviations from the equilibrium)."""
+def _plant_chain(cfg: NRConfig, channel: str, plant: PlantLag, g: float, w_est: float):
+    """(A, B, n_chain, k_total) of ``plant``'s chain for ``channel`` (:func:`_chain`), k_total the plant's thrust
+    gain relative to the model's (thrust curve x m_c / m_p)."""
+    ui, yi = CHANNELS[channel]
+    m_p = plant.mass_kg or cfg.mass_kg
+    k_total = plant.thrust_gain * cfg.mass_kg / m_p  # the estimator's k: plant acceleration per model newton / model's
+    if channel in ("x", "y"):
+        # tilt gain g k_total / (controller's g); with the estimator at its equilibrium k_hat = k_total the thrust
+        # sent balances the plant's weight and the controller's u is m_c g: the ratio is 1 (module docstring)
+        k_gain = plant.rate_gain * (1.0 if w_est > 0.0 else k_total)
+    else:
+        k_gain = plant.thrust_gain
+    drag = plant.drag_n_per_mps[min(yi, 2)] / m_p if channel != "yaw" else 0.0
+    return (*_chain(channel, g, k_gain, m_p, drag, plant.tau_s[ui]), k_total)
+
+
+def _observer_bandwidth(cfg: NRConfig, channel: str, paper: bool = False) -> float:
+    """The disturbance observer's w (rad/s) in ``channel``'s loop (0: none; yaw has none)."""
+    if paper or channel == "yaw":
+        return 0.0
+    return float(getattr(cfg, "disturbance_observer_radps", 0.0))
+
+
+def _layout(n_plant: int, n_reg: int, integral: bool, estimator: bool, observer: bool = False) -> dict:
+    """Indices of X: plant chain [0, n_plant), w_c, the command register (first index), the integral, with the
+    thrust-gain estimator the register of the thrust sent, v_hat_z and k_hat, and with the disturbance observer its
+    v_hat and d_hat on the channel's axis (deviations from the equilibrium)."""
     lay = {"w_c": n_plant, "register": n_plant + 1}
     n = n_plant + 1 + n_reg
     if integral:
         lay["integral"], n = n, n + 1
     if estimator:
         lay["sent"], lay["v_hat"], lay["k_hat"], n = n, n + n_reg, n + n_reg + 1, n + n_reg + 2
+    if observer:
+        lay["obs_v_hat"], lay["d_hat"], n = n, n + 1, n + 2
     lay["size"] = n
     return lay
+
+
+def _observer_rows(cfg: NRConfig, channel: str, N: int, iw: int, i_vh: int, i_dh: int, w: float, g: float,
+                   dt: float) -> np.ndarray:
+    """Rows of (v_hat, d_hat)_{k+1} over X_k: :class:`nrd.control.disturbance.DisturbanceObserver` on ``channel``'s
+    axis linearised at hover (forward Euler, as the code; its box on d_hat inactive), with the measured velocity v,
+    attitude and the thrust the controller's actuator model applies at the pose time (index ``iw``):
+
+        v_hat' = v_hat + dt (a_m + d_hat + l1 (v - v_hat)),   d_hat' = d_hat + dt l2 (v - v_hat),   l1 = 2 w, l2 = w^2
+        a_m = -g theta - (D_c/m_c) v  (x; +g phi in y: F/m_c = g at hover),   a_m = -w_c / m_c - (D_c/m_c) v  (z)
+    """
+    rows = np.zeros((2, N))
+    _, yi = CHANNELS[channel]
+    iv = 1  # chain (pos, vel[, angle][, w_p]): the measured velocity
+    l1, l2 = 2.0 * w, w * w
+    d_c = cfg.drag_n_per_mps[yi] / cfg.mass_kg
+    rows[0, i_vh] = 1.0 - dt * l1
+    rows[0, i_dh] = dt
+    rows[0, iv] += dt * (l1 - d_c)
+    if channel == "z":
+        rows[0, iw] -= dt / cfg.mass_kg
+    else:
+        rows[0, 2] += dt * (-g if channel == "x" else g)
+    rows[1, i_dh] = 1.0
+    rows[1, iv] += dt * l2
+    rows[1, i_vh] -= dt * l2
+    return rows
+
+
+def disturbance_input(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
+                      dt: float = 0.01) -> np.ndarray:
+    """G with X_{k+1} = F X_k + G d for a constant acceleration d (m/s^2, NED, on ``channel``'s axis) the plant has
+    and no model contains (wind, a pull): the velocity's column of the chain, int_0^dt e^{A s} ds e_v, zero elsewhere
+    (:func:`closed_loop_matrix`'s X)."""
+    if channel == "yaw":
+        raise ValueError("the disturbance observer has no yaw channel (an acceleration in x, y or z)")
+    g = float(getattr(cfg, "gravity_mps2", GRAVITY_MPS2))
+    plant = plant or nominal_plant_lag(cfg)
+    A, _, _, _ = _plant_chain(cfg, channel, plant, g, float(getattr(cfg, "thrust_gain_radps", 0.0)))
+    e_v = np.zeros(A.shape[0])
+    e_v[1] = 1.0
+    G = np.zeros(closed_loop_layout(cfg, channel, plant, extra_delay_s, dt)["size"])
+    G[: A.shape[0]] = _zoh(A, e_v, dt)[1]
+    return G
+
+
+def disturbance_steady_state(cfg: NRConfig, channel: str, d_mps2: float, plant: Optional[PlantLag] = None,
+                             extra_delay_s: float = 0.0, dt: float = 0.01,
+                             lin: Optional[Linearisation] = None) -> dict:
+    """The fixed point X* = (I - F)^-1 G d of the linear loop under a constant disturbance ``d_mps2``: position error
+    (m, X*[0]; the reference is 0), d_hat (None without the observer), the offset integral (None without it) and
+    rho(F) (the fixed point attracts iff < 1).  Closed form: docs/stability.md section 9."""
+    plant = plant or nominal_plant_lag(cfg)
+    F = closed_loop_matrix(cfg, channel, plant, extra_delay_s, dt, lin=lin)
+    G = disturbance_input(cfg, channel, plant, extra_delay_s, dt)
+    X = np.linalg.solve(np.eye(len(G)) - F, G * d_mps2)
+    lay = closed_loop_layout(cfg, channel, plant, extra_delay_s, dt)
+    return {"position_m": float(X[0]), "d_hat": float(X[lay["d_hat"]]) if "d_hat" in lay else None,
+            "integral_m": float(X[lay["integral"]]) if "integral" in lay else None,
+            "rho": float(np.max(np.abs(np.linalg.eigvals(F))))}
 
 
 def closed_loop_layout(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = None, extra_delay_s: float = 0.0,
                        dt: float = 0.01) -> dict:
     """Where each state sits in :func:`closed_loop_matrix`'s X (keys: w_c, register, integral, sent, v_hat, k_hat,
-    size, n_reg; the plant chain (pos, vel[, angle], lag state) first)."""
+    obs_v_hat, d_hat, size, n_reg; the plant chain (pos, vel[, angle], lag state) first)."""
     plant = plant or nominal_plant_lag(cfg)
     ui, yi = CHANNELS[channel]
     D_p = plant.dead_s[ui] + extra_delay_s
@@ -394,7 +494,8 @@ def closed_loop_layout(cfg: NRConfig, channel: str, plant: Optional[PlantLag] = 
     n_reg = max(int(math.floor(D_p / dt + _EPS)) + 2, math.ceil(d_c / dt - _EPS) + 2, 2)
     n_plant = {"x": 3, "y": 3, "z": 2, "yaw": 1}[channel] + (1 if plant.tau_s[ui] > 0.0 else 0)
     est = channel == "z" and getattr(cfg, "thrust_gain_radps", 0.0) > 0.0
-    return {**_layout(n_plant, n_reg, cfg.offset_ki_per_s[yi] > 0.0, est), "n_reg": n_reg}
+    obs = _observer_bandwidth(cfg, channel) > 0.0
+    return {**_layout(n_plant, n_reg, cfg.offset_ki_per_s[yi] > 0.0, est, obs), "n_reg": n_reg}
 
 
 def _thrust_gain_rows(cfg: NRConfig, N: int, iw: int, i_vh: int, i_kh: int, k: float, w: float,

@@ -303,3 +303,70 @@ def test_thrust_gain_removes_a_mass_error_in_simulation():
             assert abs(z[-1]) < 0.002 and abs(res.extra["integral_m"][2]) < 0.002
         else:
             assert z[-1] == pytest.approx(0.3 ** 2 / 2 * G * 0.2, rel=0.02)
+
+
+# ------------------------------------------------------------------ the disturbance observer (docs section 9)
+
+
+def _dob_cfg(w, T=0.3, **over):
+    from nrd.bench.stability_sim import PX4_SITL_LAG, px4_config
+
+    return dataclasses.replace(px4_config(T, PX4_SITL_LAG), disturbance_observer_radps=w, **over)
+
+
+@pytest.mark.parametrize("T", [0.3, 0.6, 1.15])
+def test_disturbance_observer_steady_state_is_offset_free_on_every_rung(T):
+    """Constant d = 3 m/s^2 (x and z), the linear fixed point (I - F)^-1 G d against the closed form: d_hat' = 0 =>
+    v = v_hat, v_hat' = 0 => the prediction's acceleration a_m + d_hat = 0, so rho = position and the flow's fixed point
+    rho = z puts the vehicle on z: d_hat = d and zero error with the integral frozen (ki 0, the ladder's latch) as with
+    it on (then the integral is 0).  Without the observer the frozen integral leaves the flow's d T^2 / 2."""
+    from nrd.control.stability import disturbance_steady_state
+
+    d = 3.0
+    for ch in ("x", "z"):
+        lin = predictor_linearisation(_dob_cfg(2.0, T), ch)
+        assert lin.d_gain == pytest.approx(T * T / 2, rel=1e-6)  # RK4 is exact for a constant acceleration
+        for ki in (0.5, 0.0):
+            on = disturbance_steady_state(_dob_cfg(2.0, T, offset_ki_per_s=(ki, ki, ki, 0.0)), ch, d)
+            off = disturbance_steady_state(_dob_cfg(0.0, T, offset_ki_per_s=(ki, ki, ki, 0.0)), ch, d)
+            assert on["rho"] < 1.0 and off["rho"] < 1.0
+            assert on["d_hat"] == pytest.approx(d, abs=1e-8) and abs(on["position_m"]) < 1e-8
+            if ki > 0.0:
+                assert abs(on["integral_m"]) < 1e-8 and abs(off["position_m"]) < 1e-8
+                assert off["integral_m"] == pytest.approx(-d * T * T / 2, rel=1e-6)
+            else:
+                assert off["position_m"] == pytest.approx(d * T * T / 2, rel=1e-6)
+
+
+def test_disturbance_observer_margin_at_2_radps():
+    """docs section 9, nrd's linear model (T 0.3 s, PX4_SITL_LAG plant and model, SIH vehicle, ki 0.5): at w = 2 the x
+    delay margin is the observer-free 28 ms, z 115 ms (off: 125), z's worst over the matrix with 0-80 ms 0.56 /s, the
+    x cases stable without the observer stay stable (worst tau x2, 0.22 /s); rho = 1 in z with 80 ms at w = 6.35."""
+    from nrd.bench.stability_sim import disturbance_bandwidth_limit, disturbance_rows
+
+    r = disturbance_rows(2.0)
+    assert 0.027 < max_extra_delay(_dob_cfg(2.0), "x") < 0.030
+    assert 0.110 < r["z"]["margin_ms"] / 1000 < 0.120
+    assert r["z"]["with_delay"] > 0.5 and r["x"]["worst"] > 0.2 and r["x"]["where"] == "tau x2"
+    assert set(r["x_unstable_off"]) == {"dead x2", "lag x2"}
+    assert 6.0 < disturbance_bandwidth_limit("z", 0.08) < 6.7
+    assert 18.0 < disturbance_bandwidth_limit("x", 0.0) < 21.0
+
+
+def test_disturbance_observer_removes_a_constant_disturbance_in_simulation():
+    """nrd's NRPlusController (the shipped ladder 0.3 / 0.6 / 1.15 s, SIH vehicle, PX4_SITL_LAG) on nrd's point-mass
+    model with a constant 3 m/s^2 in x from t = 0: without the observer the ladder's middle rung latches with the
+    integral frozen at d 0.6^2 / 2 = 0.54 m (the closed form); with it at 2 rad/s the error -> 0 and d_hat -> d."""
+    from nrd.bench.stability_sim import PX4_SITL_LAG, SIH_VEHICLE, nominal_plant, nr_plus_config
+
+    base = nr_plus_config(**SIH_VEHICLE, **PX4_SITL_LAG)
+    for w in (0.0, 2.0):
+        cfg = dataclasses.replace(base, disturbance_observer_radps=w)
+        res = simulate(cfg, nominal_plant(cfg), duration_s=8.0, disturbance_mps2=(3.0, 0.0, 0.0), diverge_m=5.0)
+        x = res.extra["x_err_m"]
+        assert not res.diverged
+        if w > 0.0:
+            assert np.max(np.abs(x[res.t > 5.0])) < 0.001 and abs(x[-1]) < 2e-4  # measured 0.5 mm at 5 s, 0.1 at 8
+            assert res.extra["d_hat"][-1][0] == pytest.approx(3.0, abs=1e-3)
+        else:
+            assert x[-1] == pytest.approx(3.0 * 0.6 ** 2 / 2, rel=0.02)  # measured 0.540
