@@ -88,7 +88,9 @@ nr_plus:
   drag_n_per_mps: [1.0, 1.0, 1.0]  # SIH_KDV (body drag, N/(m/s))
   offset_ki_per_s: [0.5, 0.5, 0.5, 0.0]  # integral of the measured error [x, y, z, yaw] (1.0 is worse, 2.0 unstable)
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
-  disturbance_observer_radps: 0.0  # acceleration-disturbance observer (0 = off: measured no better than the integral)
+  disturbance_observer_radps: 2.0  # acceleration-disturbance observer (nrd/control/disturbance.py), shared by every
+                                 # rung of the ladder: a steady 3 m/s wind on real PX4 SITL 0.555 m -> 0.009-0.013
+                                 # m (the long rung latched with the integral frozen); nominal within 5 %
   disturbance_limit_mps2: 3.0    # bound on its estimate
   thrust_gain_radps: 0.0         # thrust-gain estimator (nrd/control/thrust_gain.py), off: on real PX4 SITL with
                                  # SIH_MASS 1.15 + MC_ROLL/PITCHRATE_K 0.6 it made the vertical circle 0.156 m
@@ -96,9 +98,10 @@ nr_plus:
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
   velocity_fusion_s: 0.0         # EKF2's velocity toward its position's derivative (EKF2 on SIH disagrees by 1-2
                                  # cm/s), off: 1.0 s measured no better on real PX4 (horizontal circle 0.014 m)
-  drag_adapt_radps: 0.0          # drag estimator (nrd/control/drag_estimate.py), off by default: on real PX4
-                                 # SITL with SIH_KDV 3 it took the horizontal circle 0.548 -> 0.365 m (that
-                                 # circle needs 1.0 rad/s, beyond the 0.8 rad/s box); try 1.0 for a draggy vehicle
+  drag_adapt_radps: 0.0          # drag estimator (nrd/control/drag_estimate.py), off: real PX4 SITL, SIH_KDV 3,
+                                 # horizontal circle at the vehicle's rate limits 0.173 -> 0.035 m with it alone, but
+                                 # beside the disturbance observer 0.106 m, and with a 3 m/s wind the two together
+                                 # aborted (1 m): for a draggy vehicle set it with disturbance_observer_radps 0
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it

@@ -83,7 +83,7 @@ nr_plus:
   drag_n_per_mps: [0.248, 0.248, 0.0]  # linear drag in the prediction: x500 rotor drag at hover
   offset_ki_per_s: [0.5, 0.5, 0.5, 0.0]  # integral of the measured error [x, y, z, yaw] (1.0 is worse, 2.0 unstable)
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
-  disturbance_observer_radps: 0.0  # acceleration-disturbance observer (0 = off: measured no better than the integral)
+  disturbance_observer_radps: 2.0  # acceleration-disturbance observer, shared by every rung (configs/sih.yaml: wind)
   disturbance_limit_mps2: 3.0    # bound on its estimate
   thrust_gain_radps: 0.0         # thrust-gain estimator, off as in configs/sih.yaml (worse on real PX4 SITL)
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3

@@ -103,7 +103,10 @@ NR_PLUS_DEFAULTS: dict = {
     "actuator_tau_s": (0.013, 0.019, 0.019, 0.107),
     "offset_ki_per_s": (0.5, 0.5, 0.5, 0.0),
     "offset_limit_m": 0.5,
-    "disturbance_observer_radps": 0.0,
+    # shared by every rung of the ladder (issue #24): with a steady 3 m/s wind the 0.3 s flow's step leaves the box,
+    # the long rung takes over with the integral frozen and settles 0.55 m off (real PX4 SITL and sitl_mock); with
+    # the wind's force estimated every rung predicts it: 0.009-0.013 m on PX4, nominal rows within 5 %
+    "disturbance_observer_radps": 2.0,
     "disturbance_limit_mps2": 3.0,
     "latency_compensation": True,
     "latency_default_s": 0.0,
