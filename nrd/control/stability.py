@@ -46,8 +46,10 @@ mode's envelope grows as rho(F)^(t/dt): ``growth_per_s = ln rho / dt``.
 **Results** (docs/stability.md; ``python3 -m nrd.bench.stability_sim``): predicted and simulated
 envelope growth agree in sign everywhere and to 0.15 /s near the boundary.  x/y delay margin
 (unmodelled delay to rho = 1) of nr-plus on x500v2_paper: 48 ms at T 0.3 s (SIH's lag: 26 ms), 78 /
-105 / 136 / 199 ms at 0.4 / 0.5 / 0.6 / 0.8 s.  Stated margin: every one-factor case of the
-robustness matrix decays at >= 0.5 /s and x/y tolerate >= 120 ms (1.5 x 80 ms): T = 0.6 s.  Large
+105 / 136 / 199 ms at 0.4 / 0.5 / 0.6 / 0.8 s.  The issue-#11 rule (every one-factor case of the
+robustness matrix decays at >= 0.5 /s and x/y tolerate >= 120 ms) gave T = 0.6 s; on real PX4 SITL 0.3 s tracked
+3-5x better and is the default since issue #24, its margin on PX4's real loops 20-28 ms (docs/stability.md
+section 7), transients handed to the large-error ladder's 0.6 s and 1.15 s rungs.  Large
 errors: the barrier stays inactive while the Newton fixed point u + J^-1 e fits the box, i.e. a
 predicted error below |J| q_max (0.026 m at 0.3 s, 0.23 m at 0.6 s, 0.58 m at 0.8 s); beyond it
 nr-plus blends in a long flow (:meth:`nrd.control.nr_plus.NRPlusController._schedule`) whose horizon
