@@ -74,7 +74,7 @@ controller:
 nr_plus:
   predictor: nonlinear           # RK4 of the point-mass-with-attitude model, exact Jacobian
   horizon_s: 0.3                 # T, re-derived on real PX4 SITL (issue #24): 0.3 s flies the five paper rows at
-                                 # 0.009-0.012 m (0.6 s: 0.028-0.064); its delay margin on PX4's real loops is
+                                 # 0.010-0.013 m (0.6 s: 0.028-0.064); its delay margin on PX4's real loops is
                                  # 20-28 ms of unmodelled delay (docs/stability.md section 7; 0.4 s: 51 ms)
   infeasible_horizon_s: 0.8      # a reference beyond the barrier box flies with the paper's T (0.3 s diverges there)
   alpha: [30.0, 30.0, 30.0, 30.0]  # NR speed-up per channel, as the paper

@@ -20,11 +20,10 @@ hover, where v = 0 holds dD).  dD is kept in [-D_i, limit] (the total drag never
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 from nrd.control.barriers import box_limited_rate
-from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2, body_z_ned_from_euler
 
 __all__ = ["DragEstimator"]
 
@@ -65,9 +64,7 @@ class DragEstimator:
         if self.v_hat is None or not dt > 0.0 or not adapt:
             self.v_hat = v
             return self.drag_n_per_mps
-        sf, cf, st, ct, sp, cp = (math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch),
-                                  math.sin(yaw), math.cos(yaw))
-        b = (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)  # body z in NED (nrd.core.frames)
+        b = body_z_ned_from_euler(roll, pitch, yaw)  # the thrust acts along -b
         f = float(thrust_n) / self.m
         d = self.drag_n_per_mps
         e = [vi - hi for vi, hi in zip(v, self.v_hat)]

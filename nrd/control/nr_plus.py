@@ -44,7 +44,9 @@ reaches PX4 (t_a = t without latency compensation):
    (:meth:`NRPlusController._schedule`): base -> middle rung -> long, each rung on its own step.
 10. **Thrust gain** (``thrust_gain_radps``): the plant's thrust gain k_hat (mass or thrust-curve
     error) estimated in flight (:mod:`nrd.control.thrust_gain`); the thrust to send is u[0] / k_hat
-    (:attr:`NRPlusController.thrust_gain`), so every rung's model holds.
+    (:attr:`NRPlusController.thrust_gain`), so every rung's model holds.  Likewise off by default:
+    ``drag_adapt_radps`` (:mod:`nrd.control.drag_estimate`: the drag the model misses, on every rung) and
+    ``velocity_fusion_s`` (the velocity pulled toward the position's derivative, :meth:`NRPlusController._fuse_velocity`).
 
 With every option off this module is not used: ``nr`` is the paper's
 :class:`nrd.control.nr_flow.NRController` exactly.
@@ -86,7 +88,7 @@ NR_PLUS_DEFAULTS: dict = {
     # with the input profile and the actuator model in the prediction a short horizon is stable and rejects
     # disturbances (wind) far better: T 0.8 / 0.6 / 0.4 / 0.3 s gave 0.023 / 0.012 / 0.006 / 0.005 m on the
     # vertical tall lemniscate (realistic); the rate-infeasible fast tall lemniscate diverges below 0.8 s.
-    # 0.3 s re-derived on real PX4 SITL (issue #24: the five paper rows 0.009-0.012 m against 0.028-0.064 at 0.6 s;
+    # 0.3 s re-derived on real PX4 SITL (issue #24: the five paper rows 0.010-0.013 m against 0.028-0.064 at 0.6 s;
     # sitl_mock had made 0.6 s look as good): its margin is 48 ms of unmodelled delay on this vehicle's loop, 20-28 ms
     # on PX4 SIH's (docs/stability.md sections 3 and 7); transients go to the 0.6 s and 1.15 s rungs below
     "horizon_s": 0.3,
@@ -280,7 +282,7 @@ class NRPlusController:
         if self.drag_estimator is not None and self.drag is None:
             self.drag = (0.0, 0.0, 0.0)
         #: False holds the estimators' estimates (on the ground: the adapter's mission phase)
-        self.adapt_thrust_gain = True
+        self.adapting = True
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
@@ -291,10 +293,10 @@ class NRPlusController:
         self.blend = 0.0
         self._large = False
         self._long: Optional[NRPlusController] = None
-        #: the disturbance estimate this tick (the base's observer's), handed to the schedule's rungs, which have
-        #: none of their own: every horizon predicts with the same d_hat (a mass error is removed on each)
         self._pose_prev = None  # (t, p, v) of the last new pose (velocity_fusion_s)
         self._v_bias = [0.0, 0.0, 0.0]
+        #: the disturbance estimate this tick (the base's observer's), handed to the schedule's rungs, which have
+        #: none of their own: every horizon predicts with the same d_hat (a wind's force is removed on each)
         self._d_now: Optional[list] = None
         self._d_shared: Optional[list] = None
         self._on, self._full = c.large_error_on, c.large_error_full
@@ -440,12 +442,12 @@ class NRPlusController:
             x = meas.x
             k = self.gain_estimator.k_hat
             self.gain_estimator.update(x[3:6], x[6], x[7], x[8], self.actuator.applied_at(meas.t_pose_s)[0] / k, dt,
-                                       adapt=self.adapt_thrust_gain)
+                                       adapt=self.adapting)
         if self.drag_estimator is not None and dt > 0.0:
             x = meas.x
             self._set_drag(self.drag_estimator.update(x[3:6], x[6], x[7], x[8],
                                                       self.actuator.applied_at(meas.t_pose_s)[0], dt,
-                                                      adapt=self.adapt_thrust_gain))
+                                                      adapt=self.adapting))
         rho, err, nr, enh, ff = self._solve(meas, ref, dt, u)
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")

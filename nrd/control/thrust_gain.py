@@ -27,11 +27,10 @@ not accelerate the vehicle and k_hat would run to its bound): :meth:`ThrustGainE
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 from nrd.control.barriers import box_limited_rate
-from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2, body_z_ned_from_euler
 
 __all__ = ["ThrustGainEstimator"]
 
@@ -66,9 +65,7 @@ class ThrustGainEstimator:
         if self.v_hat is None or not dt > 0.0:
             self.v_hat = v
             return self.k_hat
-        sf, cf, st, ct, sp, cp = (math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch),
-                                  math.sin(yaw), math.cos(yaw))
-        b = (cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf)  # body z in NED (nrd.core.frames)
+        b = body_z_ned_from_euler(roll, pitch, yaw)  # the thrust acts along -b
         f = float(thrust_sent_n) * self.inv_m
         e = [vi - hi for vi, hi in zip(v, self.v_hat)]
         if not adapt:

@@ -40,8 +40,8 @@ from nrd.link.timesync import one_way_latency_s
 
 __all__ = ["NRPlusController", "make", "make_variants"]
 
-#: mission phases in which the thrust-gain estimator adapts (hovering at the start, tracking, flying back): in the
-#: air, where the thrust accelerates the vehicle (nrd.control.thrust_gain)
+#: mission phases in which nr-plus's estimators adapt (hovering at the start, tracking, flying back): in the air,
+#: where thrust and drag act on the vehicle (nrd.control.thrust_gain, nrd.control.drag_estimate)
 _ADAPT_PHASES = ("settle", "track", "return")
 
 
@@ -105,8 +105,9 @@ class NRPlusController(NRController):
         if reference is not self.plus.reference:
             self.plus.set_reference(reference)
         flow = self.plus.flow
-        phase_at = getattr(reference, "phase_at", None)  # the mission's: adapt the thrust gain in the air only
-        flow.adapt_thrust_gain = phase_at is None or phase_at(t) in _ADAPT_PHASES
+        if flow.gain_estimator is not None or flow.drag_estimator is not None:
+            phase_at = getattr(reference, "phase_at", None)  # the mission's: the estimators adapt in the air only
+            flow.adapting = phase_at is None or phase_at(t) in _ADAPT_PHASES
         step = self.plus.step_measurement(meas, dt)
         cmd = self.thrust_model.throttle_from_force(step.u[0] / self.plus.flow.thrust_gain)
         sp = self._rates(t, step.u, cmd, step)

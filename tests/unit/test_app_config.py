@@ -151,6 +151,12 @@ def test_unknown_key_names_file_key_and_allowed_keys(tmp_path):
     ("link", "target_component", 0, "a whole number 1..255, or null"),
     ("guard", "max_command_gap_s", 1.5, ">= 0.02 and <= 0.9 s"),
     ("guard", "mode_lost_heartbeats", 0, ">= 1 and <= 10"),
+    # issue #24's nr-plus keys
+    ("nr_plus", "mid_error_on", 99.0, ">= 0 and <= 20"),
+    ("nr_plus", "mid_error_horizon_s", 6.0, ">= 0 and <= 5 s"),
+    ("nr_plus", "thrust_gain_limit", 1.0, "> 0 and <= 0.9"),
+    ("nr_plus", "drag_adapt_radps", -1.0, ">= 0 and <= 10 rad/s"),
+    ("nr_plus", "velocity_fusion_s", -1.0, ">= 0 and <= 10 s"),
 ])
 def test_out_of_range_names_file_key_and_range(tmp_path, section, key, value, allowed):
     data = default_data()
