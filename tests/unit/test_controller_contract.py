@@ -133,7 +133,10 @@ def check_contract(ctrl, name: str, traj_name: str = "circle_horizontal", period
     again = fly(reference.t_track)
     # reset: the next track starts afresh (the same inputs give the same commands)
     for a, b in zip(first, again):
-        assert a.name == b.name and a.fields == pytest.approx(b.fields, abs=1e-9)
+        # flattened (key, number) pairs: pytest >= 9.2 refuses approx() of a dict holding lists (issue #26)
+        assert a.name == b.name and [k for k, _ in _numbers(a.fields)] == [k for k, _ in _numbers(b.fields)]
+        assert [float(x) for _, x in _numbers(a.fields)] == pytest.approx([float(x) for _, x in _numbers(b.fields)],
+                                                                          abs=1e-9)
     assert ctrl.drain_notes() == []  # each note once
     desc = ctrl.describe()
     json.dumps(desc, allow_nan=False)
