@@ -54,6 +54,39 @@ ENTITY_PATHS = (
 )
 
 
+class RerunUnavailable(ValueError):
+    """rerun-sdk is not importable here (it ships no wheel for 32-bit ARM: pyproject's environment marker)."""
+
+
+def rerun_missing_message(machine: str) -> str:
+    """One line: why ``--rerun`` / ``nrd replay`` cannot run on ``machine`` and what to do (issue #26)."""
+    return (f"rerun-sdk is not installed on this {machine} machine (rerun publishes no wheel for 32-bit ARM, so nrd "
+            f"installs without it there): --rerun and `nrd replay` need it. Fly without --rerun (the run directory "
+            f"keeps every tick: `nrd report RUN_DIR` draws the plots), or install rerun-sdk where it has wheels "
+            f"(64-bit OS: aarch64, x86_64) with `pip install rerun-sdk` and replay the run there")
+
+
+def import_rerun():
+    """The ``rerun`` module, or :class:`RerunUnavailable` with :func:`rerun_missing_message`."""
+    import platform
+
+    try:
+        import rerun
+    except ImportError as exc:
+        raise RerunUnavailable(rerun_missing_message(platform.machine() or "unknown")) from exc
+    return rerun
+
+
+def require_rerun() -> None:
+    """Fail before anything starts where rerun-sdk cannot be imported (no import of rerun itself: it is slow)."""
+    import importlib.util
+    import platform
+    import sys
+
+    if sys.modules.get("rerun", ...) is None or importlib.util.find_spec("rerun") is None:
+        raise RerunUnavailable(rerun_missing_message(platform.machine() or "unknown"))
+
+
 def parse_rerun_args(values: Optional[Sequence[str]]) -> Optional[tuple[str, Optional[str]]]:
     """``--rerun MODE [ARG]`` -> (mode, target): ``spawn``; ``connect [URL]``; ``save FILE.rrd``.
 
@@ -61,6 +94,7 @@ def parse_rerun_args(values: Optional[Sequence[str]]) -> Optional[tuple[str, Opt
     """
     if values is None:
         return None
+    require_rerun()
     usage = "use --rerun spawn | --rerun connect [rerun+http://HOST:9876/proxy] | --rerun save FILE.rrd"
     vals = list(values)
     if not vals or len(vals) > 2:
@@ -113,7 +147,7 @@ class RerunView:
                  limits: Optional[Mapping[str, Any]] = None, decimate: int = 4,
                  reference_path: Optional[np.ndarray] = None, path_duration_s: Optional[float] = None,
                  recording=None):
-        import rerun as rr
+        rr = import_rerun()
 
         if mode not in MODES:
             raise ValueError(f"rerun mode {mode!r} is not one of {', '.join(MODES)}")
