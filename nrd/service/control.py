@@ -6,6 +6,12 @@ runtime directory (:func:`nrd.app.runtime.runtime_dir`).  Permissions are the fi
 so the service's user and group may command it, nobody else.  There is no network listener.
 
 The protocol is :mod:`nrd.service.protocol`: one request line, one answer line.
+
+Many clients at once (#25 row 14: 200 simultaneous ``nrd ctl status``): the server listens with a backlog of
+:data:`LISTEN_BACKLOG` (the kernel caps it at ``net.core.somaxconn``, 4096 on Linux >= 5.4; asyncio's default
+is 100), and a client whose connect finds the listen queue full anyway (``EAGAIN`` on an AF_UNIX stream socket,
+connect(2)) retries with a bounded exponential backoff (:data:`CONNECT_BACKOFF_S`, doubling up to
+:data:`CONNECT_BACKOFF_MAX_S`) until its own ``timeout_s``: a busy service is late, never "unavailable".
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ import asyncio
 import json
 import os
 import socket
+import time
 from pathlib import Path
 from typing import Callable, Mapping, Optional
 
@@ -24,6 +31,11 @@ __all__ = ["ControlServer", "control_socket_path", "instance_socket_path", "ctl_
 
 SOCKET_MODE = 0o660
 SOCKET_NAME = "ctl.sock"
+#: listen(2) backlog of the control socket (module docstring)
+LISTEN_BACKLOG = 4096
+#: a client's first wait after EAGAIN on connect, s, doubled each retry up to CONNECT_BACKOFF_MAX_S
+CONNECT_BACKOFF_S = 0.005
+CONNECT_BACKOFF_MAX_S = 0.2
 
 
 class ControlUnavailable(OSError):
@@ -67,7 +79,8 @@ class ControlServer:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if self.path.exists() or self.path.is_symlink():
                 self.path.unlink()
-            self._server = await asyncio.start_unix_server(self._client, path=str(self.path))
+            self._server = await asyncio.start_unix_server(self._client, path=str(self.path),
+                                                             backlog=LISTEN_BACKLOG)
             os.chmod(self.path, SOCKET_MODE)
         except OSError as exc:
             raise OSError(f"cannot create the control socket {self.path}: {exc.strerror or exc}; pass --socket PATH "
@@ -122,20 +135,10 @@ def _answers(path: Path) -> bool:
 def ctl_request(path: Path, request: dict, timeout_s: float = 5.0) -> dict:
     """Send one request, return the answer (blocking; the client side of ``nrd ctl``)."""
     path = Path(path)
-    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-    s.settimeout(timeout_s)
+    deadline = time.monotonic() + timeout_s
+    s = _connect(path, deadline)
+    s.settimeout(max(deadline - time.monotonic(), 0.01))
     try:
-        try:
-            s.connect(str(path))
-        except FileNotFoundError:
-            raise ControlUnavailable(f"no nrd serve control socket at {path}: is the service running (systemctl "
-                                     "status nrd@NAME)? pass --socket PATH or --instance NAME") from None
-        except PermissionError:
-            raise ControlUnavailable(f"permission denied on {path} (mode 0660): run as the service's user or a "
-                                     "member of its group (usermod -a -G nrd $USER)") from None
-        except OSError as exc:
-            raise ControlUnavailable(f"no nrd serve answers on {path} ({exc.strerror or exc}); is it running?") \
-                from None
         s.sendall((json.dumps(request) + "\n").encode("utf-8"))
         chunks = []
         while True:
@@ -145,6 +148,8 @@ def ctl_request(path: Path, request: dict, timeout_s: float = 5.0) -> dict:
             chunks.append(data)
     except socket.timeout:
         raise ControlUnavailable(f"nrd serve on {path} did not answer within {timeout_s:g} s") from None
+    except OSError as exc:
+        raise ControlUnavailable(f"nrd serve on {path} dropped the request ({exc.strerror or exc})") from None
     finally:
         s.close()
     text = b"".join(chunks).decode("utf-8", errors="replace").strip()
@@ -155,3 +160,37 @@ def ctl_request(path: Path, request: dict, timeout_s: float = 5.0) -> dict:
     if not isinstance(answer, dict):
         raise ControlUnavailable(f"nrd serve on {path} sent an unexpected answer: {text[:200]!r}")
     return answer
+
+
+def _connect(path: Path, deadline: float) -> socket.socket:
+    """A connected socket; EAGAIN (the listen queue full) retried with the bounded backoff until ``deadline``."""
+    wait = CONNECT_BACKOFF_S
+    while True:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.settimeout(max(deadline - time.monotonic(), 0.01))
+        try:
+            s.connect(str(path))
+            return s
+        except BlockingIOError:  # EAGAIN / EWOULDBLOCK: the service is busy, not gone
+            s.close()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise ControlUnavailable(f"nrd serve on {path} is busy: its listen queue stayed full until the "
+                                         "timeout; retry, or pass a longer --timeout") from None
+            time.sleep(min(wait, left))
+            wait = min(2 * wait, CONNECT_BACKOFF_MAX_S)
+        except FileNotFoundError:
+            s.close()
+            raise ControlUnavailable(f"no nrd serve control socket at {path}: is the service running (systemctl "
+                                     "status nrd@NAME)? pass --socket PATH or --instance NAME") from None
+        except PermissionError:
+            s.close()
+            raise ControlUnavailable(f"permission denied on {path} (mode 0660): run as the service's user or a "
+                                     "member of its group (usermod -a -G nrd $USER)") from None
+        except socket.timeout:
+            s.close()
+            raise ControlUnavailable(f"nrd serve on {path} did not accept the connection in time") from None
+        except OSError as exc:
+            s.close()
+            raise ControlUnavailable(f"no nrd serve answers on {path} ({exc.strerror or exc}); is it running?") \
+                from None

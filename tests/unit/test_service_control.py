@@ -79,3 +79,86 @@ def test_nrd_ctl_without_a_service_is_one_error_line(tmp_path, capsys):
     assert main(["ctl", "--socket", str(tmp_path / "none.sock"), "status"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("nrd: error: no nrd serve control socket at")
+
+
+def test_200_simultaneous_clients_are_all_answered(tmp_path):
+    """#25 row 14: 200 `nrd ctl status` at once against a live server on a busy loop (each answer costs 2 ms of
+    the loop, as a status of a flying service does): none fails with EAGAIN ("Resource temporarily unavailable")."""
+    import threading
+    import time
+
+    n = 200
+    path = tmp_path / "ctl.sock"
+
+    def handler(req):
+        time.sleep(0.002)  # the service's loop is busy: the listen queue fills while it answers
+        return {"ok": True, "cmd": req.cmd}
+
+    async def main():
+        server = ControlServer(path, handler)
+        await server.start()
+        barrier = threading.Barrier(n)
+        results: list = [None] * n
+
+        def client(i):
+            barrier.wait()
+            try:
+                results[i] = ctl_request(path, {"cmd": "status"}, timeout_s=10.0)
+            except OSError as exc:
+                results[i] = exc
+
+        threads = [threading.Thread(target=client, args=(i,)) for i in range(n)]
+        for th in threads:
+            th.start()
+        await asyncio.to_thread(lambda: [th.join(30) for th in threads])
+        await server.close()
+        return results
+
+    results = asyncio.run(main())
+    failed = [r for r in results if r != {"ok": True, "cmd": "status"}]
+    assert not failed, f"{len(failed)} of {n} failed, e.g. {failed[:3]}"
+
+
+def test_a_full_listen_queue_is_retried_until_the_timeout_then_named_busy(tmp_path):
+    """EAGAIN on connect (the queue full) is waited out with the bounded backoff; past the timeout the error says
+    busy, not "no nrd serve answers"."""
+    import socket
+    import threading
+    import time
+
+    path = tmp_path / "q.sock"
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    srv.bind(str(path))
+    srv.listen(0)
+    fillers = []
+    for _ in range(8):  # fill the queue: later connects get EAGAIN
+        c = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        c.setblocking(False)
+        try:
+            c.connect(str(path))
+        except BlockingIOError:
+            c.close()
+            break
+        fillers.append(c)
+    t0 = time.monotonic()
+    with pytest.raises(ControlUnavailable, match="busy"):
+        ctl_request(path, {"cmd": "status"}, timeout_s=0.3)
+    assert 0.25 <= time.monotonic() - t0 < 1.0
+
+    def serve_later():
+        time.sleep(0.2)
+        for _ in range(len(fillers) + 1):
+            conn, _ = srv.accept()
+            conn.recv(4096)
+            conn.sendall(b'{"ok": true}\n')
+            conn.close()
+
+    th = threading.Thread(target=serve_later, daemon=True)
+    th.start()
+    for c in fillers:
+        c.sendall(b'{"cmd": "status"}\n')
+    assert ctl_request(path, {"cmd": "status"}, timeout_s=5.0) == {"ok": True}
+    th.join(5)
+    for c in fillers:
+        c.close()
+    srv.close()
