@@ -14,6 +14,12 @@ through an injectable ``run``).  Rules:
 * ``etc/nrd/INSTANCE.yaml`` (0640, owner root, group USER; its directory 0750) is the config, left as it is
   when present unless ``force``;
 * ``var/lib/nrd`` (0750, owner USER): the user's home and the parent of the units' StateDirectory=;
+* ProtectHome= (systemd.exec(5): ``yes`` makes /home, /root and /run/user inaccessible) stays ``yes`` unless the
+  program or the interpreter of its ``#!`` line lies under one of them (a venv in a home): then ``read-only`` (the
+  service can run it, still cannot write there), said in the plan; on ROOT ``/`` a path the service user cannot
+  reach (a home directory 0700, Debian 12's default) is refused, naming the directory and the fix (/opt/nrd/venv);
+* ``--config configs/NAME.yaml`` works from any directory (a relative path missing here is looked up in the source
+  tree whose configs/ nrd ships);
 * ``systemctl daemon-reload`` runs only when ROOT is ``/``, systemd is running (``/run/systemd/system``,
   sd_booted(3)) and the unit changed; nothing is ever enabled or started.
 
@@ -33,7 +39,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 __all__ = ["Action", "InstallError", "plan_install", "apply", "format_plan", "next_steps", "default_nrd_bin",
-           "default_instance", "instance_of", "UNIT_TEMPLATE", "KINDS"]
+           "default_instance", "instance_of", "protect_home_setting", "HOME_TREES", "UNIT_TEMPLATE", "KINDS"]
 
 #: the packaged template unit
 UNIT_TEMPLATE = Path(__file__).resolve().parents[2] / "configs" / "systemd" / "nrd@.service"
@@ -124,13 +130,77 @@ def default_instance(config: str | Path) -> str:
     return stem if _INSTANCE.fullmatch(stem) else "nrd"
 
 
+#: the trees ProtectHome=yes hides from the service (systemd.exec(5) ProtectHome=)
+HOME_TREES = ("/home", "/root", "/run/user")
+
+
+def _under_home(path: str) -> Optional[str]:
+    """The ProtectHome= tree ``path`` lies under (:data:`HOME_TREES`), else None."""
+    norm = os.path.normpath(path)
+    return next((h for h in HOME_TREES if norm == h or norm.startswith(h + "/")), None)
+
+
+def _interpreter(root: Path, program: str) -> Optional[str]:
+    """The absolute interpreter path of ``program``'s ``#!`` line (a venv's console script), else None."""
+    try:
+        with open(_on(root, program), "rb") as f:
+            head = f.read(256)
+    except OSError:
+        return None
+    if not head.startswith(b"#!"):
+        return None
+    words = head[2:].split(b"\n", 1)[0].split()
+    return words[0].decode("utf-8", "replace") if words and words[0].startswith(b"/") else None
+
+
+def _unreachable_dir(path: str) -> Optional[str]:
+    """The first directory above ``path`` that other users cannot enter (no o+x), else None (ROOT ``/`` only)."""
+    parts = Path(path).parent.parts
+    for i in range(2, len(parts) + 1):
+        d = Path(*parts[:i])
+        try:
+            if not d.stat().st_mode & 0o001:
+                return str(d)
+        except OSError:
+            return str(d)
+    return None
+
+
+def protect_home_setting(root: Path, nrd_bin: str) -> tuple[str, Optional[str]]:
+    """(ProtectHome= value, why it is not ``yes`` or None) for a unit that runs ``nrd_bin`` (module docstring).
+
+    Raises InstallError on ROOT ``/`` when the service user could not reach the program or its interpreter."""
+    paths = [nrd_bin] + [p for p in (_interpreter(root, nrd_bin),) if p]
+    homes = [(p, _under_home(p)) for p in paths if _under_home(p)]
+    if not homes:
+        return "yes", None
+    if root == Path("/"):
+        for p, _ in homes:
+            blocked = _unreachable_dir(p)
+            if blocked is not None:
+                raise InstallError(f"the service user cannot reach {p}: {blocked} is closed to other users (a home "
+                                   f"directory, mode 0700 on Debian 12). Install nrd outside home directories: "
+                                   f"python3 -m venv /opt/nrd/venv && /opt/nrd/venv/bin/pip install /path/to/nrd, "
+                                   f"then run /opt/nrd/venv/bin/nrd install-service (README 'Running as a service')")
+    p, tree = homes[0]
+    return "read-only", (f"ProtectHome=read-only, not yes: {p} lies under {tree}, which ProtectHome=yes hides from "
+                         f"the service (it could not start); /opt/nrd/venv keeps the full protection")
+
+
 def _resolve_config(config: str | Path) -> Path:
-    """The config file: a path, or the bare name of a shipped config (``x500v2`` -> configs/x500v2.yaml)."""
+    """The config file: a path, or the bare name of a shipped config (``x500v2`` -> configs/x500v2.yaml); a
+    relative path missing from here is looked up beside the shipped configs' tree (``configs/x500v2.yaml`` from
+    any directory)."""
     from nrd.app.config import CONFIGS_DIR
 
     p = Path(config)
+    if p.is_dir():
+        raise InstallError(f"--config {config} is a directory; pass the vehicle's YAML file (e.g. "
+                           f"{CONFIGS_DIR / 'x500v2.yaml'})")
     if p.is_file():
         return p.resolve()
+    if not p.is_absolute() and (CONFIGS_DIR.parent / p).is_file():
+        return (CONFIGS_DIR.parent / p).resolve()
     shipped = CONFIGS_DIR / f"{config}.yaml"
     if os.sep not in str(config) and shipped.is_file():
         return shipped
@@ -139,13 +209,15 @@ def _resolve_config(config: str | Path) -> Path:
 
 # --- the planner ----------------------------------------------------------------------------------------------
 
-def _unit_text(template: str, nrd_bin: str, user: str) -> str:
-    """The template with ExecStart's program replaced by ``nrd_bin`` and User=/Group= by ``user``."""
+def _unit_text(template: str, nrd_bin: str, user: str, protect_home: str = "yes") -> str:
+    """The template with ExecStart's program replaced by ``nrd_bin``, User=/Group= by ``user`` and ProtectHome=
+    by ``protect_home``."""
     exec_lines = re.findall(r"(?m)^ExecStart=\S+", template)
     if len(exec_lines) != 1:
         raise InstallError(f"{UNIT_TEMPLATE}: expected one ExecStart= line, found {len(exec_lines)}")
     text = re.sub(r"(?m)^ExecStart=\S+", lambda m: f"ExecStart={nrd_bin}", template)
     text = re.sub(r"(?m)^User=.*$", f"User={user}", text)
+    text = re.sub(r"(?m)^ProtectHome=.*$", f"ProtectHome={protect_home}", text)
     return re.sub(r"(?m)^Group=.*$", f"Group={user}", text)
 
 
@@ -234,12 +306,14 @@ def plan_install(config: str | Path | None = None, *, instance: Optional[str] = 
                               content=cfg_path.read_bytes(), mode=0o640, owner="root", group=user))
 
     unit_target = "/etc/systemd/system/nrd@.service"
-    unit = _unit_text(template, nrd_bin, user).encode("utf-8")
+    protect_home, why_home = protect_home_setting(root, nrd_bin)
+    unit = _unit_text(template, nrd_bin, user, protect_home).encode("utf-8")
     unit_path = _on(root, unit_target)
     same = unit_path.is_file() and unit_path.read_bytes() == unit and unit_path.stat().st_mode & 0o7777 == 0o644
     verb = "replace (it differs; local changes belong in `systemctl edit`)" if unit_path.exists() else "write"
     actions.append(Action("file", unit_target, "exists, unchanged" if same else
-                          f"{verb}: ExecStart={nrd_bin} serve ..., mode 0644", done=same,
+                          f"{verb}: ExecStart={nrd_bin} serve ..., mode 0644"
+                          + (f"; {why_home}" if why_home else ""), done=same,
                           content=unit, mode=0o644, owner="root", group="root"))
 
     ok = _dir_state_ok(root, HOME, 0o750, user, user)

@@ -23,7 +23,9 @@ from nrd.service.install_cli import add_parser
 
 CONFIG = CONFIGS_DIR / "x500v2.yaml"
 TEMPLATE = CONFIGS_DIR / "systemd" / "nrd@.service"
-NRD_BIN = str(Path(sys.executable).parent / "nrd")
+# a program outside home directories (ProtectHome=yes stays; a venv in a home is tested on its own below); the
+# planner checks that it exists only on ROOT /
+NRD_BIN = "/opt/nrd/venv/bin/nrd"
 SYS_UID_MIN, SYS_UID_MAX = 100, 999  # the login.defs written below: where useradd --system picks ids
 
 
@@ -238,8 +240,83 @@ def test_defaults_and_daemon_reload_rule(tmp_path):
     plan = plan_install(root=root, nrd_bin=NRD_BIN, systemd_running=True)
     assert [a.target for a in plan if a.kind == "file"] == ["/etc/nrd/x500v2.yaml", "/etc/systemd/system/nrd@.service"]
     assert not [a for a in plan if a.kind == "command"]  # ROOT is not /: never systemctl
-    plan = plan_install(root="/", nrd_bin=NRD_BIN, systemd_running=True)
+    plan = plan_install(root="/", nrd_bin=shutil.which("true"), systemd_running=True)  # an executable on ROOT /
     reload = [a.argv for a in plan if a.kind == "command"]
     unit_current = next(a for a in plan if a.target.endswith("nrd@.service")).done
     assert reload == ([] if unit_current else [("systemctl", "daemon-reload")])
     assert not any("enable" in " ".join(a.argv) or "start" in " ".join(a.argv) for a in plan)
+
+
+# --- ProtectHome= and a venv in a home directory (issue #26) -------------------------------------------------
+
+def _unit_of(root: Path) -> configparser.ConfigParser:
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.optionxform = str
+    unit.read_string((root / "etc/systemd/system/nrd@.service").read_text())
+    return unit
+
+
+@needs_useradd
+def test_a_program_in_a_home_gets_protect_home_read_only_and_says_why(tmp_path):
+    root = _make_root(tmp_path / "root")
+    code, lines = _install(root, "--nrd-bin", "/home/pi/venv/bin/nrd")
+    assert code == 0
+    assert _unit_of(root)["Service"]["ProtectHome"] == "read-only"  # systemd.exec(5): yes would hide /home
+    assert any("ProtectHome=read-only" in ln and "/home/pi/venv/bin/nrd" in ln and "/opt/nrd/venv" in ln
+               for ln in lines)
+
+
+@needs_useradd
+def test_a_script_whose_interpreter_is_in_a_home_counts_too(tmp_path):
+    root = _make_root(tmp_path / "root")
+    script = root / "usr/local/bin/nrd"
+    script.parent.mkdir(parents=True, exist_ok=True)
+    script.write_text("#!/home/pi/venv/bin/python3 -s\nimport sys\n")
+    code, _ = _install(root, "--nrd-bin", "/usr/local/bin/nrd")
+    assert code == 0 and _unit_of(root)["Service"]["ProtectHome"] == "read-only"
+
+
+@needs_useradd
+def test_a_program_outside_homes_keeps_protect_home_yes(tmp_path):
+    root = _make_root(tmp_path / "root")
+    assert _install(root)[0] == 0
+    assert _unit_of(root)["Service"]["ProtectHome"] == "yes"
+
+
+def test_a_home_the_service_user_cannot_enter_is_refused_naming_it(monkeypatch):
+    import tempfile
+
+    from nrd.service import install
+
+    top = Path(tempfile.mkdtemp(dir="/tmp"))  # pytest's tmp_path sits in a 0700 directory: not what is tested
+    top.chmod(0o755)
+    home = top / "home"
+    venv_bin = home / "pi" / "venv" / "bin"
+    venv_bin.mkdir(parents=True)
+    prog = venv_bin / "nrd"
+    prog.write_text("#!/bin/sh\n")
+    prog.chmod(0o755)
+    (home / "pi").chmod(0o700)  # Debian 12's adduser default
+    monkeypatch.setattr(install, "HOME_TREES", (str(home),))
+    with pytest.raises(InstallError) as err:
+        install.protect_home_setting(Path("/"), str(prog))
+    msg = str(err.value)
+    assert f"{home / 'pi'} is closed to other users" in msg and "/opt/nrd/venv" in msg
+    (home / "pi").chmod(0o755)
+    try:
+        assert install.protect_home_setting(Path("/"), str(prog))[0] == "read-only"
+    finally:
+        shutil.rmtree(top)
+
+
+def test_the_readme_config_path_works_from_any_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # not the source tree: configs/x500v2.yaml is not here
+    plan = plan_install("configs/x500v2.yaml", root=_make_root(tmp_path / "root"), nrd_bin=NRD_BIN,
+                        systemd_running=False)
+    cfg = next(a for a in plan if a.target == "/etc/nrd/x500v2.yaml")
+    assert cfg.content == CONFIG.read_bytes()
+
+
+def test_a_config_directory_is_one_clear_error(tmp_path):
+    with pytest.raises(InstallError, match=r"--config .* is a directory; pass the vehicle's YAML file"):
+        plan_install(tmp_path, root=_make_root(tmp_path / "root"), nrd_bin=NRD_BIN, systemd_running=False)
