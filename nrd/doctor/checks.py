@@ -592,6 +592,22 @@ def param_checks(params: Mapping[str, Optional[float]], cfg: Any, vehicle: Vehic
     return out
 
 
+def pose_sources(availability: Mapping[str, Optional[str]], configured: str) -> CheckResult:
+    """Which pose sources this install can use (their client library importable; ``nrd.pose.POSE_LIBRARIES``).
+
+    fail: the configured ``pose.source`` cannot be used here; pass otherwise (the others named either way)."""
+    usable = [n for n, why in availability.items() if why is None]
+    missing = {n: why for n, why in availability.items() if why is not None}
+    detail = f"usable here: {', '.join(usable) or 'none'}"
+    if missing:
+        detail += "; not installed: " + "; ".join(f"{n} ({why})" for n, why in missing.items())
+    if configured in missing:
+        return CheckResult("pose_sources", "fail", f"pose.source {configured} cannot fly on this install; {detail}",
+                           fix=f"install its client library ({missing[configured].split(': ', 1)[-1]}) or set "
+                               f"pose.source to one of {', '.join(usable)}")
+    return CheckResult("pose_sources", "pass", f"pose.source {configured}; {detail}")
+
+
 def run_checks(params: Mapping[str, Optional[float]], cfg: Any, link: LinkReport,
                vehicle: VehicleSnapshot) -> list:
     """Every check, in a fixed order: the autopilot, its parameters, RC, battery, then the link."""

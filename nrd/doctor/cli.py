@@ -75,6 +75,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"nrd: error: {exc}", file=sys.stderr)
         return 2
-    results = run_checks(params, cfg, link, vehicle)
+    from nrd.doctor.checks import pose_sources
+    from nrd.pose import pose_source_availability
+
+    results = run_checks(params, cfg, link, vehicle) + [pose_sources(pose_source_availability(), cfg.pose.source)]
     print(render(results, link, args.json))
     return 1 if any(r.level == "fail" for r in results) else 0

@@ -9,13 +9,15 @@ takes ``(sink, clock, **options)`` and satisfies :class:`~nrd.pose.source.PoseSo
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, Optional
 
 from nrd.pose.source import (ACCEPTED, REJECT_REASONS, MessagePoseSource, Pose, PoseSink, PoseSource, StreamMark,
                              check_pose)
 
 __all__ = [
     "POSE_SOURCES",
+    "POSE_LIBRARIES",
+    "pose_source_availability",
     "DEFAULT_POSE_SOURCE",
     "pose_source_names",
     "pose_source_class",
@@ -37,6 +39,32 @@ POSE_SOURCES: dict[str, str] = {
     "qtm": "nrd.pose.qtm_source:QtmPoseSource",  # Qualisys QTM RT, qtm-rt (nrd[qtm])
     "vicon": "nrd.pose.vicon_source:ViconPoseSource",  # Vicon DataStream, libmotioncapture's binding (nrd[vicon])
 }
+
+#: the client library each source imports (None: nothing beyond nrd) and the install that brings it
+POSE_LIBRARIES: dict[str, tuple] = {
+    "px4": (None, ""),
+    "natnet": ("natnet", "pip install 'nrd[natnet]'"),
+    "qtm": ("qtm_rt", "pip install 'nrd[qtm]'"),
+    "vicon": ("motioncapture", "pip install 'nrd[vicon]' (built from source on aarch64: docs/mocap.md)"),
+}
+
+
+def pose_source_availability() -> dict[str, Optional[str]]:
+    """Name -> None where this install can use the source, else what to install (its library not importable).
+
+    Looks the library up (``importlib.util.find_spec``), never imports it (some are slow or open devices)."""
+    import importlib.util
+
+    out: dict[str, Optional[str]] = {}
+    for name in POSE_SOURCES:
+        module, install = POSE_LIBRARIES.get(name, (None, ""))
+        try:
+            found = module is None or importlib.util.find_spec(module) is not None
+        except (ImportError, ValueError):
+            found = False
+        out[name] = None if found else f"{module} not installed: {install}"
+    return out
+
 
 #: the source that flies when the config names none: PX4's own estimate
 DEFAULT_POSE_SOURCE = "px4"

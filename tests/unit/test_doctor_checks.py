@@ -370,7 +370,7 @@ def test_cli_human_output_and_exit_codes(monkeypatch, capsys):
     assert out[0].startswith("PASS autopilot: ")
     assert any(line.startswith("WARN offboard-loss-action: COM_OBL_RC_ACT is 0") for line in out)
     assert "  fix: set COM_OBL_RC_ACT 4 (Land)" in out
-    assert out[-1] == "nrd doctor on udpin:127.0.0.1:14540: OK: 12 pass, 2 warn, 0 fail"
+    assert out[-1] == "nrd doctor on udpin:127.0.0.1:14540: OK: 13 pass, 2 warn, 0 fail"  # + pose_sources (#26)
     _stub_probe(monkeypatch, {**PX4_MAIN_DEFAULTS, "MPC_THR_HOVER": 0.75})
     assert args.func(args) == 1
     assert "FAIL hover-throttle: " in capsys.readouterr().out
@@ -411,3 +411,30 @@ def test_every_shipped_config_has_no_fail_on_px4_defaults(name):
     out = C.param_checks(PX4_MAIN_DEFAULTS, cfg, GOOD_VEHICLE)
     assert not C.failures(out), C.failures(out)
     assert {r.name for r in out if r.level == WARN} == {"offboard-loss-timeout", "offboard-loss-action"}
+
+
+# --- which pose sources this install can use (issue #26) ------------------------------------------------------
+
+def test_pose_sources_names_the_usable_and_the_missing_with_their_install():
+    avail = {"px4": None, "natnet": None, "qtm": "qtm_rt not installed: pip install 'nrd[qtm]'",
+             "vicon": "motioncapture not installed: pip install 'nrd[vicon]'"}
+    ok = C.pose_sources(avail, "natnet")
+    assert ok.level == PASS and "usable here: px4, natnet" in ok.detail and "vicon (motioncapture" in ok.detail
+    bad = C.pose_sources(avail, "vicon")
+    assert bad.level == FAIL and "pose.source vicon cannot fly" in bad.detail
+    assert "pip install 'nrd[vicon]'" in bad.fix and "px4, natnet" in bad.fix
+
+
+def test_pose_source_availability_looks_libraries_up_without_importing(monkeypatch):
+    import importlib.util
+
+    from nrd import pose
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "motioncapture" else real(name, *a))
+    avail = pose.pose_source_availability()
+    assert set(avail) == set(pose.POSE_SOURCES)  # every registered source is judged
+    assert avail["px4"] is None  # needs nothing beyond nrd
+    assert avail["vicon"].startswith("motioncapture not installed: pip install 'nrd[vicon]'")
+    assert set(pose.POSE_LIBRARIES) == set(pose.POSE_SOURCES)  # a new source names its library
