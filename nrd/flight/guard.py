@@ -13,6 +13,12 @@ kind           action            rule (strict inequality: the bound itself passe
 pose_divergence px4_hold_land    a mocap pose source's health (``vehicle.pose_health``,
                                  :mod:`nrd.pose.health`): mocap and PX4's estimate
                                  disagree beyond its bound for its time.
+pose_conflict  px4_hold_land     a pose source's stream cannot be trusted (its
+                                 ``pose_conflict``; PX4's ODOMETRY against PX4's clock,
+                                 the vehicle's own motion and PX4's other streams,
+                                 :mod:`nrd.pose.crosscheck`): frames with the
+                                 autopilot's ids from another sender; PX4 holds on its
+                                 own estimate, then lands.
 pose_stale     px4_hold_land     pose age > ``pose_timeout_s`` (no pose: age inf),
                                  pose rate < ``min_pose_rate_hz``, or a non-finite
                                  pose.  PX4's own mocap-loss failsafe takes
@@ -115,6 +121,7 @@ __all__ = [
 ACTIONS: dict[str, str] = {
     "pose_stale": "px4_hold_land",
     "pose_divergence": "px4_hold_land",
+    "pose_conflict": "px4_hold_land",
     "clock_stall": "px4_hold_land",
     "geofence": "abort_land",
     "tracking_error": "abort_land",
@@ -425,6 +432,9 @@ class Guard:
         health = getattr(vehicle, "pose_health", None)
         if health is not None:
             out += health.findings(t, vehicle)
+        conflict = self.pose_conflict(vehicle)
+        if conflict is not None:
+            out.append(("pose_conflict", conflict))
         # the autopilot's clock (None / NaN: not applicable this tick)
         if clock_stall_s is not None and float(clock_stall_s) > c.max_clock_stall_s:
             out.append(("clock_stall", (f"PX4's clock has fallen {float(clock_stall_s):.2f} s behind nrd's in one stall "
@@ -444,6 +454,16 @@ class Guard:
             out.append(("battery_low", f"battery at {float(pct):g} %, below {c.battery_low_pct:g} %"))
         out.sort(key=lambda kr: -severity(ACTIONS[kr[0]]))  # stable: rule order among equals
         return out
+
+    @staticmethod
+    def pose_conflict(vehicle: Any) -> Optional[str]:
+        """Why an attached pose source's stream cannot be trusted (its ``pose_conflict``), None if none says so."""
+        sources = getattr(vehicle, "sources", None)
+        for name, source in (sources.items() if isinstance(sources, dict) else ()):
+            conflict = getattr(source, "pose_conflict", None)
+            if isinstance(conflict, str) and conflict:
+                return f"pose source {name}: {conflict}"
+        return None
 
     def pose_problem(self, t: float, vehicle: Any) -> Optional[str]:
         """Why the pose cannot be flown on (None if it is fresh, at a sane rate and finite)."""
@@ -500,6 +520,9 @@ class Guard:
             fence = c.fence_violation(vehicle.pose.pos_ned_m)
             if fence is not None:
                 problems.append(f"geofence: the vehicle stands outside it: {fence}")
+        conflict = self.pose_conflict(vehicle)
+        if conflict is not None:
+            problems.append(f"pose: {conflict}")
         batt = getattr(vehicle, "battery", None)
         pct = getattr(batt, "remaining_pct", None) if batt is not None else None
         if pct is not None and all_finite(pct) and 0.0 <= float(pct) < c.battery_low_pct:
