@@ -660,6 +660,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench_robustness_parser(bench_sub)  # nrd bench robustness
     from nrd.bench.faults import add_parser as _add_bench_faults_parser
     _add_bench_faults_parser(bench_sub)  # nrd bench faults
+    from nrd.bench.attacks import add_parser as _add_bench_attacks_parser
+    _add_bench_attacks_parser(bench_sub)  # nrd bench attacks
     from nrd.bench.soak import add_parser as _add_bench_soak_parser
     _add_bench_soak_parser(bench_sub)  # nrd bench soak
     from nrd.bench.mocap import add_parser as _add_bench_mocap_parser
