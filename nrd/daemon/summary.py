@@ -6,7 +6,8 @@ the metrics (:class:`nrd.daemon.metrics.FlightMetrics`: RMSE, timing, input
 ranges); the guard's record (latched events in order, overrun count); the
 mission's outcome; the autopilot's clock stalls (``clock_stalls``, :meth:`nrd.flight.clock_hold.ClockHold.summary`:
 count, longest, total reference time held, the largest lag); the vehicle's last landed and armed state; the link counters;
-where the log is; simulated time and the real-time factor; ``partial`` (true in
+where the log is and whether it could be written (``log_degraded``, the first error, bytes lost:
+nrd.records.flightlog); simulated time and the real-time factor; ``partial`` (true in
 the checkpoints the daemon writes at each phase change, false in the final one).
 """
 
@@ -47,8 +48,16 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         "capture_to_send_ms": daemon.capture_to_send_ms.summary(),
         **({"refused": mission.refused} if getattr(mission, "refused", None) else {}),
         **_mocap(daemon, sim_s),
+        **_log_health(daemon.log),
         "partial": False,
     }
+
+
+def _log_health(log) -> dict:
+    """``log_degraded`` (and, when true, the first write error, the counts and the bytes lost):
+    :meth:`nrd.records.flightlog.FlightLog.degradation`; a log without it (a test double) is not degraded."""
+    degradation = getattr(log, "degradation", None)
+    return degradation() if callable(degradation) else {"log_degraded": False}
 
 
 def _mocap(daemon, t) -> dict:
