@@ -362,22 +362,37 @@ async def _doctor_preflight(cfg, session, state, clock, daemon) -> None:
 
 def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_event):
     """(transport, session) for ``connect`` (None: udpin on an ephemeral port of 127.0.0.1, for the embedded mock);
-    received bytes go to the session, then ``on_received()``; a udpin transport replies to the autopilot only."""
+    received bytes go to the session, then ``on_received()``.  udpin: the autopilot is its address as well as its
+    ids (nrd.link.peer_pin): the first datagram with the target's frames pins its address, every later one keeps it
+    (heard), other senders are dropped unread by the transport; after ``guard.heartbeat_timeout_s`` of silence a
+    datagram from a new address is parsed but applied only if it holds the target's HEARTBEAT (the pin moves)."""
     from nrd.link.transport import make_transport
 
     holder = {}
 
+    def _from_target(msgs, target):
+        return [m for m in msgs if (m.get_srcSystem(), m.get_srcComponent()) == target]
+
     def on_bytes(data: bytes, t: float) -> None:
-        msgs = holder["session"].on_bytes(data, t, datagram=transport.datagram)
-        target = state.target
-        if target is not None and getattr(transport, "kind", "") == "udpin":  # reply to the autopilot only
-            for m in msgs:
-                if (m.get_srcSystem(), m.get_srcComponent()) == target:
-                    transport.pin_peer(transport.last_addr)
-                    break
+        session = holder["session"]
+        if getattr(transport, "candidate", False):  # udpin, the autopilot silent: a new address (peer_pin)
+            msgs = session.parse(data, datagram=True)
+            target = state.target
+            ours = _from_target(msgs, target) if target is not None else []
+            hb = any(m.get_type() == "HEARTBEAT" for m in ours)
+            if not hb or transport.pin_peer(transport.last_addr, heartbeat=True) != "repinned":
+                transport.refuse(transport.last_addr, data)
+                return
+            session.apply(msgs, t)
+        else:
+            msgs = session.on_bytes(data, t, datagram=transport.datagram)
+            target = state.target
+            if target is not None and getattr(transport, "kind", "") == "udpin" and _from_target(msgs, target):
+                transport.pin_peer(transport.last_addr)  # pinned, or the autopilot heard at its pinned address
         on_received()
 
-    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_event)
+    transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_event,
+                               pin_silence_s=cfg.guard.heartbeat_timeout_s, accept_candidates=True)
     session = _session(cfg, clock, state, lambda data: transport.send(data))
     holder["session"] = session
     return transport, session

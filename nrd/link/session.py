@@ -402,14 +402,22 @@ class MavSession:
 
     def on_bytes(self, data: bytes, t_recv: float, datagram: bool = False) -> list:
         """Decode received bytes (any chunking; ``datagram`` = whole frames) and apply every message."""
-        perf = self.perf
-        t0 = perf()
+        return self.apply(self.parse(data, datagram), t_recv)
+
+    def parse(self, data: bytes, datagram: bool = False) -> list:
+        """Decode received bytes without applying them (:meth:`apply` does): the shell looks at a udpin re-pin
+        candidate first (nrd.link.peer_pin)."""
+        t0 = self.perf()
         msgs = self.codec.feed(data, datagram=datagram)
-        t1 = perf()
+        self._rx_parse_s += self.perf() - t0
+        return msgs
+
+    def apply(self, msgs: list, t_recv: float) -> list:
+        """Apply decoded messages (:meth:`parse`) received at ``t_recv``; returns them."""
+        t1 = self.perf()
         for msg in msgs:
             self._on_message(msg, t_recv)
-        self._rx_parse_s += t1 - t0
-        self._rx_apply_s += perf() - t1
+        self._rx_apply_s += self.perf() - t1
         return msgs
 
     def take_rx_times(self) -> tuple[float, float]:

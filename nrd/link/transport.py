@@ -17,8 +17,10 @@ place a clock is read), sampled right after the read returns.
 
 UDP uses ``loop.create_datagram_endpoint`` with an unconnected socket: ``udpin``
 binds HOST:PORT and replies to the address of the last datagram received (as
-PX4's SITL offboard link expects of a companion on 14540); ``udpout`` sends to the
-fixed HOST:PORT and accepts replies from anyone.
+PX4's SITL offboard link expects of a companion on 14540) until the autopilot's
+address is pinned, then only to it and drops every other sender's datagrams
+(:mod:`nrd.link.peer_pin`); ``udpout`` sends to the fixed HOST:PORT and accepts
+replies from anyone.
 
 Serial opens the device with ``os.open`` (non-blocking, no controlling tty),
 puts it in raw mode (``cfmakeraw`` flags: 8N1, no parity, no flow control, no
@@ -50,6 +52,7 @@ from typing import Callable, Optional, Union
 from nrd.core.config import bounded, check_ranges
 
 from .connection import ConnectionSpec, parse_connection
+from .peer_pin import CANDIDATE, DROP, PeerPin
 
 __all__ = [
     "Transport",
@@ -105,6 +108,9 @@ class TransportCounters:
     reopen_attempts: int = 0
     reopens: int = 0  #: successful reopens
     peer_changes: int = 0  #: udpin: the reply address changed
+    rx_foreign_dropped: int = 0  #: udpin: datagrams from an address other than the pinned autopilot's, never parsed
+    rx_foreign_dropped_bytes: int = 0
+    peer_repins: int = 0  #: udpin: the pin moved to a new address (the autopilot silent, then its HEARTBEAT there)
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -112,7 +118,7 @@ class TransportCounters:
 
 @dataclass(frozen=True)
 class TransportEvent:
-    """``kind``: opened, peer, lost, reopen_failed, reopened, gave_up, closed."""
+    """``kind``: opened, peer, pinned, repinned, foreign_dropped, lost, reopen_failed, reopened, gave_up, closed."""
 
     kind: str
     detail: str
@@ -289,21 +295,29 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 class UdpTransport(Transport):
     """``udpin`` (bind, reply to the autopilot) or ``udpout`` (send to a fixed peer).
 
-    udpin's peer: until :meth:`pin_peer` is called it follows the last sender (PX4
-    SITL talks first); once the session knows the autopilot it pins the peer to the
-    address its frames come from (``pin_peer(last_addr)``), and from then on a
-    datagram from any other address is still delivered (parsed, counted as foreign)
-    but never takes the replies (a fuzzer or a second node on the port used to get
-    every setpoint: "udpin answers whoever sent last").  Each change of the peer is
-    an event (``peer``) and counted (``peer_changes``).
+    udpin's peer (:class:`nrd.link.peer_pin.PeerPin`, issue #25 row 1): until :meth:`pin_peer` is called it
+    follows the last sender (PX4 SITL talks first); the session's shell pins it to the address the autopilot's
+    frames come from (``pin_peer(last_addr)``, again on every such datagram: the autopilot heard).  From then on a
+    datagram from any other address is dropped before anyone parses it and counted (``rx_foreign_dropped``; an
+    event ``foreign_dropped`` for each of the first 16 such addresses), and never takes the replies (a fuzzer or a
+    forger with the autopilot's ids used to get every setpoint).  Only when the autopilot has been silent for
+    ``pin_silence_s`` is another address's datagram delivered as a *candidate* (``candidate`` True while it is
+    delivered, and only with ``accept_candidates``): the shell parses it without applying it, and if it holds the
+    autopilot's HEARTBEAT calls ``pin_peer(addr, heartbeat=True)`` (the pin moves: event ``repinned``, counted in
+    ``peer_repins``), else :meth:`refuse`.  Each change of the peer is an event (``peer``), counted in
+    ``peer_changes``.
     """
 
     datagram = True
 
-    def __init__(self, mode: str, host: str, port: int, on_bytes: Optional[OnBytes] = None, *, local_port: int = 0, **kw) -> None:
+    def __init__(self, mode: str, host: str, port: int, on_bytes: Optional[OnBytes] = None, *, local_port: int = 0,
+                 pin_silence_s: float = 3.0, accept_candidates: bool = False, **kw) -> None:
         if mode not in ("udpin", "udpout"):
             raise ValueError(f"mode must be 'udpin' or 'udpout', got {mode!r}")
         super().__init__(on_bytes, **kw)
+        self.pin = PeerPin(float(pin_silence_s))  #: udpin: which address is the autopilot (nrd.link.peer_pin)
+        self.accept_candidates = bool(accept_candidates)
+        self.candidate = False  #: the datagram being delivered is a re-pin candidate (class docstring)
         self.kind = mode
         self.host = host
         self.port = port
@@ -349,9 +363,32 @@ class UdpTransport(Transport):
 
     def _datagram(self, data: bytes, addr) -> None:
         self.last_addr = addr
-        if self.kind == "udpin" and addr != self._peer and not self._pinned:
+        if self.kind != "udpin":
+            self._received(data)
+            return
+        verdict = self.pin.classify(addr, self._clock())
+        if verdict == DROP or (verdict == CANDIDATE and not self.accept_candidates):
+            self.refuse(addr, data)
+            return
+        if addr != self._peer and not self._pinned:
             self._set_peer(addr)
-        self._received(data)
+        self.candidate = verdict == CANDIDATE
+        try:
+            self._received(data)
+        finally:
+            self.candidate = False
+
+    def refuse(self, addr, data: bytes) -> None:
+        """udpin: a datagram from ``addr`` that is not the pinned autopilot's: counted, never used (class docstring)."""
+        pin = self.pin
+        first = addr not in pin.dropped_by_addr and len(pin.dropped_by_addr) < 16
+        pin.refuse(addr, self._clock(), len(data))
+        self.counters.rx_foreign_dropped += 1
+        self.counters.rx_foreign_dropped_bytes += len(data)
+        if first:
+            peer = self._peer
+            self._event("foreign_dropped", f"{addr[0]}:{addr[1]} (not the autopilot at {peer[0]}:{peer[1]}): its "
+                                           "datagrams are dropped unread")
 
     def _set_peer(self, addr) -> None:
         if self._peer is not None:
@@ -359,13 +396,27 @@ class UdpTransport(Transport):
         self._peer = addr
         self._event("peer", f"{addr[0]}:{addr[1]}")
 
-    def pin_peer(self, addr) -> None:
-        """udpin: reply only to ``addr`` from now on (the autopilot's address; class docstring)."""
+    def pin_peer(self, addr, heartbeat: bool = False) -> Optional[str]:
+        """udpin: a datagram from ``addr`` held the autopilot's frames (``heartbeat``: its HEARTBEAT): pin it the
+        first time, keep it (the autopilot heard), or move the pin after silence; ``"pinned"``, ``"repinned"`` or
+        None (nrd.link.peer_pin.PeerPin.heard; class docstring)."""
         if self.kind != "udpin" or addr is None:
-            return
+            return None
+        t = self._clock()
+        silent_s = t - self.pin.t_heard
+        change = self.pin.heard(addr, t, heartbeat)
+        if change is None:
+            return None
         self._pinned = True
         if addr != self._peer:
             self._set_peer(addr)
+        if change == "repinned":
+            self.counters.peer_repins += 1
+            self._event("repinned", f"{addr[0]}:{addr[1]}: the autopilot's HEARTBEAT from a new address after "
+                                    f"{silent_s:.1f} s of silence (> {self.pin.silence_s:g} s)")
+        else:
+            self._event("pinned", f"{addr[0]}:{addr[1]}: the autopilot's address; other senders are dropped")
+        return change
 
     def send(self, data: bytes) -> bool:
         tr = self._transport
@@ -685,6 +736,8 @@ def make_transport(
         spec = parse_connection(spec)
     if spec.kind in ("udpin", "udpout"):
         return UdpTransport(spec.kind, spec.host, spec.port, on_bytes, clock=clock, on_event=on_event, **kw)
+    kw.pop("pin_silence_s", None)
+    kw.pop("accept_candidates", None)
     if spec.kind == "serial":
         return SerialTransport(spec.device, spec.baud, on_bytes, clock=clock, on_event=on_event, reopen=reopen, **kw)
     return PtyTransport(on_bytes, clock=clock, on_event=on_event, **kw)

@@ -13,8 +13,11 @@ thread sends, from a third socket, bounded in time and rate and from a fixed see
     LOCAL_POSITION_NED tens of metres away, COMMAND_LONGs to the companion (force disarm, land, mode),
     landed state, an empty battery, the RC offboard switch off, COMMAND_ACKs and TIMESYNCs.
 
-(a) and (c) start 0.5 s before the autopilot, into a daemon that has no target yet; (b) and (d) once the daemon
-has acquired its target (the default config is unpinned: the first PX4 HEARTBEAT is the target, so a spoofed
+(a) and (c) start 0.5 s before the autopilot, into a daemon that has no target yet, straight from the fuzzer's
+socket; once the daemon has acquired its target (and pinned the autopilot's address, issue #25 row 1: datagrams
+from any other address are then dropped unread) every category goes through a stand-in router (:class:`_Relay`,
+mavlink-router's rule: every endpoint's datagrams to nrd from one address), as a second node sharing the autopilot's
+link would; (b) and (d) only then (the default config is unpinned: the first PX4 HEARTBEAT is the target, so a spoofed
 one before the autopilot's would win, as documented; ``link.target_system`` pins it).  The fuzz stops after
 FUZZ_MAX_S (boot, take-off, settle, tracking and part of the return), before the daemon's last count.
 
@@ -49,6 +52,7 @@ from pathlib import Path
 
 import pytest
 
+from nrd.pose.px4_odometry import Px4PoseSource
 from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
@@ -65,8 +69,9 @@ DURATION_S = 8  # tracking time of the hover
 CATEGORIES = ("random", "mutated", "foreign", "spoof")
 PHASE2_CYCLE = ("random", "foreign", "mutated", "spoof", "foreign", "random", "spoof", "mutated", "foreign", "spoof")
 #: what the state cache handles from its target only (a foreign one must be ignored: ``ignored_source``)
-TARGET_ONLY = {"EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS", "RC_CHANNELS", "ODOMETRY",
-               "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "PARAM_VALUE"}
+#: (the pose messages: those PX4's pose source is fed, ATTITUDE too since its cross-check)
+TARGET_ONLY = {"EXTENDED_SYS_STATE", "SYS_STATUS", "BATTERY_STATUS", "RC_CHANNELS", "PARAM_VALUE",
+               *Px4PoseSource.message_types}
 MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER = 8, 6, 18
 
 
@@ -132,12 +137,65 @@ class _Autopilot:
         self.thread.join(5.0)
 
 
+class _Relay:
+    """A stand-in router between the autopilot and nrd: the autopilot's datagrams and the fuzzer's (phase 2) reach
+    nrd from ONE address (the pinned one), in the order received; nrd's replies go to the autopilot only."""
+
+    def __init__(self, nrd_port: int):
+        self.nrd = ("127.0.0.1", nrd_port)
+        self.ap_in, self.fuzz_in, self.out = (_bound_udp() for _ in range(3))
+        self.ap_addr = None
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._main, daemon=True)
+        self.thread.start()
+
+    def port(self, sock) -> int:
+        return sock.getsockname()[1]
+
+    def _main(self):
+        import select
+
+        socks = [self.ap_in, self.fuzz_in, self.out]
+        while not self._stop.is_set():
+            ready, _, _ = select.select(socks, [], [], 0.05)
+            for sock in ready:
+                try:
+                    data, addr = sock.recvfrom(65536)
+                except OSError:
+                    continue
+                try:
+                    if sock is self.out:
+                        if self.ap_addr is not None:
+                            self.ap_in.sendto(data, self.ap_addr)
+                    else:
+                        if sock is self.ap_in:
+                            self.ap_addr = addr
+                        self.out.sendto(data, self.nrd)
+                except OSError:
+                    pass
+
+    def stop(self):
+        self._stop.set()
+        self.thread.join(2.0)
+        for sock in (self.ap_in, self.fuzz_in, self.out):
+            sock.close()
+
+
+def _bound_udp() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(False)
+    return s
+
+
 class _Fuzzer:
     """Sends fuzz datagrams (made as it goes, one seeded generator per category) to the daemon at RATE_HZ on
     absolute deadlines; keeps every datagram it sent, and what the daemon sent back to it."""
 
-    def __init__(self, port: int, real_frames: list[bytes], mock: SitlMock, target_seen: threading.Event):
+    def __init__(self, port: int, real_frames: list[bytes], mock: SitlMock, target_seen: threading.Event,
+                 relay_port: int):
         self.port = port
+        self.relay_port = relay_port  #: phase 2 goes through the stand-in router (module docstring)
         self.mock = mock
         self.target_seen = target_seen
         seq: dict = {}
@@ -149,6 +207,7 @@ class _Fuzzer:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.sent: list[tuple[str, bytes]] = []  # (category, datagram), in order
+        self.n_direct = 0  # the first n_direct went straight to nrd's port, the rest through the relay
         self.send_errors = 0
         self.received: list[tuple[float, bytes]] = []  # (time, datagram) the daemon sent to the fuzzer
         self.t_phase2 = None
@@ -183,8 +242,10 @@ class _Fuzzer:
                 cat = PHASE2_CYCLE[k % len(PHASE2_CYCLE)]
             d = self.finish(self.make[cat]())
             try:
-                self.sock.sendto(d, ("127.0.0.1", self.port))
+                direct = self.t_phase2 is None
+                self.sock.sendto(d, ("127.0.0.1", self.port if direct else self.relay_port))
                 self.sent.append((cat, d))
+                self.n_direct += direct
             except OSError:
                 self.send_errors += 1
             self._drain()
@@ -253,10 +314,12 @@ def fuzzed_flight(tmp_path_factory):
     log_root.mkdir()
 
     mock = SitlMock("x500v2_paper", scenario)
-    autopilot = _Autopilot(MockEndpoint(mock, EndpointConfig(transport="udp", local_port=0,
-                                                             remote_host="127.0.0.1", remote_port=port)))
+    relay = _Relay(port)
+    relay_out_port = relay.port(relay.out)
+    autopilot = _Autopilot(MockEndpoint(mock, EndpointConfig(transport="udp", local_port=0, remote_host="127.0.0.1",
+                                                             remote_port=relay.port(relay.ap_in))))
     target_seen = threading.Event()
-    fuzzer = _Fuzzer(port, _real_frames(scenario), mock, target_seen)
+    fuzzer = _Fuzzer(port, _real_frames(scenario), mock, target_seen, relay.port(relay.fuzz_in))
 
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.pop("MAV_IGNORE_CRC", None)
@@ -293,16 +356,27 @@ def fuzzed_flight(tmp_path_factory):
             proc.communicate()
         fuzzer.stop()
         autopilot.stop()
+        relay.stop()
 
     f = _Flight()
+    f.relay_port = relay_out_port
     f.wall_s = time.monotonic() - t_test0
     f.proc, f.out, f.err = proc, out, err
     f.fuzzer, f.autopilot = fuzzer, autopilot
-    f.by_cat = {c: [d for cat, d in fuzzer.sent if cat == c] for c in CATEGORIES}
-    f.fuzz_bytes = sum(len(d) for _, d in fuzzer.sent)
-    f.fuzz_scans = [scan(d) for _, d in fuzzer.sent]  # the reference reading of each datagram, in send order
+    try:
+        n_dropped = json.loads(out)["transport"]["rx_foreign_dropped"]
+    except (ValueError, KeyError):
+        n_dropped = 0
+    # the direct datagrams sent after the daemon pinned the autopilot's address (before this test saw it) were
+    # dropped unread (issue #25 row 1): the last n_dropped direct ones, loopback keeps the order
+    n = fuzzer.n_direct
+    f.dropped = [d for _, d in fuzzer.sent[n - n_dropped:n]]
+    f.delivered = fuzzer.sent[:n - n_dropped] + fuzzer.sent[n:]
+    f.by_cat = {c: [d for cat, d in f.delivered if cat == c] for c in CATEGORIES}
+    f.fuzz_bytes = sum(len(d) for _, d in f.delivered)
+    f.fuzz_scans = [scan(d) for _, d in f.delivered]  # the reference reading of each datagram, in send order
     f.fuzz_scan = {c: Scan() for c in CATEGORIES}
-    for (cat, _), sc in zip(fuzzer.sent, f.fuzz_scans):
+    for (cat, _), sc in zip(f.delivered, f.fuzz_scans):
         f.fuzz_scan[cat].add(sc)
     report = {
         "wall_s": round(f.wall_s, 1),
@@ -310,6 +384,7 @@ def fuzzed_flight(tmp_path_factory):
         "fuzz_before_target_s": round(fuzzer.t_phase2 - fuzzer.t_start, 2) if fuzzer.t_phase2 else None,
         "fuzz_stop": fuzzer.stop_reason,
         "fuzz_datagrams": len(fuzzer.sent),
+        "fuzz_dropped_unread": len(f.dropped),
         "fuzz_bytes": f.fuzz_bytes,
         "per_category": {c: {"datagrams": len(f.by_cat[c]), "bytes": sum(map(len, f.by_cat[c])),
                              "frames": len(f.fuzz_scan[c].frames), "unknown": len(f.fuzz_scan[c].unknown),
@@ -335,7 +410,7 @@ def fuzzed_flight(tmp_path_factory):
                                                           "guard_events", "sim_time_s")}))
     # what reached the daemon: every fuzz datagram and a prefix of the autopilot's (it kept sending after the
     # daemon's last count); the prefix length is what the transport counted beyond the fuzz
-    f.k = s["transport"]["rx_chunks"] - len(fuzzer.sent)
+    f.k = s["transport"]["rx_chunks"] - len(f.delivered)
     f.ap_sent = autopilot.sent[:max(f.k, 0)]
     f.ap_scans = [scan(d) for d in f.ap_sent]
     f.ap_scan = Scan()
@@ -411,7 +486,8 @@ def test_nothing_foreign_is_used(fuzzed_flight):
     early = [fr for _, d in f.fuzzer.received for fr in scan(d).frames]
     assert all((fr.sysid, fr.compid, fr.name) == (1, 191, "HEARTBEAT") for fr in early), [fr.name for fr in early]
     peers = [e["detail"] for e in f.events if e.get("kind") == "transport" and e.get("event") == "peer"]
-    assert peers and peers[-1] == f"127.0.0.1:{f.autopilot.port}", peers
+    assert peers and peers[-1] == f"127.0.0.1:{f.relay_port}", peers  # the autopilot's router
+    assert all(not scan(d).frames for d in f.dropped)  # what was dropped was phase 1's junk
 
 
 def test_counters_account_for_every_byte(fuzzed_flight):
@@ -421,6 +497,8 @@ def test_counters_account_for_every_byte(fuzzed_flight):
     assert 0 < f.k <= len(f.autopilot.sent), (f.k, len(f.autopilot.sent))
     assert tr["rx_bytes"] == f.fuzz_bytes + sum(map(len, f.ap_sent)), (tr["rx_bytes"], f.fuzz_bytes)
     assert tr["rx_dropped_chunks"] == 0 and tr["errors"] == 0
+    # the direct junk that arrived after the pin was dropped unread, and only it
+    assert tr["rx_foreign_dropped_bytes"] == sum(map(len, f.dropped)) and len(f.dropped) < 0.2 * len(f.delivered)
     # the codec was fed exactly those bytes, and classified them as the reference scanner does
     assert link["bytes_received"] == tr["rx_bytes"]
     assert f.ap_scan.bad_crc == f.ap_scan.parse_errors == f.ap_scan.garbage_bytes == 0

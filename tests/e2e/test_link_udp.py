@@ -134,7 +134,8 @@ def test_iterator_mode_and_close():
 
 
 def test_a_pinned_udpin_peer_ignores_other_senders():
-    """After pin_peer(autopilot's address) a fuzzer's datagrams are delivered but never take the replies."""
+    """After pin_peer(autopilot's address) a fuzzer's datagrams are dropped unread and counted (issue #25 row 1:
+    they used to be delivered) and never take the replies."""
     async def main():
         comp = Side(255, 190)
         events = []
@@ -152,13 +153,15 @@ def test_a_pinned_udpin_peer_ignores_other_senders():
         for _ in range(20):
             tf.send(b"\xfd\x09garbage" + bytes(range(40)))
             tf.send(fuzz.codec.pack("HEARTBEAT", **HB))
-        await wait_for(lambda: srv.counters.rx_chunks >= 41)
+        await wait_for(lambda: srv.counters.rx_foreign_dropped >= 40)
+        assert srv.counters.rx_chunks == 1 and len(comp.msgs) == 1  # none of them reached the callback
         for i in range(10):
             srv.send(comp.codec.pack("HEARTBEAT", **HB))
         await wait_for(lambda: len(px4.msgs) == 10)
         await asyncio.sleep(0.02)
         assert fuzz.msgs == [] and srv.peer[1] == tp.local_address[1]
-        assert srv.counters.peer_changes == 0 and [e.kind for e in events] == ["opened", "peer"]
+        assert srv.counters.peer_changes == 0
+        assert [e.kind for e in events] == ["opened", "peer", "pinned", "foreign_dropped"]
         for t in (srv, tp, tf):
             t.close()
 
