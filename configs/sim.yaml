@@ -237,3 +237,8 @@ identify:
   leg_length_m: 2.5              # out and back, m (0: no legs, no drag fit); checked against the geofence
   min_r2: 0.8                    # a lag fit below this R^2 is not used: the base config's numbers stay
   max_rel_ci: 0.5                # a number whose 95 % interval is wider than this fraction of it: the same
+
+# When the flight log cannot be written (disk full, I/O error, read-only; nrd/records/log_settings.py): the
+# log goes on degraded, never stopping the flight, and summary.json says so (log_degraded, bytes lost).
+log:
+  on_write_error: continue       # continue (the mission flies on) | land (hold, land, disarm at once)

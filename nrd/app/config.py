@@ -13,6 +13,7 @@ Sections (every key optional except ``vehicle``; see ``configs/sim.yaml``)::
     pose:       PoseSettings    which pose source is authoritative (nrd.pose.POSE_SOURCES)
     service:    ServiceSettings ``nrd serve``: the RC-switch mission, control socket, run directories
     identify:   IdentifySettings ``nrd identify``: the identification flight's excitations and fit gates
+    log:        LogSettings     what a mission does when its flight log cannot be written (nrd.records.log_settings)
 
 Cross-checks (:class:`AppConfig`), each a :class:`nrd.core.config.ConfigError` naming the key:
 
@@ -50,6 +51,7 @@ from nrd.link.codec import message_names
 from nrd.link.connection import DEFAULT_CONNECTION, parse_connection
 from nrd.pose import DEFAULT_POSE_SOURCE, pose_source_names
 from nrd.core.thrust_models import ThrustModel, ThrustModelConfig
+from nrd.records.log_settings import LogSettings
 from nrd.service.settings import ServiceSettings
 from nrd.identify.settings import IdentifySettings
 
@@ -440,13 +442,14 @@ class AppConfig:
     pose: PoseSettings = field(default_factory=PoseSettings)
     service: ServiceSettings = field(default_factory=ServiceSettings)
     identify: IdentifySettings = field(default_factory=IdentifySettings)
+    log: LogSettings = field(default_factory=LogSettings)
 
     def __post_init__(self) -> None:
         for name, cls in (("vehicle", VehicleConfig), ("controller", NRConfig), ("nr_plus", NRPlusConfig),
                           ("loop", LoopConfig),
                           ("guard", GuardConfig), ("mission", MissionConfig), ("link", LinkSettings),
                           ("sim", SimSettings), ("pose", PoseSettings), ("service", ServiceSettings),
-                          ("identify", IdentifySettings)):
+                          ("identify", IdentifySettings), ("log", LogSettings)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError("", name, f"expected {cls.__name__}, got {type(getattr(self, name)).__name__}")
         ctl, veh, guard, mission = self.controller, self.vehicle, self.guard, self.mission

@@ -41,6 +41,7 @@ loop waits on I/O: the only await is the clock's ``sleep_until``.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Callable, Optional
 
@@ -142,6 +143,7 @@ class Daemon:
         self._mission_drained = 0  # mission.events already in events.jsonl
         self._t_start = 0.0
         self._wall_start = 0.0
+        self._log_degraded: Optional[dict] = None  # the flight log's first write failure, once seen
 
     # --- external requests (signals) --------------------------------------------------------
 
@@ -318,7 +320,33 @@ class Daemon:
         if self.event_hook is not None:
             self.event_hook(t, kind, fields)
         if self.viewer is not None:
-            self.viewer.on_event(t, kind, fields)
+            try:
+                self.viewer.on_event(t, kind, fields)
+            except OSError as exc:
+                self._viewer_failed(t, exc)
+
+    def _on_log_degraded(self, t: float) -> None:
+        """The flight log failed a write (nrd.records.flightlog): said once; ``log.on_write_error`` land takes
+        the safe path, continue flies on (nrd.records.log_settings)."""
+        d = self.log.degraded
+        self._log_degraded = d
+        rule = getattr(getattr(self.cfg, "log", None), "on_write_error", "continue")
+        self._event(t, "log_degraded", file=d.get("file"), error=d.get("error"), errno=d.get("errno"), rule=rule)
+        if self.on_progress is not None:
+            self.on_progress(f"[{t:7.2f} s] logging degraded ({d.get('file')}: {d.get('error')}): "
+                             + ("landing (log.on_write_error land)" if rule == "land" else "the mission goes on"))
+        if rule == "land" and not self.mission.finished:
+            self.request_stop(f"the flight log cannot be written ({d.get('file')}: {d.get('error')}; "
+                              "log.on_write_error land)")
+
+    def _viewer_failed(self, t: float, exc: OSError) -> None:
+        viewer, self.viewer = self.viewer, None
+        self._event(t, "viewer_failed", error=f"{type(exc).__name__}: {exc}")
+        print(f"nrd: warning: the live view stopped ({exc}); the flight goes on", file=sys.stderr, flush=True)
+        try:
+            viewer.close()
+        except Exception:
+            pass
 
     def _guard_event(self, t: float, ev) -> None:
         """A guard event that became the latched one (None: it did not escalate, nothing to do)."""
@@ -362,6 +390,8 @@ class Daemon:
                        r_now, r_future, sp, err, compute_us, jitter_ms, latency_ms,
                        latched.kind if latched is not None else "")
         self.log.append(row)
+        if self._log_degraded is None and getattr(self.log, "degraded", None) is not None:
+            self._on_log_degraded(t)
         stages = self._stages
         v0 = perf()
         stages[LOG] = v0 - l0
@@ -371,7 +401,10 @@ class Daemon:
             if pose is not None:
                 fields["p_meas"], fields["q_meas"], fields["r_meas"] = pose.omega_frd_radps
             fields["capture_to_send_ms"] = self._c2s_ms  # the latency budget's whole: capture -> the wire
-            self.viewer.on_tick(t, fields)
+            try:
+                self.viewer.on_tick(t, fields)
+            except OSError as exc:  # the live view's recording (rerun save) failed: the flight goes on without it
+                self._viewer_failed(t, exc)
             stages[VIEWER] = perf() - v0
             metrics.viewer_cost(stages[VIEWER] * 1e6)
         if mission.phase in Phase.STREAMING:

@@ -21,9 +21,19 @@ flush, each event line, the summaries -- is done in order by one writer thread, 
 the control loop never waits on the disk.  Under a machine's fsync storm a write or
 an fsync blocks for 100+ ms (measured: ``nrd bench loop --stress`` with two ``dd
 conv=fsync`` writers; the phase-change checkpoint's fsync on the loop aborted the
-flight, pose 104-164 ms stale).  A failed background write is raised as
-:class:`FlightLogError` by the next call into the log (and by :meth:`FlightLog.close`,
-which waits for the writer); the text that failed is kept and written again first.
+flight, pose 104-164 ms stale).
+
+**A failing log never touches the flight** (#25 row 9: a full disk killed nrd ~1 s into it, the vehicle left
+armed in OFFBOARD).  Once the log is open, no write raises: every write of ``ticks.csv``, ``events.jsonl`` and
+``summary.json`` catches ``OSError`` (ENOSPC, EIO, EROFS, EDQUOT, ...) and the log becomes *degraded*
+(:attr:`FlightLog.degraded`: the first error, the file, the counts).  The files are written unbuffered
+(``write(2)`` reports how much it took), so what did not fit is kept byte-exact and written first when the disk
+takes writes again (no line torn, none doubled); past :data:`MAX_PENDING_BYTES` per file new lines are dropped
+whole and counted (``bytes_lost``, ``lines_lost``).  The first failure is said once on stderr
+(``on_degraded``); the daemon adds ``log_degraded`` to the summary and applies ``log.on_write_error``.  The final
+summary (``write_summary`` with ``wait``) is tried :data:`SUMMARY_ATTEMPTS` times; if it cannot be written that
+is said on stderr and the caller still has the summary (``nrd fly`` prints it on stdout).  Only opening the log
+(before anything flies) raises :class:`FlightLogError`.
 
 Metric helpers (pure, numpy): :func:`rmse_m`, :func:`axis_rmse` (paper: RMSE of
 the position error sqrt(mean |p - r|^2) over the tracking phase with the start-up
@@ -35,16 +45,18 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import errno as _errno
 import json
 import math
 import os
 import queue
 import re
+import sys
 import threading
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -59,11 +71,18 @@ __all__ = [
     "TICKS_FILE",
     "EVENTS_FILE",
     "SUMMARY_FILE",
+    "MAX_PENDING_BYTES",
+    "SUMMARY_ATTEMPTS",
 ]
 
 TICKS_FILE = "ticks.csv"
 EVENTS_FILE = "events.jsonl"
 SUMMARY_FILE = "summary.json"
+#: what a degraded log keeps per file to write when the disk takes writes again (~2 min of 100 Hz ticks)
+MAX_PENDING_BYTES = 8 * 1024 * 1024
+#: attempts at the final summary.json, SUMMARY_RETRY_S apart
+SUMMARY_ATTEMPTS = 3
+SUMMARY_RETRY_S = 0.2
 
 
 class FlightLogError(OSError):
@@ -72,6 +91,32 @@ class FlightLogError(OSError):
 
 def _oserror_text(exc: OSError) -> str:
     return exc.strerror or str(exc)
+
+
+def _errno_name(exc: OSError) -> str:
+    return _errno.errorcode.get(exc.errno, str(exc.errno)) if exc.errno is not None else type(exc).__name__
+
+
+def _write_all(f, data: bytes) -> tuple[int, Optional[OSError]]:
+    """``data`` to the unbuffered binary file ``f``: (bytes written, the error that stopped it or None)."""
+    view = memoryview(data)
+    done = 0
+    while done < len(data):
+        try:
+            n = f.write(view[done:])
+        except OSError as exc:
+            return done, exc
+        if not n:  # a raw write taking nothing without an error: treat as a full device
+            return done, OSError(_errno.ENOSPC, os.strerror(_errno.ENOSPC))
+        done += n
+    return done, None
+
+
+def _stderr_warning(text: str) -> None:
+    try:
+        print(text, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 def json_safe(value: Any) -> Any:
@@ -163,7 +208,8 @@ class FlightLog:
     """
 
     def __init__(self, run_dir: str | Path, columns: Sequence[str], clock: Any = None, *,
-                 flush_interval_s: float = 1.0, fsync: bool = False, background: bool = False):
+                 flush_interval_s: float = 1.0, fsync: bool = False, background: bool = False,
+                 on_degraded: Optional[Callable[[str], None]] = None):
         if not (isinstance(flush_interval_s, (int, float)) and flush_interval_s >= 0.0 and
                 math.isfinite(flush_interval_s)):
             raise ValueError(f"flush_interval_s must be a finite number >= 0, got {flush_interval_s!r}")
@@ -183,12 +229,25 @@ class FlightLog:
         self.closed = False
         self._ticks = None
         self._events = None
+        #: the first write failure ({file, error, errno}) once the log is degraded, else None (module docstring)
+        self.degraded: Optional[dict] = None
+        self.write_errors = 0
+        self.bytes_lost = 0
+        self.lines_lost = 0
+        self.summary_error: Optional[str] = None  #: why the last final summary.json could not be written
+        self._last_summary_error = ""
+        self.on_degraded = on_degraded if on_degraded is not None else _stderr_warning
+        self._pending: dict[str, bytes] = {TICKS_FILE: b"", EVENTS_FILE: b""}
+        self._lock = threading.Lock()
         self._writer: Optional[_Writer] = _Writer(self) if background else None
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            self._ticks = open(self.ticks_path, "w", encoding="utf-8", newline="")
-            self._events = open(self.events_path, "a", encoding="utf-8")
-            self._write_text(_csv_line(self.columns))
+            self._ticks = open(self.ticks_path, "wb", buffering=0)
+            self._events = open(self.events_path, "ab", buffering=0)
+            header = _csv_line(self.columns).encode("utf-8")
+            n, err = _write_all(self._ticks, header)
+            if err is not None:
+                raise err
         except OSError as exc:
             self._close_files()
             raise FlightLogError(f"cannot write the flight log in {self.run_dir}: {_oserror_text(exc)}; "
@@ -239,8 +298,6 @@ class FlightLog:
         if len(row) != len(self.columns):
             raise ValueError(f"flight log row has {len(row)} values for {len(self.columns)} columns")
         self._buffer.append(_csv_line(row))
-        if self._writer is not None:
-            self._writer.raise_error()  # a background write failed: said here, this row kept in the buffer
         now = self._now()
         if self._t_flush is None:
             self._t_flush = now
@@ -264,16 +321,64 @@ class FlightLog:
             return
         self._write_ticks_now(text)
 
+    def _write_text_pending(self) -> None:
+        if any(self._pending.values()):
+            if self._writer is not None:
+                self._writer.submit(self._write_pending_now, None)
+            else:
+                self._write_pending_now(None)
+
+    def _write_pending_now(self, _unused) -> None:
+        for name, f in ((TICKS_FILE, self._ticks), (EVENTS_FILE, self._events)):
+            if f is not None and self._pending[name]:
+                self._write_file(name, f, "", 0)
+
     def _write_ticks_now(self, text: str) -> None:
-        if self._ticks is None:
-            raise FlightLogError(f"cannot write {self.ticks_path}: the log is closed")
-        try:
-            self._ticks.write(text)
-            self._ticks.flush()
-            if self.fsync:
-                os.fsync(self._ticks.fileno())
-        except OSError as exc:
-            raise FlightLogError(f"cannot write {self.ticks_path}: {_oserror_text(exc)}") from None
+        if self._ticks is not None:
+            self._write_file(TICKS_FILE, self._ticks, text, text.count("\n"))
+
+    def _write_file(self, name: str, f, text: str, lines: int) -> None:
+        """What is pending for ``name`` first, then ``text``; a failure degrades the log (never raises)."""
+        data = text.encode("utf-8")
+        pending = self._pending[name]
+        if pending and len(pending) + len(data) > MAX_PENDING_BYTES:
+            self.bytes_lost += len(data)  # whole lines dropped: the file stays a sequence of whole lines
+            self.lines_lost += lines
+            data = b""
+        buf = pending + data if pending else data
+        done, err = _write_all(f, buf)
+        self._pending[name] = buf[done:]
+        if err is None and self.fsync and buf:
+            try:
+                os.fsync(f.fileno())
+            except OSError as exc:
+                err = exc
+        if err is not None:
+            self._degrade(name, err)
+
+    def _degrade(self, name: str, exc: OSError) -> None:
+        """Count a failed write; the first one is recorded and said once (module docstring)."""
+        with self._lock:
+            self.write_errors += 1
+            first = self.degraded is None
+            if first:
+                self.degraded = {"file": name, "errno": _errno_name(exc), "error": _oserror_text(exc),
+                                 "unix": round(time.time(), 3)}
+        if first:
+            self.on_degraded(f"nrd: warning: logging degraded: cannot write {self.run_dir / name}: "
+                             f"{_oserror_text(exc)} [{_errno_name(exc)}]; the log keeps what it can, the mission "
+                             "follows log.on_write_error (continue or land); the summary says how much was lost")
+
+    def degradation(self) -> dict:
+        """The summary's fields: ``log_degraded``, and when degraded the first error, the counts and the bytes
+        lost or still waiting for the disk."""
+        if self.degraded is None:
+            return {"log_degraded": False}
+        d = self.degraded
+        pending = sum(len(v) for v in self._pending.values())
+        return {"log_degraded": True, "log_write_error": f"{d['file']}: {d['error']} [{d['errno']}]",
+                "log_write_errors": self.write_errors, "log_bytes_lost": self.bytes_lost + pending,
+                "log_lines_lost": self.lines_lost, "log_bytes_pending": pending}
 
     # --- events and summary ---------------------------------------------------------------------
 
@@ -294,46 +399,59 @@ class FlightLog:
         self._write_event_now(line)
 
     def _write_event_now(self, line: str) -> None:
-        try:
-            if self._events is not None:
-                self._events.write(line)
-                self._events.flush()
-                if self.fsync:
-                    os.fsync(self._events.fileno())
-            else:
-                with open(self.events_path, "a", encoding="utf-8") as f:
-                    f.write(line)
+        if self._events is not None:
+            self._write_file(EVENTS_FILE, self._events, line, 1)
+            return
+        try:  # after close: appended in place
+            with open(self.events_path, "ab", buffering=0) as f:
+                self._write_file(EVENTS_FILE, f, line, 1)
         except OSError as exc:
-            raise FlightLogError(f"cannot write {self.events_path}: {_oserror_text(exc)}") from None
+            self._degrade(EVENTS_FILE, exc)
 
-    def write_summary(self, summary: Mapping[str, Any], *, wait: bool = True) -> Path:
-        """Write ``summary.json`` atomically (tmp + fsync + rename); returns its path.
+    def write_summary(self, summary: Mapping[str, Any], *, wait: bool = True) -> Optional[Path]:
+        """Write ``summary.json`` atomically (tmp + fsync + rename); its path, or None if it could not be written.
 
         In the background with ``wait=False`` (the daemon's checkpoints) the write is queued behind the
-        others; otherwise everything queued is written first, then this, before returning."""
+        others; otherwise everything queued is written first, then this, before returning: the final summary,
+        tried :data:`SUMMARY_ATTEMPTS` times; if it fails :attr:`summary_error` says why (and stderr)."""
         text = _dumps(summary, indent=2) + "\n"  # serialize first: a bad value leaves the old file
         if self._writer is not None and not self.closed:
             if not wait:
                 self._writer.submit(self._write_summary_now, text)
                 return self.summary_path
             self._writer.drain()
-        return self._write_summary_now(text)
+        if not wait:
+            return self._write_summary_now(text)
+        for attempt in range(SUMMARY_ATTEMPTS):
+            if attempt:
+                time.sleep(SUMMARY_RETRY_S)
+            path = self._write_summary_now(text)
+            if path is not None:
+                self.summary_error = None
+                return path
+        self.summary_error = f"cannot write {self.summary_path}: {self._last_summary_error}"
+        _stderr_warning(f"nrd: warning: {self.summary_error} (tried {SUMMARY_ATTEMPTS} times); the summary is on "
+                        "stdout only (nrd fly --json prints all of it)")
+        return None
 
-    def _write_summary_now(self, text: str) -> Path:
+    def _write_summary_now(self, text: str) -> Optional[Path]:
         target = self.summary_path
         tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
         try:
-            with open(tmp, "w", encoding="utf-8") as f:
-                f.write(text)
-                f.flush()
+            with open(tmp, "wb", buffering=0) as f:
+                done, err = _write_all(f, text.encode("utf-8"))
+                if err is not None:
+                    raise err
                 os.fsync(f.fileno())
             os.replace(tmp, target)
         except OSError as exc:
             try:
-                tmp.unlink()
+                os.unlink(tmp)
             except OSError:
                 pass
-            raise FlightLogError(f"cannot write {target}: {_oserror_text(exc)}") from None
+            self._last_summary_error = f"{_oserror_text(exc)} [{_errno_name(exc)}]"
+            self._degrade(SUMMARY_FILE, exc)
+            return None
         return target
 
     # --- closing ----------------------------------------------------------------------------------
@@ -344,11 +462,12 @@ class FlightLog:
             return
         try:
             self.flush()
+            self._write_text_pending()  # what a full disk held back, once more before the files close
         finally:
             self.closed = True
             try:
                 if self._writer is not None:
-                    self._writer.drain()  # every queued write done (or its error raised) before the files close
+                    self._writer.drain()  # every queued write done before the files close
             finally:
                 if self._writer is not None:
                     self._writer.stop()
@@ -390,16 +509,11 @@ class FlightLog:
 
 
 class _Writer:
-    """One daemon thread doing a FlightLog's writes in the order they were submitted.
-
-    A write that fails (FlightLogError) is kept at the head and retried before the next one; its error is
-    raised once by :meth:`raise_error` (the log's next call) or by :meth:`drain`."""
+    """One daemon thread doing a FlightLog's writes in the order they were submitted (the writes never raise:
+    a failure degrades the log and what did not fit is written first next time, :meth:`FlightLog._write_file`)."""
 
     def __init__(self, log: FlightLog) -> None:
         self._q: "queue.Queue" = queue.Queue()
-        self._failed: list = []  # (fn, arg) that failed, written again first
-        self._error: Optional[FlightLogError] = None
-        self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name=f"nrd-log-{log.run_dir.name}", daemon=True)
         self._thread.start()
 
@@ -417,42 +531,20 @@ class _Writer:
                 self._q.task_done()
 
     def _do(self, job) -> None:
-        with self._lock:
-            pending = self._failed + [job]
-            self._failed = []
-        for i, (fn, arg) in enumerate(pending):
-            try:
-                fn(arg)
-            except FlightLogError as exc:
-                with self._lock:
-                    self._failed = pending[i:] + self._failed
-                    if self._error is None:
-                        self._error = exc
-                return
+        fn, arg = job
+        try:
+            fn(arg)
+        except Exception as exc:  # never reached by an OSError (the writes catch it); a bug must not stop the log
+            _stderr_warning(f"nrd: warning: the flight log's writer failed: {type(exc).__name__}: {exc}")
 
     def stop(self) -> None:
         """End the thread once the queue is empty (the log is closed; later event lines are written in place)."""
         self._q.put(None)
         self._thread.join(timeout=5.0)
 
-    def raise_error(self) -> None:
-        with self._lock:
-            exc, self._error = self._error, None
-        if exc is not None:
-            raise exc
-
     def drain(self) -> None:
-        """Wait for every queued write; then retry what failed once more, and raise its error if it fails again."""
+        """Wait for every queued write."""
         self._q.join()
-        with self._lock:
-            failed, self._failed, self._error = self._failed, [], None
-        for i, (fn, arg) in enumerate(failed):
-            try:
-                fn(arg)
-            except FlightLogError:
-                with self._lock:
-                    self._failed = failed[i:]
-                raise
 
 
 # --- summary metrics (pure) ----------------------------------------------------------------------

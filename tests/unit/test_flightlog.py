@@ -5,6 +5,7 @@ directory is a clear error.  Metrics against closed forms."""
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import math
 import os
@@ -114,7 +115,7 @@ def test_event_fields_named_kind_or_t_are_prefixed(tmp_path):
 
 
 def test_summary_is_written_atomically(tmp_path, monkeypatch):
-    log = FlightLog(tmp_path, COLUMNS, FakeClock())
+    log = FlightLog(tmp_path, COLUMNS, FakeClock(), on_degraded=lambda text: None)
     p = log.write_summary({"rmse_m": 0.05, "compute_us": {"median": 20.0, "p99": math.nan}})
     assert strict_json(p.read_text()) == {"rmse_m": 0.05, "compute_us": {"median": 20.0, "p99": None}}
 
@@ -122,13 +123,16 @@ def test_summary_is_written_atomically(tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(flightlog.os, "replace", broken_replace)
-    with pytest.raises(FlightLogError, match="No space left"):
-        log.write_summary({"rmse_m": 9.99})
+    monkeypatch.setattr(flightlog, "SUMMARY_RETRY_S", 0.0)
+    # #25 row 9: a summary that cannot be written is said (summary_error, the log degraded), never raised
+    assert log.write_summary({"rmse_m": 9.99}) is None
+    assert "No space left" in log.summary_error and log.degraded["file"] == "summary.json"
+    assert log.write_errors == flightlog.SUMMARY_ATTEMPTS  # tried again before giving up
     assert strict_json(p.read_text())["rmse_m"] == 0.05  # the old summary, whole
     assert sorted(os.listdir(tmp_path)) == ["events.jsonl", "summary.json", "ticks.csv"]  # no temp file left
     monkeypatch.undo()
     log.write_summary({"rmse_m": 0.04})
-    assert strict_json(p.read_text())["rmse_m"] == 0.04
+    assert strict_json(p.read_text())["rmse_m"] == 0.04 and log.summary_error is None
     assert sorted(os.listdir(tmp_path)) == ["events.jsonl", "summary.json", "ticks.csv"]
     log.close()
 
@@ -260,25 +264,102 @@ def test_background_final_summary_comes_after_the_queued_checkpoints(tmp_path):
     log.close()
 
 
-def test_a_failed_background_write_is_raised_by_the_next_call_and_nothing_is_lost(tmp_path):
-    log = FlightLog(tmp_path / "run", ["t"], background=True, flush_interval_s=0.0)
-    real = log._write_ticks_now
-    calls = {"n": 0}
+class _Disk:
+    """A device that takes ``room`` bytes, then refuses with ENOSPC (a partial write first, as write(2) does)
+    until ``room`` is raised again."""
 
-    def flaky(text):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise FlightLogError(f"cannot write {log.ticks_path}: No space left on device")
-        real(text)
+    def __init__(self, room: int) -> None:
+        self.room = room
+        self.refused = 0
 
-    log._write_ticks_now = flaky
+    def wrap(self, f):
+        disk = self
+
+        class _F:
+            def write(self, data):
+                if disk.room <= 0:
+                    disk.refused += 1
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                n = f.write(bytes(data)[:disk.room])
+                disk.room -= n
+                return n
+
+            def __getattr__(self, name):
+                return getattr(f, name)
+
+        return _F()
+
+
+def _degraded_log(tmp_path, room, background, **kw):
+    warnings = []
+    log = FlightLog(tmp_path / "run", ["t", "x"], background=background, flush_interval_s=0.0,
+                    on_degraded=warnings.append, **kw)
+    disk = _Disk(room)
+    log._ticks = disk.wrap(log._ticks)
+    log._events = disk.wrap(log._events)
+    return log, disk, warnings
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_full_disk_degrades_the_log_never_raises_and_resumes_byte_exact(tmp_path, background):
+    """#25 row 9: writes failing with ENOSPC mid-line raise nothing; the first is said once; what did not fit is
+    written first when the disk takes writes again: every row once, in order, no torn line."""
+    log, disk, warnings = _degraded_log(tmp_path, room=25, background=background)
+    for k in range(10):
+        log.append((float(k), 0.5 * k))  # ~10 bytes a row: the disk fills inside the 3rd row
+    log.event(1.0, "mark", k=1)
+    if background:
+        log._writer.drain()
+    assert log.degraded is not None and log.degraded["errno"] == "ENOSPC" and log.degraded["file"] == "ticks.csv"
+    assert len(warnings) == 1 and "logging degraded" in warnings[0] and "No space left" in warnings[0]
+    d = log.degradation()
+    assert d["log_degraded"] is True and d["log_bytes_pending"] > 0 and d["log_lines_lost"] == 0
+    disk.room = 10**9  # space again (a file deleted)
+    for k in range(10, 12):
+        log.append((float(k), 0.5 * k))
+    log.event(2.0, "mark", k=2)
+    log.close()
+    rows = (tmp_path / "run" / "ticks.csv").read_text().splitlines()
+    assert rows[0] == "t,x" and rows[1:] == [f"{float(k)!r},{0.5 * k!r}" for k in range(12)]
+    events = [json.loads(ln) for ln in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    assert [e["k"] for e in events] == [1, 2]
+    assert log.degradation()["log_bytes_lost"] == 0 and len(warnings) == 1
+
+
+def test_past_the_pending_bound_whole_lines_are_dropped_and_counted(tmp_path, monkeypatch):
+    monkeypatch.setattr(flightlog, "MAX_PENDING_BYTES", 40)
+    log, disk, _ = _degraded_log(tmp_path, room=15, background=False)
+    lines = [f"{float(k)!r},{0.5 * k!r}\n" for k in range(20)]
+    for k in range(20):
+        log.append((float(k), 0.5 * k))
+    d = log.degradation()
+    assert d["log_lines_lost"] > 0 and d["log_bytes_lost"] >= d["log_bytes_pending"]
+    disk.room = 10**9
+    log.close()
+    rows = (tmp_path / "run" / "ticks.csv").read_text().splitlines(keepends=True)[1:]
+    assert all(r in lines for r in rows)  # whole lines only, none torn
+    assert [lines.index(r) for r in rows] == sorted(lines.index(r) for r in rows)  # in order, once each
+    lost = [ln for ln in lines if ln not in rows]
+    assert len(lost) == log.lines_lost and sum(len(ln) for ln in lost) == log.bytes_lost
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_an_events_file_on_dev_full_degrades_and_the_rest_is_written(tmp_path):
+    """Path level: events.jsonl is /dev/full (every write ENOSPC); ticks and the summary are still written."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "events.jsonl").symlink_to("/dev/full")
+    warnings = []
+    log = FlightLog(run, ["t"], flush_interval_s=0.0, background=True, on_degraded=warnings.append)
+    log.event(0.5, "phase", phase="track")
     log.append((1.0,))
-    log.append((2.0,))  # the first flush: rows 1 and 2
-    log.append((3.0,))  # the second: fails in the writer thread
-    log._writer._q.join()
-    with pytest.raises(FlightLogError, match="No space left"):
-        log.append((4.0,))  # the next call says so; its row is kept
-    log.append((5.0,))
-    log.close()  # the failed text is written again first, then the rest
-    rows = (tmp_path / "run" / "ticks.csv").read_text().splitlines()[1:]
-    assert rows == ["1.0", "2.0", "3.0", "4.0", "5.0"]
+    log.append((2.0,))
+    summary = {"outcome": "completed", **log.degradation()}
+    log._writer.drain()
+    summary.update(log.degradation())
+    assert log.write_summary(summary) is not None
+    log.close()
+    assert (run / "ticks.csv").read_text().splitlines() == ["t", "1.0", "2.0"]
+    s = json.loads((run / "summary.json").read_text())
+    assert s["log_degraded"] is True and s["log_write_error"].startswith("events.jsonl: No space left")
+    assert len(warnings) == 1
