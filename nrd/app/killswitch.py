@@ -1,11 +1,16 @@
 """``nrd kill --connect URL``: force-disarm over a MAVLink link, independent of the daemon.
 
 MAV_CMD_COMPONENT_ARM_DISARM (400) with param1 = 0 and param2 = 21196: PX4 disarms even in flight
-(PX4_MAVLINK.md).  The target is the first PX4 autopilot HEARTBEAT.  The command is re-sent every
-:data:`RESEND_S` (confirmation counting up, MAVLink command protocol) until PX4 has both acknowledged it
-(COMMAND_ACK ACCEPTED) and reported disarmed in a HEARTBEAT, or the timeout passes; a refusal
-(DENIED, ...) does not stop the re-sending (PX4 may accept it a moment later).  The tool speaks as
-component :data:`KILL_COMPONENT` (MAV_COMP_ID_ONBOARD_COMPUTER2) of the companion's system, so its
+(PX4_MAVLINK.md).  The target is the first PX4 autopilot HEARTBEAT, and on udpin its address too (issue #25 row 7,
+as the daemon's link, :mod:`nrd.link.peer_pin`): from then on datagrams from any other address are dropped unread
+(counted, and named in the report), so another sender neither receives the force-disarm nor counts as evidence.
+The command is re-sent every :data:`RESEND_S` (confirmation counting up, MAVLink command protocol) until the
+pinned autopilot has both acknowledged it (COMMAND_ACK ACCEPTED) and reported disarmed in consistent HEARTBEATs
+after that ACK (:class:`KillEvidence`: :data:`CONFIRM_HEARTBEATS` of them spread over at least
+:data:`CONFIRM_SPAN_S`, PX4's HEARTBEAT being 1 Hz, none armed), or the timeout passes; a refusal (DENIED, ...)
+does not stop the re-sending (PX4 may accept it a moment later); once ACCEPTED the kill waits up to
+:data:`CONFIRM_GRACE_S` past the timeout for those HEARTBEATs.  Only then is the result DISARMED.  The tool
+speaks as component :data:`KILL_COMPONENT` (MAV_COMP_ID_ONBOARD_COMPUTER2) of the companion's system, so its
 frames are never mistaken for the daemon's (191).
 """
 
@@ -13,7 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 from nrd.link.codec import MavCodec
@@ -22,36 +27,114 @@ from nrd.link.mavlink_ids import (FORCE_DISARM_MAGIC, MAV_AUTOPILOT_PX4, MAV_TYP
 from nrd.link.px4_modes import BASE_MODE_ARMED
 from nrd.link.transport import make_transport
 
-__all__ = ["KILL_COMPONENT", "RESEND_S", "KillResult", "force_disarm"]
+__all__ = ["CONFIRM_HEARTBEATS", "CONFIRM_SPAN_S", "KILL_COMPONENT", "RESEND_S", "KillEvidence", "KillResult",
+           "force_disarm"]
 
 _ARM_DISARM = int(MavCmd.COMPONENT_ARM_DISARM)
 _NOT_AUTOPILOTS = (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER)  # HEARTBEAT types that are never the target
 KILL_COMPONENT = 192
 RESEND_S = 0.2
+#: disarmed HEARTBEATs of the pinned autopilot after its accepted COMMAND_ACK, and the time they must span at least
+#: (PX4 sends HEARTBEAT at 1 Hz: two of them 0.5 s apart are two real reports, not one burst)
+CONFIRM_HEARTBEATS = 2
+CONFIRM_SPAN_S = 0.5
+#: once ACCEPTED, how long past the timeout the kill still waits (without re-sending) for the confirming HEARTBEATs:
+#: two 1 Hz periods, so a short --timeout does not cut a confirmation that is on its way
+CONFIRM_GRACE_S = 2.2
+
+
+@dataclass
+class KillEvidence:
+    """What the pinned autopilot said about the force-disarm; pure (times injected).  The rule (module docstring):
+    confirmed = its COMMAND_ACK ACCEPTED, then :data:`CONFIRM_HEARTBEATS` disarmed HEARTBEATs of it spanning at
+    least :data:`CONFIRM_SPAN_S`; an armed HEARTBEAT after the ACK starts the count again.  Messages of any other
+    system/component are counted in ``ignored`` and never evidence."""
+
+    target: Optional[tuple] = None
+    ack: Optional[int] = None  #: the last COMMAND_ACK result of the target for MAV_CMD 400
+    t_accepted: Optional[float] = None  #: the first ACCEPTED
+    disarmed_t: list = field(default_factory=list)  #: disarmed HEARTBEATs of the target since ACCEPTED (or re-arm)
+    armed_after_ack: int = 0
+    last_armed: Optional[bool] = None  #: the target's latest HEARTBEAT (before or after the ACK)
+    ignored: int = 0
+
+    def heartbeat(self, src: tuple, t: float, armed: bool) -> None:
+        """A PX4 autopilot HEARTBEAT from ``src`` (the first one names the target)."""
+        if self.target is None:
+            self.target = src
+        if src != self.target:
+            self.ignored += 1
+            return
+        self.last_armed = armed
+        if self.t_accepted is None or t < self.t_accepted:
+            return
+        if armed:
+            self.armed_after_ack += 1
+            self.disarmed_t.clear()
+        else:
+            self.disarmed_t.append(t)
+
+    def command_ack(self, src: tuple, t: float, result: int) -> None:
+        """A COMMAND_ACK for MAV_CMD 400 from ``src``."""
+        if src != self.target:
+            self.ignored += 1
+            return
+        self.ack = int(result)
+        if self.ack == 0 and self.t_accepted is None:  # MAV_RESULT_ACCEPTED
+            self.t_accepted = t
+
+    @property
+    def confirmed(self) -> bool:
+        d = self.disarmed_t
+        return (self.t_accepted is not None and len(d) >= CONFIRM_HEARTBEATS
+                and d[-1] - d[0] >= CONFIRM_SPAN_S - 1e-9)
 
 
 @dataclass(frozen=True)
 class KillResult:
-    """What happened: PX4's last answer, whether a HEARTBEAT confirmed disarmed, and how many sends it took."""
+    """What happened: PX4's last answer, whether its HEARTBEATs confirmed disarmed after an accepted ACK
+    (:class:`KillEvidence`), how many sends it took, and the other senders heard (dropped unread)."""
 
     ack: Optional[int]
-    heartbeat_disarmed: bool
+    heartbeat_disarmed: bool  #: the confirmation rule of KillEvidence held (ACK ACCEPTED + consistent HEARTBEATs)
     target: Optional[tuple]
     sends: int
     seconds: float
+    disarmed_heartbeats: int = 0  #: disarmed HEARTBEATs of the target after the accepted ACK
+    last_armed: Optional[bool] = None  #: the target's latest HEARTBEAT said armed
+    peer: Optional[tuple] = None  #: udpin: the pinned autopilot address
+    others: tuple = ()  #: ((address, datagrams dropped), ...): other senders on the link, never used
 
     @property
     def disarmed(self) -> bool:
         return self.heartbeat_disarmed
 
+    def _others(self) -> str:
+        if not self.others:
+            return ""
+        named = ", ".join(f"{a[0]}:{a[1]} ({n} datagrams)" if isinstance(a, tuple) else f"{a} ({n})"
+                          for a, n in self.others)
+        return f"; other senders ignored: {named}"
+
     @property
     def text(self) -> str:
         if self.target is None:
-            return "NO AUTOPILOT (no PX4 HEARTBEAT seen: is the link right?)"
+            return "NO AUTOPILOT (no PX4 HEARTBEAT seen: is the link right?)" + self._others()
+        who = f"{self.target[0]}/{self.target[1]}" + (f" at {self.peer[0]}:{self.peer[1]}" if self.peer else "")
         ack = result_name(self.ack) if self.ack is not None else "no COMMAND_ACK"
+        how = f"{self.sends} sends in {self.seconds:.2f} s"
         if self.heartbeat_disarmed:
-            return f"DISARMED (HEARTBEAT says so; {ack}; {self.sends} sends in {self.seconds:.2f} s)"
-        return f"NOT CONFIRMED ({ack}, HEARTBEAT still armed after {self.sends} sends in {self.seconds:.2f} s)"
+            return (f"DISARMED ({who}: COMMAND_ACK ACCEPTED and {self.disarmed_heartbeats} HEARTBEATs disarmed "
+                    f"after it; {how}){self._others()}")
+        if self.ack == 0:
+            hb = ("its HEARTBEAT still armed" if self.last_armed else
+                  f"{self.disarmed_heartbeats} of {CONFIRM_HEARTBEATS} disarmed HEARTBEATs {CONFIRM_SPAN_S:g} s apart "
+                  "after it")
+            return f"NOT CONFIRMED ({who}: COMMAND_ACK ACCEPTED, {hb}; {how}){self._others()}"
+        state = ("HEARTBEAT still armed" if self.last_armed else
+                 "HEARTBEAT says disarmed, not confirmed by an accepted COMMAND_ACK" if self.last_armed is False
+                 else "no HEARTBEAT")
+        return f"NOT CONFIRMED ({who}: {ack}, {state} after {how}){self._others()}"
 
 
 async def _force_disarm(connect: str, timeout_s: float, system_id: int,
@@ -65,19 +148,21 @@ async def _force_disarm(connect: str, timeout_s: float, system_id: int,
                          signing_timestamp=store.start())
     else:
         codec = MavCodec(system_id, KILL_COMPONENT)
-    state = {"target": None, "ack": None, "disarmed": False, "hb_after_send": False}
+    ev = KillEvidence()
 
     def on_bytes(data, t):
-        for m in codec.feed(data, datagram=transport.datagram):
+        msgs = codec.feed(data, datagram=transport.datagram)
+        for m in msgs:
             kind = m.get_type()
             src = (m.get_srcSystem(), m.get_srcComponent())
             if kind == "HEARTBEAT" and m.autopilot == MAV_AUTOPILOT_PX4 and m.type not in _NOT_AUTOPILOTS:
-                if state["target"] is None:
-                    state["target"] = src
-                if src == state["target"] and state["hb_after_send"]:
-                    state["disarmed"] = not (int(m.base_mode) & BASE_MODE_ARMED)
-            elif kind == "COMMAND_ACK" and m.command == _ARM_DISARM and src == state["target"]:
-                state["ack"] = int(m.result)
+                ev.heartbeat(src, t, bool(int(m.base_mode) & BASE_MODE_ARMED))
+            elif kind == "COMMAND_ACK" and m.command == _ARM_DISARM:
+                ev.command_ack(src, t, int(m.result))
+        if ev.target is not None and any((m.get_srcSystem(), m.get_srcComponent()) == ev.target for m in msgs):
+            pin = getattr(transport, "pin_peer", None)
+            if pin is not None:  # udpin: the autopilot's address too (nrd.link.peer_pin); others dropped unread
+                pin(transport.last_addr)
 
     transport = make_transport(connect, on_bytes)
     await transport.open()
@@ -85,23 +170,27 @@ async def _force_disarm(connect: str, timeout_s: float, system_id: int,
     sends = 0
     try:
         end = t0 + timeout_s
-        while time.monotonic() < end:
-            if state["disarmed"]:  # a HEARTBEAT after the first send says disarmed: done
+        while True:
+            now = time.monotonic()
+            if ev.confirmed or now >= end + (CONFIRM_GRACE_S if ev.t_accepted is not None else 0.0):
                 break
-            target = state["target"]
-            if target is not None:
+            target = ev.target
+            if target is not None and now < end:
                 transport.send(codec.pack("COMMAND_LONG", target_system=target[0], target_component=target[1],
                                           command=_ARM_DISARM, confirmation=min(sends, 255), param1=0.0,
                                           param2=float(FORCE_DISARM_MAGIC), param3=0.0, param4=0.0, param5=0.0,
                                           param6=0.0, param7=0.0))
                 sends += 1
-                state["hb_after_send"] = True
             await asyncio.sleep(RESEND_S)
     finally:
         transport.close()
         if store is not None:
             store.save(codec.signing_timestamp)
-    return KillResult(state["ack"], bool(state["disarmed"]), state["target"], sends, time.monotonic() - t0)
+    pin = getattr(transport, "pin", None)
+    pinned = transport.peer if pin is not None and pin.pinned else None
+    others = tuple(pin.dropped_by_addr.items()) if pin is not None else ()
+    return KillResult(ev.ack, ev.confirmed, ev.target, sends, time.monotonic() - t0, len(ev.disarmed_t),
+                      ev.last_armed, pinned, others)
 
 
 def force_disarm(connect: str, timeout_s: float = 3.0, system_id: int = 1,
