@@ -269,6 +269,10 @@ class VehicleState:
         self.landed_state: Optional[LandedState] = None
         self.battery: Optional[Battery] = None
         self.rc_channels: Optional[RcChannels] = None
+        #: every recent RC_CHANNELS as (its time_boot_ms, the RcChannels), and how many were received: a reader
+        #: polling slower than the stream takes the last (rc_received - seen) (nrd.service.rc_start checks them)
+        self.rc_recent: deque = deque(maxlen=64)
+        self.rc_received = 0
         #: PX4 parameters read so far (PARAM_VALUE): name -> int (INT32, decoded bytewise) or float
         self.params: dict[str, float | int] = {}
         #: a mocap source's health rules (nrd.pose.health.MocapHealth), read by the guard and the preflight; None: none
@@ -552,6 +556,8 @@ class VehicleState:
     def _on_rc_channels(self, msg, t_recv: float) -> bool:
         n = max(0, min(int(msg.chancount), 18))
         self.rc_channels = RcChannels(tuple(int(getattr(msg, f"chan{i + 1}_raw")) for i in range(n)), t_recv)
+        self.rc_recent.append((int(msg.time_boot_ms), self.rc_channels))
+        self.rc_received += 1
         self._stamp("rc", t_recv)
         return True
 
