@@ -282,7 +282,7 @@ def test_the_sources_satisfy_the_protocols():
     v = VehicleState(FakeClock(0.0))
     px4 = v.sources["px4"]
     assert isinstance(px4, MessagePoseSource) and isinstance(px4, PoseSource) and px4.name == "px4"
-    assert set(px4.message_types) == {"ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION"}
+    assert set(px4.message_types) == {"ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "ATTITUDE"}
     mocap = FakeMocap(v, None)
     assert isinstance(mocap, PoseSource) and not isinstance(mocap, MessagePoseSource)
     asyncio.run(px4.start())  # a message-fed source: nothing to start or stop

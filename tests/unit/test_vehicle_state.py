@@ -270,11 +270,13 @@ def test_reordered_and_duplicate_samples_are_dropped(vs):
     assert not vs.update(odometry(t_usec=1_990_000, pos=(1.0, 0.0, 0.0)), 101.01)  # late datagram
     assert not vs.update(odometry(t_usec=2_000_000, pos=(1.0, 0.0, 0.0)), 101.02)  # duplicate
     assert vs.pose.pos_ned_m[0] == 2.0 and vs.counters["pose_out_of_order"] == 2
-    assert vs.update(odometry(t_usec=1_000_000, pos=(3.0, 0.0, 0.0), reset=1), 101.03)  # estimator reset
-    assert vs.update(odometry(t_usec=1_010_000, pos=(4.0, 0.0, 0.0), reset=1), 101.04)
+    # a changed reset counter with a 1 m jump and no LOCAL_POSITION_NED to show it: not believed (#25 row 10,
+    # nrd.pose.crosscheck; it used to skip the order and stamp checks and be taken)
+    assert not vs.update(odometry(t_usec=1_000_000, pos=(3.0, 0.0, 0.0), reset=1), 101.03)
+    assert vs.counters["pose_rejected_reset"] == 1 and vs.pose.pos_ned_m[0] == 2.0
     # autopilot rebooted (its clock restarted) and nothing came for > 1 s: accepted again
-    assert vs.update(odometry(t_usec=300_000, pos=(5.0, 0.0, 0.0), reset=1), 102.5)
-    assert vs.pose.pos_ned_m[0] == 5.0 and vs.pose.reset_counter == 1
+    assert vs.update(odometry(t_usec=300_000, pos=(5.0, 0.0, 0.0)), 102.5)
+    assert vs.pose.pos_ned_m[0] == 5.0 and vs.pose.reset_counter == 0
 
 
 def test_a_stamp_far_ahead_is_rejected_and_cannot_lock_out_real_poses(vs):
