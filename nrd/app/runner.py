@@ -313,6 +313,9 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         await _doctor_preflight(cfg, session, state, clock, daemon)  # a FAIL: the mission ends before it starts
         summary = await _run_daemon(daemon, state)
         summary["transport"] = dataclasses.asdict(transport.counters)
+        note = _explain_refusal(summary, cfg, state, session, transport)
+        if note is not None:
+            daemon._event(clock.now(), "link_diagnosis", detail=note)
         if mock is not None:  # the mock writes its truth when it stops
             mock.stop()
             summary.update(read_truth_log(log.run_dir / TRUTH_LOG_FILE, truth).summary())
@@ -368,10 +371,27 @@ def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_even
     datagram from a new address is parsed but applied only if it holds the target's HEARTBEAT (the pin moves)."""
     from nrd.link.transport import make_transport
 
+    from nrd.link.mavlink_ids import MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER
+    from nrd.link.peer_pin import has_heartbeat
+    from nrd.telemetry.foreign import AutopilotRoster
+
     holder = {}
+    roster = AutopilotRoster()  # every autopilot HEARTBEAT heard, by address (a refusal names them: _explain_refusal)
 
     def _from_target(msgs, target):
         return [m for m in msgs if (m.get_srcSystem(), m.get_srcComponent()) == target]
+
+    def _note_autopilots(msgs, address) -> None:
+        for m in msgs:
+            if m.get_type() == "HEARTBEAT" and int(m.autopilot) != MAV_AUTOPILOT_INVALID \
+                    and int(m.type) not in (MAV_TYPE_GCS, MAV_TYPE_ONBOARD_CONTROLLER):
+                roster.heard(address, m.get_srcSystem(), m.get_srcComponent())
+
+    def on_refused(data: bytes, address, t: float) -> None:  # udpin: a datagram the pin dropped unread
+        if has_heartbeat(data) and roster.wants_peek(address, t):  # who it claims to be, for a refusal only
+            if "peek" not in holder:
+                holder["peek"] = MavCodec(255, 0)
+            _note_autopilots(holder["peek"].feed(data, datagram=True), address)
 
     def on_bytes(data: bytes, t: float) -> None:
         session = holder["session"]
@@ -384,8 +404,10 @@ def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_even
                 transport.refuse(transport.last_addr, data)
                 return
             session.apply(msgs, t)
+            _note_autopilots(msgs, transport.last_addr)
         else:
             msgs = session.on_bytes(data, t, datagram=transport.datagram)
+            _note_autopilots(msgs, getattr(transport, "last_addr", None) or transport.peer)
             target = state.target
             if target is not None and getattr(transport, "kind", "") == "udpin" and _from_target(msgs, target):
                 transport.pin_peer(transport.last_addr)  # pinned, or the autopilot heard at its pinned address
@@ -393,9 +415,34 @@ def open_link(cfg, clock, state, connect: Optional[str], *, on_received, on_even
 
     transport = make_transport(connect or "udpin:127.0.0.1:0", on_bytes, clock=clock.now, on_event=on_event,
                                pin_silence_s=cfg.guard.heartbeat_timeout_s, accept_candidates=True)
+    if hasattr(transport, "pin"):
+        transport.on_refused = on_refused
     session = _session(cfg, clock, state, lambda data: transport.send(data))
+    session.autopilot_roster = roster
     holder["session"] = session
     return transport, session
+
+
+def _explain_refusal(summary: dict, cfg, state, session, transport) -> Optional[str]:
+    """A refusal before take-off (no HEARTBEAT, a preflight refusal) names who was heard on the link (issue #25
+    rows 11, 12: :func:`nrd.telemetry.foreign.link_refusal_note`): appended to ``abort_reason``, and kept in the
+    summary as ``link_diagnosis``."""
+    from nrd.telemetry.foreign import link_refusal_note
+
+    reason = summary.get("abort_reason") or ""
+    if summary.get("outcome") == "completed" or not reason.startswith(("no autopilot HEARTBEAT", "preflight:")):
+        return None
+    roster = getattr(session, "autopilot_roster", None)
+    codec = session.codec
+    pin = getattr(transport, "pin", None)
+    peer = transport.peer if pin is not None and pin.pinned else None
+    note = link_refusal_note(state.target, peer, roster.heartbeats if roster is not None else {},
+                             getattr(codec, "unsigned_by_system", {}), getattr(codec, "bad_signature_by_system", {}),
+                             cfg.link.target_system)
+    if note is not None:
+        summary["abort_reason"] = f"{reason}; {note}"
+        summary["link_diagnosis"] = note
+    return note
 
 
 def run_fly(cfg, traj, controller: str = "nr", *, connect: Optional[str] = None, duration_s: Optional[float] = None,

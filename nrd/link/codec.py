@@ -146,6 +146,15 @@ class _Sender:
     frames: int = 1
 
 
+def _count_sysid(counts: dict, raw) -> None:
+    """Count a refused frame under the system id of its header (MAVLink 2: byte 5, MAVLink 1: byte 3), at most 64
+    ids (the rest under -1): diagnostics only, the header is unverified."""
+    i = 5 if raw[0] == _STX_V2 else 3
+    if len(raw) > i:
+        key = raw[i] if raw[i] in counts or len(counts) < 64 else -1
+        counts[key] = counts.get(key, 0) + 1
+
+
 class MavCodec:
     """Encode and parse MAVLink 2 for one local (sysid, compid).
 
@@ -175,6 +184,9 @@ class MavCodec:
         self.mav.robust_parsing = True
         self.counters = CodecCounters()
         self.senders: dict[tuple[int, int], _Sender] = {}
+        #: signing: refused frames by the system id in their (unverified) header: who is there but not signing
+        self.unsigned_by_system: dict[int, int] = {}
+        self.bad_signature_by_system: dict[int, int] = {}
         self.deliver_unknown = deliver_unknown
         self._signing = False
         if signing_key is not None:
@@ -342,9 +354,11 @@ class MavCodec:
                     c.garbage_bytes += len(raw)
                 elif signing and sig.badsig_count != badsig0:
                     c.bad_signature += 1
+                    _count_sysid(self.bad_signature_by_system, raw)
                     sig.stream_timestamps = saved  # undo pymavlink's pre-verification update
                 elif signing and sig.reject_count != reject0:
                     c.unsigned_rejected += 1
+                    _count_sysid(self.unsigned_by_system, raw)
                 else:
                     if raw[0] == _STX_V2 and (raw[2] & ~mavlink.MAVLINK_IFLAG_SIGNED):
                         c.parse_errors += 1
@@ -367,6 +381,7 @@ class MavCodec:
                     self._rewind(raw)
                 elif signing and not (raw[0] == _STX_V2 and raw[2] & mavlink.MAVLINK_IFLAG_SIGNED):
                     c.unsigned_rejected += 1  # cannot verify it: at least refuse it if unsigned
+                    _count_sysid(self.unsigned_by_system, raw)
                 else:
                     c.unknown_msgid += 1
                     if raw[0] == _STX_V2:

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Hashable, Optional
 
-__all__ = ["DELIVER", "DROP", "CANDIDATE", "PeerPin"]
+__all__ = ["DELIVER", "DROP", "CANDIDATE", "PeerPin", "has_heartbeat"]
 
 DELIVER, DROP, CANDIDATE = "deliver", "drop", "candidate"
 
@@ -83,3 +83,15 @@ class PeerPin:
             self.repins += 1
             return "repinned"
         return None
+
+
+def has_heartbeat(data: bytes) -> bool:
+    """Does a datagram hold a MAVLink 2 frame with message id 0 (HEARTBEAT)?  By the headers alone (STX 0xFD, len,
+    incompat flags, ..., msgid bytes 7-9; 12 + len bytes, + 13 when signed), no CRC: a cheap filter for diagnostics
+    on datagrams that are otherwise dropped unread."""
+    pos, n = 0, len(data)
+    while pos + 12 <= n and data[pos] == 0xFD:
+        if data[pos + 7] == 0 and data[pos + 8] == 0 and data[pos + 9] == 0:
+            return True
+        pos += 12 + data[pos + 1] + (13 if data[pos + 2] & 1 else 0)
+    return False

@@ -267,6 +267,8 @@ class MavSession:
             if not (hz == 0.0 or 0.0 < hz <= 1000.0):
                 raise ValueError(f"stream_rates_hz[{name!r}] = {hz}: expected 0 (stop) or 0 < rate <= 1000 Hz")
             self.streams[cls.msgname] = StreamRequest(cls.msgname, int(cls.id), hz)
+        #: who claimed to be an autopilot on the link (the shell's nrd.telemetry.foreign.AutopilotRoster), or None
+        self.autopilot_roster: Any = None
         self.pending: list[CommandHandle] = []  #: sent, waiting for their final ACK
         self.queued: list[CommandHandle] = []  #: waiting for an earlier command with the same id
         self.commands: deque[CommandHandle] = deque(maxlen=256)  #: recent commands, oldest first

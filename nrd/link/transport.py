@@ -318,6 +318,8 @@ class UdpTransport(Transport):
         self.pin = PeerPin(float(pin_silence_s))  #: udpin: which address is the autopilot (nrd.link.peer_pin)
         self.accept_candidates = bool(accept_candidates)
         self.candidate = False  #: the datagram being delivered is a re-pin candidate (class docstring)
+        #: udpin: called with (data, addr, t) for every datagram refused unread (diagnostics only; bound its work)
+        self.on_refused: Optional[Callable[[bytes, tuple, float], None]] = None
         self.kind = mode
         self.host = host
         self.port = port
@@ -385,6 +387,12 @@ class UdpTransport(Transport):
         pin.refuse(addr, self._clock(), len(data))
         self.counters.rx_foreign_dropped += 1
         self.counters.rx_foreign_dropped_bytes += len(data)
+        if self.on_refused is not None:
+            try:
+                self.on_refused(data, addr, self._clock())
+            except Exception:  # noqa: BLE001 - never into the event loop
+                self.counters.callback_errors += 1
+                log.exception("udp transport: on_refused callback failed")
         if first:
             peer = self._peer
             self._event("foreign_dropped", f"{addr[0]}:{addr[1]} (not the autopilot at {peer[0]}:{peer[1]}): its "
