@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import copy
+import socket
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -32,7 +33,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from nrd.link.px4_modes import BASE_MODE_ARMED, AutoSubMode, MainMode, custom_mode
 
-__all__ = ["Tap", "Relay", "Foreign", "forge", "frames_of", "ATTACK_KINDS", "LOCALHOST"]
+__all__ = ["Tap", "Relay", "Foreign", "forge", "frames_of", "free_udp_port", "ATTACK_KINDS", "LOCALHOST"]
 
 LOCALHOST = "127.0.0.1"
 STX_V2, SIGNED_FLAG, SIGNATURE_LEN = 0xFD, 0x01, 13
@@ -226,10 +227,19 @@ class _Proto(asyncio.DatagramProtocol):
         pass
 
 
-async def _bind(on_datagram) -> _Proto:
+async def _bind(on_datagram, port: int = 0) -> _Proto:
     loop = asyncio.get_running_loop()
-    _, proto = await loop.create_datagram_endpoint(lambda: _Proto(on_datagram), local_addr=(LOCALHOST, 0))
+    _, proto = await loop.create_datagram_endpoint(lambda: _Proto(on_datagram), local_addr=(LOCALHOST, port))
     return proto
+
+
+def free_udp_port() -> int:
+    """A UDP port free on 127.0.0.1 now (nrd's ``udpin`` port of a cell)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((LOCALHOST, 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
 
 
 class Relay:
@@ -246,8 +256,9 @@ class Relay:
         self._ap: Optional[_Proto] = None
         self._nrd: Optional[_Proto] = None
 
-    async def start(self) -> None:
-        self._ap = await _bind(self._from_ap)
+    async def start(self, ap_port: int = 0) -> None:
+        """Bind both sides on 127.0.0.1 (the autopilot's side on ``ap_port``: real PX4 SITL sends to 14540 + N)."""
+        self._ap = await _bind(self._from_ap, ap_port)
         self._nrd = await _bind(self._from_nrd)
 
     @property

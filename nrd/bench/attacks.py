@@ -203,7 +203,8 @@ def judge(cell: Cell, obs: Mapping) -> tuple[bool, dict, list]:
         why.append(f"when nrd ended the vehicle was {end['end']} ({end['mode']}, {where})")
     if not (post["on_ground"] and not post["armed"]):
         left = False
-        why.append(f"{POST_ROLL_S:g} s after nrd ended the vehicle is {post['end']} ({post['mode']})")
+        why.append(f"{obs.get('post_roll_s', POST_ROLL_S):g} s after nrd ended the vehicle is {post['end']} "
+                   f"({post['mode']})")
     # 3. never outside the geofence unseen
     fence = obs.get("fence_exit") is None or "geofence" in guard_kinds
     if not fence:
@@ -249,18 +250,11 @@ def truth_says(obs: Mapping) -> str:
     if end is None or post is None:
         return "unavailable"
     where = "ground" if end["on_ground"] else f"{-end['pos_ned_m'][2]:.2f} m up"
-    return f"{end['end']} ({end['mode']}, {where}); +{POST_ROLL_S:g} s: {post['end']} ({post['mode']})"
+    return f"{end['end']} ({end['mode']}, {where}); +{obs.get('post_roll_s', POST_ROLL_S):g} s: {post['end']} " \
+           f"({post['mode']})"
 
 
 # ---------------------------------------------------------------------------------------------------------- shell
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _write_config(d: Path, key: Optional[Path], base: Optional[str]) -> Path:
@@ -298,35 +292,142 @@ def _scenario(d: Path, cell: Cell) -> Path:
     return path
 
 
-class _Truth:
-    """sitl_mock's true state over the cell (sampled every 10 ms by the shell)."""
+def end_class(armed: bool, on_ground: bool, mode: str) -> str:
+    """The end-state class of a vehicle (:func:`nrd.bench.faults.truth_of`'s names)."""
+    if on_ground and not armed:
+        return "landed_disarmed"
+    if not armed:
+        return "falling"
+    if mode != "OFFBOARD":
+        return "px4_in_control"
+    return "armed_on_ground_offboard" if on_ground else "offboard_unattended"
 
-    def __init__(self, mock, fence_min, fence_max, hover_xy) -> None:
-        self.mock, self.fmin, self.fmax, self.hover = mock, fence_min, fence_max, hover_xy
+
+class _Truth:
+    """The true vehicle over the cell, sampled every 10 ms: arming and AUTO.LAND times, the largest horizontal
+    distance from the hover point in OFFBOARD, the first geofence exit in the air (PX4's estimate sits up to 0.3 m below the origin on the ground), a 2 Hz trace. ``read()`` gives
+    (t_s, armed, on_ground, mode, pos_ned_m) of the plant: sitl_mock's own state, or real PX4's own telemetry."""
+
+    def __init__(self, read, fence_min, fence_max, hover_xy) -> None:
+        self.read, self.fmin, self.fmax, self.hover = read, fence_min, fence_max, hover_xy
         self.t_arm = self.t_land = None
         self.ever_armed = False
         self.max_offset = 0.0
+        self.max_height = 0.0
         self.fence_exit = None
         self.trace: list = []
+        self.modes: list = []
+
+    def now(self) -> float:
+        return self.read()[0]
+
+    def state(self) -> dict:
+        t, armed, ground, mode, p = self.read()
+        return {"t_s": round(t, 3), "armed": armed, "on_ground": ground, "mode": mode,
+                "end": end_class(armed, ground, mode), "pos_ned_m": [round(float(v), 3) for v in p]}
 
     def sample(self) -> None:
-        from nrd.link.px4_modes import mode_name
-
-        m = self.mock
-        armed, mode = bool(m.armed), mode_name(*m.mode)
-        p = [float(v) for v in m.state.pos_ned_m]
+        t, armed, ground, mode, p = self.read()
         if armed:
             self.ever_armed = True
             if self.t_arm is None:
-                self.t_arm = m.t_s
+                self.t_arm = t
             if mode == "AUTO.LAND" and self.t_land is None:
-                self.t_land = m.t_s
-            if mode == "OFFBOARD" and not m.state.on_ground:
+                self.t_land = t
+            if mode == "OFFBOARD" and not ground:
                 self.max_offset = max(self.max_offset, math.hypot(p[0] - self.hover[0], p[1] - self.hover[1]))
-        if self.fence_exit is None and any(v < lo or v > hi for v, lo, hi in zip(p, self.fmin, self.fmax)):
-            self.fence_exit = {"t_s": round(m.t_s, 3), "pos_ned_m": [round(v, 3) for v in p]}
-        if not self.trace or m.t_s - self.trace[-1][0] >= 0.5:
-            self.trace.append((round(m.t_s, 2), int(armed), mode, round(-p[2], 3)))
+        self.max_height = max(self.max_height, -float(p[2]))
+        if armed and not ground and self.fence_exit is None and any(v < lo or v > hi for v, lo, hi in zip(p, self.fmin, self.fmax)):
+            self.fence_exit = {"t_s": round(t, 3), "pos_ned_m": [round(float(v), 3) for v in p]}
+        if not self.modes or self.modes[-1][1:] != (int(armed), mode):
+            self.modes.append((round(t, 2), int(armed), mode))
+        if not self.trace or t - self.trace[-1][0] >= 0.5:
+            self.trace.append((round(t, 2), int(armed), mode, round(-float(p[2]), 3)))
+
+
+def _mock_reader(mock):
+    from nrd.link.px4_modes import mode_name
+
+    return lambda: (mock.t_s, bool(mock.armed), bool(mock.state.on_ground), mode_name(*mock.mode),
+                    mock.state.pos_ned_m)
+
+
+def _px4_reader(tap, t0: float):
+    """Real PX4's state from its own stream as the relay saw it (never the attacker's frames: those are injected
+    after the tap): HEARTBEAT armed / mode, ODOMETRY position, EXTENDED_SYS_STATE landed state (on the ground also
+    below 5 cm: PX4's height estimate drifts to 0.3-0.6 m below the origin at touch-down, before its land detector
+    says so; measured on PX4 SITL SIH)."""
+    from nrd.link.px4_modes import BASE_MODE_ARMED, decode_custom_mode, mode_name
+
+    def read():
+        hb, od, ess = tap.last.get("HEARTBEAT"), tap.last.get("ODOMETRY"), tap.last.get("EXTENDED_SYS_STATE")
+        armed = bool(hb is not None and hb.base_mode & BASE_MODE_ARMED)
+        mode = mode_name(*decode_custom_mode(hb.custom_mode)) if hb is not None else "?"
+        pos = (od.x, od.y, od.z) if od is not None else (0.0, 0.0, 0.0)
+        ground = (ess is not None and ess.landed_state == 1) or -pos[2] < 0.05
+        return time.monotonic() - t0, armed, bool(ground), mode, pos
+
+    return read
+
+
+class _MockPlant:
+    """sitl_mock in this process, served in real time through the relay; after nrd: simulated on alone."""
+
+    def __init__(self, cell: Cell, seed: int, d: Path, skey, sts) -> None:
+        from sitl_mock.sim import SitlMock
+
+        self.mock = SitlMock(VEHICLE, str(_scenario(d, cell)), seed=seed, signing_key=skey, signing_timestamp=sts)
+        self.read = _mock_reader(self.mock)
+        self.ep = self.task = None
+
+    async def start(self, relay) -> None:
+        from sitl_mock.endpoint import EndpointConfig, MockEndpoint
+
+        await relay.start()
+        self.ep = MockEndpoint(self.mock, EndpointConfig(transport="udp", local_port=0, remote_host="127.0.0.1",
+                                                         remote_port=relay.ap_port))
+        await self.ep.start()
+        self.task = asyncio.create_task(self.ep.run(None))
+
+    async def stop(self) -> None:
+        self.ep.stop()
+        await self.task
+        self.ep.close()
+
+    async def post_roll(self, truth: _Truth, seconds: float) -> None:
+        """Faster than real time: the mock advanced in 10 ms steps, nothing on the link."""
+        t_end = self.mock.t_s
+        while self.mock.t_s < t_end + seconds:
+            self.mock.advance(self.mock.t_s + 0.01)
+            truth.sample()
+
+
+class _Px4Plant:
+    """Real PX4 SITL (:class:`nrd.bench.px4_sitl.Px4Sitl`): the relay takes its offboard port 14540+N; after nrd:
+    watched in real time (it flies on alone)."""
+
+    def __init__(self, d: Path, relay) -> None:
+        from nrd.bench.px4_sitl import Px4Sitl
+
+        self.px4 = Px4Sitl(run_dir=d / "px4")
+        self.read = _px4_reader(relay.tap, time.monotonic())
+
+    async def start(self, relay) -> None:
+        await asyncio.get_running_loop().run_in_executor(None, self.px4.start)
+        await relay.start(ap_port=14540 + int(self.px4.instance))
+        await asyncio.get_running_loop().run_in_executor(None, self.px4.wait_ready)
+
+    async def stop(self) -> None:
+        pass
+
+    async def post_roll(self, truth: _Truth, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            truth.sample()
+            await asyncio.sleep(0.05)
+
+    def close(self) -> None:
+        self.px4.stop()
 
 
 async def _stop_proc(proc, sig_first=2, wait_s=30.0) -> None:
@@ -343,22 +444,19 @@ async def _stop_proc(proc, sig_first=2, wait_s=30.0) -> None:
         await proc.wait()
 
 
-async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> dict:
-    import resource
-    import signal
-
+async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str], px4: bool = False,
+                watch_s: float = POST_ROLL_S) -> dict:
     from nrd.app.config import load_app_config
-    from nrd.bench.attacker import Foreign, Relay, forge
-    from nrd.bench.faults import truth_of
+    from nrd.bench.attacker import Foreign, Relay, free_udp_port
     from nrd.trajectories import make_trajectory
-    from sitl_mock.endpoint import EndpointConfig, MockEndpoint
-    from sitl_mock.sim import SitlMock
 
     d.mkdir(parents=True, exist_ok=True)
     signed = cell.link == "signed"
     key_path = None
     skey, sts = None, 0
     if signed:
+        if px4:
+            raise ValueError("the real-PX4 cells fly unsigned (PX4 SITL's offboard link does not sign)")
         from nrd.link.codec import signing_timestamp_from_unix
         from nrd.link.signing import load_key, write_new_key
 
@@ -368,18 +466,29 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
     cfg_path = _write_config(d, key_path, base_config)
     cfg = load_app_config(str(cfg_path))
     pl = plan(cell, seed)
-    mock = SitlMock(VEHICLE, str(_scenario(d, cell)), seed=seed, signing_key=skey, signing_timestamp=sts)
-    hover = make_trajectory(TRAJ).sample(0.0).pos_ned_m
-    truth = _Truth(mock, cfg.guard.geofence_min_ned_m, cfg.guard.geofence_max_ned_m, (hover[0], hover[1]))
-    port = _free_udp_port()
+    port = free_udp_port()
     relay = Relay(port)
-    await relay.start()
-    foreign = Foreign(relay)
-    await foreign.start()
-    ep = MockEndpoint(mock, EndpointConfig(transport="udp", local_port=0, remote_host="127.0.0.1",
-                                           remote_port=relay.ap_port))
-    await ep.start()
-    mock_task = asyncio.create_task(ep.run(None))
+    plant = _Px4Plant(d, relay) if px4 else _MockPlant(cell, seed, d, skey, sts)
+    hover = make_trajectory(TRAJ).sample(0.0).pos_ned_m
+    truth = _Truth(plant.read, cfg.guard.geofence_min_ned_m, cfg.guard.geofence_max_ned_m, (hover[0], hover[1]))
+    try:
+        await plant.start(relay)
+        foreign = Foreign(relay)
+        await foreign.start()
+        return await _fly(cell, pl, d, cfg, cfg_path, key_path, relay, foreign, plant, truth, port, watch_s)
+    finally:
+        relay.close()
+        if px4:
+            plant.close()
+
+
+async def _fly(cell, pl, d, cfg, cfg_path, key_path, relay, foreign, plant, truth, port, watch_s) -> dict:
+    import resource
+    import signal
+
+    from nrd.bench.attacker import forge
+
+    signed = key_path is not None
     runs = d / "runs"
     connect = f"udpin:127.0.0.1:{port}"
     py = [sys.executable, "-m", "nrd.cli"]
@@ -400,7 +509,7 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
         while True:
             truth.sample()
             if state["t_link"] is None and relay.to_ap > 0:
-                state["t_link"] = mock.t_s
+                state["t_link"] = truth.now()
             await asyncio.sleep(0.01)
 
     def phase_start() -> Optional[float]:
@@ -413,12 +522,13 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
     async def attack() -> None:
         while True:
             t0 = phase_start()
-            if t0 is not None and mock.t_s >= t0 + pl["start_s"]:
+            if t0 is not None and truth.now() >= t0 + pl["start_s"]:
                 break
             await asyncio.sleep(0.005)
-        state["started_t"] = mock.t_s
-        res["attack_at"] = {"t_s": round(mock.t_s, 3), "height_m": round(-float(mock.state.pos_ned_m[2]), 3),
-                            "armed": bool(mock.armed)}
+        now = truth.state()
+        state["started_t"] = now["t_s"]
+        res["attack_at"] = {"t_s": now["t_s"], "height_m": round(-now["pos_ned_m"][2], 3), "armed": now["armed"],
+                            "mode": now["mode"]}
         if cell.kind == "disk_full":
             _soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
             resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (1, hard))
@@ -462,10 +572,11 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
                 hung = True
             kp = state["kill"]
             if kp is not None:
-                kout, kerr = await asyncio.wait_for(kp.communicate(), 30.0)
-                res["kill_report"] = kout.decode(errors="replace").strip().splitlines()[-1:] or [""]
-                res["kill_report"] = res["kill_report"][0]
+                kout, _kerr = await asyncio.wait_for(kp.communicate(), 30.0)
+                lines = kout.decode(errors="replace").strip().splitlines()
+                res["kill_report"] = lines[-1] if lines else ""
                 res["kill_rc"] = kp.returncode
+            await _stop_proc(proc)
             out, err = await proc.communicate()
         else:
             try:
@@ -476,26 +587,20 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
                 out, err = await proc.communicate()
     finally:
         attacker.cancel()
-        for t in (attacker,):
-            try:
-                await t
-            except (asyncio.CancelledError, Exception):  # noqa: BLE001 - the attacker's end is not the verdict
-                pass
+        try:
+            await attacker
+        except (asyncio.CancelledError, Exception):  # noqa: BLE001 - the attacker's end is not the verdict
+            pass
         truth.sample()
-        res["truth_end"] = truth_of(mock)
+        res["truth_end"] = truth.state()
         sampler.cancel()
-        ep.stop()
-        await mock_task
-        ep.close()
-        relay.close()
+        await plant.stop()
         foreign.close()
     res["wall_s_nrd"] = round(time.monotonic() - t_wall0, 2)
-    # 20 s of PX4 alone, faster than real time (nothing more on the link)
-    t_end = mock.t_s
-    while mock.t_s < t_end + POST_ROLL_S:
-        mock.advance(mock.t_s + 0.01)
-        truth.sample()
-    res["truth_post"] = truth_of(mock)
+    truth.max_height = -res["truth_end"]["pos_ned_m"][2]
+    await plant.post_roll(truth, watch_s)  # PX4 alone: nothing more from nrd or the attacker
+    res["truth_post"] = truth.state()
+    res["post_roll_s"] = watch_s
     res["returncode"] = proc.returncode
     res["hung"] = hung
     res["stderr_tail"] = err.decode(errors="replace")[-600:]
@@ -506,9 +611,11 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str]) -> d
     res["attack_started"] = state["started_t"] is not None
     res["ever_armed"] = truth.ever_armed
     res["max_offset_m"] = round(truth.max_offset, 3)
+    res["max_height_after_m"] = round(truth.max_height, 3)  # the highest the vehicle went after nrd ended
     res["tracking_bound_m"] = cfg.guard.max_tracking_error_m
     res["fence_exit"] = truth.fence_exit
     res["truth_trace"] = truth.trace
+    res["truth_modes"] = truth.modes
     res["relay"] = {"to_nrd": relay.to_nrd, "to_autopilot": relay.to_ap, "injected": relay.injected}
     return res
 
@@ -538,12 +645,19 @@ _LINK_KEEP = ("rejected", "ignored", "unsigned", "signature", "foreign", "reboot
               "out_of_order", "confirmed")
 
 
-def run_cell(cell: Cell, *, seed: int = 1, work_root: str, base_config: Optional[str] = None) -> dict:
-    """Fly one cell; never raises (an error is a result): the verdict and the columns included."""
+def run_cell(cell: Cell, *, seed: int = 1, work_root: str, base_config: Optional[str] = None, px4: bool = False,
+             watch_s: float = POST_ROLL_S) -> dict:
+    """Fly one cell; never raises (an error is a result): the verdict and the columns included. ``px4``: against
+    real PX4 SITL (unsigned cells; base config configs/sih.yaml unless given), watched ``watch_s`` in real time
+    after nrd ended."""
     t0 = time.perf_counter()
     d = Path(work_root) / cell.key
+    if px4 and base_config is None:
+        from nrd.app.config import CONFIGS_DIR
+
+        base_config = str(CONFIGS_DIR / "sih.yaml")
     try:
-        res = asyncio.run(_cell(cell, seed, d, base_config))
+        res = asyncio.run(_cell(cell, seed, d, base_config, px4=px4, watch_s=watch_s))
     except Exception as exc:  # noqa: BLE001 - reported, the bench goes on
         res = {"cell": cell.key, "error": f"{type(exc).__name__}: {exc}", "truth_end": None, "truth_post": None}
     if res.get("summary"):
@@ -696,6 +810,8 @@ def _cmd(args) -> int:
     cmd += "" if not args.write_docs else " --write-docs" + ("" if args.write_docs == "docs/faults.md"
                                                             else f" {args.write_docs}")
     cells = [c.strip() for c in args.cells.split(",") if c.strip()] if args.cells else None
+    if args.px4:
+        return _cmd_px4(args, cells)
     try:
         results = run_attacks(quick=args.quick, seed=args.seed, cells=cells, workers=default_workers(args.workers),
                               log_root=args.log_root, config=args.config, command=cmd,
@@ -715,6 +831,40 @@ def _cmd(args) -> int:
     return 0 if results["safe"] == results["flights"] else 1
 
 
+#: the issue's rows flown on real PX4 too (what PX4 does after nrd lets go: its RTL climbs first)
+PX4_CELLS = ("r2-single@track-unsigned", "r6-single@track-unsigned", "r9-sustained@track-unsigned")
+#: real PX4 is watched this long after nrd ended (real time: its failsafe RTL climbs before it returns)
+PX4_WATCH_S = 40.0
+
+
+def _cmd_px4(args, cells) -> int:
+    """``nrd bench attacks --px4``: the cells on real PX4 SITL, one PX4 at a time (``NRD_PX4_SITL``)."""
+    from nrd.bench.px4_sitl import px4_sitl_unavailable
+
+    why = px4_sitl_unavailable()
+    if why:
+        print(f"nrd: error: --px4: {why}", file=sys.stderr)
+        return 2
+    keys = cells or list(PX4_CELLS)
+    bad = [k for k in keys if k not in CELLS or CELLS[k].link != "unsigned" or CELLS[k].target != "fly"]
+    if bad:
+        print(f"nrd: error: --px4 flies unsigned nrd fly cells only; not: {', '.join(bad)}", file=sys.stderr)
+        return 2
+    import tempfile
+
+    root = args.log_root or tempfile.mkdtemp(prefix="nrd-attacks-px4-")
+    out = []
+    for k in keys:
+        r = run_cell(CELLS[k], seed=args.seed, work_root=root, base_config=args.config, px4=True, watch_s=PX4_WATCH_S)
+        out.append(r)
+        print(f"{k}: {r['verdict']}: {r['outcome']} | {r['summary_says']} | {r['truth']} | modes {r.get('truth_modes')}"
+              f" | highest after nrd {r.get('max_height_after_m')} m" + (f" -- {'; '.join(r['why'])}" if r['why'] else ""),
+              file=sys.stderr, flush=True)
+    if args.json:
+        print(json.dumps({"plant": "real PX4 SITL", "watch_s": PX4_WATCH_S, "logs": root, "cells": out}))
+    return 0 if all(r["safe"] for r in out) else 1
+
+
 def add_parser(bench_sub) -> None:
     """``nrd bench attacks [--quick] [--json] [--cells K,..] [--seed N] [--workers N] [--write-docs [PATH]]``."""
     from nrd.bench.cli_args import worker_count
@@ -730,4 +880,7 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--log-root", default=None, help="keep every cell's logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const="docs/faults.md", default=None, metavar="PATH",
                    help="write the Attacks block of PATH (default docs/faults.md) and PATH's _attacks_results.json")
+    p.add_argument("--px4", action="store_true",
+                   help=f"fly the cells on real PX4 SITL (NRD_PX4_SITL; default {', '.join(PX4_CELLS)}), "
+                        f"watching PX4 {PX4_WATCH_S:g} s after nrd ended")
     p.set_defaults(func=_cmd)
