@@ -212,6 +212,8 @@ pose:
 # (guard.rc_offboard_channel / rc_switch_threshold_us) or on `nrd ctl start`; with neither, it never arms.
 service:
   rc_start: true                 # start the mission below when the pilot flips the offboard switch on (an edge)
+  rc_start_unsigned_udp: false   # ...also over an unsigned UDP link (anyone there can send RC_CHANNELS): refused
+                                 # at start-up unless true (nrd ctl status says so); serial and signed links need nothing
   rc_debounce_s: 0.2             # the switch must read on (or off) this long, s
   rc_hysteresis_us: 50.0         # on: >= threshold + this; off: < threshold - this, us
   traj: lemniscate               # the RC-switch mission: trajectory,

@@ -104,6 +104,8 @@ def format_status(a: dict) -> str:
              + ("" if s["rc_start"] else "; RC start off")]
     if s.get("refusing"):
         lines.append(f"  REFUSING starts: {s['refusing']}")
+    if s.get("rc_start_refused"):
+        lines.append(f"  RC start REFUSED: {s['rc_start_refused']}")
     m = a.get("mission")
     lines.append(f"  mission: {m['traj']} with {m['controller']} (by {m['source']}), phase {m['phase']}, "
                  f"{m['t_s']:.1f} s" if m else "  mission: none (idle)")

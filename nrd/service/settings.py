@@ -21,6 +21,10 @@ class ServiceSettings:
     rc_start: bool = field(default=True, metadata={
         "doc": "start a mission on the RC offboard switch's rising edge (guard.rc_offboard_channel), never on its "
                "level at boot"})
+    rc_start_unsigned_udp: bool = field(default=False, metadata={
+        "doc": "allow rc_start over an unsigned UDP link (any program on the network can send RC_CHANNELS with the "
+               "autopilot's ids there); false: refused at start-up, said in nrd ctl status; serial links and signed "
+               "links (link.signing_key_file) need nothing"})
     rc_debounce_s: float = bounded(0.2, 0.0, 5.0, unit="s", doc="the switch must read on (or off) this long")
     rc_hysteresis_us: float = bounded(50.0, 0.0, 400.0, unit="us",
                                       doc="on: >= threshold + this; off: < threshold - this")
@@ -42,8 +46,9 @@ class ServiceSettings:
                                  doc="a mission is refused when the log root's file system has less free space")
 
     def __post_init__(self) -> None:
-        if not isinstance(self.rc_start, bool):
-            raise ConfigError("", "rc_start", f"expected true or false, got {self.rc_start!r}")
+        for name in ("rc_start", "rc_start_unsigned_udp"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError("", name, f"expected true or false, got {getattr(self, name)!r}")
         if isinstance(self.keep_runs, bool) or not isinstance(self.keep_runs, int):
             raise ConfigError("", "keep_runs", f"expected a whole number 1..100000, got {self.keep_runs!r}")
         check_ranges(self)

@@ -18,6 +18,13 @@ Rules:
   every start until PX4 reports it landed and disarmed); the RC offboard switch present and off (PX4 would take
   the vehicle back at once); less free space on the log root than ``service.min_free_mb``; a bad trajectory,
   controller or a preflight failure.
+* **RC starts, whose switch** (#25 row 8): the switch is read from every RC_CHANNELS of the pinned autopilot
+  (its ids: the state cache; its UDP address: the transport), each checked against the autopilot's own stream
+  (:class:`nrd.service.rc_start.RcStreamCheck`: ``time_boot_ms`` increasing, at the stream's rate, advancing
+  with the clock; the debounce on that clock); a reading that is not consistent makes the switch unknown.  Over
+  an unsigned UDP link anyone on the network can send those frames: RC starts are refused at start-up there
+  unless ``service.rc_start_unsigned_udp`` is true (the reason in ``nrd ctl status``; an edge is then logged as
+  a refused start); serial / pty links and signed links (``link.signing_key_file``) are unchanged.
 * **Hand-back**: the switch off, or ``nrd ctl abort``, takes the mission's safe path at once (guard
   ``rc_override``: stop commanding, PX4 keeps the vehicle; abort: hold, land, disarm).
 * **Stop**: SIGTERM / SIGINT while idle ends the service; during a mission it is the mission's safe path (the
@@ -40,15 +47,17 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from nrd.service.protocol import Request
-from nrd.service.rc_start import RcSwitchEdge
+from nrd.service.rc_start import RcStreamCheck, RcSwitchEdge, switch_value
 
-__all__ = ["Service", "ServiceLog", "MissionOrder"]
+__all__ = ["Service", "ServiceLog", "MissionOrder", "rc_start_refusal"]
 
 #: after the link is up, how long to wait for EXTENDED_SYS_STATE before judging "already flying" from the
 #: HEARTBEAT alone (PX4 sends it at 5 Hz on the onboard link), s
 _LANDED_STATE_WAIT_S = 2.0
 #: STATUS= at most this often, s
 _STATUS_EVERY_S = 1.0
+#: an inconsistent RC_CHANNELS stream is logged at most this often, s
+_RC_INCONSISTENT_EVERY_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +128,13 @@ class Service:
         self.settings = s
         self.guard_probe = cfg.make_guard()  # reads the RC switch exactly as the mission's guard does
         self.rc = RcSwitchEdge(cfg.guard.rc_switch_threshold_us, s.rc_hysteresis_us, s.rc_debounce_s)
+        rc_rate = dict(cfg.link.stream_rates_hz).get("RC_CHANNELS") or 20.0
+        self.rc_stream = RcStreamCheck(rate_hz=float(rc_rate))
+        self._rc_seen = 0  #: state.rc_received already read
+        self._rc_bad = 0  #: inconsistent RC_CHANNELS readings (#25 row 8)
+        self._t_rc_bad = -math.inf
+        #: why RC-switch starts are refused for this service's life (None: allowed), module docstring
+        self.rc_start_refused = rc_start_refusal(cfg, getattr(transport, "kind", None), connect_label)
         self.period_s = 1.0 / s.idle_rate_hz
         self.t_start = clock.now()
         self.ready = False
@@ -259,6 +275,8 @@ class Service:
         self.notifier.status(f"waiting for the autopilot's HEARTBEAT on {self.connect_label}")
         self._event(clock.now(), "service_start", connect=self.connect_label, pid=os.getpid(),
                     rc_start=self.settings.rc_start, run_root=str(self.run_root))
+        if self.rc_start_refused is not None:
+            self._event(clock.now(), "rc_start_refused", reason=self.rc_start_refused)
         t_next = clock.now()
         while self._shutdown is None:
             if self._pending is not None:
@@ -325,11 +343,45 @@ class Service:
             self.refusing = None
 
     def _watch_switch(self, t: float, *, idle: bool) -> None:
-        edge = self.rc.update(t, self.guard_probe.rc_switch_us(t, self.state))
-        if edge is None:
+        """Every new RC_CHANNELS of the autopilot, in order, through the stream check and the edge detector (on
+        the autopilot's own clock); RC absent or stale: unknown (module docstring)."""
+        st = self.state
+        if self.guard_probe.rc_switch_us(t, st) is None:
+            self.rc.update(t, None)
+        received = getattr(st, "rc_received", 0)
+        recent = getattr(st, "rc_recent", ())
+        new = received - self._rc_seen
+        self._rc_seen = received
+        if new <= 0:
             return
+        readings = list(recent)[-new:]
+        if new > len(readings):  # more arrived between two ticks than are kept: a burst, not PX4's stream
+            self._rc_inconsistent(t, f"{new} RC_CHANNELS between two {self.period_s * 1e3:.0f} ms ticks")
+        channel = self.cfg.guard.rc_offboard_channel
+        for boot_ms, rc in readings:
+            problem = self.rc_stream.check(rc.t_recv if hasattr(rc, "t_recv") else rc[1], boot_ms)
+            if problem is not None:
+                self._rc_inconsistent(t, problem)
+                continue
+            values = rc.channels_us if hasattr(rc, "channels_us") else rc[0]
+            edge = self.rc.update(boot_ms / 1000.0, switch_value(values, channel))
+            if edge is not None:
+                self._on_edge(t, edge, idle)
+
+    def _rc_inconsistent(self, t: float, problem: str) -> None:
+        self.rc.reset()
+        self._rc_bad += 1
+        if t - self._t_rc_bad >= _RC_INCONSISTENT_EVERY_S:
+            self._t_rc_bad = t
+            self._event(t, "rc_inconsistent", reason=problem, readings=self._rc_bad,
+                        note="the switch reads unknown until the autopilot's own stream shows off, then on")
+
+    def _on_edge(self, t: float, edge: str, idle: bool) -> None:
         self._event(t, "rc_switch", edge=edge, state=self.rc.state)
         if edge == "start" and idle and self.settings.rc_start and self._pending is None:
+            if self.rc_start_refused is not None:
+                self._event(t, "start_refused", source="rc", reason=self.rc_start_refused)
+                return
             s = self.settings
             self.start(Request("start", s.traj, s.controller, s.period_s, s.duration_s), source="rc")
 
@@ -422,7 +474,9 @@ class Service:
         battery = st.battery
         return {
             "service": {"pid": os.getpid(), "uptime_s": round(t - self.t_start, 1), "connect": self.connect_label,
-                        "ready": self.ready, "rc_start": self.settings.rc_start, "missions": self.missions,
+                        "ready": self.ready, "rc_start": self.settings.rc_start,
+                        "rc_start_refused": self.rc_start_refused, "rc_inconsistent": self._rc_bad,
+                        "missions": self.missions,
                         "refusing": self.refusing, "last_error": self.last_error,
                         "watchdog_s": self.notifier.watchdog_interval_s},
             "link": {"up": bool(self.ready and hb_age <= self.cfg.guard.heartbeat_timeout_s),
@@ -487,6 +541,22 @@ class Service:
             return  # events.jsonl has them; the journal gets what an operator reads
         order = self.order
         self._journal(t, kind, {**fields, "mission": order.traj.name if order is not None else None})
+
+
+def rc_start_refusal(cfg, transport_kind: Optional[str], connect_label: str) -> Optional[str]:
+    """Why RC-switch starts are refused on this link, or None (module docstring: unsigned UDP needs
+    ``service.rc_start_unsigned_udp``).  The link's kind: the transport's, else read from ``connect_label``."""
+    s = cfg.service
+    if not s.rc_start or s.rc_start_unsigned_udp or cfg.link.signing_key_file is not None:
+        return None
+    kind = transport_kind
+    if kind is None:
+        kind = "udp" if any(p in connect_label for p in ("udpin:", "udpout:", "udp:")) else "serial"
+    if not str(kind).startswith("udp"):
+        return None
+    return (f"RC-switch starts are refused: {connect_label} is an unsigned UDP link, where any program on the "
+            "network can send RC_CHANNELS with the autopilot's ids; sign the link (link.signing_key_file, `nrd "
+            "keygen`) or set service.rc_start_unsigned_udp: true to accept that; `nrd ctl start` still works")
 
 
 def install_signal_handlers(service: Service, loop: asyncio.AbstractEventLoop) -> list:

@@ -200,10 +200,20 @@ def _rc_scenario(tmp_path: Path, events: list[dict]) -> Path:
     return path
 
 
+def _rc_over_udp_config(tmp_path: Path) -> Path:
+    """The shipped config with RC starts allowed over the embedded mock's unsigned UDP link (#25 row 8: refused
+    there by default; tests/e2e/test_serve_rc_trust.py has the refusal and the forged-switch attack)."""
+    from nrd.app.config import DEFAULT_CONFIG
+
+    path = tmp_path / "rc_udp.yaml"
+    path.write_text(DEFAULT_CONFIG.read_text().replace("  rc_start_unsigned_udp: false", "  rc_start_unsigned_udp: true"))
+    return path
+
+
 def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px4(tmp_path):
     sc = _rc_scenario(tmp_path, [{"t_s": 4.0, "kind": "rc_offboard_switch", "switch_on": True},
                                  {"t_s": 16.0, "kind": "rc_offboard_switch", "switch_on": False}])
-    p, sock = _serve(tmp_path, "--scenario", str(sc))
+    p, sock = _serve(tmp_path, "--scenario", str(sc), "--config", str(_rc_over_udp_config(tmp_path)))
     try:
         s = _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
         assert s["rc"]["switch"] in ("off", "unknown") and s["mission"] is None
@@ -228,7 +238,7 @@ def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px
 
 def test_an_rc_started_mission_aborted_by_ctl_lands_and_a_second_start_is_refused(tmp_path):
     sc = _rc_scenario(tmp_path, [{"t_s": 3.0, "kind": "rc_offboard_switch", "switch_on": True}])
-    p, sock = _serve(tmp_path, "--scenario", str(sc))
+    p, sock = _serve(tmp_path, "--scenario", str(sc), "--config", str(_rc_over_udp_config(tmp_path)))
     try:
         _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
         assert stat.S_IMODE(os.stat(sock).st_mode) == 0o660

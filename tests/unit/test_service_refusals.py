@@ -4,7 +4,10 @@ reason and the fix; an accepted start is queued; only an RC edge (never a level)
 from __future__ import annotations
 
 import math
+from collections import deque
 from types import SimpleNamespace
+
+import dataclasses
 
 import pytest
 
@@ -37,6 +40,9 @@ class State:
         self.heartbeat = None
         self.landed_state = None
         self.rc_channels = None
+        self.rc_recent = deque(maxlen=64)
+        self.rc_received = 0
+        self.ch5 = None
         self.t_rc = -math.inf
         self.t_hb = -math.inf
 
@@ -61,8 +67,18 @@ class State:
         self.landed_state = SimpleNamespace(name=landed, on_ground=landed == "ON_GROUND")
 
     def rc(self, ch5_us: int):
-        self.rc_channels = ((1500, 1500, 1000, 1500, ch5_us, 1500, 1500, 1500), self.clock.now())
-        self.t_rc = self.clock.now()
+        """The autopilot's RC stream reads ``ch5_us`` on the switch channel from the next tick on (one a tick)."""
+        self.ch5 = ch5_us
+
+    def boot_ms(self) -> int:
+        return int(round((self.clock.now() - 40.0) * 1000))  # the autopilot booted 40 s into our clock
+
+    def reading(self, ch5_us: int, t_recv: float, time_boot_ms: int) -> None:
+        """One RC_CHANNELS as VehicleState keeps it (rc_channels, rc_recent, rc_received)."""
+        self.rc_channels = ((1500, 1500, 1000, 1500, ch5_us, 1500, 1500, 1500), t_recv)
+        self.rc_recent.append((time_boot_ms, self.rc_channels))
+        self.rc_received += 1
+        self.t_rc = t_recv
 
 
 class Session:
@@ -73,13 +89,20 @@ class Session:
         return []
 
 
+def _make_service(tmp_path, *, label="udpin:127.0.0.1:14540", cfg=None, unsigned_udp=True):
+    """A service on a stand-in state; ``unsigned_udp``: the config allows RC starts over unsigned UDP (#25 row 8)."""
+    cfg = cfg if cfg is not None else load_app_config()
+    if unsigned_udp is not None:
+        cfg = dataclasses.replace(cfg, service=dataclasses.replace(cfg.service, rc_start_unsigned_udp=unsigned_udp))
+    clock = Clock()
+    return Service(cfg, clock, Session(), State(clock), run_root=tmp_path / "runs", connect_label=label,
+                   vehicle_name="test", notifier=SystemdNotifier(None, env={}), journal=JournalWriter(enabled=False),
+                   log=ServiceLog(tmp_path / "runs" / "service" / "events.jsonl"))
+
+
 @pytest.fixture
 def service(tmp_path):
-    clock = Clock()
-    svc = Service(load_app_config(), clock, Session(), State(clock), run_root=tmp_path / "runs",
-                  connect_label="udpin:127.0.0.1:14540", vehicle_name="test",
-                  notifier=SystemdNotifier(None, env={}), journal=JournalWriter(enabled=False),
-                  log=ServiceLog(tmp_path / "runs" / "service" / "events.jsonl"))
+    svc = _make_service(tmp_path)
     yield svc
     svc.log.close()
 
@@ -89,8 +112,8 @@ def _tick(svc, seconds: float, dt: float = 0.05):
         svc.clock.t += dt
         if svc.state.target is not None:
             svc.state.t_hb = svc.clock.t
-        if svc.state.rc_channels is not None:
-            svc.state.t_rc = svc.clock.t
+        if svc.state.ch5 is not None:  # the autopilot's RC stream: one reading a tick (20 Hz), stamped by its clock
+            svc.state.reading(svc.state.ch5, svc.clock.t, svc.state.boot_ms())
         svc._idle_tick(svc.clock.t)
 
 
@@ -179,3 +202,96 @@ def test_status_before_the_link_is_complete_and_json_clean(service):
     from nrd.service.cli import format_status
 
     assert "link: DOWN" in format_status(s)
+
+
+# --- #25 row 8: the RC switch over an unsigned UDP link, forged RC_CHANNELS ------------------------------------
+
+
+def _edge(svc):
+    """The switch on at boot, then off 0.5 s, then on 0.5 s: a real rising edge of the autopilot's own stream."""
+    svc.state.link_up()
+    svc.state.rc(2000)
+    _tick(svc, 1.0)
+    svc.state.rc(1000)
+    _tick(svc, 0.5)
+    svc.state.rc(2000)
+    _tick(svc, 0.5)
+
+
+def test_rc_starts_over_unsigned_udp_are_refused_at_start_up_and_status_says_why(tmp_path):
+    svc = _make_service(tmp_path, unsigned_udp=None)  # the shipped default: not allowed
+    try:
+        why = svc.status()["service"]["rc_start_refused"]
+        assert "unsigned UDP" in why and "service.rc_start_unsigned_udp: true" in why and "signing" in why
+        _edge(svc)
+        assert svc._pending is None  # the edge was seen and refused
+        events = (tmp_path / "runs" / "service" / "events.jsonl").read_text()
+        assert '"start_refused"' in events and "unsigned UDP" in events
+        assert svc.handle(Request("start"))["ok"]  # nrd ctl start is the operator's own: still allowed
+    finally:
+        svc.log.close()
+
+
+@pytest.mark.parametrize("label", ["/dev/ttyAMA0:921600", "pty"])
+def test_serial_links_keep_rc_starts(tmp_path, label):
+    svc = _make_service(tmp_path, label=label, unsigned_udp=None)
+    try:
+        assert svc.status()["service"]["rc_start_refused"] is None
+        _edge(svc)
+        assert svc._pending is not None and svc._pending.source == "rc"
+    finally:
+        svc.log.close()
+
+
+def test_a_signed_udp_link_keeps_rc_starts(tmp_path):
+    key = tmp_path / "key"
+    key.write_text("ab" * 32 + "\n")
+    key.chmod(0o600)
+    cfg = load_app_config()
+    cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, signing_key_file=str(key)))
+    svc = _make_service(tmp_path, cfg=cfg, unsigned_udp=None)
+    try:
+        assert svc.status()["service"]["rc_start_refused"] is None
+        _edge(svc)
+        assert svc._pending is not None
+    finally:
+        svc.log.close()
+
+
+def _forged_tick(svc, forged):
+    """One 50 ms idle period: the autopilot's reading (on) at its start, then the forged 'off' readings at
+    (offset s, time_boot_ms; None: the real clock's stamp at that time), then the service's tick."""
+    st = svc.state
+    t0 = svc.clock.t
+    st.reading(st.ch5, t0, st.boot_ms())
+    for dt, boot in forged:
+        st.reading(1000, t0 + dt, boot if boot is not None else st.boot_ms() + int(round(dt * 1000)))
+    svc.clock.t = t0 + 0.05
+    st.t_hb = svc.clock.t
+    svc._idle_tick(svc.clock.t)
+
+
+def test_a_forged_burst_of_switch_off_then_the_real_on_is_no_edge(service):
+    """The attack of #25 row 8 on the state the service reads: 1 s of RC_CHANNELS 'off' at 1 kHz (stamped with a
+    clock of their own), then only the autopilot's real 'on' stream.  Before: the service saw off, then on: a
+    start.  Now the forged readings break the stream's order, rate and clock: the switch is unknown, no edge."""
+    service.state.link_up()
+    service.state.rc(2000)
+    _tick(service, 1.0)
+    for k in range(20):  # 1 s: every 50 ms the real reading, then 40 forged ones, the last read by the tick
+        _forged_tick(service, [(0.010 + 0.001 * i, 900_000 + k * 50 + i) for i in range(40)])
+    _tick(service, 1.0)  # the real stream only: on
+    assert service._pending is None and service.missions == 0
+    events = (service.log.path).read_text()
+    assert '"rc_inconsistent"' in events
+
+
+def test_forged_readings_with_plausible_stamps_still_make_no_edge(service):
+    """A forger copying the autopilot's clock (its stamps between the real ones, 'off'): never a debounced off."""
+    service.state.link_up()
+    service.state.rc(2000)
+    _tick(service, 1.0)
+    for _ in range(20):
+        _forged_tick(service, [(0.025, None)])
+    _tick(service, 1.0)
+    assert service._pending is None
