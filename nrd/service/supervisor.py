@@ -395,8 +395,13 @@ class Service:
 
         cfg, clock = self.cfg, self.clock
         self._pending = None
+        try:
+            log = _open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
+        except OSError as exc:  # the log root unwritable (full, read-only): nothing was sent; the service stays up
+            self.last_error = f"{order.traj.name}: not started: {exc}"
+            self._event(clock.now(), "start_failed", source=order.source, reason=str(exc))
+            return
         self.order = order
-        log = _open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
         viewer = self.viewer_factory(order.traj, order.duration_s) if self.viewer_factory is not None else None
         summary: dict = {}
         try:

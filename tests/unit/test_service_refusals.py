@@ -295,3 +295,21 @@ def test_forged_readings_with_plausible_stamps_still_make_no_edge(service):
         _forged_tick(service, [(0.025, None)])
     _tick(service, 1.0)
     assert service._pending is None
+
+
+def test_a_log_root_that_cannot_be_written_at_start_fails_the_start_not_the_service(service, monkeypatch):
+    """#25 row 9: the run directory cannot be made (a full or read-only log disk): the start fails with the
+    reason, nothing is sent, the service goes on."""
+    import asyncio
+
+    from nrd.records import flightlog
+    from nrd.service.supervisor import MissionOrder
+
+    def full(*a, **k):
+        raise flightlog.FlightLogError("cannot create the run directory runs/x: No space left on device")
+
+    monkeypatch.setattr(flightlog, "make_run_dir", full)
+    order = MissionOrder("ctl", SimpleNamespace(name="hover"), SimpleNamespace(name="nr"), None, (), 0.0)
+    asyncio.run(service._fly(order))
+    assert service.order is None and service.daemon is None and "No space left" in service.last_error
+    assert '"start_failed"' in service.log.path.read_text()
