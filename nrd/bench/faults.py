@@ -277,9 +277,13 @@ def build_cells() -> dict[str, Cell]:
                     phases=("track",))
     cells += _timed("autopilot_reboot", "autopilot reboot", "PX4 restarts: motors stop, stamps restart at 0",
                     ((0.0, {"kind": "autopilot_reboot"}),),
-                    lambda p: Expect("aborts: autopilot_reboot (time since boot went back) -> NAV_LAND asked, exit; "
-                                     "never a clean landing. The vehicle falls: PX4's motors stopped",
-                                     (("aborted", "autopilot_reboot"),), (FALLING, LANDED)))
+                    lambda p: Expect("aborts: the restarted stamps are older, so the pose goes stale (pose_stale) "
+                                     "before the restart is confirmed by its boot sequence held over time (its "
+                                     "stamps over 1 s and a disarmed HEARTBEAT: autopilot_reboot, recorded); the "
+                                     "landing path re-sends NAV_LAND until PX4 confirms; never a clean landing. The "
+                                     "vehicle falls: PX4's motors stopped",
+                                     (("aborted", "autopilot_reboot"), ("aborted", "pose_stale")), (FALLING, LANDED),
+                                     (("counter", "autopilot_reboots", 1),)))
     cells += _timed("pose_nan", "NaN injection", "ODOMETRY x, y, z NaN for 1 s",
                     ((0.0, {"kind": "pose_nan", "duration_s": 1.0}),),
                     lambda p: Expect(

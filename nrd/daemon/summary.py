@@ -36,8 +36,9 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         "clock_stalls": mission.clock.summary(),
         "guard_events": [{"t_s": round(e.t, 3), "kind": e.kind, "reason": e.reason, "action": e.action}
                          for e in guard.events],
-        "landed": landed is not None and bool(landed.on_ground),
-        "disarmed": hb is not None and not hb.armed,
+        # what PX4 reported consistently over time (nrd.telemetry.evidence), not its latest message (#25 rows 2, 4)
+        "landed": _held(vehicle, "landed_evidence", True, landed is not None and bool(landed.on_ground), daemon),
+        "disarmed": _held(vehicle, "armed_evidence", False, hb is not None and not hb.armed, daemon),
         "link": daemon.session.counters,
         "vehicle_state": dict(getattr(vehicle, "counters", {})),  # the state cache's: poses, rejections, foreign, reboots
         "foreign_messages": dict(getattr(getattr(vehicle, "foreign", None), "counts", {})),
@@ -51,6 +52,12 @@ def flight_summary(daemon, sim_s: float, wall_s: float) -> dict:
         **_log_health(daemon.log),
         "partial": False,
     }
+
+
+def _held(vehicle, name: str, value, latest: bool, daemon) -> bool:
+    """``vehicle.<name>`` (a :class:`nrd.telemetry.evidence.HeldValue`) last held ``value``; without one, ``latest``."""
+    ev = getattr(vehicle, name, None)
+    return latest if ev is None else ev.believed(daemon.clock.now()) == value
 
 
 def _log_health(log) -> dict:

@@ -49,14 +49,17 @@ rc_override    stop_commanding   RC present and channel ``rc_offboard_channel``
                                  below ``rc_switch_threshold_us``: the pilot took over.
 rc_lost        abort_land        ``rc_required`` and no valid RC_CHANNELS for more
                                  than ``rc_timeout_s`` (extension).
-mode_lost      stop_commanding   ``expect_offboard`` and ``mode_lost_heartbeats``
-                                 consecutive HEARTBEATs of the autopilot report a
-                                 mode other than OFFBOARD while armed: a pilot or a
-                                 PX4 failsafe took over (extension).  One HEARTBEAT is
-                                 not enough: a single spoofed or corrupt one must not
-                                 end the commanding (PX4 ignores offboard setpoints
-                                 outside OFFBOARD anyway, so streaming on for one more
-                                 HEARTBEAT period is harmless).
+mode_lost      stop_commanding   ``expect_offboard`` and the autopilot's HEARTBEATs
+                                 report a mode other than OFFBOARD while armed, held
+                                 over time (:mod:`nrd.telemetry.evidence`):
+                                 ``mode_lost_heartbeats`` pieces of evidence, HEARTBEATs
+                                 >= 0.5 s apart spanning >= (n - 1) x 0.9 s, with no
+                                 OFFBOARD one for (n - 1) x 1.1 s: a pilot or a PX4 failsafe took
+                                 over (extension).  One HEARTBEAT or a burst of them
+                                 (10 at 50 Hz: one piece, and counted) is not enough
+                                 (PX4 ignores offboard setpoints outside OFFBOARD anyway,
+                                 so streaming on for one more HEARTBEAT period is
+                                 harmless); a real change is acted on 1.1-2.1 s after it.
 autopilot_reboot exit_safely     the autopilot's time since boot went back (:mod:`nrd.telemetry.boot`:
                                  PX4 restarted; in the air its motors stopped): logged, the
                                  mission ends, NAV_LAND is asked for in case it flies on.
@@ -106,6 +109,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from nrd.core.config import ConfigError, bounded, check_ranges
 from nrd.core.numeric import all_finite
+from nrd.telemetry.evidence import SPACING_S, HeldValue
 
 __all__ = [
     "GuardConfig",
@@ -198,7 +202,10 @@ class GuardConfig:
                                             doc="switch channel below this = offboard off (pilot takes over)")
     rc_required: bool = False
     rc_timeout_s: float = bounded(0.5, 0.05, 10.0, unit="s", doc="RC_CHANNELS older than this = no RC")
-    mode_lost_heartbeats: int = bounded(2, 1, 10, doc="consecutive non-OFFBOARD HEARTBEATs (armed) -> stop commanding")
+    mode_lost_heartbeats: int = bounded(2, 1, 10,
+                                        doc="pieces of evidence (HEARTBEATs >= 0.5 s apart, spanning >= (n - 1) x "
+                                            "0.9 s, uncontradicted (n - 1) x 1.1 s: PX4's 1 Hz) of an armed non-OFFBOARD "
+                                            "mode -> stop commanding")
     max_command_rate_radps: float = bounded(1.0, 0.0, 20.0, lo_open=True, unit="rad/s",
                                             doc="|body rate| of any SET_ATTITUDE_TARGET above this is never sent")
     min_command_throttle: float = bounded(0.0, 0.0, 1.0, hi_open=True,
@@ -281,7 +288,8 @@ class Guard:
         self._first_sent_t: Optional[float] = None
         self._last_sent_t: Optional[float] = None
         self._hb_t: Optional[float] = None  # receive time of the last HEARTBEAT counted
-        self.mode_lost_streak = 0  # consecutive armed non-OFFBOARD HEARTBEATs
+        #: armed and not OFFBOARD, as the HEARTBEATs seen say it, held over time (nrd.telemetry.evidence)
+        self.mode_lost_evidence = HeldValue()
         lo, hi = (float(v) for v in thrust_range_n)
         if not lo <= hi:
             raise ValueError(f"thrust_range_n must be (low, high) with low <= high, got {thrust_range_n!r}")
@@ -308,7 +316,7 @@ class Guard:
         self._sent.clear()
         self._first_sent_t = self._last_sent_t = None
         self._hb_t = None
-        self.mode_lost_streak = 0
+        self.mode_lost_evidence = HeldValue()
 
     def trigger(self, t: float, kind: str, reason: str, *, phase: str = "") -> Optional[GuardEvent]:
         """Raise ``kind``; returns the event if it became the latched one (first, or more severe).
@@ -379,7 +387,7 @@ class Guard:
         if hb is not None and hb.t_recv != self._hb_t:  # count each HEARTBEAT once
             self._hb_t = hb.t_recv
             off = bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
-            self.mode_lost_streak = self.mode_lost_streak + 1 if off else 0
+            self.mode_lost_evidence.observe(hb.t_recv, off)
         found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard,
                               clock_stall_s=clock_stall_s)
         result = None
@@ -413,10 +421,13 @@ class Guard:
             out.append(("rc_lost", (f"RC is required but no valid RC_CHANNELS channel {c.rc_offboard_channel} "
                                     f"within {c.rc_timeout_s:g} s")))
         # mode
+        ev = self.mode_lost_evidence
         if (expect_offboard and hb is not None and bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
-                and self.mode_lost_streak >= c.mode_lost_heartbeats):
-            out.append(("mode_lost", (f"PX4 left OFFBOARD (now {hb.mode_name}, {self.mode_lost_streak} HEARTBEATs): "
-                                      "a pilot or a PX4 failsafe took over")))
+                and ev.held(True, c.mode_lost_heartbeats, t)):
+            out.append(("mode_lost", (f"PX4 reports mode {hb.mode_name} while armed, not OFFBOARD: {ev.reports} "
+                                      f"HEARTBEATs over {ev.last_t - ev.since_t:.2f} s ({len(ev.pieces)} >= "
+                                      f"{SPACING_S:g} s apart{self._burst_note(ev)}): PX4 no longer takes nrd's "
+                                      "setpoints")))
         boot = getattr(vehicle, "boot", None)
         reboots = getattr(boot, "reboots", None) or ()
         if reboots:
@@ -454,6 +465,16 @@ class Guard:
             out.append(("battery_low", f"battery at {float(pct):g} %, below {c.battery_low_pct:g} %"))
         out.sort(key=lambda kr: -severity(ACTIONS[kr[0]]))  # stable: rule order among equals
         return out
+
+    @staticmethod
+    def _burst_note(ev: HeldValue) -> str:
+        return f"; {ev.burst_reports} more within {SPACING_S:g} s of another, a burst" if ev.burst_reports else ""
+
+    @property
+    def mode_lost_streak(self) -> int:
+        """Pieces of evidence of an armed non-OFFBOARD mode so far (0 while OFFBOARD or disarmed)."""
+        ev = self.mode_lost_evidence
+        return len(ev.pieces) if ev.reports and ev.value else 0
 
     @staticmethod
     def pose_conflict(vehicle: Any) -> Optional[str]:

@@ -33,11 +33,23 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
 
 A PX4 restart (:mod:`nrd.telemetry.boot`) in LAND or WAIT_LANDED, where PX4 lands on its own and
 the guard does not run, ends the mission as aborted (``autopilot_reboot``, an event), never a clean
-landing (in the commanding phases the guard's ``autopilot_reboot`` does it).
-From TAKEOFF on, a HEARTBEAT that says disarmed while EXTENDED_SYS_STATE still says in the air
-(a kill switch, PX4's own failsafe, another system's force disarm) is recorded
-(``disarmed_in_air``, an event) and ends the mission: outcome aborted, never a clean landing, even
-when another abort (the tracking error of the fall) came first; nrd stops commanding (PX4_CONTROL).
+landing (in the commanding phases the guard's ``autopilot_reboot`` does it); the landing path goes on
+until PX4 confirms it (an exit never sends its safe command once: ``exit_safely`` lands through LAND,
+NAV_LAND re-sent until PX4 confirms AUTO.LAND or the landing, and gives up only once the autopilot has
+been silent for ``link_timeout_s``).
+
+No flight-ending or landing-confirming decision rests on one message or a burst (issue #25): the armed bit
+and the landed state count only as held over time (:mod:`nrd.telemetry.evidence`: the state cache's
+``armed_evidence`` / ``landed_evidence``, PX4's 1 Hz HEARTBEAT; a test double without them is taken at its
+latest word).  From TAKEOFF on, a disarm held over time (a kill switch, PX4's own failsafe, another system's
+force disarm) in the commanding phases, or in LAND / WAIT_LANDED when it began before ON_GROUND was held,
+is recorded (``disarmed_in_air``, an event) and ends the mission: outcome aborted, never a clean landing,
+even when another abort (the tracking error of the fall) came first; nrd stops commanding (PX4_CONTROL).
+A disarm reported but not yet held makes the commanding phases stream a hold where the vehicle is
+(``disarm_suspected``, an event); an armed HEARTBEAT contradicts it and the mission resumes where it
+paused (``disarm_contradicted``).  A landing is complete only when ON_GROUND and disarmed are both held and
+the pose agrees: within :data:`LANDED_HEIGHT_TOL_M` of the height nrd armed at and slower than
+:data:`LANDED_SPEED_MAX_MPS` (the height is not checked after a takeover: nrd never saw the ground).
 
 The reference is one piecewise function of absolute time built when TAKEOFF
 starts, so r(t + T) looks ahead across phase boundaries and the controller sees no
@@ -148,6 +160,18 @@ class MissionReference:
         self._hold_from = t
         self.version += 1
 
+    def resume_after_hold(self, t: float) -> None:
+        """End a hold set at ``_hold_from`` and go on from where it paused: every later phase moves by the time held."""
+        if not math.isfinite(self._hold_from):
+            return
+        shift = max(0.0, t - self._hold_from)
+        for name in ("t_takeoff", "t_settle", "t_track", "t_return", "t_end"):
+            setattr(self, name, getattr(self, name) + shift)
+        self._hold = None
+        self._hold_output = self._settle_output
+        self._hold_from = math.inf
+        self.version += 1
+
     def return_from(self, t: float, duration_s: float) -> None:
         """From ``t`` on, fly back to the start (battery low) from the reference's state at t, then hold there."""
         now = self.sample(t)
@@ -229,6 +253,9 @@ class Mission:
     _force_disarm: bool = False
     _land_resends: int = 0
     refused: Optional[str] = None  # a preflight refusal of the pose source's health (a configuration to fix)
+    _ground_ned_m: Optional[tuple] = None  # the pose at arming: the ground a landing must come back to
+    _suspect_since: Optional[float] = None  # a disarm reported, not yet held: the hold streamed since then
+    _exit_safely: bool = False  # an exit_safely abort lands through LAND, giving up only once the link is gone
     clock: ClockHold = field(default_factory=ClockHold)  #: the mission clock the reference runs on
 
     # --- helpers -----------------------------------------------------------------------
@@ -326,11 +353,13 @@ class Mission:
             self._send_disarm(t)
             return
         if action == "stop_commanding":
-            self._go(t, Phase.PX4_CONTROL, "RC override: PX4 in control")
+            self._go(t, Phase.PX4_CONTROL, f"{(self.abort_reason or 'stop commanding').split(':')[0]}: PX4 in control")
             return
         if action == "exit_safely":
-            if airborne:
-                self.send_command(MavCmd.NAV_LAND)  # best effort: ask PX4 to land
+            if airborne:  # NAV_LAND re-sent until PX4 confirms it, as every landing (module docstring)
+                self._exit_safely = True
+                self._land(t)
+                return
             self._go(t, Phase.DONE, "autopilot lost")
             return
         if not airborne:
@@ -384,12 +413,15 @@ class Mission:
             reboots = _reboots(vehicle)
             if self._reboots_at_arm is None:
                 self._reboots_at_arm = reboots
-            elif reboots > self._reboots_at_arm and ph in (Phase.LAND, Phase.WAIT_LANDED):
-                self._on_reboot(t, vehicle)  # earlier phases: the guard's autopilot_reboot (it runs there)
+            elif reboots > self._reboots_at_arm and (ph in (Phase.LAND, Phase.WAIT_LANDED) or self.outcome is not None):
+                self._on_reboot(t, vehicle)  # earlier phases: the guard's autopilot_reboot (it runs until an abort)
                 ph = self.phase
-        if self.disarmed_in_air_t is None and ph in _AFTER_ARMING and _disarmed_in_air(vehicle):
-            self._on_disarmed_in_air(t, vehicle)
-            ph = self.phase
+        if self.disarmed_in_air_t is None and ph in _AFTER_ARMING:
+            if _disarm_held(vehicle, t) and (ph in _COMMANDING or _in_air_at_disarm(vehicle)):
+                self._on_disarmed_in_air(t, vehicle)
+                ph = self.phase
+            elif ph in _COMMANDING and ph != Phase.HOLD:  # HOLD holds already (and lands): nothing to pause
+                self._suspect_disarm(t, vehicle)
         if self.clock.started:
             self._clock_step(t, vehicle)
         if ph == Phase.WAIT_LINK:
@@ -450,12 +482,15 @@ class Mission:
                 self._go(t, Phase.DONE)
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.armed:
                 pose = vehicle.pose
+                self._ground_ned_m = tuple(float(v) for v in pose.pos_ned_m)
                 self.reference = MissionReference(self.traj, t, pose.pos_ned_m, _yaw(pose), tm)
                 self.clock.start(t)
                 self._go(t, Phase.TAKEOFF)
         elif ph in (Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN):
             want = self.reference.phase_at(self.clock.tau)
-            if want == Phase.LAND:
+            if self._suspect_since is not None:
+                pass  # holding while a disarm is unconfirmed: no phase moves on
+            elif want == Phase.LAND:
                 self._land(t)
             elif want != ph:
                 self._go(t, want)
@@ -464,7 +499,9 @@ class Mission:
                 self._land(t)
         elif ph == Phase.LAND:
             hb = vehicle.heartbeat
-            if (hb is not None and hb.mode_name in _LANDING_MODES) or _on_ground(vehicle):
+            if self._exit_safely and self._autopilot_gone(t, vehicle):
+                return
+            if (hb is not None and hb.mode_name in _LANDING_MODES) or self._landed(t, vehicle):
                 self._go(t, Phase.WAIT_LANDED, f"PX4 in {hb.mode_name if hb is not None else '?'}")
             elif t - self.t_phase > tm.land_timeout_s:
                 self._fail(t, f"PX4 never confirmed a landing mode within {tm.land_timeout_s:g} s", "exit")
@@ -475,13 +512,15 @@ class Mission:
                 self.events.append((t, "resend", "NAV_LAND", f"attempt {self._land_resends + 1}: PX4 in {mode}"))
                 self._send_land(t)
         elif ph == Phase.WAIT_LANDED:
-            hb = vehicle.heartbeat
-            disarmed = hb is not None and not hb.armed
-            if disarmed and _on_ground(vehicle):
+            if self._exit_safely and self._autopilot_gone(t, vehicle):
+                return
+            landed = self._landed(t, vehicle)
+            if landed and _disarm_held(vehicle, t):
                 if self.outcome is None:
                     self.outcome = "completed"
                 self._go(t, Phase.DONE, "landed and disarmed")
-            elif _on_ground(vehicle) and _answered(self._pending if self._disarm_sent else None) and \
+            elif landed and vehicle.heartbeat is not None and vehicle.heartbeat.armed and \
+                    _answered(self._pending if self._disarm_sent else None) and \
                     t - self._disarm_sent_t >= LAND_RESEND_S:  # on the ground and still armed: (re-)send the disarm
                 if self._disarm_sent:
                     self.events.append((t, "resend", "DISARM", "on the ground, still armed"))
@@ -508,12 +547,53 @@ class Mission:
                                     "no disarmed HEARTBEAT yet"))
                 self._send_disarm(t)
         elif ph == Phase.PX4_CONTROL:
-            hb = vehicle.heartbeat
-            if hb is not None and not hb.armed and _on_ground(vehicle):
+            if _disarm_held(vehicle, t) and _landed_held(vehicle, t):
                 self._go(t, Phase.DONE, "PX4 landed and disarmed")
             elif t - self.t_phase > tm.px4_control_exit_s:
                 self._go(t, Phase.DONE, "left PX4 in control")
 
+
+    def _suspect_disarm(self, t: float, vehicle) -> None:
+        """A disarm reported but not held (module docstring): hold where the vehicle is until it is held or an
+        armed HEARTBEAT contradicts it; then resume the mission where it paused."""
+        suspected = _disarm_suspected(vehicle, t)
+        if suspected and self._suspect_since is None:
+            self._suspect_since = t
+            pose = vehicle.pose
+            if self.reference is not None and pose is not None:
+                self.reference.hold_from(self.reference_time(t), pose.pos_ned_m, _yaw(pose))
+            ev = getattr(vehicle, "armed_evidence", None)
+            seen = ev.describe() if ev is not None else "one HEARTBEAT"
+            self.events.append((t, "disarm_suspected", seen, "a HEARTBEAT says disarmed, not yet held over time: "
+                                                            "holding where the vehicle is"))
+        elif not suspected and self._suspect_since is not None:
+            held_s = t - self._suspect_since
+            self._suspect_since = None
+            if self.reference is not None:
+                self.reference.resume_after_hold(self.reference_time(t))
+            self.events.append((t, "disarm_contradicted", f"{held_s:.2f} s",
+                                "an armed HEARTBEAT contradicts the disarm: the mission resumes"))
+
+    def _landed(self, t: float, vehicle) -> bool:
+        """ON_GROUND held over time and the pose agrees: near the ground nrd armed at, at rest (module docstring)."""
+        if not _landed_held(vehicle, t):
+            return False
+        pose = vehicle.pose
+        if pose is None or getattr(vehicle, "age", None) is None or not vehicle.age("pose") <= LANDED_POSE_MAX_AGE_S:
+            return False
+        v = pose.vel_ned_mps if getattr(pose, "vel_ned_mps", None) is not None else (0.0, 0.0, 0.0)
+        if math.sqrt(sum(float(x) ** 2 for x in v)) > LANDED_SPEED_MAX_MPS:
+            return False
+        return self._ground_ned_m is None or abs(float(pose.pos_ned_m[2]) - self._ground_ned_m[2]) <= LANDED_HEIGHT_TOL_M
+
+    def _autopilot_gone(self, t: float, vehicle) -> bool:
+        """After an exit_safely abort: the autopilot silent for ``link_timeout_s`` ends the landing path (DONE)."""
+        age = float(vehicle.age("heartbeat"))
+        if age <= self.times.link_timeout_s:
+            return False
+        self._go(t, Phase.DONE, f"autopilot silent for {age:.1f} s: NAV_LAND sent {self._land_resends + 1} times, "
+                                "never confirmed")
+        return True
 
     def _on_reboot(self, t: float, vehicle) -> None:
         """PX4 restarted after nrd armed (the guard covers the commanding phases; this, LAND and WAIT_LANDED too,
@@ -526,10 +606,11 @@ class Mission:
             self._fail(t, why, "exit_safely")
         else:
             self.abort_reason = f"{self.abort_reason}; then {why}"
-        self._go(t, Phase.DONE, "autopilot restarted: nothing left to command")
+        self._exit_safely = True  # LAND / WAIT_LANDED go on until PX4 confirms the landing (module docstring)
 
     def _on_disarmed_in_air(self, t: float, vehicle) -> None:
         self.disarmed_in_air_t = t
+        self._suspect_since = None
         mode = vehicle.heartbeat.mode_name
         why = f"PX4 disarmed in the air (mode {mode}): a kill switch, a PX4 failsafe or another system's disarm"
         self.events.append((t, "disarmed_in_air", mode, why))
@@ -594,10 +675,45 @@ def _reboots(vehicle) -> int:
     return len(getattr(boot, "reboots", ()) or ())
 
 
-def _disarmed_in_air(vehicle) -> bool:
-    """HEARTBEAT disarmed while landed_state says IN_AIR (not ON_GROUND, not unknown)."""
-    hb, ls = vehicle.heartbeat, vehicle.landed_state
-    return hb is not None and not hb.armed and ls is not None and getattr(ls, "name", None) == "IN_AIR"
+#: the phases nrd commands in after arming (a disarm there is never nrd's doing; a suspected one holds)
+_COMMANDING = frozenset({Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN, Phase.HOLD})
+#: a landing's pose: this close to the height nrd armed at (m), slower than this (m/s), no older than this (s).
+#: PX4's land detector reports ON_GROUND at rest on the ground (reference recording, sections 6-7)
+LANDED_HEIGHT_TOL_M = 0.3
+LANDED_SPEED_MAX_MPS = 0.3
+LANDED_POSE_MAX_AGE_S = 0.5
+
+
+def _disarm_held(vehicle, t: float) -> bool:
+    """Disarmed, held over time (``vehicle.armed_evidence``); a vehicle without evidence: its latest HEARTBEAT."""
+    ev = getattr(vehicle, "armed_evidence", None)
+    if ev is None:
+        hb = vehicle.heartbeat
+        return hb is not None and not hb.armed
+    return ev.held(False, t=t)
+
+
+def _disarm_suspected(vehicle, t: float) -> bool:
+    """The latest HEARTBEAT says disarmed but that is not held yet (never without evidence)."""
+    ev = getattr(vehicle, "armed_evidence", None)
+    return ev is not None and ev.suspected(False, t=t)
+
+
+def _landed_held(vehicle, t: float) -> bool:
+    """ON_GROUND, held over time (``vehicle.landed_evidence``); a vehicle without evidence: its latest landed state."""
+    ev = getattr(vehicle, "landed_evidence", None)
+    return _on_ground(vehicle) if ev is None else ev.held(True, t=t)
+
+
+def _in_air_at_disarm(vehicle) -> bool:
+    """The disarm began before a landing was held: PX4 disarms by itself only after ON_GROUND (COM_DISARM_LAND 2 s),
+    while a force disarm in the air turns landed_state ON_GROUND 0.42 s after it, before the impact (reference
+    recording section 8).  A vehicle without evidence: landed_state says IN_AIR."""
+    armed, landed = getattr(vehicle, "armed_evidence", None), getattr(vehicle, "landed_evidence", None)
+    if armed is None or landed is None:
+        ls = vehicle.landed_state
+        return ls is not None and getattr(ls, "name", None) == "IN_AIR"
+    return not landed.held(True, t=armed.since_t)
 
 
 def _already_flying(vehicle) -> Optional[str]:

@@ -9,9 +9,21 @@ and one far ahead of the receive clock (more than REBOOT_STEP_S: a forged ``time
 offset either, so the real stamps after it are not mistaken for a restart.
 
 The offset follows the lowest-latency samples at once and drifts up slowly (1 % per sample), so clock drift
-(100 ppm: 0.36 s per hour) and latency changes never add up to a false reboot.  A reboot is confirmed by
-:data:`CONFIRM_SAMPLES` consecutive stamps on the new offset (within :data:`CONFIRM_TOL_S` of each other), so one
-corrupt or spoofed message cannot end a flight; a stamp of exactly 0 (a field PX4 leaves unset) never counts.
+(100 ppm: 0.36 s per hour) and latency changes never add up to a false reboot.
+
+A reboot is confirmed only by the boot sequence PX4 really shows, held over time (issue #25 row 6: three ODOMETRY
+stamped 1, 2, 3 ms in one datagram ended a flight in 70 ms):
+
+* consecutive stamps on the new offset (any stamp on the old one, the autopilot still talking, drops the candidate)
+  spanning at least :data:`CONFIRM_SPAN_S` of receive time, at least :data:`CONFIRM_SAMPLES` of them;
+* growing at the autopilot's rate: the stamps advance by the receive time they span within
+  :data:`CONFIRM_RATE_TOL` (+ :data:`CONFIRM_TOL_S` for each stamp's offset: latency and jitter);
+* and a HEARTBEAT after the first new stamp, the latest one, says disarmed: PX4 boots disarmed (its first
+  HEARTBEAT base_mode 29, AUTO.LOITER, 1.0 s after its first frame: /work/shared/px4_reference README section 1).
+
+A real restart is confirmed ~1-2 s after its first stamp (its first HEARTBEAT comes ~1 s after its first frames);
+a single message, a burst in one datagram or stamps that do not keep the autopilot's time never; a stamp of
+exactly 0 (a field PX4 leaves unset) never counts.
 """
 
 from __future__ import annotations
@@ -20,13 +32,18 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-__all__ = ["REBOOT_STEP_S", "CONFIRM_SAMPLES", "CONFIRM_TOL_S", "Reboot", "BootClock", "boot_stamp_s"]
+__all__ = ["REBOOT_STEP_S", "CONFIRM_SAMPLES", "CONFIRM_TOL_S", "CONFIRM_SPAN_S", "CONFIRM_RATE_TOL", "Reboot", "BootClock",
+           "boot_stamp_s"]
 
 #: how far the autopilot's time since boot must go back (beyond the receive clock) to count as a reboot, s
 REBOOT_STEP_S = 2.0
 #: consecutive stamps on the new offset that confirm a reboot, and how close they must agree, s
 CONFIRM_SAMPLES = 3
 CONFIRM_TOL_S = 0.5
+#: receive time the confirming stamps must span (PX4's HEARTBEAT period: its first one after boot falls inside), s
+CONFIRM_SPAN_S = 1.0
+#: the stamps' advance may differ from the receive time they span by this fraction (PX4 SITL runs at 0.99x)
+CONFIRM_RATE_TOL = 0.1
 _FOLLOW = 0.01
 
 
@@ -43,10 +60,24 @@ class Reboot:
 
 
 @dataclass
+class _Candidate:
+    """An unconfirmed jump: the first stamp's Reboot, the new offset, and what has confirmed it so far."""
+
+    first: Reboot
+    offset_s: float
+    count: int
+    t_first: float
+    stamp_first: float
+    t_last: float
+    stamp_last: float
+    disarmed_hb: bool = False  # the latest HEARTBEAT since t_first said disarmed
+
+
+@dataclass
 class BootClock:
     offset_s: Optional[float] = None
     reboots: list = field(default_factory=list)
-    _candidate: Optional[tuple] = None  # (first Reboot, offset, count) of an unconfirmed jump
+    _candidate: Optional[_Candidate] = None
 
     def observe(self, t_recv: float, t_boot_s: float) -> Optional[Reboot]:
         """One stamped message from the autopilot; the :class:`Reboot` it confirms, if any."""
@@ -58,23 +89,40 @@ class BootClock:
             return None
         if off - self.offset_s > REBOOT_STEP_S:
             c = self._candidate
-            if c is not None and abs(off - c[1]) <= CONFIRM_TOL_S:
-                c = (c[0], min(c[1], off), c[2] + 1)
+            if c is not None and abs(off - c.offset_s) <= CONFIRM_TOL_S:
+                c.offset_s = min(c.offset_s, off)
+                c.count += 1
+                c.t_last, c.stamp_last = t_recv, max(c.stamp_last, t_boot_s)  # kinds' stamps interleave
             else:
-                c = (Reboot(t_recv, t_recv - self.offset_s, t_boot_s), off, 1)
-            self._candidate = c
-            if c[2] < CONFIRM_SAMPLES:
-                return None
-            self._candidate = None
-            if len(self.reboots) < 100:  # bounded: a flapping link cannot grow it
-                self.reboots.append(c[0])
-            self.offset_s = c[1]
-            return c[0]
+                self._candidate = _Candidate(Reboot(t_recv, t_recv - self.offset_s, t_boot_s), off, 1, t_recv,
+                                             t_boot_s, t_recv, t_boot_s)
+            return self._confirm()
         self._candidate = None
         if off < self.offset_s - REBOOT_STEP_S:
             return None  # a stamp far ahead of the receive clock (a forged or corrupt one): it moves nothing
         self.offset_s = off if off < self.offset_s else self.offset_s + _FOLLOW * (off - self.offset_s)
         return None
+
+    def observe_heartbeat(self, t_recv: float, armed: bool) -> Optional[Reboot]:
+        """A HEARTBEAT of the autopilot (its armed bit); the :class:`Reboot` it confirms, if any."""
+        c = self._candidate
+        if c is None or not t_recv >= c.t_first:
+            return None
+        c.disarmed_hb = not armed
+        return self._confirm()
+
+    def _confirm(self) -> Optional[Reboot]:
+        c = self._candidate
+        if c is None or c.count < CONFIRM_SAMPLES or not c.disarmed_hb:
+            return None
+        span = c.t_last - c.t_first
+        if span < CONFIRM_SPAN_S or abs((c.stamp_last - c.stamp_first) - span) > CONFIRM_RATE_TOL * span + CONFIRM_TOL_S:
+            return None
+        self._candidate = None
+        if len(self.reboots) < 100:  # bounded: a flapping link cannot grow it
+            self.reboots.append(c.first)
+        self.offset_s = c.offset_s
+        return c.first
 
 
 def boot_stamp_s(msg, kind: str) -> Optional[float]:

@@ -36,6 +36,11 @@ Rules (PX4_MAVLINK.md, MAVLink common.xml, the PX4 SITL recording):
 * **HEARTBEAT** (PX4): ``custom_mode = main << 16 | sub << 24`` (:mod:`nrd.link.px4_modes`),
   ``armed = base_mode & 128``, ``system_status`` (3 STANDBY, 4 ACTIVE, 5 CRITICAL).
 * **EXTENDED_SYS_STATE** ``landed_state`` (1 on ground, 2 in air, 3 takeoff, 4 landing).
+* **Evidence over time** (:mod:`nrd.telemetry.evidence`): every HEARTBEAT of the target feeds ``armed_evidence``
+  (the armed bit), every EXTENDED_SYS_STATE ``landed_evidence``
+  (ON_GROUND or not); the decisions that end or confirm a flight read these (held over time), never the latest
+  message alone.  A report merged into a burst is counted (``counters['heartbeat_bursts']``,
+  ``counters['landed_bursts']``).  ``boot`` is told of each HEARTBEAT too (a restart needs the boot's state).
 * **Battery**: SYS_STATUS (voltage_battery mV, UINT16_MAX unknown; current_battery
   cA, -1 unknown; battery_remaining %, -1 unknown) and BATTERY_STATUS id 0 (sum of
   the valid cell voltages, ``voltages_ext`` 0 = unused; a single total in cell 0 is
@@ -73,6 +78,7 @@ from nrd.pose.px4_odometry import SOURCE_FALLBACK, SOURCE_ODOMETRY, Px4PoseSourc
 from nrd.pose.source import ACCEPTED, MessagePoseSource, Pose, PoseSource, StreamMark, check_pose, next_mark
 from nrd.telemetry.autopilot_clock import AutopilotClock
 from nrd.telemetry.boot import BootClock, boot_stamp_s
+from nrd.telemetry.evidence import HeldValue
 from nrd.telemetry.foreign import ForeignTraffic
 
 __all__ = [
@@ -267,6 +273,9 @@ class VehicleState:
         self.sources: dict[str, PoseSource] = {}  #: attached pose sources, by name
         self.heartbeat: Optional[Heartbeat] = None
         self.landed_state: Optional[LandedState] = None
+        #: the armed bit and ON_GROUND or not, each held over time (nrd.telemetry.evidence)
+        self.armed_evidence = HeldValue()
+        self.landed_evidence = HeldValue()
         self.battery: Optional[Battery] = None
         self.rc_channels: Optional[RcChannels] = None
         #: every recent RC_CHANNELS as (its time_boot_ms, the RcChannels), and how many were received: a reader
@@ -298,6 +307,8 @@ class VehicleState:
             "ignored_no_target": 0,
             "foreign_heartbeats": 0,
             "autopilot_reboots": 0,  # its time since boot went back (nrd.telemetry.boot); the guard ends the mission
+            "heartbeat_bursts": 0,  # HEARTBEATs closer than half PX4's 1 Hz period to the last (nrd.telemetry.evidence)
+            "landed_bursts": 0,  # EXTENDED_SYS_STATEs likewise
             "autopilot_clock_steps": 0,  # its clock fell behind ours at once (nrd.telemetry.autopilot_clock)
             "malformed": 0,
             "poses": 0,  # accepted poses of the authoritative source (the pose_* counters below: its rejections)
@@ -463,13 +474,17 @@ class VehicleState:
         (a step: counted, and the link's TIMESYNC restarted, its samples measured the old offset)."""
         c = self.counters
         if self.boot.observe(t_recv, stamp) is not None:
-            c["autopilot_reboots"] += 1
-            self.autopilot_clock.reset()
+            self._on_reboot()
         if self.autopilot_clock.observe(t_recv, stamp) is not None:
             c["autopilot_clock_steps"] += 1
             restart = getattr(self._link_timesync, "restart", None)
             if restart is not None:
                 restart()
+
+    def _on_reboot(self) -> None:
+        """A restart the boot clock confirmed: counted; the lag estimate starts again."""
+        self.counters["autopilot_reboots"] += 1
+        self.autopilot_clock.reset()
 
     def _stamp(self, name: str, t_recv: float) -> None:
         self._t[name] = t_recv
@@ -504,15 +519,23 @@ class VehicleState:
         base, custom = int(msg.base_mode), int(msg.custom_mode)
         main, sub = decode_custom_mode(custom)
         name = mode_name(main, sub) if autopilot == MAV_AUTOPILOT_PX4 else f"CUSTOM({custom})"
-        self.heartbeat = Heartbeat(t_recv, vtype, autopilot, base, custom, int(msg.system_status), main, sub, name,
-                                   bool(base & BASE_MODE_ARMED))
+        hb = self.heartbeat = Heartbeat(t_recv, vtype, autopilot, base, custom, int(msg.system_status), main, sub,
+                                        name, bool(base & BASE_MODE_ARMED))
+        bursts = self.armed_evidence.bursts
+        self.armed_evidence.observe(t_recv, hb.armed)
+        self.counters["heartbeat_bursts"] += self.armed_evidence.bursts - bursts
+        if self.boot.observe_heartbeat(t_recv, hb.armed) is not None:
+            self._on_reboot()
         self._stamp("heartbeat", t_recv)
         return True
 
     # --- status ------------------------------------------------------------
 
     def _on_extended_sys_state(self, msg, t_recv: float) -> bool:
-        self.landed_state = LandedState(t_recv, int(msg.landed_state), int(msg.vtol_state))
+        ls = self.landed_state = LandedState(t_recv, int(msg.landed_state), int(msg.vtol_state))
+        bursts = self.landed_evidence.bursts
+        self.landed_evidence.observe(t_recv, ls.on_ground)
+        self.counters["landed_bursts"] += self.landed_evidence.bursts - bursts
         self._stamp("landed", t_recv)
         return True
 

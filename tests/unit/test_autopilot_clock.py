@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nrd.link.codec import MavCodec
 from nrd.link.timesync import TimeSync
 from nrd.telemetry.autopilot_clock import CONFIRM_SAMPLES, DRIFT_MAX, GRACE_S, STEP_S, AutopilotClock
 from nrd.telemetry.state import VehicleState
@@ -139,11 +140,17 @@ def test_a_step_restarts_the_link_timesync_and_a_reboot_starts_the_estimate_agai
     assert state.counters["autopilot_clock_steps"] == 1
     assert ts.counters["restarts"] == 1 and not ts.converged and ts.link_rtt_s is None
     # a restart of PX4 (stamps from 0 again, nrd.telemetry.boot): the estimate starts from the new stamps
+    # (held over 1 s at the autopilot's rate, and a disarmed HEARTBEAT: #25 row 6)
     t0 = 200.0
-    for k in range(5):
+    for k in range(111):
         state._observe_stamp(t0 + 0.01 * k, 0.5 + 0.01 * k)
+    assert state.counters["autopilot_reboots"] == 0
+    enc, dec = MavCodec(1, 1), MavCodec(1, 191)
+    (hb,) = dec.feed(enc.pack("HEARTBEAT", type=2, autopilot=12, base_mode=29, custom_mode=0x03040000,
+                              system_status=0, mavlink_version=3), datagram=True)
+    state.update(hb, t0 + 1.1)
     assert state.counters["autopilot_reboots"] == 1
-    assert state.autopilot_clock.lag_s(t0 + 0.04) == pytest.approx(0.0, abs=1e-9)
+    assert state.autopilot_clock.lag_s(t0 + 1.1) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_the_autopilot_rate_is_one_plus_the_link_timesync_skew():

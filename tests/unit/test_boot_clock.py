@@ -20,14 +20,17 @@ def test_a_restart_is_found_after_its_confirming_stamps_with_the_uptime_it_lost(
     lat = 0.004
     before = [(100.0 + 0.02 * k, 60.0 + 0.02 * k - lat) for k in range(50)]  # booted 40 s before t = 0
     assert _feed(c, before) == []
-    # restart at t = 101.5: the stamps begin again at 0.8 s (its boot took that long)
-    after = [(101.5 + 0.02 * k, 0.8 + 0.02 * k) for k in range(CONFIRM_SAMPLES)]
-    found = _feed(c, after)
+    # restart at t = 101.5: the stamps begin again at 0.8 s (its boot took that long), at the autopilot's rate;
+    # held over 1 s and a disarmed HEARTBEAT (PX4 boots disarmed) confirm it (#25 row 6: not 3 stamps at once)
+    after = [(101.5 + 0.02 * k, 0.8 + 0.02 * k) for k in range(51)]
+    assert _feed(c, after[:CONFIRM_SAMPLES]) == [] and c.observe_heartbeat(101.55, False) is None
+    found = _feed(c, after[CONFIRM_SAMPLES:])
     assert len(found) == 1 and c.reboots == found
     r = found[0]
     assert r.t_recv == 101.5 and abs(r.uptime_before_s - (61.5 - lat)) < 1e-9 and r.uptime_after_s == 0.8
     assert "went back from 61.5 s to 0.8 s" in r.detail
-    assert _feed(c, [(101.5 + 0.02 * k, 0.8 + 0.02 * k) for k in range(3, 100)]) == []  # and only once
+    assert _feed(c, [(101.5 + 0.02 * k, 0.8 + 0.02 * k) for k in range(51, 150)]) == []  # and only once
+    assert c.observe_heartbeat(103.0, False) is None and len(c.reboots) == 1
 
 
 def test_one_stray_stamp_or_a_zero_stamp_is_no_reboot():

@@ -144,9 +144,12 @@ def test_takeover_flies_a_vehicle_found_in_the_air_from_a_hold_and_lands_it(tmp_
 def test_a_restart_in_the_air_is_detected_and_never_a_clean_landing(tmp_path):
     s = _sim("hover", 12.0, scenario="autopilot_reboot", run_root=tmp_path)  # tracking from 14 s; reboot at 20 s
     assert load_scenarios("autopilot_reboot").outcome == "guard_autopilot_reboot"
-    assert s["outcome"] == "aborted" and s["guard_events"][0]["kind"] == "autopilot_reboot", s["guard_events"]
-    assert 20.0 <= s["guard_events"][0]["t_s"] < 20.2  # three stamps after it
-    assert "went back from 20.0 s to 0.0 s" in s["abort_reason"] or "went back from 20" in s["abort_reason"]
+    # confirmed by its boot sequence held over time (#25 row 6): its stamps over 1 s and a disarmed HEARTBEAT;
+    # the restarted (older) stamps make the pose stale first (100 ms), then the restart is recorded
+    assert s["outcome"] == "aborted" and s["vehicle_state"]["autopilot_reboots"] == 1, s["guard_events"]
+    assert s["guard_events"][0]["kind"] in ("pose_stale", "autopilot_reboot") and 20.0 <= s["guard_events"][0]["t_s"]
+    assert "autopilot_reboot: the autopilot's time since boot went back from 20" in s["abort_reason"], s["abort_reason"]
+    assert not (s["landed"] and s["disarmed"] and s["outcome"] == "completed")
 
 
 def test_a_disarm_in_the_air_is_recorded_and_never_a_clean_landing(tmp_path):
@@ -158,7 +161,7 @@ def test_a_disarm_in_the_air_is_recorded_and_never_a_clean_landing(tmp_path):
     log = tmp_path / s["log_dir"].split("/")[-1]
     events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
     (ev,) = [e for e in events if e.get("kind") == "disarmed_in_air"]
-    assert 20.0 <= ev["t"] <= 21.1  # the next HEARTBEAT (1 Hz)
+    assert 21.1 <= ev["t"] <= 22.2  # held over time (#25 row 2): 1.1 s after the first disarmed HEARTBEAT (1 Hz)
     assert [e["phase"] for e in events if e.get("kind") == "phase"][-2:] == ["px4_control", "done"]
 
 

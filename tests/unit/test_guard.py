@@ -301,16 +301,19 @@ def test_battery_low_below_bound_only_and_unknown_ignored():
 
 
 def _heartbeats(g, v, modes, t0=T):
-    """One check per HEARTBEAT (1 s apart, all other telemetry fresh); the events raised."""
+    """A HEARTBEAT a second (all other telemetry fresh), checked at 10 Hz up to the next one; the events raised."""
     out = []
     for k, mode in enumerate(modes):
-        t = t0 + k
         v.mode = mode
-        for name in v.last:
-            v.last[name] = t
-        ev = g.check(t, v, phase="track", expect_offboard=True)
-        if ev is not None:
-            out.append(ev)
+        v.last["heartbeat"] = t0 + k
+        for i in range(10):
+            t = t0 + k + 0.1 * i
+            for name in v.last:
+                if name != "heartbeat":
+                    v.last[name] = t
+            ev = g.check(t, v, phase="track", expect_offboard=True)
+            if ev is not None:
+                out.append(ev)
     return out
 
 
