@@ -414,6 +414,8 @@ def _print_summary(summary: dict, as_json: bool) -> None:
               f"(p99 {stages['tick']['p99']:.0f})")
     print(f"  landed {summary.get('landed')}, disarmed {summary.get('disarmed')}; "
           f"real-time factor {summary.get('realtime_factor')}; log {summary.get('log_dir')}")
+    if summary.get("log_degraded"):
+        print(f"  LOG DEGRADED: {summary.get('log_write_error')}; {summary.get('log_bytes_lost')} bytes not written")
 
 
 def _jsonable(o):
@@ -424,10 +426,13 @@ def _jsonable(o):
 
 def _exit_code(summary: dict) -> int:
     """0 completed; 2 refused before arming for a configuration to fix (the pose source's self-test, rate band, a
-    PX4 not fusing the relayed vision); 1 any other end."""
+    PX4 not fusing the relayed vision); 3 completed but the flight log could not all be written (``log_degraded``,
+    #25 row 9: the flight went on, its record did not); 1 any other end."""
     if summary and summary.get("refused"):
         return 2
-    return 0 if summary and summary.get("outcome") == "completed" else 1
+    if not (summary and summary.get("outcome") == "completed"):
+        return 1
+    return 3 if summary.get("log_degraded") else 0
 
 
 def _progress(line: str) -> None:

@@ -113,3 +113,14 @@ def test_a_second_daemon_on_a_busy_link_is_one_error_line(tmp_path, monkeypatch,
     err = capsys.readouterr().err
     assert code == 2 and "udpin:127.0.0.1:14999 is in use by nrd pid" in err and "Traceback" not in err
     assert not list(tmp_path.glob("*-hover-*"))  # refused before any run directory or socket
+
+
+def test_exit_codes_say_a_completed_flight_whose_log_degraded():
+    """#25 row 9: 3 when the mission completed but its log could not all be written (a script sees the record is
+    incomplete); the other codes unchanged."""
+    from nrd.cli import _exit_code
+
+    assert _exit_code({"outcome": "completed", "log_degraded": False}) == 0
+    assert _exit_code({"outcome": "completed", "log_degraded": True}) == 3
+    assert _exit_code({"outcome": "aborted", "log_degraded": True}) == 1
+    assert _exit_code({"outcome": "aborted", "refused": ["x"]}) == 2 and _exit_code({}) == 1
