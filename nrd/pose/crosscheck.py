@@ -41,8 +41,10 @@ Rules, in order (each rejection is counted under its name, :data:`REJECTIONS`):
 5. **Other streams** (``pose_rejected_lpn``, ``pose_rejected_attitude``), where they stream: the frame against
    the LOCAL_POSITION_NED sample nearest its stamp within :data:`MATCH_MAX_DT_S` by rule 4's bound (PX4 sends both
    from one estimate: equal at equal stamps in the recording), and its quaternion against ATTITUDE_QUATERNION /
-   ATTITUDE nearest within the same time by ``ATT_NOISE_RAD + (|omega| + 1 rad/s) |dt|`` (recording: 0.054 deg at
-   equal stamps; sitl_mock's realistic attitude noise, 0.2 deg per sample and stream).  A LOCAL_POSITION_NED that
+   ATTITUDE nearest within :data:`ATT_MATCH_DT_S` (one step of PX4's 4 ms attitude grid) by
+   ``ATT_NOISE_RAD + (|omega| + 1 rad/s) |dt|`` (0.1 rad; recording: 0.054 deg at equal stamps; sitl_mock's
+   realistic attitude noise, 0.2 deg per sample and stream; its ground contact levels the vehicle in one step,
+   6.5 deg between the streams 16 ms apart at zero rate).  A LOCAL_POSITION_NED that
    arrives after a frame was used and contradicts it counts as a rejection too (``lpn_contradicts``).
 
 **Conflict.**  :data:`CONFLICT_COUNT` rejections within :data:`CONFLICT_WINDOW_S` (a run: a second sender
@@ -63,7 +65,7 @@ from nrd.core.numeric import all_finite
 from nrd.pose.source import REORDER_HOLD_S
 
 __all__ = ["OdometryCrossCheck", "Verdict", "REJECTIONS", "COUNTERS", "motion_residual_m", "motion_bound_m",
-           "MAX_AHEAD_S", "ACCEL_MAX_MPS2", "POS_NOISE_M", "MATCH_MAX_DT_S", "ATT_NOISE_RAD",
+           "MAX_AHEAD_S", "ACCEL_MAX_MPS2", "POS_NOISE_M", "MATCH_MAX_DT_S", "ATT_MATCH_DT_S", "ATT_NOISE_RAD",
            "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "RESET_CONFIRM_S", "MAX_RESET_STEP", "REF_WINDOW_S"]
 
 MAX_AHEAD_S = 0.1
@@ -72,6 +74,8 @@ ACCEL_MAX_MPS2 = 40.0
 POS_NOISE_M = 0.03
 MATCH_MAX_DT_S = 0.02
 ATT_NOISE_RAD = 0.1
+#: the attitude streams are compared within one step of PX4's 4 ms attitude grid
+ATT_MATCH_DT_S = 0.004
 CONFLICT_COUNT = 10
 CONFLICT_WINDOW_S = 1.0
 RESET_CONFIRM_S = 0.3
@@ -147,7 +151,9 @@ class OdometryCrossCheck:
         self.timesync = timesync
         self.conflict: Optional[str] = None
         self.conflict_t: Optional[float] = None
-        self.largest_ratio = 0.0  #: the largest rule-4 residual / bound of a used frame (nominal: < 1)
+        #: the largest residual / bound of every frame that passed, per rule (motion, lpn, attitude, and the lead
+        #: over PX4's clock / MAX_AHEAD_S): how close a nominal flight comes to a false positive (< 1: none)
+        self.largest: dict[str, float] = {"ahead": -math.inf, "motion": 0.0, "lpn": 0.0, "attitude": 0.0}
         self._last: Optional[_Sample] = None  # the last used frame
         self._used: deque = deque(maxlen=64)  # recently used frames, for a late LOCAL_POSITION_NED
         self._lpn: deque = deque(maxlen=64)
@@ -206,13 +212,13 @@ class OdometryCrossCheck:
     def _streaming(self, buf: deque, t_recv: float) -> bool:
         return bool(buf) and t_recv - buf[-1].t_recv <= _STREAM_ON_S
 
-    def _nearest(self, buf: deque, stamp: float, t_recv: float) -> Optional[_Sample]:
+    def _nearest(self, buf: deque, stamp: float, t_recv: float, within: float = MATCH_MAX_DT_S) -> Optional[_Sample]:
         best = None
         for s in buf:
             if t_recv - s.t_recv > _STREAM_ON_S:
                 continue
             d = abs(s.stamp - stamp)
-            if d <= MATCH_MAX_DT_S and (best is None or d < abs(best.stamp - stamp)):
+            if d <= within and (best is None or d < abs(best.stamp - stamp)):
                 best = s
         return best
 
@@ -271,9 +277,11 @@ class OdometryCrossCheck:
         self._confirm_pending(s.t_recv)
         # 1. ahead of PX4's clock
         now = self.px4_now_s(s.t_recv)
-        if now is not None and s.stamp - now > MAX_AHEAD_S:
-            return self._reject(s.t_recv, "pose_rejected_stamp",
-                                f"stamped {s.stamp - now:.3f} s ahead of PX4's clock (bound {MAX_AHEAD_S:g} s)")
+        if now is not None:
+            if s.stamp - now > MAX_AHEAD_S:
+                return self._reject(s.t_recv, "pose_rejected_stamp",
+                                    f"stamped {s.stamp - now:.3f} s ahead of PX4's clock (bound {MAX_AHEAD_S:g} s)")
+            self._note("ahead", (s.stamp - now) / MAX_AHEAD_S)
         last = self._last
         fresh = last is None or s.t_recv - last.t_recv >= REORDER_HOLD_S
         # 2. reset
@@ -298,7 +306,7 @@ class OdometryCrossCheck:
                                     f"moved {r:.3f} m off its own velocity over {dt * 1000:.0f} ms (bound {b:.3f} m)")
             self.counters["pose_steps_confirmed"] += 1
         else:
-            self.largest_ratio = max(self.largest_ratio, r / b)
+            self._note("motion", r / b)
         return self._others(s)
 
     def rejected_elsewhere(self, t_recv: float, reason: str) -> None:
@@ -331,11 +339,13 @@ class OdometryCrossCheck:
     def _others(self, s: _Sample) -> Verdict:
         """Rule 5: LOCAL_POSITION_NED and the attitude streams near the frame's stamp."""
         m = self._nearest(self._lpn, s.stamp, s.t_recv)
-        if m is not None and not self._consistent(m, s):
+        if m is not None:
             r = motion_residual_m(m.p, m.v, m.stamp, s.p, s.v, s.stamp)
-            return self._reject(s.t_recv, "pose_rejected_lpn",
-                                f"{r:.3f} m from LOCAL_POSITION_NED at {1000 * (s.stamp - m.stamp):+.0f} ms")
-        a = self._nearest(self._att, s.stamp, s.t_recv)
+            if r > motion_bound_m(abs(s.stamp - m.stamp)):
+                return self._reject(s.t_recv, "pose_rejected_lpn",
+                                    f"{r:.3f} m from LOCAL_POSITION_NED at {1000 * (s.stamp - m.stamp):+.0f} ms")
+            self._note("lpn", r / motion_bound_m(abs(s.stamp - m.stamp)))
+        a = self._nearest(self._att, s.stamp, s.t_recv, ATT_MATCH_DT_S)
         if a is not None:
             dt = abs(s.stamp - a.stamp)
             bound = ATT_NOISE_RAD + (math.sqrt(sum(x * x for x in s.w)) + 1.0) * dt
@@ -344,7 +354,12 @@ class OdometryCrossCheck:
                 return self._reject(s.t_recv, "pose_rejected_attitude",
                                     f"attitude {math.degrees(ang):.1f} deg from PX4's attitude stream "
                                     f"(bound {math.degrees(bound):.1f} deg)")
+            self._note("attitude", ang / bound)
         return _USE
+
+    def _note(self, rule: str, ratio: float) -> None:
+        if ratio > self.largest[rule]:
+            self.largest[rule] = ratio
 
     def accepted(self, t_recv: float, stamp_s: float, pos: Vec3, vel: Vec3, reset_counter: int) -> None:
         """The frame just checked was used (the state cache kept it): the next ones are judged against it."""

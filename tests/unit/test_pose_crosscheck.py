@@ -285,4 +285,5 @@ def test_the_conflict_counts_reach_the_summary_counters():
     real = px4_link(seconds=1.5)
     v, _ = fly(real + forged(real, start_s=1.0))
     assert v.counters["pose_conflicts"] >= 1  # summary.json's vehicle_state is these counters
-    assert math.isfinite(v.sources["px4"].crosscheck.largest_ratio)
+    largest = v.sources["px4"].crosscheck.largest
+    assert all(math.isfinite(x) and x < 1.0 for x in largest.values()), largest
