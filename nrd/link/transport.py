@@ -334,18 +334,24 @@ class UdpTransport(Transport):
             raise RuntimeError("transport already opened" if self._transport else "transport is closed")
         loop = asyncio.get_running_loop()
         self._loop = loop
-        if self.kind == "udpin":
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(self), local_addr=(self.host, self.port), family=socket.AF_INET
-            )
-        else:
-            infos = await loop.getaddrinfo(self.host, self.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
-            if not infos:
-                raise OSError(f"cannot resolve {self.host!r}")
-            self._peer = infos[0][4]
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _UdpProtocol(self), local_addr=("0.0.0.0", self.local_port), family=socket.AF_INET
-            )
+        spec = f"{self.kind}:{self.host}:{self.port}"
+        try:
+            if self.kind == "udpin":
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=(self.host, self.port), family=socket.AF_INET
+                )
+            else:
+                infos = await loop.getaddrinfo(self.host, self.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
+                if not infos:
+                    raise OSError(f"cannot resolve {self.host!r}")
+                self._peer = infos[0][4]
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=("0.0.0.0", self.local_port), family=socket.AF_INET
+                )
+        except OSError as exc:
+            inbound = self.kind == "udpin" or isinstance(exc, socket.gaierror)
+            raise _bind_error(exc, spec, self.host if inbound else "0.0.0.0",
+                              self.port if self.kind == "udpin" else self.local_port) from None
         self._transport = transport
         self._event("opened", f"{self.kind} local {self.local_address}")
 
@@ -562,38 +568,91 @@ class _FdTransport(Transport):
         return len(self._txbuf)
 
 
-def _holders(device: str) -> list[int]:
-    """Pids with ``device`` open, from /proc/*/fd (those this user may read)."""
-    try:
-        real = os.path.realpath(device)
-        pids = []
-        for entry in os.scandir("/proc"):
-            if not entry.name.isdigit():
-                continue
-            try:
-                if any(os.path.realpath(f.path) == real for f in os.scandir(f"/proc/{entry.name}/fd")):
-                    pids.append(int(entry.name))
-            except OSError:
-                continue
-        return pids
-    except OSError:
-        return []
+class LinkOpenError(OSError):
+    """A refused bind or open, said in one line naming the link and the fix (its errno kept; ``str`` is the line
+    alone, without "[Errno N]")."""
+
+    def __str__(self) -> str:
+        return self.strerror or super().__str__()
+
+
+_LINK_ERRORS: dict = {}
+
+
+def _link_error(err: int, msg: str) -> OSError:
+    """A :class:`LinkOpenError` that is also the OSError subclass of ``err`` (FileNotFoundError for ENOENT, ...)."""
+    base = type(OSError(err, msg))
+    cls = _LINK_ERRORS.get(base)
+    if cls is None:
+        cls = _LINK_ERRORS[base] = (LinkOpenError if base is OSError
+                                     else type("LinkOpenError", (LinkOpenError, base), {}))
+    return cls(err, msg)
+
+
+def _bind_error(exc: OSError, spec: str, host: str, port: int) -> OSError:
+    """A refused bind as one line naming the link, the cause and the fix (issue #25 rows 13, 15;
+    :mod:`nrd.link.port_owner`): the holder of a busy port, an address of another host, a name that does not
+    resolve, a privileged port.  The errno is kept."""
+    from . import port_owner
+
+    if isinstance(exc, socket.gaierror):
+        return _link_error(errno.EADDRNOTAVAIL, f"{spec}: cannot resolve the host name {host!r} ({exc.strerror}); "
+                                                "give an IP address (udpin:0.0.0.0:PORT listens on every interface, "
+                                                "udpout:IP:PORT sends to one autopilot) or fix the name")
+    if exc.errno == errno.EADDRINUSE:
+        try:
+            ip = socket.gethostbyname(host)
+        except OSError:
+            ip = host
+        holders, sockets, unreadable = port_owner.udp_port_holders(ip, port)
+        return _link_error(exc.errno, port_owner.port_busy_message(spec, port, holders, sockets, unreadable))
+    if exc.errno == errno.EADDRNOTAVAIL:
+        return _link_error(exc.errno, port_owner.not_local_message(spec, host))
+    if exc.errno == errno.EACCES and 0 < port < 1024:
+        return _link_error(exc.errno, f"{spec}: port {port} is privileged (below 1024) and needs root; use a port of "
+                                  "1024 or more (PX4 SITL's offboard port is 14540)")
+    return _link_error(exc.errno, f"{spec}: cannot bind {host}:{port} ({exc.strerror or exc})")
+
+
+def _device_error(exc: OSError, device: str) -> OSError:
+    """A refused open of a serial device as one line naming the device and the fix (issue #25 rows 13, 15)."""
+    from . import port_owner
+
+    if exc.errno == errno.ENOENT:
+        msg = (f"{device}: no such serial device; check the name (ls /dev/serial/by-id/ lists the plugged-in ones) "
+               "and the cable")
+    elif exc.errno == errno.EACCES:
+        msg = (f"{device}: permission denied; add this user to the device's group (ls -l {device}; usually dialout: "
+               "sudo usermod -aG dialout $USER, then log in again)")
+    elif exc.errno == errno.EBUSY:  # TIOCEXCL set by the program that has it open
+        holders, unreadable = port_owner.device_holders(device, os.getpid(), skip_pty_creator=False)
+        msg = port_owner.device_busy_message(device, holders, unreadable, "in exclusive mode, TIOCEXCL")
+    else:
+        msg = f"{device}: cannot open the serial device ({exc.strerror or exc})"
+    return _link_error(exc.errno, msg)
 
 
 def _exclusive(fd: int, device: str) -> None:
     """One program per serial port: an advisory ``flock`` (what pyserial's ``exclusive=True`` takes, so MAVProxy
-    and friends see it too) and TIOCEXCL (the kernel then refuses further opens, except to root).  A held port
-    closes ``fd`` and raises EBUSY naming the holders."""
+    and friends see it too), no other process with the device open (/proc, :func:`nrd.link.port_owner.device_holders`:
+    ``cat``, ``screen`` or a GCS take no lock, and root passes TIOCEXCL) and TIOCEXCL (the kernel then refuses
+    further opens, except to root).  A held port closes ``fd`` and raises EBUSY naming the holders."""
     import fcntl
+
+    from . import port_owner
 
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
-        pids = _holders(device)
-        who = f"pid {', '.join(map(str, pids))}" if pids else "another process"
-        raise OSError(errno.EBUSY, f"{device} is held by {who} (an exclusive lock): one program per serial "
-                                   "port; stop it first (another nrd: nrd kill), or pick another device") from None
+        holders, unreadable = port_owner.device_holders(device, skip_pty_creator=False)
+        raise _link_error(errno.EBUSY, port_owner.device_busy_message(device, holders, unreadable,
+                                                                        "an exclusive lock")) from None
+    holders, unreadable = port_owner.device_holders(device, os.getpid()) if os.isatty(fd) else ([], 0)
+    if holders:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+        raise _link_error(errno.EBUSY, port_owner.device_busy_message(device, holders, unreadable))
     if 136 <= os.major(os.fstat(fd).st_rdev) <= 143:
         return  # a PTY slave (sitl_mock's, tests'): its master side may have to reopen it; the flock is enough
     try:
@@ -620,13 +679,20 @@ class SerialTransport(_FdTransport):
         return (self.device, self.baud)
 
     def _open_fd(self) -> int:
-        fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
+        try:
+            fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
+        except OSError as exc:
+            raise _device_error(exc, self.device) from None
         _exclusive(fd, self.device)
         try:
             configure_raw(fd, self.baud)
         except (termios.error, ValueError) as exc:
             os.close(fd)
             err = exc.args[0] if isinstance(exc, termios.error) and exc.args else errno.ENOTTY
+            if err == errno.ENOTTY:
+                raise _link_error(err, f"{self.device}: not a serial port (a tty), cannot set raw mode at {self.baud} "
+                                   "baud; give the autopilot's serial device, e.g. /dev/ttyAMA0:921600 or "
+                                   "/dev/serial/by-id/...:57600") from None
             raise OSError(err, f"{self.device}: cannot set raw mode at {self.baud} baud ({exc})") from None
         return fd
 
