@@ -21,17 +21,28 @@ NatNet rules used (NatNet SDK 3.x/4.x, what the library parses):
   HighResClockFrequency), so f is measured from the frames themselves: ticks of
   mid-exposure against ``timestamp`` over >= 0.5 s (``clock_hz`` in the config
   overrides it).  Until then frames carry no latency report.
+
+Server pinning (issue #25): the library reads its two UDP sockets (commands, data; the data socket joins the
+multicast group with ``multicast: true``) and would decode a datagram from anyone.  Each socket here admits only
+the server (:class:`ServerPin`): datagrams from the configured server's IP (``pose.address``), on the command socket
+from its command port, the data port its NAT_SERVERINFO reports or Motive's default (command port + 1), on the
+data socket from the first port of it that streams; any other sender's
+datagrams are dropped undecoded and counted (``counters['foreign_dropped']``, the summary's ``mocap``), the first
+from each address said in an event ``mocap_foreign_dropped``.  A host name that does not resolve pins the first
+sender.
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+import socket
+from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from nrd.pose.mocap import MocapPoseSource, MocapSample, PoseSourceError
 
-__all__ = ["NatNetPoseSource", "DEFAULT_PORT", "parse_address"]
+__all__ = ["NatNetPoseSource", "DEFAULT_PORT", "ServerPin", "parse_address", "resolve_ip", "server_data_port"]
 
 #: Motive's NatNet command port
 DEFAULT_PORT = 1510
@@ -46,6 +57,75 @@ def parse_address(address: str, default_port: int, what: str) -> tuple[str, int]
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise PoseSourceError(f"{what} address {address!r}: expected HOST or HOST:PORT, e.g. 192.168.1.10:{default_port}")
     return host, int(port)
+
+
+def resolve_ip(host: str) -> Optional[str]:
+    """The IPv4 address of ``host``, or None when it does not resolve (then the first sender is pinned)."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return None
+
+
+@dataclass
+class ServerPin:
+    """Which sender is the motion-capture server on one socket; pure.  ``host``: the configured server's IP (None:
+    the first sender's); ``ports``: the server's ports admitted on this socket (empty: the first that answers from
+    ``host`` is pinned)."""
+
+    host: Optional[str] = None
+    ports: set = field(default_factory=set)
+    dropped: int = 0
+    dropped_by_addr: dict = field(default_factory=dict)  #: the first 16 addresses refused -> datagrams
+
+    def admit(self, addr) -> bool:
+        """True for the server's datagrams; False (counted) for anyone else's."""
+        if self.host is None:
+            self.host = addr[0]
+        if addr[0] == self.host:
+            if not self.ports:
+                self.ports.add(int(addr[1]))
+            if addr[1] in self.ports:
+                return True
+        self.dropped += 1
+        if addr in self.dropped_by_addr or len(self.dropped_by_addr) < 16:
+            self.dropped_by_addr[addr] = self.dropped_by_addr.get(addr, 0) + 1
+        return False
+
+
+#: NAT_SERVERINFO (message 1): 4 header bytes, application name 256, two versions 4 + 4, the high-resolution clock
+#: frequency u64, then the data port u16 (NatNet >= 3)
+_NAT_SERVERINFO = 1
+_DATA_PORT_AT = 4 + 256 + 4 + 4 + 8
+
+
+def server_data_port(data: bytes) -> Optional[int]:
+    """The data port a NAT_SERVERINFO reports, or None (another message, or too short: NatNet < 3)."""
+    if len(data) >= _DATA_PORT_AT + 2 and int.from_bytes(data[0:2], "little") == _NAT_SERVERINFO:
+        return int.from_bytes(data[_DATA_PORT_AT:_DATA_PORT_AT + 2], "little") or None
+    return None
+
+
+def _pinned_client_class(natnet: Any, source: "NatNetPoseSource") -> type:
+    """The library's client with its socket read replaced by one that asks ``source`` whom to admit first."""
+    from natnet.packet_buffer import PacketBuffer
+
+    class PinnedNatNetClient(natnet.NatNetClient):
+        # the library's own name-mangled reader (NatNetClient.__process_socket), same signature
+        def _NatNetClient__process_socket(self, in_socket, recv_buffer_size: int = 64 * 1024,
+                                          send_keep_alive: bool = False) -> bool:
+            if send_keep_alive:
+                self.send_request(self.NAT_KEEPALIVE)
+            try:
+                data, addr = in_socket.recvfrom(recv_buffer_size)
+            except (BlockingIOError, socket.timeout):
+                return False
+            if not data or not source._admit(in_socket, addr, data):
+                return False
+            self._NatNetClient__process_message(PacketBuffer(data))
+            return True
+
+    return PinnedNatNetClient
 
 
 class NatNetPoseSource(MocapPoseSource):
@@ -71,6 +151,8 @@ class NatNetPoseSource(MocapPoseSource):
         self._first = asyncio.Event()
         self._tick0: Optional[tuple[float, int]] = None  # (timestamp s, mid-exposure ticks) of the first frame
         self._hz = self.clock_hz
+        self.counters["foreign_dropped"] = 0  # datagrams from anyone but the server (module docstring)
+        self._pins: dict[int, ServerPin] = {}  # per socket (its fileno): the server's address on it
 
     async def start(self) -> None:
         if self._client is not None:
@@ -81,8 +163,9 @@ class NatNetPoseSource(MocapPoseSource):
             raise PoseSourceError("pose.source natnet needs the natnet client library: pip install 'nrd[natnet]'") \
                 from None
         self._loop = asyncio.get_running_loop()
-        client = natnet.NatNetClient(server_ip_address=self.host, local_ip_address=self.local_address,
-                                     command_port=self.port, use_multicast=self.multicast)
+        self._server_ip = resolve_ip(self.host)
+        client = _pinned_client_class(natnet, self)(server_ip_address=self.host, local_ip_address=self.local_address,
+                                                    command_port=self.port, use_multicast=self.multicast)
         client.on_data_description_received_event.handlers.append(self._on_descriptions)
         client.on_data_frame_received_event.handlers.append(self._on_frame)
         try:
@@ -126,6 +209,29 @@ class NatNetPoseSource(MocapPoseSource):
             await loop.run_in_executor(None, client.shutdown)
 
     # --- the library's threads -----------------------------------------------------------------------
+
+    def _admit(self, sock: Any, addr, data: bytes = b"") -> bool:
+        """The library's reader asks: is this datagram the server's (module docstring)?  The first socket read is
+        the command socket (``connect`` waits on it): Motive answers from its command port and may stream from its
+        data port (NAT_SERVERINFO's, and Motive's default, command port + 1); the data socket (multicast) pins the
+        first port of the server that streams."""
+        key = sock.fileno()
+        pin = self._pins.get(key)
+        if pin is None:
+            pin = self._pins[key] = ServerPin(self._server_ip, set() if self._pins else {self.port, self.port + 1})
+        if pin.admit(addr):
+            data_port = server_data_port(data)
+            if data_port is not None:
+                pin.ports.add(data_port)
+            return True
+        self.counters["foreign_dropped"] += 1
+        if pin.dropped_by_addr.get(addr) == 1 and self._loop is not None:
+            self._loop.call_soon_threadsafe(self._foreign, addr, pin.host, sorted(pin.ports))
+        return False
+
+    def _foreign(self, addr, host, ports) -> None:
+        self._event("mocap_foreign_dropped", self.clock.now(), sender=f"{addr[0]}:{addr[1]}",
+                    server=f"{host}:{'/'.join(map(str, ports))}")
 
     def _on_descriptions(self, descs: Any) -> None:
         bodies = {str(rb.name): int(rb.id_num) for rb in getattr(descs, "rigid_bodies", ()) if rb.name is not None}

@@ -12,6 +12,11 @@ QTM RT rules used (QTM RT protocol documentation, what qtm-rt implements):
 * The RT stream carries no latency report (QTM shows its real-time latency in its
   status bar): ``pose.processing_latency_s`` is added to the capture-to-receive time
   measured from the stamps (:mod:`nrd.pose.capture_clock`).
+
+Server pinning (issue #25): the frames come over the one TCP connection nrd opened to the configured server
+(``stream_frames`` without the ``udp`` option), so no other sender can put a frame into the stream; ``server`` is
+that connection's peer (checked against ``pose.address`` once connected), and ``counters['foreign_dropped']``
+stays 0 here (it counts what NatNet's UDP sockets drop: :mod:`nrd.pose.natnet_source`).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from typing import Any, Optional
 
 from nrd.core.frames import quat_from_rotmat_colmajor
 from nrd.pose.mocap import MocapPoseSource, MocapSample, PoseSourceError
-from nrd.pose.natnet_source import parse_address
+from nrd.pose.natnet_source import parse_address, resolve_ip
 
 __all__ = ["QtmPoseSource", "DEFAULT_PORT", "body_names"]
 
@@ -54,6 +59,8 @@ class QtmPoseSource(MocapPoseSource):
         self._conn = None
         self._index: Optional[int] = None
         self._first = asyncio.Event()
+        self.server: Optional[tuple] = None  #: the connected peer (module docstring)
+        self.counters["foreign_dropped"] = 0
 
     async def start(self) -> None:
         if self._conn is not None:
@@ -73,6 +80,13 @@ class QtmPoseSource(MocapPoseSource):
                                   "is the address right (--pose qtm:HOST[:PORT], 22223 = little-endian)?")
         self._conn = conn
         try:
+            transport = getattr(getattr(conn, "_protocol", None), "transport", None)
+            peer = transport.get_extra_info("peername") if transport is not None else None
+            self.server = tuple(peer[:2]) if peer else None
+            want = resolve_ip(self.host)
+            if self.server is not None and want is not None and self.server != (want, self.port):
+                raise PoseSourceError(f"QTM at {self.host}:{self.port}: the connection went to "
+                                      f"{self.server[0]}:{self.server[1]}, not the configured server")
             xml = await conn.get_parameters(["6d"])
             names = body_names(xml.decode("utf-8", "replace") if isinstance(xml, bytes) else str(xml))
             if self.body not in names:
