@@ -20,23 +20,28 @@ from tests.e2e.test_sitl_endpoint import _Background, _free_udp_port, quick_boot
 pytestmark = pytest.mark.slow
 
 
+def arm_over_udp(port: int, mock: SitlMock) -> None:
+    """Arm ``mock`` (streaming to udpin ``port``) as a GCS would, and let go of the port."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        assert conn.wait_heartbeat(timeout=5) is not None
+        time.sleep(0.6)  # past the quick boot's standby
+        conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not mock.armed:
+            time.sleep(0.02)
+        assert mock.armed
+    finally:
+        conn.close()
+
+
 def test_kill_over_the_link_resends_until_a_heartbeat_says_disarmed(quick_boot):  # noqa: F811
     port = _free_udp_port()
     mock = SitlMock("sih_quadx", quick_boot)
     endpoint = MockEndpoint(mock, EndpointConfig(transport="udp", local_port=0, remote_host="127.0.0.1",
                                                  remote_port=port))
     with _Background(endpoint, duration_s=30.0):
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-        try:
-            assert conn.wait_heartbeat(timeout=5) is not None
-            time.sleep(0.6)  # past the quick boot's standby
-            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            deadline = time.monotonic() + 3.0
-            while time.monotonic() < deadline and not mock.armed:
-                time.sleep(0.02)
-            assert mock.armed
-        finally:
-            conn.close()
+        arm_over_udp(port, mock)
         result = force_disarm(f"udpin:127.0.0.1:{port}", timeout_s=5.0)
     assert result.disarmed and result.text.startswith("DISARMED") and not mock.armed, result
     assert result.ack == 0 and result.target == (1, 1) and result.sends >= 1

@@ -16,14 +16,13 @@ import threading
 import time
 
 import pytest
-from pymavlink import mavutil
-
 from nrd.app.killswitch import CONFIRM_HEARTBEATS, KillEvidence, force_disarm
 from nrd.link.codec import MavCodec
 from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.sim import SitlMock
 
 from .test_fuzz import _Autopilot
+from .test_kill import arm_over_udp
 from .test_sitl_endpoint import _free_udp_port, quick_boot  # noqa: F401 - the fixture
 
 pytestmark = pytest.mark.slow
@@ -67,17 +66,7 @@ def test_kill_pins_the_autopilot_and_ignores_a_disarmed_forger(quick_boot):  # n
     ap.start()
     forger = _DisarmedForger(port)
     try:
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-        try:
-            assert conn.wait_heartbeat(timeout=5) is not None
-            time.sleep(0.6)  # past the quick boot's standby
-            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-            deadline = time.monotonic() + 3.0
-            while time.monotonic() < deadline and not mock.armed:
-                time.sleep(0.02)
-            assert mock.armed
-        finally:
-            conn.close()
+        arm_over_udp(port, mock)
         out = {}
         killer = threading.Thread(target=lambda: out.setdefault("r", force_disarm(f"udpin:127.0.0.1:{port}",
                                                                                   timeout_s=5.0)))
