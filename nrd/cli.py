@@ -13,6 +13,7 @@ import sys
 from typing import Sequence
 
 from nrd import __version__
+from nrd.bench.cli_args import duration_s, log_root, seconds, seed
 from nrd.core.config import ConfigError
 
 __all__ = ["main", "build_parser"]
@@ -164,11 +165,12 @@ def _add_bench_timing_parsers(bench_sub) -> None:
                                           "(UDP 127.0.0.1 against sitl_mock) at 100, 250, 500 Hz")
     p.add_argument("--rate", type=_rate_hz, nargs="+", default=None, metavar="HZ",
                    help="loop rates to fly (default 100 250 500; allowed 10..500)")
-    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time per rate, s (default from config)")
+    p.add_argument("--duration", type=duration_s, default=None, help="tracking time per rate, s (default from config)")
     p.add_argument("--traj", default=None, choices=names, metavar="NAME", help="trajectory (default lemniscate)")
     p.add_argument("--quick", action="store_true", help="the first rate only, a short hover (CI)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--log-root", type=log_root, default=None,
+                   help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
                    help="loop schedule (default: the config's loop.schedule): fixed deadlines, or a tick per new pose")
@@ -181,15 +183,16 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p.set_defaults(func=_cmd_bench_loop)
 
     p = bench_sub.add_parser("sim", help="lockstep real-time factor of a 30 s mission (target >= 20x)")
-    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default 30)")
+    p.add_argument("--duration", type=duration_s, default=None, help="tracking time, s (default 30)")
     p.add_argument("--repeat", type=_positive_int, default=None, help="missions flown; the median counts (default 3)")
     p.add_argument("--traj", default="lemniscate", choices=names, metavar="NAME", help="trajectory (default lemniscate)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s) (default realistic)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed (default 1)")
     p.add_argument("--profile", action="store_true", help="also profile one run: where the time goes")
     p.add_argument("--quick", action="store_true", help="one short mission (CI)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--log-root", type=log_root, default=None,
+                   help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_bench_sim)
 
@@ -197,8 +200,8 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p.add_argument("--out", default="bench_out/sweep", help="output directory (default bench_out/sweep)")
     p.add_argument("--quick", action="store_true", help="two alphas on the circle, 8 s tracking (CI)")
     p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time per run, s (default from config)")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--duration", type=duration_s, default=None, help="tracking time per run, s (default from config)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
     p.add_argument("--keep-logs", action="store_true", help="keep the flight logs under OUT/runs")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -310,10 +313,11 @@ def _add_bench_variants_parser(bench_sub) -> None:
     p.add_argument("--out", default="bench_out/variants", help="output directory (default bench_out/variants)")
     p.add_argument("--quick", action="store_true", help="2 rows, 2 conditions, 8 s tracking (CI)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml; its nr_plus section)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--log-root", type=log_root, default=None,
+                   help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const="docs/benchmarks.md", default=None, metavar="PATH",
                    help="put the tables into PATH (default docs/benchmarks.md) between its variants markers")
     p.set_defaults(func=_cmd_bench_variants)
@@ -324,11 +328,12 @@ def _add_bench_paper_parser(bench_sub) -> None:
     p.add_argument("--out", default="bench_out/paper", help="output directory (default bench_out/paper)")
     p.add_argument("--quick", action="store_true", help="2 rows, 8 s tracking, 3 s transient (CI)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s), comma-separated (default realistic)")
     p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config, one parameter set for all rows (default configs/sim.yaml)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--log-root", type=log_root, default=None,
+                   help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const="docs/benchmarks.md", default=None, metavar="PATH",
                    help="also write the Markdown report (default PATH docs/benchmarks.md; full run only)")
     p.set_defaults(func=_cmd_bench_paper)
@@ -562,14 +567,14 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--traj", default="lemniscate", choices=names, metavar="NAME",
                    help="trajectory (nrd trajectories lists them; default lemniscate)")
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
-    p.add_argument("--duration", type=_positive_float, default=None, help="tracking time, s (default from config)")
+    p.add_argument("--duration", type=duration_s, default=None, help="tracking time, s (default from config)")
     p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
     p.add_argument("--controller", default=None, choices=CONTROLLER_NAMES, metavar="NAME",
                    help="; ".join(f"{n}: {controller_help(n)}" for n in CONTROLLER_NAMES)
                         + " (default: the config's loop.controller, nr in the shipped configs)")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (sim, or fly without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated")
-    p.add_argument("--log-root", default="runs", help="directory for flight logs (default ./runs)")
+    p.add_argument("--log-root", type=log_root, default="runs", help="directory for flight logs (default ./runs)")
     p.add_argument("--schedule", choices=("deadline", "pose"), default=None,
                    help="loop schedule: fixed-rate deadlines (default) or one tick per new pose (lowest latency)")
     p.add_argument("--takeover", action="store_true",
@@ -608,12 +613,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_sim = sub.add_parser("sim", help="fly a mission in lockstep with sitl_mock, faster than real time")
     _add_mission_flags(p_sim)
-    p_sim.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    p_sim.add_argument("--seed", type=seed, default=None, help="random seed (default: the scenario's)")
     p_sim.set_defaults(func=_cmd_sim)
 
     p_kill = sub.add_parser("kill", help="force-disarm the vehicle now (in flight too)")
     p_kill.add_argument("--connect", default=None, help="send the command over this link instead of signalling the daemon")
-    p_kill.add_argument("--timeout", type=_positive_float, default=3.0,
+    p_kill.add_argument("--timeout", type=seconds(0.1, 3600.0), default=3.0,
                         help="--connect: seconds to keep re-sending until PX4 confirms (default 3)")
     p_kill.add_argument("--pid", type=int, default=None, help="signal only this daemon (default: every running one)")
     p_kill.add_argument("--signing-key-file", default=None, metavar="PATH",
@@ -653,7 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_bc = bench_sub.add_parser("controller", help="time one full controller step (linear and nonlinear predictor, "
                                                           "nr-plus)")
     p_bc.add_argument("--iterations", type=_positive_int, default=20000, help="steps timed for the linear predictor")
-    p_bc.add_argument("--seed", type=int, default=1)
+    p_bc.add_argument("--seed", type=seed, default=1)
     p_bc.add_argument("--json", action="store_true", help="print one JSON object")
     p_bc.set_defaults(func=_cmd_bench_controller)
     _add_bench_paper_parser(bench_sub)

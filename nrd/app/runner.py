@@ -486,6 +486,24 @@ def _preexec(then: Optional[Callable[[], None]]):
     return both
 
 
+_DISK_FULL_BYTES = 1 << 20  #: less free space than this on the log disk, and a mock with no output: the disk did it
+
+
+def mock_exit_text(lines: list, rc, run_dir: Path, free_bytes: Optional[int]) -> str:
+    """What an early exit of the embedded mock says: its last output line, or its exit code.  When that output could
+    not be written (none, and under 1 MiB free) or is itself ENOSPC, the log root is named with the errno and the
+    fix: the mock is not at fault (issue #25 row 15: it read "the embedded sitl_mock exited (1): exit code 1")."""
+    last = lines[-1] if lines else f"exit code {rc}"
+    nospace = "No space left on device" in last or "Errno 28" in last
+    if not nospace and (lines or free_bytes is None or free_bytes >= _DISK_FULL_BYTES):
+        return last
+    root = Path(run_dir).parent
+    free = "" if free_bytes is None else f", {free_bytes} bytes free"
+    return (f"{last}: the log root {root} is full (ENOSPC, No space left on device{free}): the mock could not "
+            f"write its output in {Path(run_dir).name}, not the mock's fault; free space there or pass --log-root "
+            "DIR on another disk")
+
+
 class EmbeddedMock:
     """The built-in sitl_mock as a child process on 127.0.0.1, sending to our port (PX4 SITL's convention).
 
@@ -515,13 +533,18 @@ class EmbeddedMock:
         self.failure: Optional[str] = None
 
     def last_error(self) -> str:
-        """The last non-empty line of the mock's output (its error message), or its exit code."""
+        """The last non-empty line of the mock's output (its error message), or its exit code; a full log disk is
+        said as such (:func:`mock_exit_text`)."""
         try:
             lines = [ln.strip() for ln in self.log_path.read_text(errors="replace").splitlines() if ln.strip()]
         except OSError:
             lines = []
-        rc = self.proc.poll()
-        return lines[-1] if lines else f"exit code {rc}"
+        try:
+            st = os.statvfs(self.log_path.parent)
+            free = st.f_bavail * st.f_frsize
+        except OSError:
+            free = None
+        return mock_exit_text(lines, self.proc.poll(), self.log_path.parent, free)
 
     async def mocap_address(self, timeout_s: float = 15.0, poll_s: float = 0.05) -> str:
         """HOST:PORT of the mock's motion-capture server, from the line it prints when it is up."""

@@ -759,13 +759,14 @@ def _cmd(args) -> int:
 def add_parser(bench_sub) -> None:
     """Register ``nrd bench aggressive`` on the ``bench`` subparsers (called by :func:`nrd.cli.build_parser`)."""
     from nrd.cli import _positive_float, _positive_int
+    from nrd.bench.cli_args import seed
 
     p = bench_sub.add_parser("aggressive", help="the paper's trajectories at shrinking periods with the vehicle's own "
                                                 "limits (nr, nr-plus, px4-ff) until infeasible")
     p.add_argument("--out", default="bench_out/aggressive", help="output directory (default bench_out/aggressive)")
     p.add_argument("--quick", action="store_true", help="2 trajectories x 2 periods x 3 controllers, 5 s tracking (CI)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every run (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s), comma-separated (default realistic)")
     p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml); its limits are replaced "

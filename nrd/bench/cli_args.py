@@ -1,11 +1,73 @@
-"""argparse types shared by the ``nrd bench`` commands (one error line each, exit 2 through argparse)."""
+"""argparse types shared by the ``nrd`` commands (one error line each naming the flag, the value and what is allowed,
+exit 2 through argparse; issue #25 row 15)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
+from pathlib import Path
 
-__all__ = ["worker_count", "default_workers", "add_matrix_arguments"]
+__all__ = ["worker_count", "default_workers", "add_matrix_arguments", "duration_s", "seed", "seconds", "log_root",
+           "SEED_MAX"]
+
+SEED_MAX = 2**32 - 1  #: numpy's SeedSequence and sitl_mock's scenario seeds take 0..2^32-1 (sim.seed's range too)
+
+
+def _number(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    return v
+
+
+def seconds(lo: float, hi: float, what: str = ""):
+    """An argparse type: seconds in ``lo..hi``; the error gives the value and the range (``what`` says whose)."""
+    def parse(text: str) -> float:
+        v = _number(text)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise argparse.ArgumentTypeError(f"{v:g} s is out of range; allowed: {lo:g}..{hi:g} s{what}")
+        return v
+    return parse
+
+
+def duration_s(text: str) -> float:
+    """``--duration S``: the tracking time overrides ``mission.default_duration_s``, so it takes that key's range
+    (read from the field: one source); a larger one used to fail deep in the sampler naming its ``dt_s``."""
+    import dataclasses
+
+    from nrd.app.config import MissionConfig
+
+    lo, hi = next(f for f in dataclasses.fields(MissionConfig) if f.name == "default_duration_s").metadata["range"][:2]
+    return seconds(lo, hi, ", the range of mission.default_duration_s")(text)
+
+
+def seed(text: str) -> int:
+    """``--seed N``: a whole number 0..2^32-1 (a negative one used to fail in numpy: "expected non-negative integer",
+    naming no flag)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number; give a seed 0..{SEED_MAX}") from None
+    if not 0 <= n <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{n} is out of range; allowed: a whole number 0..{SEED_MAX}")
+    return n
+
+
+def log_root(text: str) -> str:
+    """``--log-root DIR``: a directory (created when missing); an existing file is refused before anything starts
+    (it used to be "File exists" from mkdir, or "[Errno 20] Not a directory: 'FILE/service'")."""
+    p = Path(text)
+    if p.exists() and not p.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a directory; pass a directory (nrd creates it "
+                                         "when it is missing)")
+    for parent in p.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{text}: {parent} is a file, not a directory; pass a directory")
+            break
+    return text
 
 
 def worker_count(text: str) -> int:
@@ -31,11 +93,12 @@ def add_matrix_arguments(p: argparse.ArgumentParser, name: str, *, quick_cells: 
     p.add_argument("--out", default=f"bench_out/{name}", help=f"output directory (default bench_out/{name})")
     p.add_argument("--quick", action="store_true", help=f"{quick_cells} cells, {quick_s:g} s tracking (CI)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--seed", type=int, default=1, help="random seed, the same for every flight (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every flight (default 1)")
     p.add_argument("--cells", default=None, help="comma-separated cell keys (default: all, or the quick set)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
     p.add_argument("--workers", type=worker_count, default=None,
                    help="flights in parallel processes (default: one per core)")
-    p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
+    p.add_argument("--log-root", type=log_root, default=None,
+                   help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--write-docs", nargs="?", const=doc, default=None, metavar="PATH",
                    help=f"also write PATH (default {doc}) and PATH's _results.json (full run only)")

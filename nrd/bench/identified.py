@@ -217,12 +217,14 @@ def _cmd(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
+    from nrd.bench.cli_args import duration_s, seed
+
     p = bench_sub.add_parser("identified", help="nrd identify on a perturbed airframe: identified numbers vs "
                                                 "truth, and nr-plus flown with them vs the nominal numbers")
     p.add_argument("--out", default="bench_out/identified", help="output directory (configs, logs)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario (default realistic)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.add_argument("--duration", type=float, default=20.0, help="tracking time of each flight, s (default 20)")
+    p.add_argument("--seed", type=seed, default=1, help="random seed (default 1)")
+    p.add_argument("--duration", type=duration_s, default=20.0, help="tracking time of each flight, s (default 20)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--write-docs", action="store_true", help="write docs/identify.md")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -129,12 +129,12 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench mocap [--duration S] [--workers N] [--cells K,...] [--json] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import worker_count
+    from nrd.bench.cli_args import duration_s, seed, worker_count
 
     p = bench_sub.add_parser("mocap", help="mocap poses (NatNet, QTM; velocity filter vs PX4's) against PX4's "
                                            "ODOMETRY, RMSE against sitl_mock's truth (issue #13)")
-    p.add_argument("--duration", type=float, default=20.0, help="tracking time per mission, s (default 20)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=duration_s, default=20.0, help="tracking time per mission, s (default 20)")
+    p.add_argument("--seed", type=seed, default=1)
     p.add_argument("--workers", type=worker_count, default=1, help="flights in parallel processes (default 1)")
     p.add_argument("--cells", default=None, help=f"comma-separated: {', '.join(CELLS)} (default all)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")

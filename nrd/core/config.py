@@ -37,12 +37,13 @@ T = TypeVar("T")
 class ConfigError(ValueError):
     """A configuration value is missing, unknown, mistyped or out of range."""
 
-    def __init__(self, source: str, key: str, problem: str):
+    def __init__(self, source: str, key: str | None, problem: str):
         self.source = source
-        self.key = key
+        self.key = key or ""
         self.problem = problem
         where = f"{source}: " if source else ""
-        super().__init__(f"{where}{key or '<top level>'}: {problem}")
+        # key None: the problem is the file itself (missing, a directory), not its content
+        super().__init__(f"{where}{problem}" if key is None else f"{where}{key or '<top level>'}: {problem}")
 
 
 def bounded(
@@ -293,8 +294,14 @@ _StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _c
 def load_yaml(path: str | Path, cls: type[T], *, section: str | None = None) -> T:
     """Read a YAML file (optionally one top-level ``section``) into ``cls``."""
     p = Path(path)
+    if p.is_dir():  # issue #25 row 15: it said "file not found"
+        names = sorted(q.name for q in p.iterdir() if q.suffix in (".yaml", ".yml") and q.is_file())
+        hint = (f"pass one of its YAML files: {', '.join(str(p / n) for n in names[:12])}"
+                + (f" (and {len(names) - 12} more)" if len(names) > 12 else "")) if names else \
+            "it holds no .yaml file; pass the path of a YAML file"
+        raise ConfigError(str(p), None, f"is a directory, not a config file; {hint}")
     if not p.is_file():
-        raise ConfigError(str(p), "", "file not found; pass the path of an existing YAML file")
+        raise ConfigError(str(p), None, "file not found; pass the path of an existing YAML file")
     try:
         data = yaml.load(p.read_text(encoding="utf-8"), Loader=_StrictLoader)  # noqa: S506 (safe loader)
     except yaml.YAMLError as exc:

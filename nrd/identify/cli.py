@@ -74,6 +74,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub) -> None:
+    from nrd.bench.cli_args import log_root, seed
+
     p = sub.add_parser("identify", help="fly a short identification mission and write the vehicle's config "
                                         "(hover thrust, rate-loop and thrust lags, drag)")
     p.add_argument("--connect", default=None, help="MAVLink link (default: the built-in sitl_mock on 127.0.0.1)")
@@ -88,7 +90,7 @@ def add_parser(sub) -> None:
     p.add_argument("--lockstep", action="store_true", help="sitl_mock in-process, faster than real time")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (no --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s) (no --connect)")
-    p.add_argument("--seed", type=int, default=None, help="--lockstep: random seed")
-    p.add_argument("--log-root", default="runs", help="flight logs (default ./runs)")
+    p.add_argument("--seed", type=seed, default=None, help="--lockstep: random seed")
+    p.add_argument("--log-root", type=log_root, default="runs", help="flight logs (default ./runs)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_identify)

@@ -123,6 +123,7 @@ def format_status(a: dict) -> str:
 
 def add_parsers(sub) -> None:
     """``serve`` and ``ctl`` under the ``nrd`` subcommands."""
+    from nrd.bench.cli_args import log_root
     from nrd.controllers.registry import CONTROLLER_NAMES
     from nrd.trajectories import list_trajectories, trajectory_aliases
 
@@ -131,7 +132,7 @@ def add_parsers(sub) -> None:
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
     p.add_argument("--connect", default=None, help="MAVLink link (default: link.connect, else the built-in "
                                                    "sitl_mock on 127.0.0.1)")
-    p.add_argument("--log-root", default="runs", help="run directories and the service's events (default ./runs)")
+    p.add_argument("--log-root", type=log_root, default="runs", help="run directories and the service's events (default ./runs)")
     p.add_argument("--socket", default=None, help="control socket path (default: service.control_socket, "
                                                   "$RUNTIME_DIRECTORY/ctl.sock, nrd's runtime directory)")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (without --connect)")

@@ -260,9 +260,9 @@ def test_table_marks_aborts_and_defaults():
 @pytest.mark.parametrize("argv,needle", [
     (["bench", "loop", "--rate", "5"], "outside the loop's allowed range 10..500 Hz"),
     (["bench", "loop", "--rate", "abc"], "is not a number"),
-    (["bench", "loop", "--duration", "-2"], "must be a positive finite number"),
+    (["bench", "loop", "--duration", "-2"], "-2 s is out of range; allowed: 0.1..3600 s"),
     (["bench", "sim", "--repeat", "0"], "positive whole number"),
-    (["bench", "sim", "--duration", "nan"], "must be a positive finite number"),
+    (["bench", "sim", "--duration", "nan"], "nan s is out of range; allowed: 0.1..3600 s"),
     (["bench", "sweep", "--workers", "0"], "positive whole number"),
     (["bench", "sweep", "--workers", "two"], "is not a whole number"),
     (["bench", "loop", "--stress", "-1"], "must be 0 or more"),

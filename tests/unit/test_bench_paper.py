@@ -117,7 +117,7 @@ def test_runs_are_deterministic_given_the_seed(quick, tmp_path):
     [
         (["--workers", "0"], "positive whole number"),
         (["--workers", "two"], "is not a whole number"),
-        (["--seed", "x"], "invalid int value"),
+        (["--seed", "x"], "'x' is not a whole number"),
         (["--nosuch"], "unrecognized arguments"),
     ],
 )
