@@ -122,7 +122,7 @@ guard:
   max_command_gap_s: 0.25        # last setpoint sent older than this -> abort and land (PX4 COM_OF_LOSS_T is 1 s)
   min_rate_fraction: 0.5         # setpoints sent per rate_window_s below this fraction of loop.rate_hz -> abort and land
   rate_window_s: 1.0             # window of that achieved-rate check (late ticks alone never abort: nrd.flight.guard)
-  mode_lost_heartbeats: 2        # consecutive non-OFFBOARD HEARTBEATs (armed) before nrd stops commanding
+  mode_lost_heartbeats: 2        # HEARTBEATs >= 0.5 s apart of an armed non-OFFBOARD mode, held 1.1 s: nrd stops commanding
   heartbeat_timeout_s: 3.0       # autopilot HEARTBEAT (1 Hz) older than this -> exit safely
   battery_low_pct: 20.0          # remaining charge below this -> return to the start and land
   rc_offboard_channel: 5         # RC channel of the offboard switch (1-based)
