@@ -49,8 +49,31 @@ def runtime_dir() -> Path:
 
 
 def link_key(connect: str) -> str:
-    """A file name for a connection string (``udpin:0.0.0.0:14540`` -> ``udpin_0.0.0.0_14540``)."""
-    key = re.sub(r"[^A-Za-z0-9._-]+", "_", connect).strip("_.")
+    """A file name for the link a connection string names, one per link whatever its spelling (issue #25 row 13):
+    udpin by its port (``udpin_14540``: Linux refuses two binds of one port that cover one address, so 0.0.0.0,
+    127.0.0.1 and localhost are one link), udpout by its resolved destination (``udpout_127.0.0.1_14580`` for
+    localhost too: two daemons would both stream to that autopilot), a serial device by its real path (a
+    /dev/serial/by-id link is its tty); anything else as spelled."""
+    canon = connect
+    try:
+        from nrd.link.connection import parse_connection
+
+        spec = parse_connection(connect)
+    except ValueError:
+        spec = None
+    if spec is not None and spec.kind == "udpin" and spec.port:
+        canon = f"udpin:{spec.port}"
+    elif spec is not None and spec.kind == "udpout":
+        import socket
+
+        try:
+            host = socket.gethostbyname(spec.host)
+        except OSError:
+            host = spec.host
+        canon = f"udpout:{host}:{spec.port}"
+    elif spec is not None and spec.kind == "serial":
+        canon = f"serial:{os.path.realpath(spec.device)}"
+    key = re.sub(r"[^A-Za-z0-9._-]+", "_", canon).strip("_.")
     return key[:120] or "link"
 
 
@@ -113,10 +136,13 @@ class DaemonLock:
         if not _flock(fd):
             os.close(fd)
             rec = _read_record(self.record_path)
-            who = (f"nrd pid {rec.pid} (since {time.strftime('%H:%M:%S', time.localtime(rec.t_start_unix))}, "
-                   f"logging to {rec.log_dir or '?'})") if rec is not None else "another nrd that is starting"
-            raise LinkBusy(f"{self.connect} is in use by {who}: one daemon per link. Stop it first (nrd kill "
-                           "force-disarms every running daemon; Ctrl-C in its terminal lands it) or use another link")
+            who = (f"nrd pid {rec.pid} on {rec.connect} (since "
+                   f"{time.strftime('%H:%M:%S', time.localtime(rec.t_start_unix))}, logging to {rec.log_dir or '?'})"
+                   ) if rec is not None else "another nrd that is starting"
+            kill = f"nrd kill --pid {rec.pid}" if rec is not None else "nrd kill"
+            raise LinkBusy(f"{self.connect} is in use by {who}: one daemon per link, in any spelling of it. Stop it "
+                           f"first ({kill} force-disarms it; Ctrl-C in its terminal lands it; an nrd serve takes "
+                           "missions through nrd ctl) or use another link")
         self._fd = fd
 
     def publish(self, log_dir: str = "") -> None:

@@ -15,6 +15,7 @@ import time
 
 import pytest
 
+from nrd.app.runtime import running_daemons
 from nrd.cli import main
 from nrd.link.port_owner import parse_proc_net_udp
 
@@ -44,7 +45,7 @@ def first_daemon(tmp_path, monkeypatch):
                              "--duration", "2", "--log-root", str(tmp_path / "first")],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     deadline = time.monotonic() + 10.0
-    while not _bound(port):
+    while not (_bound(port) and proc.pid in [r.pid for r in running_daemons()[0]]):
         assert proc.poll() is None and time.monotonic() < deadline, "the first daemon did not bind its port"
         time.sleep(0.05)
     yield port, proc
@@ -63,17 +64,19 @@ def _one_error_line(capsys) -> str:
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "localhost"])
 def test_a_second_daemon_on_the_same_port_in_another_spelling_names_the_first(first_daemon, host, tmp_path, capsys):
+    """The link's lock is keyed by the port (nrd.app.runtime.link_key), so the second stops before binding."""
     port, proc = first_daemon
     spec = f"udpin:{host}:{port}"
     assert main(["fly", "--connect", spec, "--duration", "2", "--log-root", str(tmp_path / "second")]) == 2
     line = _one_error_line(capsys)
-    for needle in (spec, f"UDP port {port}", f"127.0.0.1:{port}", f"pid {proc.pid}", "nrd fly --connect",
-                   f"nrd kill --pid {proc.pid}", "another port"):
+    for needle in (spec, f"nrd pid {proc.pid} on udpin:127.0.0.1:{port}", "one daemon per link, in any spelling",
+                   f"nrd kill --pid {proc.pid}", "another link"):
         assert needle in line, line
     assert proc.poll() is None  # the first daemon is untouched
 
 
 def test_kill_over_a_link_a_daemon_holds_says_to_signal_the_daemon(first_daemon, capsys):
+    """nrd kill --connect takes no lock (it must act even beside a hung daemon): the refused bind names the holder."""
     port, proc = first_daemon
     assert main(["kill", "--connect", f"udpin:0.0.0.0:{port}", "--timeout", "0.5"]) == 2
     line = _one_error_line(capsys)
