@@ -20,6 +20,7 @@ import asyncio
 import json
 import os
 import socket
+import stat
 import time
 from pathlib import Path
 from typing import Callable, Mapping, Optional
@@ -70,7 +71,16 @@ class ControlServer:
         self.requests = 0
 
     async def start(self) -> None:
-        """Listen; a stale socket file (nobody answers) is replaced, a live one is an error naming it."""
+        """Listen; a stale socket file (nobody answers) is replaced, a live one is an error naming it, and anything
+        else at the path is never touched (it unlinked any file there: as root ``--socket /etc/passwd`` deleted it)."""
+        try:
+            mode = self.path.lstat().st_mode
+        except OSError:
+            mode = None
+        if mode is not None and not stat.S_ISSOCK(mode):
+            raise OSError(f"the control socket path {self.path} exists and is not a socket (a "
+                          f"{'directory' if stat.S_ISDIR(mode) else 'symlink' if stat.S_ISLNK(mode) else 'file'}); "
+                          "nrd leaves it alone: pass --socket NEW_PATH or set service.control_socket")
         if self.path.exists() or self.path.is_symlink():
             if _answers(self.path):
                 raise OSError(f"another nrd serve answers on {self.path}; stop it first (systemctl stop nrd@...) "

@@ -112,3 +112,26 @@ def test_a_mock_that_dies_of_a_full_log_root_is_not_blamed(tmp_path):
     assert mock_exit_text([], 1, tmp_path / "run", free_bytes=10**9) == "exit code 1"
     assert "--log-root" in mock_exit_text(["OSError: [Errno 28] No space left on device"], 1, tmp_path / "run",
                                           free_bytes=10**9)
+
+
+def test_a_control_socket_path_that_is_a_file_is_refused_and_the_file_kept(tmp_path):
+    """``nrd serve --socket FILE`` unlinked FILE as a "stale socket" and served there: as root, ``--socket
+    /etc/passwd`` deleted /etc/passwd (found probing serve's flags for this row).  Only a socket is replaced."""
+    import asyncio
+
+    from nrd.service.control import ControlServer
+
+    f = tmp_path / "precious.txt"
+    f.write_text("keep me")
+
+    async def start():
+        server = ControlServer(f, lambda request: {})
+        try:
+            await server.start()
+        finally:
+            await server.close()
+
+    with pytest.raises(OSError, match="exists and is not a socket") as exc:
+        asyncio.run(start())
+    assert str(f) in str(exc.value) and "--socket" in str(exc.value)
+    assert f.read_text() == "keep me"
