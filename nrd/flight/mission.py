@@ -20,8 +20,8 @@ Phases (PX4_MAVLINK.md "Entering OFFBOARD, arming, leaving"):
     FORCE_DISARM the kill: MAV_CMD_COMPONENT_ARM_DISARM (400, 0, 21196), re-sent every
                  ``FORCE_DISARM_RESEND_S`` once refused or given up (``FORCE_DISARM_ACCEPTED_WAIT_S``
                  after an ACCEPTED: the HEARTBEAT is 1 Hz), until a HEARTBEAT received after it
-                 says disarmed (at most ``FORCE_DISARM_WAIT_S``), then DONE: the summary's
-                 ``disarmed`` is PX4's word, not a guess
+                 says disarmed; DONE once that disarm is held over time (at most ``FORCE_DISARM_WAIT_S``):
+                 the summary's ``disarmed`` is PX4's word, not a guess
     LAND         MAV_CMD_NAV_LAND (21); PX4 lands in place.  Left only once a HEARTBEAT confirms a
                  landing mode (AUTO.LAND; not PX4's failsafe AUTO.RTL, which climbs first) or the
                  vehicle is on the ground;
@@ -533,14 +533,16 @@ class Mission:
         elif ph in (Phase.FORCE_DISARM, Phase.DISARM):
             hb = vehicle.heartbeat
             what = "force disarm" if ph == Phase.FORCE_DISARM else "disarm on the ground"
-            if hb is not None and not hb.armed and getattr(hb, "t_recv", t) > self.t_phase:
+            seen = hb is not None and not hb.armed and getattr(hb, "t_recv", t) > self.t_phase
+            if seen and _disarm_held(vehicle, t):  # a disarmed HEARTBEAT since the command, and the disarm held
                 self._go(t, Phase.DONE, f"{what} confirmed by a HEARTBEAT")
             elif t - self.t_phase > FORCE_DISARM_WAIT_S:
                 if ph == Phase.DISARM:
                     self._fail(t, f"the disarm on the ground was not confirmed within {FORCE_DISARM_WAIT_S:g} s",
                                "exit")
-                self._go(t, Phase.DONE, f"{what} not confirmed by a HEARTBEAT within {FORCE_DISARM_WAIT_S:g} s")
-            elif _answered(self._pending) and t - self._disarm_sent_t >= (
+                self._go(t, Phase.DONE, f"{what} not confirmed by a HEARTBEAT within {FORCE_DISARM_WAIT_S:g} s"
+                                        + (" (reported, not held over time)" if seen else ""))
+            elif not seen and _answered(self._pending) and t - self._disarm_sent_t >= (
                     FORCE_DISARM_ACCEPTED_WAIT_S if getattr(self._pending, "result", None) == MavResult.ACCEPTED
                     else FORCE_DISARM_RESEND_S):
                 self.events.append((t, "resend", "FORCE_DISARM" if self._force_disarm else "DISARM",

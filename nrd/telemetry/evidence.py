@@ -10,8 +10,10 @@ The rule (:class:`HeldValue`), over the reports of one message stream in order o
 * a **run** is the reports since the last one with a different value (that one *contradicts* the run and starts a
   new one);
 * a report counts as a new **piece** of evidence only if it arrived at least :data:`SPACING_S` after the run's
-  last counted piece; closer ones are part of that piece (a **burst**: counted in :attr:`HeldValue.burst_reports`,
-  itself suspicious, since PX4 never sends a HEARTBEAT less than a period after the last);
+  last counted piece; closer ones are part of that piece;
+* a report less than half the stream's own period (``period_s``: HEARTBEAT 1 s, EXTENDED_SYS_STATE 0.2 s) after
+  the one before is a **burst** (counted in :attr:`HeldValue.burst_reports` and :attr:`HeldValue.bursts`): itself
+  suspicious, the autopilot never sends that fast;
 * the run's value is **held** with ``n`` pieces at time ``t`` (:meth:`HeldValue.held`) when the run has at least
   ``n`` pieces, the first and the last of them at least ``(n - 1) x`` :data:`SPAN_PER_PIECE_S` apart, and the run
   has gone uncontradicted until ``t`` for at least ``(n - 1) x`` :data:`RUN_PER_PIECE_S`.
@@ -62,15 +64,18 @@ class HeldValue:
     believed at a time; :meth:`believed` is the last value held with :data:`DEFAULT_PIECES` (None before any).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, period_s: float = 1.0) -> None:
+        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s must be a positive number of seconds, got {period_s!r}")
+        self.burst_s = 0.5 * float(period_s)  #: reports closer than this to the one before are a burst
         self.value: Any = None  #: the latest report's value (the current run's)
         self.since_t: float = -math.inf  #: arrival of the run's first report
         self.last_t: float = -math.inf  #: arrival of the latest report
         self.pieces: list[float] = []  #: arrival times of the run's counted pieces (the first ones and the last)
         self.reports = 0  #: reports in the run
-        self.burst_reports = 0  #: reports of the run merged into a piece (closer than SPACING_S)
+        self.burst_reports = 0  #: reports of the run in bursts (closer than burst_s to the one before)
         self.contradictions = 0  #: runs ended by a different value before they were held
-        self.bursts = 0  #: reports ever merged into a piece (all runs): suspicious
+        self.bursts = 0  #: reports ever in bursts (all runs): suspicious
         self._believed: Any = None  # the last value held by an earlier run
         self._last_piece_t = -math.inf
 
@@ -81,6 +86,11 @@ class HeldValue:
         if not math.isfinite(t):
             return
         t = max(t, self.last_t)
+        if self.reports and t - self.last_t < self.burst_s:
+            self.bursts += 1
+            burst = True
+        else:
+            burst = False
         if self.reports == 0 or value != self.value:
             if self.reports:
                 if self.held(self.value, DEFAULT_PIECES, t):
@@ -91,19 +101,17 @@ class HeldValue:
             self.since_t = t
             self.pieces = [t]
             self.reports = 1
-            self.burst_reports = 0
+            self.burst_reports = int(burst)
             self._last_piece_t = t
         else:
             self.reports += 1
+            self.burst_reports += burst
             if t - self._last_piece_t >= SPACING_S:
                 self._last_piece_t = t
                 if len(self.pieces) < _MAX_PIECES:
                     self.pieces.append(t)
                 else:
                     self.pieces[-1] = t
-            else:
-                self.burst_reports += 1
-                self.bursts += 1
         self.last_t = t
 
     def held(self, value: Any, pieces: int = DEFAULT_PIECES, t: float = math.inf) -> bool:

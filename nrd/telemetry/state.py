@@ -274,8 +274,8 @@ class VehicleState:
         self.heartbeat: Optional[Heartbeat] = None
         self.landed_state: Optional[LandedState] = None
         #: the armed bit and ON_GROUND or not, each held over time (nrd.telemetry.evidence)
-        self.armed_evidence = HeldValue()
-        self.landed_evidence = HeldValue()
+        self.armed_evidence = HeldValue(period_s=1.0)  # PX4's HEARTBEAT: 1 Hz
+        self.landed_evidence = HeldValue(period_s=0.2)  # EXTENDED_SYS_STATE: 5 Hz (reference recording, section 1)
         self.battery: Optional[Battery] = None
         self.rc_channels: Optional[RcChannels] = None
         #: every recent RC_CHANNELS as (its time_boot_ms, the RcChannels), and how many were received: a reader
@@ -307,8 +307,8 @@ class VehicleState:
             "ignored_no_target": 0,
             "foreign_heartbeats": 0,
             "autopilot_reboots": 0,  # its time since boot went back (nrd.telemetry.boot); the guard ends the mission
-            "heartbeat_bursts": 0,  # HEARTBEATs closer than half PX4's 1 Hz period to the last (nrd.telemetry.evidence)
-            "landed_bursts": 0,  # EXTENDED_SYS_STATEs likewise
+            "heartbeat_bursts": 0,  # HEARTBEATs < 0.5 s after the last: faster than PX4's 1 Hz (nrd.telemetry.evidence)
+            "landed_bursts": 0,  # EXTENDED_SYS_STATEs < 0.1 s after the last: faster than PX4's 5 Hz
             "autopilot_clock_steps": 0,  # its clock fell behind ours at once (nrd.telemetry.autopilot_clock)
             "malformed": 0,
             "poses": 0,  # accepted poses of the authoritative source (the pose_* counters below: its rejections)

@@ -32,7 +32,15 @@ def test_a_burst_never_holds_however_many_and_however_long_after(t0, offsets, la
     ev = _feed(HeldValue(), [(t0 + o, False) for o in sorted(offsets)])
     assert not ev.held(False, 2, t0 + SPAN_PER_PIECE_S + later)
     assert ev.suspected(False, 2, t0 + later) and ev.believed(t0 + later) is None
-    assert ev.bursts == sum(1 for _ in offsets) - len(ev.pieces)
+    times = [t0 + o for o in sorted(offsets)]
+    assert ev.bursts == sum(1 for a, b in zip(times, times[1:]) if b - a < 0.5)  # faster than half a 1 s period
+
+
+def test_a_stream_at_its_own_rate_is_no_burst_and_faster_is():
+    ess = _feed(HeldValue(period_s=0.2), [(0.2 * k, True) for k in range(30)])  # EXTENDED_SYS_STATE, 5 Hz
+    assert ess.bursts == 0 and ess.held(True, 2, 1.2) and not ess.held(True, 2, 1.0)
+    ess.observe(5.81, True)  # 10 ms after the last
+    assert ess.bursts == 1
 
 
 @settings(max_examples=200, deadline=None)

@@ -91,7 +91,8 @@ def test_a_third_signal_force_disarms(tmp_path):
     # the summary's word is PX4's: the mission waited for a HEARTBEAT that says disarmed (issue #14: it said false)
     assert s["disarmed"] is True
     done = [e for e in ev if e["kind"] == "phase" and e["phase"] == "done"]
-    assert done[-1]["note"] == "force disarm confirmed by a HEARTBEAT" and done[-1]["t"] - kill["t"] <= 1.1
+    # held over time (#25 row 2: the summary says what PX4 reported consistently): 1.1-2.1 s after the first
+    assert done[-1]["note"] == "force disarm confirmed by a HEARTBEAT" and done[-1]["t"] - kill["t"] <= 2.2
 
 
 def test_summary_is_checkpointed_at_each_phase_change(tmp_path):

@@ -238,7 +238,8 @@ def test_row3_a_burst_of_loiter_heartbeats_is_one_piece_of_evidence_and_counted(
     m, _ = _fly(px4, 40.0, hook=burst, guard=guard)
     assert len(t0) == 10
     assert guard.latched is None and m.outcome == "completed", (guard.latched, m.abort_reason)
-    assert px4.state.counters["heartbeat_bursts"] >= 9
+    # all ten within 0.5 s of a HEARTBEAT (the real one 0.3 s before the first); the 5 Hz EXTENDED_SYS_STATE: none
+    assert px4.state.counters["heartbeat_bursts"] == 10 and px4.state.counters["landed_bursts"] == 0
 
 
 def test_row3_a_real_switch_out_of_offboard_is_acted_on_within_the_stated_time_and_named():
