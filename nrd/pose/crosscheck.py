@@ -50,7 +50,8 @@ Rules, in order (each rejection is counted under its name, :data:`REJECTIONS`):
 **Conflict.**  :data:`CONFLICT_COUNT` rejections within :data:`CONFLICT_WINDOW_S` (a run: a second sender
 interleaved with PX4's, 10 % of a 100 Hz stream; isolated reordered or corrupt frames are counted, nothing more),
 or rule 2's unconfirmed reset, set :attr:`OdometryCrossCheck.conflict` (the first reason, kept) and count
-``pose_conflicts``; the guard reads it (kind ``pose_conflict``: PX4 holds on its own estimate, then lands).
+``pose_conflicts``; the guard reads it (kind ``pose_conflict``: PX4 holds on its own estimate, then lands; before
+take-off the preflight refuses naming it).  It ends after :data:`CONFLICT_CLEAR_S` without a rejection.
 On every nominal flight (sitl_mock, real PX4 SITL's recording) no frame is rejected.
 """
 
@@ -66,7 +67,7 @@ from nrd.pose.source import REORDER_HOLD_S
 
 __all__ = ["OdometryCrossCheck", "Verdict", "REJECTIONS", "COUNTERS", "motion_residual_m", "motion_bound_m",
            "MAX_AHEAD_S", "ACCEL_MAX_MPS2", "POS_NOISE_M", "MATCH_MAX_DT_S", "ATT_MATCH_DT_S", "ATT_NOISE_RAD",
-           "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "RESET_CONFIRM_S", "MAX_RESET_STEP", "REF_WINDOW_S"]
+           "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "CONFLICT_CLEAR_S", "RESET_CONFIRM_S", "MAX_RESET_STEP", "REF_WINDOW_S"]
 
 MAX_AHEAD_S = 0.1
 REF_WINDOW_S = 1.0
@@ -78,6 +79,9 @@ ATT_NOISE_RAD = 0.1
 ATT_MATCH_DT_S = 0.004
 CONFLICT_COUNT = 10
 CONFLICT_WINDOW_S = 1.0
+#: a conflict ends after this long without a rejection (an idle ``nrd serve`` may fly again; in flight the guard
+#: has latched it)
+CONFLICT_CLEAR_S = 10.0
 RESET_CONFIRM_S = 0.3
 MAX_RESET_STEP = 5
 #: a reset "does not jump" only judged against a frame at most this much older (the recording's: 24-40 ms)
@@ -120,8 +124,9 @@ def motion_bound_m(dt_s: float) -> float:
 
 def motion_residual_m(p0: Vec3, v0: Vec3, t0: float, p1: Vec3, v1: Vec3, t1: float) -> float:
     """max over the axes of |p1 - p0 - (v0 + v1) (t1 - t0) / 2| (rule 4)."""
-    dt = t1 - t0
-    return max(abs(p1[i] - p0[i] - 0.5 * (v0[i] + v1[i]) * dt) for i in range(3))
+    h = 0.5 * (t1 - t0)
+    return max(abs(p1[0] - p0[0] - (v0[0] + v1[0]) * h), abs(p1[1] - p0[1] - (v0[1] + v1[1]) * h),
+               abs(p1[2] - p0[2] - (v0[2] + v1[2]) * h))
 
 
 def _quat_angle(a: Sequence[float], b: Sequence[float]) -> float:
@@ -155,21 +160,25 @@ class OdometryCrossCheck:
         #: over PX4's clock / MAX_AHEAD_S): how close a nominal flight comes to a false positive (< 1: none)
         self.largest: dict[str, float] = {"ahead": -math.inf, "motion": 0.0, "lpn": 0.0, "attitude": 0.0}
         self._last: Optional[_Sample] = None  # the last used frame
-        self._used: deque = deque(maxlen=64)  # recently used frames, for a late LOCAL_POSITION_NED
-        self._lpn: deque = deque(maxlen=64)
-        self._att: deque = deque(maxlen=64)
+        self._used: deque = deque(maxlen=16)  # recently used frames, for a late LOCAL_POSITION_NED
+        self._lpn: deque = deque(maxlen=16)
+        self._att: deque = deque(maxlen=16)
         self._refs: deque = deque()  # (t_recv, stamp - t_recv) of the other stamped messages
         self._rejections: deque = deque()  # receive times of recent rejections
         self._pending: Optional[_Sample] = None  # an unconfirmed reset: the newest frame with the new counter
         self._pending_since: float = math.nan
+        self._evidence_t: float = -math.inf  # the last rejection or conflict while in conflict
 
     # ------------------------------------------------------------------ the other streams
 
     def _ref(self, t_recv: float, stamp: float) -> None:
+        """Keep the window's running maximum of stamp - t_recv (a monotonic deque: each entry beats every later
+        one's offset, so the first is the maximum)."""
         refs = self._refs
-        refs.append((t_recv, stamp - t_recv))
-        while refs and refs[0][0] < t_recv - REF_WINDOW_S:
-            refs.popleft()
+        off = stamp - t_recv
+        while refs and refs[-1][1] <= off:
+            refs.pop()
+        refs.append((t_recv, off))
 
     def on_local_position(self, t_recv: float, stamp_s: float, pos: Vec3, vel: Vec3) -> None:
         """A LOCAL_POSITION_NED of the autopilot (time_boot_ms * 1e-3)."""
@@ -178,7 +187,9 @@ class OdometryCrossCheck:
         s = _Sample(float(t_recv), float(stamp_s), tuple(map(float, pos)), tuple(map(float, vel)))
         self._ref(s.t_recv, s.stamp)
         self._lpn.append(s)
-        for u in self._used:  # a frame already used that this sample contradicts
+        for u in reversed(self._used):  # a frame already used that this sample contradicts (newest first)
+            if u.stamp < s.stamp - MATCH_MAX_DT_S:
+                break
             if abs(u.stamp - s.stamp) <= MATCH_MAX_DT_S and not self._consistent(u, s):
                 self._reject(s.t_recv, "lpn_contradicts")
                 break
@@ -196,9 +207,11 @@ class OdometryCrossCheck:
     def px4_now_s(self, t_recv: float) -> Optional[float]:
         """Rule 1's estimate of PX4's clock at local time ``t_recv`` (None: no reference)."""
         est = None
-        refs = [off for t, off in self._refs if t >= t_recv - REF_WINDOW_S]
+        refs = self._refs
+        while refs and refs[0][0] < t_recv - REF_WINDOW_S:
+            refs.popleft()
         if refs:
-            est = max(refs) + t_recv
+            est = refs[0][1] + t_recv
         ts = self.timesync
         if ts is not None and getattr(ts, "converged", False):
             try:
@@ -214,9 +227,9 @@ class OdometryCrossCheck:
 
     def _nearest(self, buf: deque, stamp: float, t_recv: float, within: float = MATCH_MAX_DT_S) -> Optional[_Sample]:
         best = None
-        for s in buf:
-            if t_recv - s.t_recv > _STREAM_ON_S:
-                continue
+        for s in reversed(buf):  # newest first; the stream's stamps rise, so stop once they are too early
+            if s.stamp < stamp - within or t_recv - s.t_recv > _STREAM_ON_S:
+                break
             d = abs(s.stamp - stamp)
             if d <= within and (best is None or d < abs(best.stamp - stamp)):
                 best = s
@@ -234,6 +247,8 @@ class OdometryCrossCheck:
                 count: bool = True) -> Verdict:
         if count:
             self.counters[reason] = self.counters.get(reason, 0) + 1
+        if self.conflict is not None:
+            self._evidence_t = t_recv
         if not run:
             return Verdict(False, reason, detail)
         rej = self._rejections
@@ -249,8 +264,14 @@ class OdometryCrossCheck:
 
     def _declare(self, t_recv: float, reason: str) -> None:
         self.counters["pose_conflicts"] += 1
+        self._evidence_t = t_recv
         if self.conflict is None:
             self.conflict, self.conflict_t = reason, t_recv
+
+    def _expire(self, t_recv: float) -> None:
+        """A conflict ends after CONFLICT_CLEAR_S without a rejection (the guard has latched it in flight)."""
+        if self.conflict is not None and t_recv - self._evidence_t > CONFLICT_CLEAR_S:
+            self.conflict = self.conflict_t = None
 
     def _confirm_pending(self, t_recv: float) -> None:
         """An unconfirmed reset: believed once LOCAL_POSITION_NED shows it, a conflict after RESET_CONFIRM_S."""
@@ -274,6 +295,7 @@ class OdometryCrossCheck:
             return _USE
         s = _Sample(float(t_recv), float(stamp_s), tuple(map(float, pos)), tuple(map(float, vel)),
                     tuple(map(float, quat_wxyz)), tuple(map(float, omega)), int(reset_counter))
+        self._expire(s.t_recv)
         self._confirm_pending(s.t_recv)
         # 1. ahead of PX4's clock
         now = self.px4_now_s(s.t_recv)

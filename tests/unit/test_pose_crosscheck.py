@@ -287,3 +287,26 @@ def test_the_conflict_counts_reach_the_summary_counters():
     assert v.counters["pose_conflicts"] >= 1  # summary.json's vehicle_state is these counters
     largest = v.sources["px4"].crosscheck.largest
     assert all(math.isfinite(x) and x < 1.0 for x in largest.values()), largest
+
+
+def test_a_conflict_ends_after_ten_clean_seconds_and_preflight_then_passes():
+    """An idle ``nrd serve`` keeps one state cache: the conflict refuses take-off while the forgery goes on and
+    for CONFLICT_CLEAR_S (10 s) after the last rejection, then the clean stream may fly again."""
+    real = px4_link(seconds=14.0)
+    attack = forged(real, start_s=1.0)
+    attack = [m for m in attack if m[1].time_usec * 1e-6 < 2.0 + 0.3]  # the forger stops after 1 s
+    clock = FakeClock(T0)
+    v = VehicleState(clock)
+    assert v.update(heartbeat(), T0)
+    seen = []
+    for t, msg, _ in sorted(real + attack, key=lambda m: m[0]):
+        clock.t = t
+        v.update(msg, t)
+        if msg.get_type() == "ODOMETRY":
+            v.update(heartbeat(), t)
+            seen.append((t, Guard().pose_conflict(v)))
+    during = [c for t, c in seen if T0 + 1.2 < t < T0 + 2.0 + 10.0 - 0.05]
+    after = [c for t, c in seen if t > T0 + 2.0 + 10.0 + 0.05]
+    assert during and all(c is not None for c in during)
+    assert after and all(c is None for c in after)
+    assert not any(p.startswith("pose: pose source") for p in Guard().preflight(clock.t, v))
