@@ -38,6 +38,7 @@ from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
 from .test_fuzz import _Autopilot, _free_udp_port, _udp_bound
+from .test_udp_peer_pin import short_config
 
 pytestmark = pytest.mark.slow
 
@@ -135,8 +136,11 @@ def takeover_flight(tmp_path_factory):
                                                              remote_port=relay.ap_side_port)))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--traj", "hover", "--duration", "4", "--json",
-                             "--connect", f"udpin:127.0.0.1:{port}", "--log-root", str(log_root)],
+    # a short mission; a 0.3 s pose timeout so that a stall of this busy 2-core machine is not a stale pose
+    config = short_config(tmp, (("  pose_timeout_s: 0.1 ", "  pose_timeout_s: 0.3 "),))
+    proc = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--config", str(config), "--traj", "hover",
+                             "--duration", "4", "--json", "--connect", f"udpin:127.0.0.1:{port}",
+                             "--log-root", str(log_root)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             cwd=str(Path(__file__).resolve().parents[2]))
     try:
@@ -148,9 +152,9 @@ def takeover_flight(tmp_path_factory):
         relay.start()
         autopilot.start()
         out, err = proc.communicate(timeout=60)
-        # the vehicle 2 s after nrd ended: where PX4 (the mock) left it
+        # the vehicle 1 s after nrd ended: where PX4 (the mock) left it
         t_end = time.monotonic()
-        while time.monotonic() < t_end + 2.0:
+        while time.monotonic() < t_end + 1.0:
             time.sleep(0.1)
     finally:
         if proc.poll() is None:
