@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 from nrd import __version__
-from nrd.bench.cli_args import duration_s, log_root, seconds, seed
+from nrd.bench.cli_args import duration_s, log_root, period_s, seconds, seed
 from nrd.core.config import ConfigError
 
 __all__ = ["main", "build_parser"]
@@ -568,7 +568,7 @@ def _add_mission_flags(p: argparse.ArgumentParser) -> None:
                    help="trajectory (nrd trajectories lists them; default lemniscate)")
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
     p.add_argument("--duration", type=duration_s, default=None, help="tracking time, s (default from config)")
-    p.add_argument("--period", type=_positive_float, default=None, help="trajectory period, s (its speed)")
+    p.add_argument("--period", type=period_s, default=None, help="trajectory period, s (its speed; 0.1..3600)")
     p.add_argument("--controller", default=None, choices=CONTROLLER_NAMES, metavar="NAME",
                    help="; ".join(f"{n}: {controller_help(n)}" for n in CONTROLLER_NAMES)
                         + " (default: the config's loop.controller, nr in the shipped configs)")
@@ -599,7 +599,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p_traj = sub.add_parser("trajectories", help="list the built-in reference trajectories")
-    p_traj.add_argument("--period", type=_positive_float, default=None, help="override every period (s)")
+    p_traj.add_argument("--period", type=period_s, default=None, help="override every period (s; 0.1..3600)")
     p_traj.add_argument("--mass", type=_positive_float, default=1.69, help="vehicle mass for thrust/tilt (kg)")
     p_traj.add_argument("--json", action="store_true", help="machine-readable output")
     p_traj.set_defaults(func=_cmd_trajectories)

@@ -8,8 +8,8 @@ import math
 import os
 from pathlib import Path
 
-__all__ = ["worker_count", "default_workers", "add_matrix_arguments", "duration_s", "seed", "seconds", "log_root",
-           "SEED_MAX"]
+__all__ = ["worker_count", "default_workers", "add_matrix_arguments", "duration_s", "period_s", "seed", "seconds",
+           "log_root", "SEED_MAX"]
 
 SEED_MAX = 2**32 - 1  #: numpy's SeedSequence and sitl_mock's scenario seeds take 0..2^32-1 (sim.seed's range too)
 
@@ -41,6 +41,13 @@ def duration_s(text: str) -> float:
 
     lo, hi = next(f for f in dataclasses.fields(MissionConfig) if f.name == "default_duration_s").metadata["range"][:2]
     return seconds(lo, hi, ", the range of mission.default_duration_s")(text)
+
+
+def period_s(text: str) -> float:
+    """``--period S``: a trajectory's period, 0.1..3600 s.  Its ramp-in lasts one period, so a period longer than the
+    longest mission (``--duration``'s 3600 s) is never flown; 1e12 used to fly a near-standing reference, 1e300 to
+    fail in the sampler naming its ``dt_s``.  Too fast a period is preflight's to refuse, naming the limit."""
+    return seconds(0.1, 3600.0, ", one period of the trajectory (its ramp-in is one period too)")(text)
 
 
 def seed(text: str) -> int:

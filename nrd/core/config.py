@@ -300,6 +300,9 @@ def load_yaml(path: str | Path, cls: type[T], *, section: str | None = None) -> 
                 + (f" (and {len(names) - 12} more)" if len(names) > 12 else "")) if names else \
             "it holds no .yaml file; pass the path of a YAML file"
         raise ConfigError(str(p), None, f"is a directory, not a config file; {hint}")
+    if p.exists() and not p.is_file():
+        raise ConfigError(str(p), None, "is not a regular file (a device, a FIFO or a socket); pass the path of a "
+                                        "YAML file")
     if not p.is_file():
         raise ConfigError(str(p), None, "file not found; pass the path of an existing YAML file")
     try:

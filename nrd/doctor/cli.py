@@ -16,25 +16,17 @@ from typing import Any, Optional
 __all__ = ["add_parser", "cmd_doctor", "render"]
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive number of seconds")
-    return v
-
-
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``doctor`` to ``subparsers`` (its ``func`` is :func:`cmd_doctor`)."""
+    from nrd.bench.cli_args import seconds
+
     p = subparsers.add_parser("doctor", help="check PX4's parameters, the link and the vehicle against the config "
                                              "(read-only: never arms or commands)")
     p.add_argument("--connect", default=None, help="MAVLink connection (default: the config's link.connect, else the "
                                                    "built-in sitl_mock)")
     p.add_argument("--config", default=None, help="YAML config (default: configs/sim.yaml)")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object")
-    p.add_argument("--timeout", type=_positive, default=8.0, help="wait this long for the HEARTBEAT, s (default 8)")
+    p.add_argument("--timeout", type=seconds(0.1, 3600.0), default=8.0, help="wait this long for the HEARTBEAT, s (default 8)")
     p.add_argument("--vehicle", default=None, help="sitl_mock vehicle (without --connect)")
     p.add_argument("--scenario", default=None, help="sitl_mock scenario(s), comma-separated (without --connect)")
     p.set_defaults(func=cmd_doctor)

@@ -29,7 +29,7 @@ def test_trajectories_table_and_json(capsys):
 @pytest.mark.parametrize(
     "argv,needle",
     [
-        (["trajectories", "--period", "-1"], "must be a positive finite number"),
+        (["trajectories", "--period", "-1"], "-1 s is out of range; allowed: 0.1..3600 s"),
         (["trajectories", "--mass", "abc"], "is not a number"),
         (["bench", "controller", "--iterations", "0"], "positive whole number"),
         (["nosuchcommand"], "invalid choice"),

@@ -42,6 +42,10 @@ def _run(argv) -> int:
     (["bench", "sim", "--seed", "-1", "--quick"], ["--seed", "-1"]),
     (["bench", "faults", "--seed", "-1", "--quick"], ["--seed", "-1"]),
     (["kill", "--connect", "udpin:127.0.0.1:1", "--timeout", "1e9"], ["--timeout", "1e+09 s", "3600"]),
+    (["doctor", "--connect", "udpin:127.0.0.1:1", "--timeout", "1e9"], ["--timeout", "1e+09 s", "3600"]),
+    (["trajectories", "--period", "1e300"], ["--period", "1e+300 s", "3600"]),
+    (["sim", "--period", "1e12"], ["--period", "1e+12 s", "3600"]),
+    (["fly", "--period", "1e12"], ["--period", "1e+12 s", "3600"]),
 ])
 def test_out_of_range_flags_name_the_flag_the_value_and_the_range(argv, needles, capsys):
     assert _run(argv) == 2
@@ -74,6 +78,12 @@ def test_a_config_directory_is_named_with_its_yaml_files(tmp_path, capsys):
     assert _run(["fly", "--config", str(empty)]) == 2
     line = _error_line(capsys)
     assert "is a directory" in line and "no .yaml file" in line, line
+
+
+def test_a_config_that_is_not_a_regular_file_is_named(capsys):
+    assert _run(["sim", "--config", "/dev/null"]) == 2
+    line = _error_line(capsys)
+    assert "/dev/null: is not a regular file" in line and "file not found" not in line, line
 
 
 @pytest.mark.parametrize("device,needles", [
