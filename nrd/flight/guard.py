@@ -109,7 +109,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from nrd.core.config import ConfigError, bounded, check_ranges
 from nrd.core.numeric import all_finite
-from nrd.telemetry.evidence import SPACING_S, HeldValue
+from nrd.telemetry.evidence import HeldValue
 
 __all__ = [
     "GuardConfig",
@@ -425,8 +425,8 @@ class Guard:
         if (expect_offboard and hb is not None and bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
                 and ev.held(True, c.mode_lost_heartbeats, t)):
             out.append(("mode_lost", (f"PX4 reports mode {hb.mode_name} while armed, not OFFBOARD: {ev.reports} "
-                                      f"HEARTBEATs over {ev.last_t - ev.since_t:.2f} s ({len(ev.pieces)} >= "
-                                      f"{SPACING_S:g} s apart{self._burst_note(ev)}): PX4 no longer takes nrd's "
+                                      f"HEARTBEATs over {ev.last_t - ev.since_t:.2f} s, none saying OFFBOARD for "
+                                      f"{t - ev.since_t:.2f} s{self._burst_note(ev)}: PX4 no longer takes nrd's "
                                       "setpoints")))
         boot = getattr(vehicle, "boot", None)
         reboots = getattr(boot, "reboots", None) or ()
@@ -468,7 +468,7 @@ class Guard:
 
     @staticmethod
     def _burst_note(ev: HeldValue) -> str:
-        return f"; {ev.burst_reports} more within {SPACING_S:g} s of another, a burst" if ev.burst_reports else ""
+        return f" ({ev.burst_reports} of them < {ev.burst_s:g} s after another: a burst)" if ev.burst_reports else ""
 
     @property
     def mode_lost_streak(self) -> int:
