@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 
 __all__ = ["worker_count", "default_workers", "add_matrix_arguments", "duration_s", "period_s", "seed", "seconds",
-           "log_root", "SEED_MAX"]
+           "log_root", "directory", "SEED_MAX"]
 
 SEED_MAX = 2**32 - 1  #: numpy's SeedSequence and sitl_mock's scenario seeds take 0..2^32-1 (sim.seed's range too)
 
@@ -62,9 +62,9 @@ def seed(text: str) -> int:
     return n
 
 
-def log_root(text: str) -> str:
-    """``--log-root DIR``: a directory (created when missing); an existing file is refused before anything starts
-    (it used to be "File exists" from mkdir, or "[Errno 20] Not a directory: 'FILE/service'")."""
+def directory(text: str) -> str:
+    """``--log-root DIR``, ``--root DIR``: a directory (created when missing); an existing file is refused before
+    anything starts (it used to be "File exists" from mkdir, or "[Errno 20] Not a directory: 'FILE/service'")."""
     p = Path(text)
     if p.exists() and not p.is_dir():
         raise argparse.ArgumentTypeError(f"{text} exists and is not a directory; pass a directory (nrd creates it "
@@ -75,6 +75,9 @@ def log_root(text: str) -> str:
                 raise argparse.ArgumentTypeError(f"{text}: {parent} is a file, not a directory; pass a directory")
             break
     return text
+
+
+log_root = directory
 
 
 def worker_count(text: str) -> int:

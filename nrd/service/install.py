@@ -199,6 +199,9 @@ def _resolve_config(config: str | Path) -> Path:
                            f"{CONFIGS_DIR / 'x500v2.yaml'})")
     if p.is_file():
         return p.resolve()
+    if p.exists():
+        raise InstallError(f"--config {config} is not a regular file (a device, a FIFO or a socket); pass the "
+                           "vehicle's YAML file")
     if not p.is_absolute() and (CONFIGS_DIR.parent / p).is_file():
         return (CONFIGS_DIR.parent / p).resolve()
     shipped = CONFIGS_DIR / f"{config}.yaml"

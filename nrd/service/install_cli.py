@@ -38,6 +38,8 @@ def run_install_service(args: argparse.Namespace, *, run=None, echo: Callable[[s
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """``nrd install-service [--user U] [--instance NAME] [--config PATH] [--root DIR] [--nrd-bin PATH]
     [--dry-run] [--force]``."""
+    from nrd.bench.cli_args import directory
+
     p = subparsers.add_parser("install-service", help="install nrd as the systemd service nrd@INSTANCE "
                                                       "(user, unit, config, state directory; as root)")
     p.add_argument("--user", default="nrd", help="the system user the service runs as (default nrd)")
@@ -45,7 +47,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="the unit's instance, nrd@NAME, config /etc/nrd/NAME.yaml (default: the config file's stem)")
     p.add_argument("--config", default=None, metavar="PATH",
                    help="the vehicle's YAML config to install (default configs/x500v2.yaml)")
-    p.add_argument("--root", default="/", metavar="DIR", help="install into this root directory (default /)")
+    p.add_argument("--root", type=directory, default="/", metavar="DIR",
+                   help="install into this root directory (default /)")
     p.add_argument("--nrd-bin", default=None, metavar="PATH",
                    help="the nrd program ExecStart runs (default: the nrd script of this Python's environment)")
     p.add_argument("--dry-run", action="store_true", help="print the plan, change nothing")

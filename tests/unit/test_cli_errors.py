@@ -108,6 +108,17 @@ def test_a_log_root_that_is_a_file_is_named(tmp_path, capsys):
         assert "--log-root" in line and f"{f} exists and is not a directory" in line, line
 
 
+def test_an_install_root_that_is_a_file_is_named(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert _run(["install-service", "--dry-run", "--root", str(f)]) == 2
+    line = _error_line(capsys)
+    assert "--root" in line and f"{f} exists and is not a directory" in line and "[Errno" not in line, line
+    assert _run(["install-service", "--dry-run", "--config", "/dev/null"]) == 2
+    line = _error_line(capsys)
+    assert "--config /dev/null is not a regular file" in line, line
+
+
 def test_a_mock_that_dies_of_a_full_log_root_is_not_blamed(tmp_path):
     """The mock's log could not be written (the log root is full): the error names the log root, ENOSPC and the
     fix, not 'exit code 1'."""
