@@ -22,13 +22,12 @@ from __future__ import annotations
 import ipaddress
 import os
 import re
-import socket
 import sys
 from dataclasses import dataclass
 from typing import Iterable, Optional, Sequence
 
 __all__ = ["UdpSocket", "Holder", "parse_proc_net_udp", "blocks_bind", "describe_holder", "port_busy_message",
-           "device_busy_message", "not_local_message", "udp_port_holders", "device_holders", "is_local_ipv4"]
+           "device_busy_message", "not_local_message", "udp_port_holders", "device_holders"]
 
 _ROW = re.compile(r"^\s*\d+:\s+([0-9A-Fa-f]{8}|[0-9A-Fa-f]{32}):([0-9A-Fa-f]{4})\s+\S+\s+[0-9A-Fa-f]{2}\s+\S+\s+\S+"
                   r"\s+\S+\s+(\d+)\s+\d+\s+(\d+)")
@@ -159,18 +158,6 @@ def not_local_message(spec: str, host: str) -> str:
     return (f"{spec}: {host} is not an address of this host, so nrd cannot listen on it; listen on every "
             f"interface with udpin:0.0.0.0:PORT, on this machine only with udpin:127.0.0.1:PORT (udpout:HOST:PORT "
             f"sends to a remote autopilot)")
-
-
-def is_local_ipv4(host: str) -> bool:  # pragma: no cover - trivial shell wrapper
-    """True if ``host`` can be bound here (a bind of port 0 is tried and closed)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind((host, 0))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
 
 
 # --- the shell: /proc ---------------------------------------------------------------------------------------------
