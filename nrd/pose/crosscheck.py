@@ -9,21 +9,22 @@ checks.  :class:`OdometryCrossCheck` decides, per ODOMETRY frame, before the sta
 
 Rules, in order (each rejection is counted under its name, :data:`REJECTIONS`):
 
-1. **Stamp ahead of PX4's clock** (``pose_rejected_stamp``, the state cache's counter of the same fault).  PX4's clock now is estimated from what is not
-   ODOMETRY: the most punctual of its other stamped messages of the last :data:`REF_WINDOW_S`
-   (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ATTITUDE: ``max(stamp - t_recv) + t_recv``) and the link's TIMESYNC
-   once converged (``remote_from_local(t_recv)``), the larger of the two.  A frame stamped more than
+1. **Stamp ahead of PX4's clock** (``pose_rejected_stamp``, the state cache's counter of the same fault).  PX4's
+   clock now is estimated from what is not ODOMETRY: the most punctual of its other stamped messages of the last
+   :data:`REF_WINDOW_S` (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, ATTITUDE: ``max(stamp - t_recv) + t_recv``) and
+   the link's TIMESYNC once converged (``remote_from_local(t_recv)``), the larger of the two.  A frame stamped more than
    :data:`MAX_AHEAD_S` ahead of it is rejected.  Bound: a real frame's stamp is a sample time, never after
    PX4's clock when it is sent, so its lead over the estimate is at most the age of the reference sample on
    arrival (one estimator step, 8 ms, + the link, 5-14 ms p99 on PX4 SITL: PX4_MAVLINK.md "Timing") plus the
    clock skew over the window (<= 2 %, nrd.link.timesync: 20 ms): 42 ms; measured on real PX4 SITL's recording
    (/work/shared/px4_reference, 20 592 frames): 7.9 ms at most.  0.1 s is that with a margin of 2.
 2. **Reset** (``pose_rejected_reset``).  A changed ``reset_counter`` (uint8, counted mod 256) is an estimator
-   reset only with PX4's other signs of one: an increment of 1..:data:`MAX_RESET_STEP` (EKF2 sums five reset
-   counters into it, quaternion, NE/D velocity, NE/D position, each + 1 a reset; the recording shows + 1 and + 2,
-   all at boot) and either no jump (the frame passes rule 4 against the last one, at most
-   :data:`RESET_NO_JUMP_DT_S` older: the recording's resets moved the pose <= 3.6 mm over 24-40 ms) or a jump that LOCAL_POSITION_NED shows too (a sample within :data:`MATCH_MAX_DT_S` of the
-   frame consistent with it by rule 4's bound), within :data:`RESET_CONFIRM_S`.  Otherwise the frame is not used,
+   reset only with PX4's other signs of one: an increment of 1..:data:`MAX_RESET_STEP` (PX4's EKF2
+   PublishOdometry sums five reset counts into it, quaternion, NE / D velocity, NE / D position, each + 1 a reset;
+   the recording shows + 1 and + 2, all at boot) and either no jump (the frame passes rule 4 against the last one,
+   at most :data:`RESET_NO_JUMP_DT_S` older: the recording's resets moved the pose <= 3.6 mm over 24-40 ms) or a
+   jump that LOCAL_POSITION_NED shows too (a sample within :data:`MATCH_MAX_DT_S` of the frame consistent with it
+   by rule 4's bound), within :data:`RESET_CONFIRM_S`.  Otherwise the frame is not used,
    and it is a conflict: at once if LOCAL_POSITION_NED is not streaming or frames with the old counter go on
    (PX4 never sends the old counter again), else after :data:`RESET_CONFIRM_S` without that sign.
 3. **Order** (``pose_out_of_order``): a stamp not after the last used frame's is dropped, unless that one was
@@ -34,10 +35,11 @@ Rules, in order (each rejection is counted under its name, :data:`REJECTIONS`):
    ``A dt^2 / 4 + P_NOISE`` with A = :data:`ACCEL_MAX_MPS2` (40 m/s^2: F_max / m + g is 30.0 for the x500v2,
    34.2 N / 1.69 kg, 29.8 for PX4 SIH's quad) and P_NOISE = :data:`POS_NOISE_M` (0.03 m: the largest residual of
    real PX4 SITL's recording is 11.1 mm, a ground impact included; sitl_mock's realistic noise, 2 mm per sample,
-   makes 2.8 mm 1-sigma).  A frame
-   failing it against the last used one is an estimator step only if LOCAL_POSITION_NED shows it (rule 2's sign,
-   counted ``pose_steps_confirmed``); else it is rejected.  (At a long gap the bound grows past use, 10 m at
-   1 s; a gap of used frames needs rejections or a silence, which the run rule and the guard's stale pose see.)
+   makes 2.8 mm 1-sigma).  A frame failing it against the last used one is an estimator step only if
+   LOCAL_POSITION_NED shows it (rule 2's sign, counted ``pose_steps_confirmed``: sitl_mock's ``pose_jump`` moves
+   the estimate without a reset counter, where real PX4 would count one); else it is rejected.  (At a long gap
+   the bound grows past use, 10 m at 1 s; a gap of used frames needs rejections or a silence, which the run rule
+   and the guard's stale pose see.)
 5. **Other streams** (``pose_rejected_lpn``, ``pose_rejected_attitude``), where they stream: the frame against
    the LOCAL_POSITION_NED sample nearest its stamp within :data:`MATCH_MAX_DT_S` by rule 4's bound (PX4 sends both
    from one estimate: equal at equal stamps in the recording), and its quaternion against ATTITUDE_QUATERNION /
@@ -67,7 +69,8 @@ from nrd.pose.source import REORDER_HOLD_S
 
 __all__ = ["OdometryCrossCheck", "Verdict", "REJECTIONS", "COUNTERS", "motion_residual_m", "motion_bound_m",
            "MAX_AHEAD_S", "ACCEL_MAX_MPS2", "POS_NOISE_M", "MATCH_MAX_DT_S", "ATT_MATCH_DT_S", "ATT_NOISE_RAD",
-           "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "CONFLICT_CLEAR_S", "RESET_CONFIRM_S", "MAX_RESET_STEP", "REF_WINDOW_S"]
+           "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "CONFLICT_CLEAR_S", "RESET_CONFIRM_S", "MAX_RESET_STEP",
+           "REF_WINDOW_S"]
 
 MAX_AHEAD_S = 0.1
 REF_WINDOW_S = 1.0
