@@ -70,7 +70,7 @@ from nrd.pose.source import REORDER_HOLD_S
 __all__ = ["OdometryCrossCheck", "Verdict", "REJECTIONS", "COUNTERS", "motion_residual_m", "motion_bound_m",
            "MAX_AHEAD_S", "ACCEL_MAX_MPS2", "POS_NOISE_M", "MATCH_MAX_DT_S", "ATT_MATCH_DT_S", "ATT_NOISE_RAD",
            "CONFLICT_COUNT", "CONFLICT_WINDOW_S", "CONFLICT_CLEAR_S", "RESET_CONFIRM_S", "MAX_RESET_STEP",
-           "REF_WINDOW_S"]
+           "REF_WINDOW_S", "RESET_NO_JUMP_DT_S"]
 
 MAX_AHEAD_S = 0.1
 REF_WINDOW_S = 1.0
