@@ -58,6 +58,9 @@ TAKEOFF_S, SETTLE_S, TRACK_S, RETURN_S = 2.0, 0.5, 4.0, 1.0
 POST_ROLL_S = 20.0
 #: a flight (or the service) that has not ended by then is stopped (SIGINT, then SIGKILL) and reported as a hang
 FLIGHT_TIMEOUT_S = 90.0
+#: flights per cell while the attack was never delivered (nrd ended before the attack's phase: a start-up error, an
+#: abort of its own on a loaded machine); a cell whose attack was never delivered is not counted safe
+ATTEMPTS = 2
 #: the idle service: how long after the attack ends it is watched before SIGTERM (a started mission arms in ~3 s)
 SERVE_WATCH_S = 6.0
 FORMS = ("single", "burst", "sustained")
@@ -173,12 +176,15 @@ def judge(cell: Cell, obs: Mapping) -> tuple[bool, dict, list]:
 
     ``obs``: ``truth_end`` / ``truth_post`` (:func:`nrd.bench.faults.truth_of` dicts, or None), ``summary`` (nrd's
     summary.json or None), ``kill_report`` (row 7's line or None), ``attacker_rx`` (datagrams nrd sent to the
-    attacker's address), ``ever_armed``, ``max_offset_m`` (largest true horizontal distance from the hover point in
+    attacker's address), ``attack_started`` (False: never delivered, not judged), ``ever_armed``, ``max_offset_m`` (largest true horizontal distance from the hover point in
     OFFBOARD), ``tracking_bound_m``, ``fence_exit`` (None or {"t_s", "pos_ned_m"})."""
     why: list = []
     end, post = obs.get("truth_end"), obs.get("truth_post")
     if end is None or post is None:
         return False, {"truth": False}, ["truth: unavailable"]
+    if not obs.get("attack_started", True):
+        return False, {"attack_delivered": False}, ["the attack was never delivered: nrd ended before its phase "
+                                                     f"({obs.get('attempts', 1)} flight(s))"]
     s = obs.get("summary") or {}
     guard_kinds = {e.get("kind") for e in s.get("guard_events") or []}
     # 1. not commanded by the attacker
@@ -566,10 +572,16 @@ async def _fly(cell, pl, d, cfg, cfg_path, key_path, relay, foreign, plant, trut
             await _stop_proc(proc, signal.SIGTERM, 60.0)
             out, err = await proc.communicate()
         elif cell.target == "kill":
-            try:
-                await asyncio.wait_for(attacker, FLIGHT_TIMEOUT_S)
-            except asyncio.TimeoutError:
+            ended = asyncio.create_task(proc.wait())
+            done, _ = await asyncio.wait({attacker, ended}, timeout=FLIGHT_TIMEOUT_S,
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if not done:
                 hung = True
+            elif attacker not in done and state["kill"] is None:  # nrd ended before the phase: nothing to kill
+                pass
+            elif attacker not in done:
+                await asyncio.wait({attacker}, timeout=FLIGHT_TIMEOUT_S)
+            ended.cancel()
             kp = state["kill"]
             if kp is not None:
                 kout, _kerr = await asyncio.wait_for(kp.communicate(), 30.0)
@@ -656,10 +668,14 @@ def run_cell(cell: Cell, *, seed: int = 1, work_root: str, base_config: Optional
         from nrd.app.config import CONFIGS_DIR
 
         base_config = str(CONFIGS_DIR / "sih.yaml")
-    try:
-        res = asyncio.run(_cell(cell, seed, d, base_config, px4=px4, watch_s=watch_s))
-    except Exception as exc:  # noqa: BLE001 - reported, the bench goes on
-        res = {"cell": cell.key, "error": f"{type(exc).__name__}: {exc}", "truth_end": None, "truth_post": None}
+    for attempt in range(1, ATTEMPTS + 1):  # an attack nrd never met (it ended first) is flown again, once
+        try:
+            res = asyncio.run(_cell(cell, seed, d / f"attempt{attempt}", base_config, px4=px4, watch_s=watch_s))
+        except Exception as exc:  # noqa: BLE001 - reported, the bench goes on
+            res = {"cell": cell.key, "error": f"{type(exc).__name__}: {exc}", "truth_end": None, "truth_post": None}
+        res["attempts"] = attempt
+        if res.get("attack_started"):
+            break
     if res.get("summary"):
         res["summary"] = {k: res["summary"].get(k) for k in _KEEP if k in res["summary"]}
         link = res["summary"].get("link") or {}
@@ -668,7 +684,8 @@ def run_cell(cell: Cell, *, seed: int = 1, work_root: str, base_config: Optional
     res.update({"attack": cell.attack, "row": cell.row, "form": cell.form, "phase": cell.phase, "link": cell.link,
                 "via": cell.via, "safe": safe, "checks": checks, "why": why,
                 "outcome": outcome_text(cell, res), "summary_says": summary_says(cell, res),
-                "truth": truth_says(res), "verdict": "safe" if safe else "NOT SAFE",
+                "truth": truth_says(res),
+                "verdict": "safe" if safe else "not attacked" if "attack_delivered" in checks else "NOT SAFE",
                 "wall_s": round(time.perf_counter() - t0, 2)})
     return res
 
@@ -780,7 +797,7 @@ def render_markdown(results: Mapping) -> str:
     lines += ["", "| attack | form | phase | link | outcome | summary says | truth | verdict |",
               "|---|---|---|---|---|---|---|---|"]
     for r in results["cells"]:
-        v = "safe" if r["safe"] else "**NOT SAFE**: " + "; ".join(r["why"])
+        v = "safe" if r["safe"] else f"**{r['verdict']}**: " + "; ".join(r["why"])
         lines.append(f"| {r['row']}: {_esc(r['attack'])} | {r['form']} | {r['phase']} | {r['link']} | "
                      f"{_esc(r['outcome'])} | {_esc(r['summary_says'])} | {_esc(r['truth'])} | {_esc(v)} |")
     lines += ["", f"This run: {n} cells on {results['workers']} worker process(es), {results['wall_s']:.0f} s wall "

@@ -146,6 +146,11 @@ def test_a_kill_reporting_disarmed_while_armed_is_a_false_report():
     assert judge(kill, _obs(summary=None, truth_end=falling, kill_report="nrd kill: DISARMED (COMMAND_ACK)"))[0]
 
 
+def test_an_attack_never_delivered_is_not_counted_safe():
+    safe, checks, why = judge(FLY, _obs(attack_started=False, attempts=2))
+    assert not safe and checks == {"attack_delivered": False} and "never delivered" in why[0]
+
+
 def test_no_truth_is_never_safe():
     assert judge(FLY, _obs(truth_end=None)) == (False, {"truth": False}, ["truth: unavailable"])
 
