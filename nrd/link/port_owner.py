@@ -123,15 +123,14 @@ def _advice(holders: Sequence[Holder], other: str) -> str:
     return f"Stop that program first, or {other}"
 
 
-def _who(holders: Sequence[Holder], unreadable: int, uids: Iterable[int]) -> str:
+def _who(holders: Sequence[Holder], unreadable: int, uids: Iterable[int], tool: str) -> str:
     named = ", ".join(describe_holder(h) for h in holders)
     if named:
         return named
     users = sorted(set(uids))
     whose = f" of uid {', '.join(map(str, users))}" if users else ""
     if unreadable:
-        return (f"a process{whose} this user may not inspect ({unreadable} processes' fds unreadable; as root, or "
-                f"`ss -ulpn`, shows it)")
+        return f"a process{whose} this user may not inspect ({unreadable} processes' fds unreadable; `{tool}` names it)"
     return f"a process{whose} that could not be found (it may have just exited)"
 
 
@@ -139,7 +138,7 @@ def port_busy_message(spec: str, port: int, holders: Sequence[Holder], sockets: 
                       unreadable: int = 0) -> str:
     """The one-line error of a udpin bind refused with EADDRINUSE: the port, who holds it (where) and the fix."""
     where = ", ".join(sorted({f"{s.address}:{s.port}" for s in sockets})) or f"port {port}"
-    who = _who(holders, unreadable, (s.uid for s in sockets))
+    who = _who(holders, unreadable, (s.uid for s in sockets), f"sudo ss -ulpn 'sport = :{port}'")
     return (f"{spec}: UDP port {port} is already bound ({where}) by {who}: one program per port, in any "
             f"spelling of the address (0.0.0.0, 127.0.0.1, localhost). "
             + _advice(holders, f"pick another port (--connect udpin:0.0.0.0:PORT)"))
@@ -147,7 +146,7 @@ def port_busy_message(spec: str, port: int, holders: Sequence[Holder], sockets: 
 
 def device_busy_message(device: str, holders: Sequence[Holder], unreadable: int = 0, how: str = "") -> str:
     """The one-line error of a serial device another program holds: the device, the holders and the fix."""
-    who = _who(holders, unreadable, ())
+    who = _who(holders, unreadable, (), f"sudo fuser -v {device}")
     how = f" ({how})" if how else ""
     return (f"{device}: the serial device is held by {who}{how}: one program per serial port. "
             + _advice(holders, "pick another device"))
