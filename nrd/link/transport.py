@@ -632,11 +632,13 @@ def _device_error(exc: OSError, device: str) -> OSError:
     return _link_error(exc.errno, msg)
 
 
-def _exclusive(fd: int, device: str) -> None:
+def _exclusive(fd: int, device: str, check_holders: bool = True) -> None:
     """One program per serial port: an advisory ``flock`` (what pyserial's ``exclusive=True`` takes, so MAVProxy
     and friends see it too), no other process with the device open (/proc, :func:`nrd.link.port_owner.device_holders`:
     ``cat``, ``screen`` or a GCS take no lock, and root passes TIOCEXCL) and TIOCEXCL (the kernel then refuses
-    further opens, except to root).  A held port closes ``fd`` and raises EBUSY naming the holders."""
+    further opens, except to root).  A held port closes ``fd`` and raises EBUSY naming the holders.  The /proc walk
+    (a few ms per hundred processes) is skipped by a reopen in flight (``check_holders`` False): it runs on the
+    event loop, and the flock still holds."""
     import fcntl
 
     from . import port_owner
@@ -648,7 +650,8 @@ def _exclusive(fd: int, device: str) -> None:
         holders, unreadable = port_owner.device_holders(device, skip_pty_creator=False)
         raise _link_error(errno.EBUSY, port_owner.device_busy_message(device, holders, unreadable,
                                                                         "an exclusive lock")) from None
-    holders, unreadable = port_owner.device_holders(device, os.getpid()) if os.isatty(fd) else ([], 0)
+    holders, unreadable = port_owner.device_holders(device, os.getpid()) if check_holders and os.isatty(fd) \
+        else ([], 0)
     if holders:
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
@@ -678,12 +681,12 @@ class SerialTransport(_FdTransport):
     def peer(self) -> Optional[tuple]:
         return (self.device, self.baud)
 
-    def _open_fd(self) -> int:
+    def _open_fd(self, check_holders: bool = True) -> int:
         try:
             fd = os.open(self.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK | os.O_CLOEXEC)
         except OSError as exc:
             raise _device_error(exc, self.device) from None
-        _exclusive(fd, self.device)
+        _exclusive(fd, self.device, check_holders)
         try:
             configure_raw(fd, self.baud)
         except (termios.error, ValueError) as exc:
@@ -725,7 +728,7 @@ class SerialTransport(_FdTransport):
                     return
                 self.counters.reopen_attempts += 1
                 try:
-                    fd = self._open_fd()
+                    fd = self._open_fd(check_holders=False)
                 except OSError as exc:
                     self._event("reopen_failed", f"{self.device}: {exc.strerror or exc}", attempt)
                     continue
