@@ -145,6 +145,7 @@ guard:
   rc_switch_threshold_us: 1500.0  # switch channel below this = offboard off: stop commanding, PX4 in control
   rc_required: false             # true: refuse to fly (and abort) without a live RC link
   rc_timeout_s: 0.5              # RC_CHANNELS older than this = no RC
+  rc_override_hold_s: 0.3        # the switch must read off this long (>= 3 RC_CHANNELS, none on) before nrd lets go
   max_command_rate_radps: 1.0    # a body-rate command beyond this is never sent (controller limit 0.8 + margin)
   min_command_throttle: 0.0      # a normalized thrust below this is never sent
 

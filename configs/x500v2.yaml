@@ -131,6 +131,7 @@ guard:
   rc_required: false             # true: require a safety pilot's RC (no RC -> refuse to fly / abort and land);
                                  # the switch on channel 5 is honoured either way when an RC is present
   rc_timeout_s: 0.5              # RC_CHANNELS older than this = no RC
+  rc_override_hold_s: 0.3        # the switch must read off this long (>= 3 RC_CHANNELS, none on) before nrd lets go
   max_command_rate_radps: 1.0    # a body-rate command beyond this is never sent (controller limit 0.8 + margin)
   min_command_throttle: 0.0      # a normalized thrust below this is never sent
 

@@ -46,7 +46,9 @@ low_rate       abort_land        fewer setpoints sent in the last
                                  ``rate_window_s`` than ``min_rate_fraction`` of the
                                  loop rate (loop health, below).
 rc_override    stop_commanding   RC present and channel ``rc_offboard_channel``
-                                 below ``rc_switch_threshold_us``: the pilot took over.
+                                 below ``rc_switch_threshold_us``, held over time
+                                 (:mod:`nrd.flight.rc_switch`: >= 3 RC_CHANNELS spanning
+                                 ``rc_override_hold_s``, none on between): the pilot took over.
 rc_lost        abort_land        ``rc_required`` and no valid RC_CHANNELS for more
                                  than ``rc_timeout_s`` (extension).
 mode_lost      stop_commanding   ``expect_offboard`` and the autopilot's HEARTBEATs
@@ -109,6 +111,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 from nrd.core.config import ConfigError, bounded, check_ranges
 from nrd.core.numeric import all_finite
+from nrd.flight.rc_switch import SwitchLowEvidence
 from nrd.telemetry.evidence import HeldValue
 
 __all__ = [
@@ -202,6 +205,9 @@ class GuardConfig:
                                             doc="switch channel below this = offboard off (pilot takes over)")
     rc_required: bool = False
     rc_timeout_s: float = bounded(0.5, 0.05, 10.0, unit="s", doc="RC_CHANNELS older than this = no RC")
+    rc_override_hold_s: float = bounded(0.3, 0.0, 2.0, unit="s",
+                                        doc="the switch must read off over this long (>= 3 RC_CHANNELS, none on) "
+                                            "before nrd stops commanding (nrd.flight.rc_switch)")
     mode_lost_heartbeats: int = bounded(2, 1, 10,
                                         doc="pieces of evidence (HEARTBEATs >= 0.5 s apart, spanning >= (n - 1) x "
                                             "0.9 s, uncontradicted (n - 1) x 1.1 s: PX4's 1 Hz) of an armed non-OFFBOARD "
@@ -290,6 +296,9 @@ class Guard:
         self._hb_t: Optional[float] = None  # receive time of the last HEARTBEAT counted
         #: armed and not OFFBOARD, as the HEARTBEATs seen say it, held over time (nrd.telemetry.evidence)
         self.mode_lost_evidence = HeldValue()
+        self.rc_low_evidence = SwitchLowEvidence()  # every RC_CHANNELS, for rc_override (nrd.flight.rc_switch)
+        self._rc_seen: Optional[int] = None  # the vehicle's rc_received already observed
+        self._rc_t: Optional[float] = None  # a vehicle without rc_recent: the last reading observed
         lo, hi = (float(v) for v in thrust_range_n)
         if not lo <= hi:
             raise ValueError(f"thrust_range_n must be (low, high) with low <= high, got {thrust_range_n!r}")
@@ -317,6 +326,9 @@ class Guard:
         self._first_sent_t = self._last_sent_t = None
         self._hb_t = None
         self.mode_lost_evidence = HeldValue()
+        self.rc_low_evidence = SwitchLowEvidence()  # every RC_CHANNELS, for rc_override (nrd.flight.rc_switch)
+        self._rc_seen: Optional[int] = None
+        self._rc_t: Optional[float] = None
 
     def trigger(self, t: float, kind: str, reason: str, *, phase: str = "") -> Optional[GuardEvent]:
         """Raise ``kind``; returns the event if it became the latched one (first, or more severe).
@@ -388,6 +400,7 @@ class Guard:
             self._hb_t = hb.t_recv
             off = bool(getattr(hb, "armed", False)) and hb.mode_name != "OFFBOARD"
             self.mode_lost_evidence.observe(hb.t_recv, off)
+        self._observe_rc(vehicle)
         found = self.findings(t, vehicle, tracking_error_m=tracking_error_m, expect_offboard=expect_offboard,
                               clock_stall_s=clock_stall_s)
         result = None
@@ -413,10 +426,11 @@ class Guard:
         hb = getattr(vehicle, "heartbeat", None)
         # RC
         rc_us = self._rc_switch_us(t, vehicle)
-        if rc_us is not None and rc_us < c.rc_switch_threshold_us:
+        if (rc_us is not None and rc_us < c.rc_switch_threshold_us
+                and self.rc_low_evidence.held(c.rc_override_hold_s)):
             out.append(("rc_override", (f"RC channel {c.rc_offboard_channel} at {rc_us:g} us, below the "
-                                        f"{c.rc_switch_threshold_us:g} us offboard-switch threshold: "
-                                        "the pilot took over")))
+                                        f"{c.rc_switch_threshold_us:g} us offboard-switch threshold "
+                                        f"({self.rc_low_evidence.describe()}): the pilot took over")))
         elif rc_us is None and c.rc_required:
             out.append(("rc_lost", (f"RC is required but no valid RC_CHANNELS channel {c.rc_offboard_channel} "
                                     f"within {c.rc_timeout_s:g} s")))
@@ -508,6 +522,35 @@ class Guard:
         """The offboard-switch channel (us) if RC is present and the channel valid, else None (``nrd serve``'s
         RC-switch start reads the same channel: nrd.service.rc_start)."""
         return self._rc_switch_us(t, vehicle)
+
+    def _observe_rc(self, vehicle: Any) -> None:
+        """Every RC_CHANNELS received since the last tick into :attr:`rc_low_evidence`, in order of arrival
+        (``vehicle.rc_recent`` / ``rc_received``: each reading, so a forged one just after a real one hides nothing);
+        a vehicle without them: its latest reading when it is new."""
+        recent, received = getattr(vehicle, "rc_recent", None), getattr(vehicle, "rc_received", None)
+        if recent is not None and isinstance(received, int):
+            new = len(recent) if self._rc_seen is None else max(0, received - self._rc_seen)
+            self._rc_seen = received
+            readings = [rc for _, rc in list(recent)[len(recent) - min(new, len(recent)):]]
+        else:
+            rc = getattr(vehicle, "rc_channels", None)
+            t_rc = getattr(rc, "t_recv", None)
+            readings = [rc] if rc is not None and t_rc != self._rc_t else []
+            self._rc_t = t_rc
+        for rc in readings:
+            us = self._switch_value(_rc_values(rc))
+            self.rc_low_evidence.observe(float(getattr(rc, "t_recv", math.nan)),
+                                         us is not None and us < self.config.rc_switch_threshold_us)
+
+    def _switch_value(self, values: Optional[Sequence[Any]]) -> Optional[float]:
+        """The offboard-switch channel's value (us) in ``values``, or None (absent, unused, invalid)."""
+        i = self.config.rc_offboard_channel - 1
+        if values is None or i >= len(values):
+            return None
+        v = values[i]
+        if not all_finite(v) or float(v) <= 0.0 or float(v) >= _RC_UNUSED:
+            return None
+        return float(v)
 
     def _rc_switch_us(self, t: float, vehicle: Any) -> Optional[float]:
         """The offboard-switch channel (us) if RC is present and the channel valid, else None."""

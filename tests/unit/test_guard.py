@@ -6,6 +6,7 @@ nrd.telemetry.state.VehicleState: ``age(name, t) = t - last receive time``."""
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Optional
@@ -233,25 +234,73 @@ def rc(ch5_us, n=8):
     return tuple(values)
 
 
-def test_rc_switch_below_threshold_stops_commanding():
+def _rc_stream(g, v, us_at, t0, t1, hz=20.0, phase="track"):
+    """RC_CHANNELS at ``hz`` from t0 to t1 (switch value ``us_at(t)``), a guard check after each; the events."""
+    out = []
+    for k in range(int(round((t1 - t0) * hz)) + 1):
+        t = t0 + k / hz
+        v.rc, v.last["rc"] = rc(us_at(t)), t
+        for name in ("pose", "heartbeat", "battery"):
+            v.last[name] = t
+        ev = g.check(t, v, phase=phase)
+        if ev is not None:
+            out.append((t, ev))
+    return out
+
+
+def test_rc_switch_below_threshold_held_stops_commanding():
+    """The pilot's switch off: rc_override once >= 3 readings span rc_override_hold_s (0.3 s), not before."""
     g = fresh_guard(rc_switch_threshold_us=1500.0)
-    v = FakeVehicle(rc=rc(1500))
-    v.last["rc"] = 0.0
-    assert kinds(g, v) == []
-    v.rc = rc(1499)
-    ev = g.check(T, v, phase="track")
+    v = FakeVehicle()
+    assert _rc_stream(g, v, lambda t: 1500, 0.0, 1.0) == []
+    evs = _rc_stream(g, v, lambda t: 1499, 1.05, 2.0)
+    t, ev = evs[0]
     assert (ev.kind, ev.action) == ("rc_override", "stop_commanding") and "channel 5" in ev.reason
+    assert abs(t - 1.35) < 1e-9 and "7 RC_CHANNELS over 0.30 s" in ev.reason  # first low 1.05, held at 1.35
+
+
+def test_one_forged_rc_reading_or_a_burst_never_stops_commanding():
+    """Issue #25: forged "off" readings between the autopilot's real "on" ones (20 Hz) are never held."""
+    g = fresh_guard()
+    v = FakeVehicle()
+    for k in range(40):  # 2 s of real readings, each followed 5 ms later by 5 forged "off" ones
+        t = k / 20.0
+        v.rc, v.last["rc"] = rc(1900), t
+        for name in ("pose", "heartbeat", "battery"):
+            v.last[name] = t
+        assert g.check(t, v, phase="track") is None
+        v.rc, v.last["rc"] = rc(1000), t + 0.005
+        for _ in range(5):
+            assert g.check(t + 0.005, v, phase="track") is None
+    assert g.rc_low_evidence.runs_broken >= 39
+
+
+def test_forged_readings_between_two_ticks_are_each_seen():
+    """A vehicle with rc_recent: a real "on" and a forged "off" within one tick both count (the off does not win)."""
+    from nrd.telemetry.state import RcChannels
+
+    g = fresh_guard()
+    v = FakeVehicle()
+    v.rc_recent, v.rc_received = deque(maxlen=64), 0
+    for k in range(40):
+        t = k / 20.0
+        for dt, us in ((0.0, 1900), (0.004, 1000)):
+            v.rc_recent.append((int(1000 * (t + dt)), RcChannels(rc(us), t + dt)))
+            v.rc_received += 1
+        v.rc, v.last["rc"] = rc(1000), t + 0.004  # the latest reading is the forged one
+        for name in ("pose", "heartbeat", "battery"):
+            v.last[name] = t + 0.004
+        assert g.check(t + 0.009, v, phase="track") is None
 
 
 def test_rc_switch_is_read_only_when_rc_is_present():
     g = fresh_guard(rc_timeout_s=0.5)
     v = FakeVehicle(rc=rc(1000))
     assert kinds(g, v) == []  # never received: no RC, not required
-    v.last["rc"] = T - 0.5  # age 0.5: present
-    assert kinds(g, v) == ["rc_override"]
-    v.last["rc"] = -1.0  # 1.1 s old: absent
-    assert kinds(g, v) == []
-    v.last["rc"] = 0.0
+    assert _rc_stream(g, v, lambda t: 1000, 0.0, 0.35)[0][1].kind == "rc_override"
+    v.last["rc"] = T - 1.1  # 1.1 s old: absent
+    assert kinds(g, v, t=T) == []
+    v.last["rc"] = T
     v.rc = rc(65535)  # UINT16_MAX: channel unused
     assert kinds(g, v) == []
     v.rc = rc(1000, n=4)  # chancount 4: no channel 5
@@ -270,9 +319,13 @@ def test_rc_required_and_absent_is_rc_lost():
 
 def test_rc_channel_setting_is_one_based():
     g = fresh_guard(rc_offboard_channel=7)
-    v = FakeVehicle(rc=(1900,) * 6 + (1100,) + (1900,))
-    v.last["rc"] = 0.0
-    assert kinds(g, v) == ["rc_override"]
+    v = FakeVehicle()
+    for k in range(8):  # 0.35 s of readings with channel 7 off
+        v.rc = (1900,) * 6 + (1100,) + (1900,)
+        for name in ("rc", "pose", "heartbeat", "battery"):
+            v.last[name] = k / 20.0
+        g.check(k / 20.0, v, phase="track")
+    assert kinds(g, v, t=0.35) == ["rc_override"]
 
 
 # --- heartbeat, battery, mode -------------------------------------------------------------------
