@@ -57,6 +57,10 @@ from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MAV_SEVERITY_NAMES, MavCmd
 from nrd.records.ticks_schema import LOG_COLUMNS
 from nrd.trajectories.base import output_at
 
+#: at most this long after the mission ends, the loop keeps reading the link until PX4's armed / landed state is held
+#: over time (nrd.telemetry.evidence: 1.1-2.1 s after a change at PX4's 1 Hz HEARTBEAT), s
+EVIDENCE_WAIT_S = 2.5
+
 __all__ = ["Daemon", "MissionClockVehicle"]
 
 
@@ -184,8 +188,25 @@ class Daemon:
             await clock.sleep_until(clock.now() + self.period_s)
             self.session.tick(clock.now())
             self._drain_link(clock.now())
+        t_end = clock.now() + EVIDENCE_WAIT_S
+        while self._evidence_pending(clock.now()) and clock.now() < t_end:
+            await clock.sleep_until(clock.now() + self.period_s)  # the summary's armed / landed: PX4's held word
+            self.session.tick(clock.now())
+            self._drain_link(clock.now())
         self._drain_mission_events()
         return {**flight_summary(self, clock.now() - t_start, time.monotonic() - wall_start), **self.summary_extra}
+
+    def _evidence_pending(self, t: float) -> bool:
+        """A mission that ended before PX4's armed state (and landed state, where streamed) was held over time
+        (:mod:`nrd.telemetry.evidence`; a refusal on the ground ends at PX4's first HEARTBEAT) while the link is
+        alive: the summary waits for it rather than report a disarm PX4 has not said consistently (#25)."""
+        v = self.vehicle
+        if not float(v.age("heartbeat", t)) <= 1.5:
+            return False
+        pending = [getattr(v, "armed_evidence", None)]
+        if getattr(v, "landed", None) is not None:
+            pending.append(getattr(v, "landed_evidence", None))
+        return any(ev is not None and ev.believed(t) is None for ev in pending)
 
     async def _run_deadlines(self, t_start: float) -> None:
         clock = self.clock
