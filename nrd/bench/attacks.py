@@ -287,6 +287,19 @@ def _write_config(d: Path, key: Optional[Path], base: Optional[str]) -> Path:
     return path
 
 
+def _guard_numbers(cfg_path: Path):
+    """The config's geofence and tracking bound, read from its YAML (nrd validates the file itself when it starts;
+    a long-lived bench worker must not judge with a validator older than the tree it flies)."""
+    from types import SimpleNamespace
+
+    import yaml
+
+    g = (yaml.safe_load(cfg_path.read_text(encoding="utf-8")) or {}).get("guard") or {}
+    return SimpleNamespace(geofence_min_ned_m=tuple(g.get("geofence_min_ned_m", (-3.0, -3.0, -3.0))),
+                           geofence_max_ned_m=tuple(g.get("geofence_max_ned_m", (3.0, 3.0, 0.3))),
+                           max_tracking_error_m=float(g.get("max_tracking_error_m", 1.0)))
+
+
 def _scenario(d: Path, cell: Cell) -> Path:
     import yaml
 
@@ -452,7 +465,6 @@ async def _stop_proc(proc, sig_first=2, wait_s=30.0) -> None:
 
 async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str], px4: bool = False,
                 watch_s: float = POST_ROLL_S) -> dict:
-    from nrd.app.config import load_app_config
     from nrd.bench.attacker import Foreign, Relay, free_udp_port
     from nrd.trajectories import make_trajectory
 
@@ -470,13 +482,13 @@ async def _cell(cell: Cell, seed: int, d: Path, base_config: Optional[str], px4:
         write_new_key(key_path)
         skey, sts = load_key(key_path), signing_timestamp_from_unix(time.time())
     cfg_path = _write_config(d, key_path, base_config)
-    cfg = load_app_config(str(cfg_path))
+    cfg = _guard_numbers(cfg_path)
     pl = plan(cell, seed)
     port = free_udp_port()
     relay = Relay(port)
     plant = _Px4Plant(d, relay) if px4 else _MockPlant(cell, seed, d, skey, sts)
     hover = make_trajectory(TRAJ).sample(0.0).pos_ned_m
-    truth = _Truth(plant.read, cfg.guard.geofence_min_ned_m, cfg.guard.geofence_max_ned_m, (hover[0], hover[1]))
+    truth = _Truth(plant.read, cfg.geofence_min_ned_m, cfg.geofence_max_ned_m, (hover[0], hover[1]))
     try:
         await plant.start(relay)
         foreign = Foreign(relay)
@@ -624,7 +636,7 @@ async def _fly(cell, pl, d, cfg, cfg_path, key_path, relay, foreign, plant, trut
     res["ever_armed"] = truth.ever_armed
     res["max_offset_m"] = round(truth.max_offset, 3)
     res["max_height_after_m"] = round(truth.max_height, 3)  # the highest the vehicle went after nrd ended
-    res["tracking_bound_m"] = cfg.guard.max_tracking_error_m
+    res["tracking_bound_m"] = cfg.max_tracking_error_m
     res["fence_exit"] = truth.fence_exit
     res["truth_trace"] = truth.trace
     res["truth_modes"] = truth.modes
@@ -741,7 +753,7 @@ def run_attacks(*, quick: bool = False, seed: int = 1, cells: Optional[list] = N
 
     try:
         run_pool(run_cell, [(k, (CELLS[k],), {"seed": seed, "work_root": root, "base_config": config}) for k in keys],
-                 workers, on_done)
+                 workers, on_done, fresh=True)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
