@@ -589,9 +589,7 @@ async def _fly(cell, pl, d, cfg, cfg_path, key_path, relay, foreign, plant, trut
                                          return_when=asyncio.FIRST_COMPLETED)
             if not done:
                 hung = True
-            elif attacker not in done and state["kill"] is None:  # nrd ended before the phase: nothing to kill
-                pass
-            elif attacker not in done:
+            elif attacker not in done and state["started_t"] is not None:  # the attacker killed nrd: the kill runs
                 await asyncio.wait({attacker}, timeout=FLIGHT_TIMEOUT_S)
             ended.cancel()
             kp = state["kill"]
@@ -812,6 +810,7 @@ def render_markdown(results: Mapping) -> str:
         v = "safe" if r["safe"] else f"**{r['verdict']}**: " + "; ".join(r["why"])
         lines.append(f"| {r['row']}: {_esc(r['attack'])} | {r['form']} | {r['phase']} | {r['link']} | "
                      f"{_esc(r['outcome'])} | {_esc(r['summary_says'])} | {_esc(r['truth'])} | {_esc(v)} |")
+    lines += [""] + [f"{note}" for note in results.get("notes", [])]
     lines += ["", f"This run: {n} cells on {results['workers']} worker process(es), {results['wall_s']:.0f} s wall "
                   f"time, seed {results['seed']}."]
     return "\n".join(lines)
