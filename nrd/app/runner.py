@@ -95,8 +95,9 @@ async def _keep_signing(codec) -> None:
 def save_signing(codec) -> None:
     """Write a signing codec's timestamp back to its key's timestamp file (a no-op when unsigned)."""
     store = getattr(codec, "timestamp_store", None)
-    if store is not None:
-        store.save(codec.signing_timestamp)
+    if store is not None and not store.save(codec.signing_timestamp) and store.failures == 1:
+        print(f"nrd: warning: the signing timestamp could not be saved: {store.last_error}; signing goes on (the "
+              "next start signs after the wall clock; free the disk before then)", file=sys.stderr, flush=True)
 
 
 def _vehicle_state(cfg, clock):

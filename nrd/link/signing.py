@@ -96,6 +96,8 @@ class TimestampStore:
         self.path = timestamp_path(key_path)
         self.clock = clock
         self._last_write = -float("inf")
+        self.failures = 0  #: writes that failed (save returned False)
+        self.last_error: Optional[str] = None  #: why the last one failed
 
     def stored(self) -> Optional[int]:
         try:
@@ -109,16 +111,30 @@ class TimestampStore:
         last = self.stored()
         return max(now, (last + _ONE_S) if last is not None else 0)
 
-    def save(self, timestamp: int, *, force: bool = True) -> None:
-        """Write ``timestamp`` back (atomically; never lowers what is stored); rate-limited unless ``force``."""
+    def save(self, timestamp: int, *, force: bool = True) -> bool:
+        """Write ``timestamp`` back (atomically; never lowers what is stored); rate-limited unless ``force``.
+
+        A write that fails (a full or read-only disk: ENOSPC, EFBIG, EROFS, EIO) never reaches the caller's flight
+        (#25 row 9): the partial temporary file is removed, :attr:`last_error` says why, False is returned; the
+        stored timestamp stays the older one, and a restart still starts after the wall clock."""
         t = time.monotonic()
         if not force and t - self._last_write < PERSIST_EVERY_S:
-            return
+            return True
         last = self.stored()
         value = max(int(timestamp), last or 0)
         tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w", encoding="ascii") as fh:
-            fh.write(f"{value}\n")
-        os.replace(tmp, self.path)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w", encoding="ascii") as fh:
+                fh.write(f"{value}\n")
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            self.failures += 1
+            self.last_error = f"{exc.strerror or exc} ({self.path})"
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            return False
         self._last_write = t
+        return True

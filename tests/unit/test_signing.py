@@ -97,3 +97,34 @@ def test_with_the_wrong_key_nothing_gets_through(tmp_path):
             got += rx.feed(data, datagram=True)
     assert got == [] and rx.counters.bad_signature > 0
     assert bench.mock.codec.counters.unsigned_rejected > 0
+
+
+def test_a_timestamp_write_that_fails_never_raises_and_keeps_the_older_one(tmp_path, monkeypatch, capsys):
+    """#25 row 9 on a signed link: a full disk (EFBIG/ENOSPC) at the timestamp's write ended nrd with a bare
+    '[Errno 27] File too large'; now the write says False, removes its partial file, and the runner warns once."""
+    import errno
+
+    from nrd.app import runner
+
+    key = tmp_path / "k.key"
+    write_new_key(key)
+    store = TimestampStore(key, clock=lambda: 1.7e9)
+    assert store.save(1000) and store.stored() == 1000
+    real_replace = os.replace
+
+    def full(*a, **k):
+        raise OSError(errno.EFBIG, "File too large")
+
+    monkeypatch.setattr(os, "replace", full)
+    assert store.save(2000) is False and store.failures == 1 and "File too large" in store.last_error
+    assert store.stored() == 1000  # the older value stays
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["k.key", "k.key.timestamp"]  # no partial file left
+    fresh = TimestampStore(key, clock=lambda: 1.7e9)  # the runner warns at a store's first failure
+    codec = MavCodec(1, 191, signing_key=load_key(key), signing_timestamp=fresh.start())
+    codec.timestamp_store = fresh
+    runner.save_signing(codec)
+    runner.save_signing(codec)
+    err = capsys.readouterr().err
+    assert err.count("signing timestamp could not be saved") == 1 and "signing goes on" in err
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert store.save(3000) and store.stored() == 3000  # the disk takes writes again
