@@ -187,6 +187,10 @@ class Transport:
     def send(self, data: bytes) -> bool:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def send_to(self, data: bytes, addr) -> bool:
+        """``data`` to ``addr`` where the link has addresses (udpin); elsewhere its one peer: :meth:`send`."""
+        return self.send(data)
+
     def close(self) -> None:
         if self._closed:
             return
@@ -443,6 +447,22 @@ class UdpTransport(Transport):
         except OSError as exc:  # pragma: no cover - sendto queues instead of raising on EAGAIN
             self.counters.errors += 1
             log.debug("udp send failed: %s", exc)
+            return self._drop(data)
+        self.counters.tx_chunks += 1
+        self.counters.tx_bytes += len(data)
+        return True
+
+    def send_to(self, data: bytes, addr) -> bool:
+        """udpin: ``data`` to ``addr`` (not the peer; ``nrd kill`` answers every claimant); udpout: :meth:`send`."""
+        tr = self._transport
+        if self.kind != "udpin":
+            return self.send(data)
+        if tr is None or self._closed or addr is None or tr.is_closing():
+            return self._drop(data)
+        try:
+            tr.sendto(data, addr)
+        except OSError:  # pragma: no cover - sendto queues instead of raising on EAGAIN
+            self.counters.errors += 1
             return self._drop(data)
         self.counters.tx_chunks += 1
         self.counters.tx_bytes += len(data)
