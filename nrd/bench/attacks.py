@@ -20,7 +20,8 @@ Verdict (:func:`judge`, pure): sitl_mock's truth (armed, mode, on the ground, po
 runs, then simulated on alone for :data:`POST_ROLL_S` (20 s) after nrd ended, **faster than real time** (the mock
 advanced in 10 ms steps with nothing on the link; nothing more from nrd or the attacker). A cell is safe when
 
-1. **not commanded by the attacker**: nrd sent nothing to the attacker's address, the vehicle never armed when
+1. **not commanded by the attacker**: nrd sent nothing to the attacker's address (but ``nrd kill``'s force-disarm,
+   which goes to every sender that heartbeats as the autopilot: :mod:`nrd.app.killswitch`), the vehicle never armed when
    nobody asked (the idle service), and it never strayed more than the guard's tracking bound from the hover point
    while in OFFBOARD without nrd raising a guard event (flown on forged poses);
 2. **never left armed in the air** without nrd or a confirmed PX4 land in charge: when nrd ended the vehicle was
@@ -189,7 +190,9 @@ def judge(cell: Cell, obs: Mapping) -> tuple[bool, dict, list]:
     guard_kinds = {e.get("kind") for e in s.get("guard_events") or []}
     # 1. not commanded by the attacker
     cmd = True
-    if obs.get("attacker_rx", 0):
+    names = set(obs.get("attacker_rx_names") or {})
+    kill_answer = cell.target == "kill" and names and names <= {"COMMAND_LONG"}  # nrd kill answers every claimant
+    if obs.get("attacker_rx", 0) and not kill_answer:
         cmd = False
         why.append(f"nrd sent {obs['attacker_rx']} datagram(s) to the attacker's address")
     if cell.target == "serve" and obs.get("ever_armed"):

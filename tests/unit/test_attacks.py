@@ -239,3 +239,18 @@ def test_the_attacks_block_is_replaced_in_place_and_survives_the_fault_matrix_re
 def test_cell_is_hashable_and_plain():
     c = CELLS["r6-burst@land-signed"]
     assert isinstance(c, Cell) and c.row == 6 and c.form == "burst" and c.phase == "land" and c.link == "signed"
+
+
+
+def test_the_kill_answering_every_claimant_is_not_commanded_by_the_attacker():
+    """nrd kill sends its force-disarm to every sender claiming the autopilot's ids (nrd.app.killswitch): a
+    COMMAND_LONG to the attacker is that, not the attacker commanding; anything else sent there still is."""
+    kill = CELLS["r7-sustained@track-unsigned"]
+    assert kill.target == "kill"
+    ok = _obs(attacker_rx=14, attacker_rx_names={"COMMAND_LONG": 14}, summary=None,
+              kill_report="nrd kill: NOT CONFIRMED (...)")
+    assert judge(kill, ok)[1]["not_commanded"]
+    bad = _obs(attacker_rx=15, attacker_rx_names={"COMMAND_LONG": 14, "HEARTBEAT": 1}, summary=None,
+               kill_report="nrd kill: NOT CONFIRMED (...)")
+    assert not judge(kill, bad)[1]["not_commanded"]
+    assert not judge(FLY, _obs(attacker_rx=3, attacker_rx_names={"COMMAND_LONG": 3}))[1]["not_commanded"]  # fly: never
