@@ -338,8 +338,11 @@ class Service:
                                  "disarm it, then missions are allowed again")
                 self.last_error = self.refusing
                 self._event(t, "refusing", reason=self.refusing)
-        if self.refusing is not None and st.heartbeat is not None and not st.heartbeat.armed and _on_ground(st):
-            self._event(t, "refusing_cleared", reason="PX4 reports the vehicle landed and disarmed")
+        if (self.refusing is not None and st.heartbeat is not None and not st.heartbeat.armed and _on_ground(st)
+                and _held(st, "armed_evidence", False, t) and _held(st, "landed_evidence", True, t)):
+            # held over time (nrd.telemetry.evidence), not one message: a forged "disarmed, on the ground" pair
+            # must not re-allow missions on a vehicle still in the air (#25)
+            self._event(t, "refusing_cleared", reason="PX4 reports the vehicle landed and disarmed, consistently")
             self.refusing = None
 
     def _watch_switch(self, t: float, *, idle: bool) -> None:
@@ -570,3 +573,10 @@ def install_signal_handlers(service: Service, loop: asyncio.AbstractEventLoop) -
     for sig in sigs:
         loop.add_signal_handler(sig, service.signal, sig.name)
     return list(sigs)
+
+
+def _held(state, name: str, value, t: float) -> bool:
+    """``state.<name>`` (a :class:`nrd.telemetry.evidence.HeldValue`) holds ``value`` at ``t``; a state without
+    one (a test double): True, the latest message alone decides as before."""
+    ev = getattr(state, name, None)
+    return True if ev is None else ev.believed(t) == value

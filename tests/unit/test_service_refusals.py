@@ -313,3 +313,38 @@ def test_a_log_root_that_cannot_be_written_at_start_fails_the_start_not_the_serv
     asyncio.run(service._fly(order))
     assert service.order is None and service.daemon is None and "No space left" in service.last_error
     assert '"start_failed"' in service.log.path.read_text()
+
+
+def test_a_forged_landed_and_disarmed_pair_does_not_clear_the_refusal(service):
+    """#25: the restart-mid-air refusal clears only on PX4's held word (nrd.telemetry.evidence), not on one forged
+    HEARTBEAT "disarmed" + EXTENDED_SYS_STATE "on ground" between the real autopilot's reports."""
+    from nrd.telemetry.evidence import HeldValue
+
+    st = service.state
+    st.armed_evidence, st.landed_evidence = HeldValue(1.0), HeldValue(0.2)
+    st.link_up(armed=True, landed="IN_AIR", mode="AUTO.RTL")
+
+    n = [0]
+
+    def real(seconds, armed, on_ground):
+        for _ in range(int(round(seconds / 0.2))):  # EXTENDED_SYS_STATE at 5 Hz, HEARTBEAT at 1 Hz
+            _tick(service, 0.2)
+            t = service.clock.t
+            st.landed_evidence.observe(t, on_ground)
+            n[0] += 1
+            if n[0] % 5 == 0:
+                st.armed_evidence.observe(t, armed)
+            st.link_up(armed=armed, landed="ON_GROUND" if on_ground else "IN_AIR", mode="AUTO.RTL")
+
+    real(3.0, True, False)
+    assert service.refusing
+    t = service.clock.t + 0.01  # the forged pair, between two real reports
+    st.armed_evidence.observe(t, False)
+    st.landed_evidence.observe(t, True)
+    st.link_up(armed=False, landed="ON_GROUND")
+    _tick(service, 0.05)
+    assert service.refusing, "one forged pair cleared the refusal"
+    real(1.0, True, False)  # the real autopilot: still flying
+    assert service.refusing and not service.handle(Request("start"))["ok"]
+    real(3.0, False, True)  # it lands and disarms: held after 1-2 s, the refusal clears
+    assert service.refusing is None and service.handle(Request("start", traj="hover"))["ok"]
