@@ -531,7 +531,10 @@ class Guard:
         if recent is not None and isinstance(received, int):
             new = len(recent) if self._rc_seen is None else max(0, received - self._rc_seen)
             self._rc_seen = received
-            readings = [rc for _, rc in list(recent)[len(recent) - min(new, len(recent)):]]
+            if new == 0:  # the 100 Hz tick between two 20 Hz readings: nothing to copy
+                return
+            n = min(new, len(recent))
+            readings = [recent[i][1] for i in range(len(recent) - n, len(recent))]
         else:
             rc = getattr(vehicle, "rc_channels", None)
             t_rc = getattr(rc, "t_recv", None)
