@@ -157,6 +157,8 @@ def test_unknown_key_names_file_key_and_allowed_keys(tmp_path):
     ("nr_plus", "thrust_gain_limit", 1.0, "> 0 and <= 0.9"),
     ("nr_plus", "drag_adapt_radps", -1.0, ">= 0 and <= 10 rad/s"),
     ("nr_plus", "velocity_fusion_s", -1.0, ">= 0 and <= 10 s"),
+    # issue #25's keys
+    ("guard", "rc_override_hold_s", 3.0, ">= 0 and <= 2 s"),
 ])
 def test_out_of_range_names_file_key_and_range(tmp_path, section, key, value, allowed):
     data = default_data()
@@ -334,3 +336,12 @@ def test_mock_batch_must_be_a_boolean(tmp_path):
     data["sim"]["mock_batch"] = "maybe"
     with pytest.raises(ConfigError, match="sim.mock_batch: expected true or false, got str"):
         load_app_config(write(tmp_path, data))
+
+
+@pytest.mark.parametrize("value", ["yes", 1, None])
+def test_rc_start_unsigned_udp_must_be_a_boolean(tmp_path, value):
+    data = default_data()
+    data["service"]["rc_start_unsigned_udp"] = value
+    p = write(tmp_path, data)
+    with pytest.raises(ConfigError, match=r"service.rc_start_unsigned_udp.*expected true or false"):
+        load_app_config(p)
