@@ -91,6 +91,16 @@ def _udp_bound(port: int) -> bool:
         return False
 
 
+def wait_bound(proc, port: int, timeout_s: float = 30.0) -> None:
+    """Until the daemon ``proc`` has bound 127.0.0.1:``port`` (:func:`_udp_bound`); fails if it exits first or
+    ``timeout_s`` passes."""
+    deadline = time.monotonic() + timeout_s
+    while not _udp_bound(port):
+        assert proc.poll() is None, f"nrd exited before binding: {proc.communicate()}"
+        assert time.monotonic() < deadline, "nrd did not bind its UDP port"
+        time.sleep(0.02)
+
+
 class _Autopilot:
     """A MockEndpoint on its own event loop in a thread; records every datagram its transport accepted."""
 
@@ -330,11 +340,7 @@ def fuzzed_flight(tmp_path_factory):
     out = err = ""
     run_dir = None
     try:
-        deadline = time.monotonic() + 30.0
-        while not _udp_bound(port):
-            assert proc.poll() is None, f"nrd exited before binding: {proc.communicate()}"
-            assert time.monotonic() < deadline, "nrd did not bind its UDP port"
-            time.sleep(0.02)
+        wait_bound(proc, port)
         # the daemon listens: junk first, into a daemon that has no autopilot yet; then the autopilot
         fuzzer.start()
         time.sleep(PRE_S)

@@ -29,7 +29,7 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
-from .test_fuzz import _Autopilot, _free_udp_port, _udp_bound
+from .test_fuzz import _Autopilot, _free_udp_port, wait_bound
 from .test_udp_peer_pin import short_config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,13 +40,6 @@ def _fly(tmp_path: Path, port: int, cfg: Path) -> subprocess.Popen:
                              "--duration", "3", "--json", "--connect", f"udpin:127.0.0.1:{port}", "--log-root",
                              str(tmp_path / "runs")], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"), cwd=str(ROOT))
-
-
-def _wait_bound(proc, port):
-    deadline = time.monotonic() + 30.0
-    while not _udp_bound(port):
-        assert proc.poll() is None and time.monotonic() < deadline, "nrd did not bind its port"
-        time.sleep(0.02)
 
 
 def _autopilot(tmp_path: Path, port: int) -> _Autopilot:
@@ -76,7 +69,7 @@ def test_a_foreign_px4_heartbeating_first_is_named_with_the_fix(tmp_path):
     ap = _autopilot(tmp_path, port)
     thread = threading.Thread(target=heartbeat, daemon=True)
     try:
-        _wait_bound(proc, port)
+        wait_bound(proc, port)
         thread.start()
         time.sleep(0.3)
         ap.start()
@@ -108,7 +101,7 @@ def test_a_signing_nrd_against_an_unsigned_autopilot_says_so(tmp_path):
     proc = _fly(tmp_path, port, cfg)
     ap = _autopilot(tmp_path, port)
     try:
-        _wait_bound(proc, port)
+        wait_bound(proc, port)
         ap.start()
         out, err = proc.communicate(timeout=60)
     finally:

@@ -37,7 +37,7 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
-from .test_fuzz import _Autopilot, _free_udp_port, _udp_bound
+from .test_fuzz import _Autopilot, _free_udp_port, wait_bound
 from .test_udp_peer_pin import short_config
 
 pytestmark = pytest.mark.slow
@@ -144,11 +144,7 @@ def takeover_flight(tmp_path_factory):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             cwd=str(Path(__file__).resolve().parents[2]))
     try:
-        deadline = time.monotonic() + 30.0
-        while not _udp_bound(port):
-            assert proc.poll() is None, f"nrd exited before binding: {proc.communicate()}"
-            assert time.monotonic() < deadline, "nrd did not bind its UDP port"
-            time.sleep(0.02)
+        wait_bound(proc, port)
         relay.start()
         autopilot.start()
         out, err = proc.communicate(timeout=60)

@@ -27,7 +27,7 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
-from .test_fuzz import _Autopilot, _events, _find_run_dir, _free_udp_port, _udp_bound
+from .test_fuzz import _Autopilot, _events, _find_run_dir, _free_udp_port, wait_bound
 
 pytestmark = pytest.mark.slow
 
@@ -129,10 +129,8 @@ def test_frames_with_the_autopilots_ids_from_another_address_are_dropped(tmp_pat
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             cwd=str(Path(__file__).resolve().parents[2]))
     try:
+        wait_bound(proc, port)
         deadline = time.monotonic() + 30.0
-        while not _udp_bound(port):
-            assert proc.poll() is None and time.monotonic() < deadline, "nrd did not bind its port"
-            time.sleep(0.02)
         autopilot.start()
         run_dir = None
         while True:  # the attack starts once the daemon has its target (and so has pinned its address)
