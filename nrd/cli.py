@@ -60,11 +60,19 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
         print(json.dumps(result))
     else:
         print("one full NR controller step (prediction, Jacobian solve, barriers, integration), microseconds")
-        print(f"{'predictor':<12}{'median':>10}{'p99':>10}{'max':>10}{'n':>8}")
+        print(f"{'predictor':<17}{'median':>10}{'p99':>10}{'max':>10}{'n':>8}")
         for key, name in (("linear_step_us", "linear"), ("nonlinear_step_us", "nonlinear"),
-                          ("nr_plus_step_us", "nr-plus")):
+                          ("nr_plus_step_us", "nr-plus"), ("nr_plus_tracking_step_us", "nr-plus tracking"),
+                          ("nr_plus_python_step_us", "nr-plus python")):
             s = result[key]
-            print(f"{name:<12}{s['median']:>10.2f}{s['p99']:>10.2f}{s['max']:>10.1f}{s['n']:>8d}")
+            print(f"{name:<17}{s['median']:>10.2f}{s['p99']:>10.2f}{s['max']:>10.1f}{s['n']:>8d}")
+        r, b = result["ratios"], result["backend"]
+        print(f"nr-plus: all three ladder rungs every step (worst case); tracking: the ladder engaged on "
+              f"{100 * result['nr_plus_tracking_ladder_share']:.0f} % of steps; python: the reference path")
+        print(f"ratios: nr-plus / linear {r['nr_plus_over_linear']:g} (target <= 8), tracking / linear "
+              f"{r['nr_plus_tracking_over_linear']:g}, nr-plus p99 / median {r['nr_plus_p99_over_median']:g} "
+              f"(target <= 3), python / compiled {r['python_over_compiled']:g}")
+        print(f"predictor path: {b['name']} ({b['reason']})")
     return 0
 
 

@@ -28,6 +28,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
+
 __all__ = ["LagParams", "ActuatorModel", "step_response", "foh_lag_step"]
 
 
@@ -88,6 +90,7 @@ class ActuatorModel:
 
     def __init__(self, params: LagParams, u0: Sequence[float]):
         self.params = params
+        self._plans: dict = {}  # history_array's decay factors per grid
         self.reset(u0)
 
     def reset(self, u0: Sequence[float], t: float = -math.inf) -> None:
@@ -99,10 +102,12 @@ class ActuatorModel:
             self._past.append((t, tuple(u0)))
         # per channel: (t_effective = t_a + d, command) in time order; the last one before _t is the active one
         self._hist = [deque([(-math.inf, u0[i])]) for i in range(4)]
+        self._pending = None  # (t0, arrays) of the last pending_arrays, until the next command or reset
 
     def command(self, t_a: float, c: Sequence[float]) -> None:
         """Command ``c`` reaches the autopilot at ``t_a``; it acts from ``t_a + d`` on (per channel)."""
         d = self.params.dead_s
+        self._pending = None
         for i in range(4):
             h = self._hist[i]
             te = t_a + d[i]
@@ -111,25 +116,20 @@ class ActuatorModel:
             h.append((te, float(c[i])))
 
     def _advance(self, i: int, w: float, t0: float, t1: float) -> float:
-        """w of channel i from t0 to t1 through the recorded delayed commands."""
+        """w of channel i from t0 to t1 through the recorded delayed commands (in time order: the last one
+        at or before t0 is active at t0, each later one before t1 takes over at its time)."""
         tau = self.params.tau_s[i]
         h = self._hist[i]
-        # active command at t0
         active = h[0][1]
-        k = 0
-        for k, (te, c) in enumerate(h):
+        t = t0
+        for te, c in h:
             if te <= t0:
                 active = c
+            elif te >= t1:
+                break
             else:
-                break
-        else:
-            k = len(h)
-        t = t0
-        for te, c in list(h)[k:]:
-            if te >= t1:
-                break
-            w = _lag(w, active, te - t, tau)
-            t, active = te, c
+                w = _lag(w, active, te - t, tau)
+                t, active = te, c
         return _lag(w, active, t1 - t, tau)
 
     def applied(self, t: float) -> tuple[float, float, float, float]:
@@ -180,25 +180,63 @@ class ActuatorModel:
         response for s <= d_i, then its free decay ``w(d_i) exp(-(s - d_i)/tau_i)``.
         Returns ``out[j][i]`` (offset j, channel i).
         """
+        return self.history_array(t0, offsets).tolist()
+
+    def history_array(self, t0: float, offsets: Sequence[float]) -> np.ndarray:
+        """:meth:`history_response` as an (len(offsets), 4) array.  The decay factors of a grid are computed
+        once (the controller's grid is fixed) and kept per ``tuple(offsets)``."""
+        key = tuple(offsets)
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = self._plan(key)
         w0 = self.applied(t0)
-        cols = []
-        for i in range(4):
-            d, tau = self.params.dead_s[i], self.params.tau_s[i]
+        out = np.empty((len(key), 4))
+        for i, (early, j_late, decay) in enumerate(plan):
+            d = self.params.dead_s[i]
             w, t = w0[i], t0
-            col = []
-            w_d = None
-            for s in offsets:
-                if s <= d:
-                    t1 = t0 + s
-                    if t1 > t:
-                        w, t = self._advance(i, w, t, t1), t1
-                    col.append(w)
-                else:
-                    if w_d is None:
-                        w_d = self._advance(i, w, t, t0 + d) if t0 + d > t else w
-                    col.append(w_d * math.exp(-(s - d) / tau) if tau > 0.0 else 0.0)
-            cols.append(col)
-        return [[cols[i][j] for i in range(4)] for j in range(len(offsets))]
+            for j in early:  # s <= d: the recorded response
+                t1 = t0 + key[j]
+                if t1 > t:
+                    w, t = self._advance(i, w, t, t1), t1
+                out[j, i] = w
+            if j_late < len(key):
+                w_d = self._advance(i, w, t, t0 + d) if t0 + d > t else w
+                out[j_late:, i] = w_d * decay
+        return out
+
+    def pending_arrays(self, t0: float):
+        """The model moved to ``t0`` (:meth:`applied`) as arrays for a compiled free response
+        (:func:`nrd.control.kernels.rung_solve`): (w(t0) (4), the command active at t0 (4), the later ones' times
+        and values (4, P) each, padded with inf / 0, and their counts (4, int64)).  The arrays of one t0 are
+        made once until the next :meth:`command` (every rung of a tick reads the same); treat them as read-only."""
+        if self._pending is not None and self._pending[0] == t0:
+            return self._pending[1]
+        w0 = self.applied(t0)
+        p = max(1, max(len(h) for h in self._hist) - 1)
+        te = np.full((4, p), np.inf)
+        cc = np.zeros((4, p))
+        count = np.zeros(4, dtype=np.int64)
+        active = np.empty(4)
+        for i, h in enumerate(self._hist):
+            active[i] = h[0][1]
+            count[i] = len(h) - 1
+            for k in range(1, len(h)):
+                te[i, k - 1], cc[i, k - 1] = h[k]
+        arrays = (np.array(w0, dtype=float), active, te, cc, count)
+        self._pending = (t0, arrays)
+        return arrays
+
+    def _plan(self, offsets: tuple) -> list:
+        """Per channel: (indices with s <= d, first index with s > d, exp(-(s - d)/tau) from there on;
+        0 for tau = 0: the pure delay has no free response)."""
+        plan = []
+        for d, tau in zip(self.params.dead_s, self.params.tau_s):
+            early = [j for j, s in enumerate(offsets) if s <= d]
+            j_late = len(early)
+            late = np.asarray(offsets[j_late:], dtype=float)
+            decay = np.exp(-(late - d) / tau) if tau > 0.0 else np.zeros(len(late))
+            plan.append((early, j_late, decay))
+        return plan
 
 
 def _lag(w: float, c: float, s: float, tau: float) -> float:

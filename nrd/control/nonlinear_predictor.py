@@ -28,9 +28,9 @@ import math
 
 import numpy as np
 
-from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2, wrap_pi
 
-__all__ = ["NonlinearPredictor", "rk4_outputs"]
+__all__ = ["NonlinearPredictor", "rk4_outputs", "solve4"]
 
 
 def _stage(phi, th, psi, T, F, p, q, r, inv_m, g, gF=1.0, gp=1.0, gq=1.0, gr=1.0):
@@ -102,7 +102,10 @@ class NonlinearPredictor:
 
     kind = "nonlinear"
 
-    def __init__(self, mass_kg: float, horizon_s: float, step_s: float = 0.05, g: float = GRAVITY_MPS2):
+    def __init__(self, mass_kg: float, horizon_s: float, step_s: float = 0.05, g: float = GRAVITY_MPS2,
+                 compiled: bool | None = None):
+        """``compiled``: as :class:`nrd.control.profile_predictor.ProfileNonlinearPredictor` (None: numba's
+        kernel where :mod:`nrd.control.compiled` chose it, False: the plain floats below)."""
         if not mass_kg > 0.0:
             raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
         if not horizon_s > 0.0:
@@ -116,6 +119,20 @@ class NonlinearPredictor:
         self.step_s = self.horizon_s / self.n_steps
         self._base = [(0.0, 0.0, 0.0, 0.0)] * (2 * self.n_steps + 1)  # a held input: u_stage = 0 + 1 * u
         self._gain = [(1.0, 1.0, 1.0, 1.0)] * (2 * self.n_steps + 1)
+        self._kernel = None
+        self.compiled = False  #: True when predict_and_solve runs the compiled kernel
+        if compiled is not False:
+            from nrd.control.compiled import backend, kernels
+
+            mod = kernels()
+            if compiled and mod is None:
+                raise ValueError(f"the compiled predictor is not available here: {backend().reason}")
+            if mod is not None:
+                m = 2 * self.n_steps + 1
+                self._kernel = mod.predict_solve
+                self.compiled = True
+                self._k = (np.zeros((m, 4)), np.ones((m, 4)), np.full(4, self.n_steps, dtype=np.int64),
+                           np.zeros((m, 3)), np.zeros(13))
 
     def predict_with_jacobian(self, x, u) -> tuple[list[float], list[list[float]]]:
         """(rho(x, u) as [px, py, pz, yaw], d rho/du as 4 rows of 4)."""
@@ -130,10 +147,19 @@ class NonlinearPredictor:
         return np.array(self.predict_with_jacobian(x, u)[1])
 
     def predict_and_solve(self, x, u, r_future, wrap_yaw_error) -> tuple[list[float], list[float], list[float]]:
-        """(rho, e, J^-1 e) with e = r(t+T) - rho, yaw wrapped; J solved by LU (numpy)."""
+        """(rho, e, J^-1 e) with e = r(t+T) - rho, yaw wrapped; J solved by Gaussian elimination (:func:`solve4`)."""
+        if self._kernel is not None and wrap_yaw_error is wrap_pi:
+            base, gain, steps, acc, out = self._k
+            out = self._kernel(np.asarray(x[:9], dtype=float), np.asarray(u[:4], dtype=float), base, gain,
+                               self.step_s, steps, 1.0 / self.mass_kg, self.g, acc,
+                               np.asarray(r_future[:4], dtype=float), out)
+            if out[12] != 0.0:
+                raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")
+            v = out.tolist()
+            return v[0:4], v[4:8], v[8:12]
         rho, J = self.predict_with_jacobian(x, u)
         e = [r_future[0] - rho[0], r_future[1] - rho[1], r_future[2] - rho[2], wrap_yaw_error(r_future[3] - rho[3])]
-        step = _solve4(J, e)
+        step = solve4(J, e)
         return rho, e, step
 
 
@@ -204,7 +230,7 @@ def rk4_outputs(x, u, base, gain, h, n_steps, mass_kg, g=GRAVITY_MPS2, acc_extra
     return rho, J
 
 
-def _solve4(J, e) -> list[float]:
+def solve4(J, e) -> list[float]:
     """Solve the 4x4 system J s = e by Gaussian elimination with partial pivoting.
 
     Raises ``np.linalg.LinAlgError`` when J is singular (e.g. zero thrust: no

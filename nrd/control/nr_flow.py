@@ -28,8 +28,7 @@ from nrd.control.barriers import Barrier, box_limited_rate, icbf_correction
 from nrd.control.linear_predictor import LinearPredictor
 from nrd.control.model import point_mass_dynamics
 from nrd.control.nonlinear_predictor import NonlinearPredictor
-from nrd.control.yaw import yaw_error
-from nrd.core.frames import GRAVITY_MPS2
+from nrd.core.frames import GRAVITY_MPS2, wrap_pi
 
 __all__ = ["NRConfig", "NRStep", "NRController", "make_predictor", "hover_input", "box_limited_euler", "wrap_yaw"]
 
@@ -299,6 +298,6 @@ class NRController:
         return (udot / alpha).tolist()
 
 
-def wrap_yaw(a: float) -> float:
-    """An angle as the shortest signed angle in [-pi, pi) (the predictors' yaw-error wrap)."""
-    return yaw_error(a, 0.0)
+#: An angle as the shortest signed angle in [-pi, pi) (the predictors' yaw-error wrap; the compiled kernels
+#: apply the same wrap themselves, :mod:`nrd.control.kernels`)
+wrap_yaw = wrap_pi

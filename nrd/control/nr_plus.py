@@ -218,33 +218,33 @@ def propagate_state(x: Sequence[float], u, duration_s: float, mass_kg: float,
     return x
 
 
-def limit_profile(u: Sequence[float], delta: list[list[float]], lo: Sequence[float], hi: Sequence[float],
-                  mode: str) -> list[list[float]]:
+def limit_profile(u: Sequence[float], delta, lo: Sequence[float], hi: Sequence[float], mode: str):
     """Keep u + delta[j] inside [lo, hi] per channel: ``clip`` each sample, or ``scale`` delta by the largest
-    k in [0, 1] for which every sample fits (the profile's shape kept, its amplitude reduced)."""
+    k in [0, 1] for which every sample fits (the profile's shape kept, its amplitude reduced):
+    k_i = clip(min(1, min_j room_i / delta_ji over the samples that point at a limit), 0, 1), room the
+    distance from u_i to that limit.  ``delta`` a list of rows (a list returned) or an (n, 4) array (an array)."""
+    as_list = not isinstance(delta, np.ndarray)
+    d = np.asarray(delta, dtype=float).reshape(-1, 4)
+    ua, lo_a, hi_a = np.asarray(u, dtype=float)[:4], np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     if mode == "clip":
-        return [[min(max(ui + d, l), h) - ui for ui, d, l, h in zip(u, row, lo, hi)] for row in delta]
-    ks = []
-    for i in range(4):
-        k = 1.0
-        room_hi, room_lo = hi[i] - u[i], lo[i] - u[i]
-        for row in delta:
-            d = row[i]
-            if d > 0.0 and d * k > room_hi:
-                k = max(0.0, room_hi / d)
-            elif d < 0.0 and d * k < room_lo:
-                k = max(0.0, room_lo / d)
-        ks.append(k)
-    return [[d * k for d, k in zip(row, ks)] for row in delta]
+        out = np.clip(ua + d, lo_a, hi_a) - ua
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(d > 0.0, (hi_a - ua) / d, np.where(d < 0.0, (lo_a - ua) / d, np.inf))
+        k = np.clip(np.minimum(ratio.min(axis=0, initial=np.inf), 1.0), 0.0, 1.0)
+        out = d * k
+    return out.tolist() if as_list else out
 
 
 class NRPlusController:
     """The NR flow with the options of :class:`NRConfig` beyond the paper (module docstring)."""
 
-    def __init__(self, config: NRConfig):
+    def __init__(self, config: NRConfig, compiled: Optional[bool] = None):
+        """``compiled``: None runs numba's kernels where :mod:`nrd.control.compiled` chose them, False the
+        plain-Python reference path, True insists on the kernels (ValueError where they cannot run)."""
         self.config = c = config
         self.predictor = make_profile_predictor(c.predictor, c.mass_kg, c.channel_horizons_s, c.rk4_step_s,
-                                                c.gravity_mps2)
+                                                c.gravity_mps2, compiled=compiled)
         self.grid = self.predictor.grid_s
         self.horizons_s = self.predictor.horizons_s
         self.alpha = tuple(float(a) for a in c.alpha)
@@ -266,6 +266,18 @@ class NRPlusController:
         self._grid_arr = np.asarray(self.grid, dtype=float)
         self._lo, self._hi = np.asarray(self.lower), np.asarray(self.upper)
         self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
+        #: the compiled rung (nrd.control.kernels.rung_solve) where the predictor is compiled; None: plain Python
+        self._fused = getattr(self.predictor, "kernels", None)
+        if self._fused is not None:
+            self._k_dead = np.asarray(self.lag.dead_s, dtype=float)
+            self._k_tau = np.asarray(self.lag.tau_s, dtype=float)
+            self._k_gain = np.asarray(self.gain, dtype=float)
+            self._k_steps = np.asarray(self.predictor.n_steps, dtype=np.int64)
+            self._k_out = np.zeros(17)
+            self._k_off_lo = min(0.0, float(self._delayed_offsets.min()), float(self._lead.min()))
+            self._k_off_hi = max(float(self._delayed_offsets.max()), float(self._grid_arr[-1]))
+            self._k_lead_hi = float(self._lead.max())
+            self._k_scale = c.profile_limit != "clip"
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
         self.observer = DisturbanceObserver(c.disturbance_observer_radps, c.mass_kg, c.drag_n_per_mps,
                                             c.disturbance_limit_mps2, c.gravity_mps2) \
@@ -294,6 +306,7 @@ class NRPlusController:
         self._large = False
         self._long: Optional[NRPlusController] = None
         self._pose_prev = None  # (t, p, v) of the last new pose (velocity_fusion_s)
+        self._x_now: Optional[list] = None  # the state at t_a of this tick (_solve)
         self._v_bias = [0.0, 0.0, 0.0]
         #: the disturbance estimate this tick (the base's observer's), handed to the schedule's rungs, which have
         #: none of their own: every horizon predicts with the same d_hat (a wind's force is removed on each)
@@ -312,7 +325,7 @@ class NRPlusController:
             else:
                 nxt = dataclasses.replace(c, horizon_s=c.large_error_horizon_s, horizons_s=zero,
                                           large_error_horizon_s=0.0, mid_error_horizon_s=0.0)
-            self._long = NRPlusController(nxt)
+            self._long = NRPlusController(nxt, compiled=compiled)
             flow = self._long
             while flow is not None:  # every rung shares the base's actuator model; one observer update a tick
                 flow.actuator, flow.observer, flow = self.actuator, None, flow._long
@@ -407,7 +420,7 @@ class NRPlusController:
         if self.config.profile_limit == "clip":
             delta = np.clip(ua + delta, lo, hi) - ua
         else:
-            delta = np.asarray(limit_profile(u, delta.tolist(), self.lower, self.upper, "scale"))
+            delta = limit_profile(ua, delta, lo, hi, "scale")
         delta[self._before_dead] = 0.0
         ff = (np.clip(ua + U[n + 1] - U[n], lo, hi) - ua) / dt
         return delta, ff.tolist()
@@ -417,10 +430,10 @@ class NRPlusController:
         n = len(self.grid)
         if not self.config.lag_compensation:
             return delta.tolist() if delta is not None else [[0.0] * 4 for _ in range(n)]
-        hist = self.actuator.history_response(t_a, self.grid)
+        hist = self.actuator.history_array(t_a, self.grid)
         if delta is None:
             return hist
-        return (np.asarray(hist) + np.einsum("ijk,ki->ji", self._lag_maps, delta)).tolist()
+        return hist + np.einsum("ijk,ki->ji", self._lag_maps, delta)
 
     # ------------------------------------------------------------------ the update
 
@@ -488,15 +501,27 @@ class NRPlusController:
         x[3:6] = [v + b for v, b in zip(x[3:6], self._v_bias)]
         return Measurement(x, meas.t_pose_s, meas.t_arrive_s)
 
-    def _solve(self, meas: Measurement, ref, dt: float, u):
-        """(rho, e, J^-1 e, the enhanced term or None, the profile's slope u_ref') of this flow at input ``u``."""
+    def _solve(self, meas: Measurement, ref, dt: float, u, x_now: Optional[list] = None):
+        """(rho, e, J^-1 e, the enhanced term or None, the profile's slope u_ref') of this flow at input ``u``.
+
+        ``x_now``: the state at t_a when already propagated (the ladder's rungs share the base's: the same
+        pose, actuator model and model constants give the same state); kept in ``_x_now`` for the rungs."""
         c = self.config
         t_a = meas.t_arrive_s
-        x = [float(v) for v in meas.x[:9]]
-        if c.latency_compensation and t_a > meas.t_pose_s:
-            t_p, applied_at = meas.t_pose_s, self.actuator.applied_at
-            x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg, c.gravity_mps2,
-                                max_step_s=_PROPAGATE_STEP_S)
+        if x_now is not None:
+            x = x_now
+        else:
+            x = [float(v) for v in meas.x[:9]]
+            if c.latency_compensation and t_a > meas.t_pose_s:
+                t_p, applied_at = meas.t_pose_s, self.actuator.applied_at
+                if self._fused is not None:
+                    x = self._propagate_compiled(x, t_p, t_a)
+                else:
+                    x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg, c.gravity_mps2,
+                                        max_step_s=_PROPAGATE_STEP_S)
+        self._x_now = x
+        if self._fused is not None and not c.enhanced_feedforward and hasattr(ref, "table_for"):
+            return self._solve_compiled(meas, ref, dt, u, x)
         profile = c.input_profile and dt > 0.0
         U, V = self._reference_rows(t_a, ref, dt, profile)
         if profile:
@@ -519,6 +544,48 @@ class NRPlusController:
             rho, err, nr = self.predictor.predict_and_solve(x, u, base, self.gain, target, wrap_yaw, acc_extra)
             enh = None
         return rho, err, nr, enh, ff
+
+    def _propagate_compiled(self, x: list, t_p: float, t_a: float) -> list:
+        """:func:`propagate_state` from the pose's time to t_a under the applied input, as one compiled call
+        (:func:`nrd.control.kernels.propagate`; the input at the same stage times)."""
+        c = self.config
+        duration = t_a - t_p
+        n = max(1, math.ceil(duration / _PROPAGATE_STEP_S))
+        h = duration / n
+        applied_at = self.actuator.applied_at
+        inputs = [applied_at(t_p + 0.0)]
+        for k in range(n):
+            inputs.append(applied_at(t_p + (k + 0.5) * h))
+            inputs.append(applied_at(t_p + (k + 1) * h))
+        out = self._fused.propagate(np.asarray(x, dtype=float), np.asarray(inputs, dtype=float), h, n, c.mass_kg,
+                                    c.gravity_mps2, np.empty(9))
+        return out.tolist()
+
+    def _solve_compiled(self, meas: Measurement, ref, dt: float, u, x):
+        """:meth:`_solve` after the latency compensation as one compiled call (:func:`nrd.control.kernels.rung_solve`,
+        the same equations; tests/unit/test_compiled_kernels.py compares the two)."""
+        c = self.config
+        t_a = meas.t_arrive_s
+        profile = c.input_profile and dt > 0.0
+        eps = 1e-6  # the table covers every lookup time, whatever their rounding
+        tab, k0, grid_ref = ref.table_for(t_a + self._k_off_lo - eps,
+                                          max(t_a + self._k_off_hi, t_a + self._k_lead_hi + max(dt, 0.0)) + eps)
+        w0, active, te, cc, count = self.actuator.pending_arrays(t_a)
+        target = self._target(t_a, ref)
+        d = self._d_now = self._observe(meas, dt) if self.observer is not None else self._d_shared
+        drag = self.drag
+        out = self._fused.rung_solve(
+            np.asarray(x, dtype=float), np.asarray(u, dtype=float), float(t_a), float(dt), tab, int(k0),
+            float(grid_ref), self._delayed_offsets, self._lead, self._grid_arr, self._before_dead, self._lo,
+            self._hi, bool(profile), self._k_scale, bool(c.lag_compensation), self._lag_maps, self._k_dead,
+            self._k_tau, w0, active, te, cc, count, np.asarray(drag if drag else (0.0, 0.0, 0.0), dtype=float),
+            bool(drag), np.asarray(d if d is not None else (0.0, 0.0, 0.0), dtype=float), d is not None,
+            self._k_gain, self.predictor.step_s, self._k_steps, 1.0 / c.mass_kg, c.gravity_mps2,
+            np.asarray(target, dtype=float), self._k_out)
+        if out[12] != 0.0:
+            raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")
+        v = out.tolist()
+        return v[0:4], v[4:8], v[8:12], None, v[13:17]
 
     def _schedule(self, meas: Measurement, ref, dt: float, u, nr, direction) -> list[float]:
         """The large-error horizon schedule (docs/stability.md): the direction blended with the long-horizon flow's.
@@ -549,7 +616,7 @@ class NRPlusController:
                 long.blend = 0.0  # the middle rung's own blend starts afresh the next time it is engaged
             return direction
         long.z, long._d_shared = self.z, self._d_now
-        _, _, nr_l, enh_l, ff_l = long._solve(meas, ref, dt, u)
+        _, _, nr_l, enh_l, ff_l = long._solve(meas, ref, dt, u, self._x_now)
         d_long = [n + f / a for n, f, a in zip(nr_l, ff_l, long.alpha)]
         if enh_l is not None:
             d_long = [d + v / a for d, v, a in zip(d_long, enh_l, long.alpha)]

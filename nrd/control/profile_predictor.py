@@ -31,14 +31,14 @@ Each output channel i may have its own horizon T_i = n_i h (rho_i = y_i(t + T_i)
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from scipy.linalg import expm
 
 from nrd.control.linear_predictor import discretize, linear_model
 from nrd.control.model import C_OUTPUT
-from nrd.control.nonlinear_predictor import _solve4, rk4_outputs
+from nrd.control.nonlinear_predictor import solve4, rk4_outputs
 from nrd.core.frames import GRAVITY_MPS2
 
 __all__ = ["ProfileNonlinearPredictor", "ProfileLinearPredictor", "horizon_steps", "make_profile_predictor"]
@@ -93,19 +93,62 @@ class _ProfilePredictor:
         rho, J = self.predict_with_jacobian(x, u, base, gain, acc_extra, ydot)
         e = [target[0] - rho[0], target[1] - rho[1], target[2] - rho[2], wrap_yaw_error(target[3] - rho[3])]
         if target_rate is None:
-            return rho, e, _solve4(J, e)
-        return rho, e, _solve4(J, e), _solve4(J, [a - b for a, b in zip(target_rate, ydot)])
+            return rho, e, solve4(J, e)
+        return rho, e, solve4(J, e), solve4(J, [a - b for a, b in zip(target_rate, ydot)])
 
 
 class ProfileNonlinearPredictor(_ProfilePredictor):
-    """rho_i = y_i(t + T_i) of the nonlinear model under u_eff(s) = base(s) + gain(s) u; exact d rho/du."""
+    """rho_i = y_i(t + T_i) of the nonlinear model under u_eff(s) = base(s) + gain(s) u; exact d rho/du.
+
+    :meth:`predict_and_solve` runs numba's compiled kernel where :mod:`nrd.control.compiled` chose it
+    (``compiled=None``, the default) or ``compiled=True`` insists (ValueError where it cannot);
+    ``compiled=False`` the plain-Python reference (:func:`rk4_outputs`).  The enhanced feed-forward
+    (``target_rate``) always runs the reference."""
 
     kind = "nonlinear"
+
+    def __init__(self, mass_kg: float, horizons_s: Sequence[float], step_s: float = 0.05, g: float = GRAVITY_MPS2,
+                 compiled: Optional[bool] = None):
+        super().__init__(mass_kg, horizons_s, step_s, g)
+        self._kernel = None
+        self.kernels = None
+        if compiled is not False:
+            from nrd.control.compiled import backend, kernels
+
+            mod = kernels()
+            self._kernel = mod.predict_solve if mod is not None else None
+            self.kernels = mod  #: the compiled kernels module (None on the plain-Python path)
+            if compiled and self._kernel is None:
+                raise ValueError(f"the compiled predictor is not available here: {backend().reason}")
+        self.compiled = self._kernel is not None  #: True when predict_and_solve runs the compiled kernel
+        m = len(self.grid_s)
+        self._n_arr = np.array(self.n_steps, dtype=np.int64)
+        self._zero_acc = np.zeros((m, 3))
+        self._out = np.zeros(13)
+        self._gain_key = None
+        self._gain_arr = None
+
+    def predict_and_solve(self, x, u, base, gain, target, wrap_yaw_error, acc_extra=None, target_rate=None):
+        if self._kernel is None or target_rate is not None:
+            return super().predict_and_solve(x, u, base, gain, target, wrap_yaw_error, acc_extra, target_rate)
+        if gain is not self._gain_key:  # the controller's gain table is fixed: converted once
+            self._gain_key, self._gain_arr = gain, np.asarray(gain, dtype=float)
+        m = len(self.grid_s)
+        acc = self._zero_acc if acc_extra is None else np.asarray(acc_extra, dtype=float)[:m, :3]
+        out = self._kernel(np.asarray(x[:9], dtype=float), np.asarray(u[:4], dtype=float),
+                           np.asarray(base, dtype=float)[:m], self._gain_arr[:m], self.step_s, self._n_arr,
+                           1.0 / self.mass_kg, self.g, acc, np.asarray(target[:4], dtype=float), self._out)
+        if out[12] != 0.0:
+            raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")
+        v = out.tolist()
+        return v[0:4], v[4:8], v[8:12]
 
     def predict_with_jacobian(self, x, u, base, gain, acc_extra=None, rates=None):
         """(rho, d rho/du) with ``base[j]``, ``gain[j]`` the 4-vectors at ``grid_s[j]``;
         ``acc_extra[j]`` an optional u-independent acceleration (NED, e.g. drag) at the grid points;
         ``rates`` (a list of 4) receives the predicted output velocities at the horizons."""
+        if isinstance(base, np.ndarray):  # plain floats for the reference path (numpy scalars are slow there)
+            base = base.tolist()
         return rk4_outputs(x, u, base, gain, self.step_s, self.n_steps, self.mass_kg, self.g, acc_extra, rates)
 
 
@@ -173,10 +216,11 @@ class ProfileLinearPredictor(_ProfilePredictor):
 
 
 def make_profile_predictor(kind: str, mass_kg: float, horizons_s: Sequence[float], step_s: float,
-                           g: float = GRAVITY_MPS2):
-    """The input-profile predictor of model ``kind`` ('linear' or 'nonlinear') under gravity ``g``."""
+                           g: float = GRAVITY_MPS2, compiled: Optional[bool] = None):
+    """The input-profile predictor of model ``kind`` ('linear' or 'nonlinear') under gravity ``g``;
+    ``compiled`` as :class:`ProfileNonlinearPredictor` (the linear one is numpy already)."""
     if kind == "linear":
         return ProfileLinearPredictor(mass_kg, horizons_s, step_s, g, heading_aligned=True)
     if kind == "nonlinear":
-        return ProfileNonlinearPredictor(mass_kg, horizons_s, step_s, g)
+        return ProfileNonlinearPredictor(mass_kg, horizons_s, step_s, g, compiled=compiled)
     raise ValueError(f"unknown predictor {kind!r}; choose linear or nonlinear")

@@ -31,6 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from nrd.core.frames import GRAVITY_MPS2
+from nrd.trajectories.base import output_at
 from nrd.trajectories.flatness import flat_inputs_batch
 
 __all__ = ["ReferenceInputs", "linear_flat_inputs"]
@@ -75,6 +76,7 @@ class ReferenceInputs:
         self.model = model
         self.grid_s = float(grid_s)
         self.drag_per_kg = np.asarray(drag_n_per_mps, dtype=float) / self.mass_kg
+        self._drag_floats = tuple(float(v) for v in self.drag_per_kg)
         self._reset()
 
     def _reset(self) -> None:
@@ -107,14 +109,20 @@ class ReferenceInputs:
     def _row(self, t: float) -> list[float]:
         """One row in plain floats: the same maps as the batch path (module docstring and
         :mod:`nrd.trajectories.flatness`), for the one or two rows a tick adds."""
-        s = self.reference.sample(t)
-        v, a, j = s.vel_ned_mps, s.acc_ned_mps2, s.jerk_ned_mps3
-        d = self.drag_per_kg
+        stack_of = getattr(self.reference, "derivative_stack", None)
+        if stack_of is not None:  # the (5, 4) stack as plain floats: no RefSample, no numpy scalars
+            S = stack_of(t).tolist()
+            v, a, j, psi, dpsi = S[1], S[2], S[3], S[0][3], S[1][3]
+        else:
+            s = self.reference.sample(t)
+            v, a, j = s.vel_ned_mps.tolist(), s.acc_ned_mps2.tolist(), s.jerk_ned_mps3.tolist()
+            psi, dpsi = float(s.yaw_rad), float(s.yaw_rate_radps)
+        d = self._drag_floats
         ax, ay, az = a[0] + d[0] * v[0], a[1] + d[1] * v[1], a[2] + d[2] * v[2]
         jx, jy, jz = j[0] + d[0] * a[0], j[1] + d[1] * a[1], j[2] + d[2] * a[2]
-        g, m, dpsi = self.g, self.mass_kg, float(s.yaw_rate_radps)
+        g, m = self.g, self.mass_kg
         if self.model == "linear":
-            cy, sy = math.cos(s.yaw_rad), math.sin(s.yaw_rad)  # the jerk in the heading frame
+            cy, sy = math.cos(psi), math.sin(psi)  # the jerk in the heading frame
             return [m * (g - az), (cy * jy - sy * jx) / g, -(cy * jx + sy * jy) / g, dpsi,
                     float(v[0]), float(v[1]), float(v[2])]
         ux, uy, uz = -ax, -ay, g - az
@@ -124,7 +132,6 @@ class ReferenceInputs:
         zx, zy, zz = ux / n, uy / n, uz / n
         zj = zx * jx + zy * jy + zz * jz
         dzx, dzy, dzz = -(jx - zx * zj) / n, -(jy - zy * zj) / n, -(jz - zz * zj) / n
-        psi = float(s.yaw_rad)
         cy, sy = math.cos(psi), math.sin(psi)
         zpx, zpy = cy * zx + sy * zy, -sy * zx + cy * zy
         roll = math.atan2(-zpy, math.hypot(zpx, zz))
@@ -149,7 +156,8 @@ class ReferenceInputs:
 
         The first call (and one after the reference changed) builds the rows at once;
         after that each call adds what it needs plus one row, up to ``_AHEAD`` rows
-        ahead, so no tick pays for a large block.
+        ahead, so no tick pays for a large block (a batch of 16 rows was tried, issue #27: the rows' trajectory
+        samples dominate, so it saved < 1 us a tick on average and made every 16th tick 300 us).
         """
         if getattr(self.reference, "version", 0) != self._version:
             self._reset()
@@ -183,9 +191,19 @@ class ReferenceInputs:
         tab = self._buf
         return tab[i] * (1.0 - w) + tab[i + 1] * w
 
+    def table_for(self, t_lo: float, t_hi: float) -> tuple[np.ndarray, int, float]:
+        """(table, k0, grid_s) covering [t_lo, t_hi] (s, absolute) for a compiled lookup
+        (:func:`nrd.control.kernels.rung_solve`): row i of ``table`` is the grid point k0 + i, every time in
+        the span has its two rows, exactly as :meth:`rows_at` would use them.  Valid until the next call."""
+        k_lo = math.floor(max(t_lo, 0.0) / self.grid_s)
+        k_hi = math.floor(max(t_hi, 0.0) / self.grid_s)
+        self._ensure(k_lo, k_hi + 1)
+        return self._buf, self._k0, self.grid_s
+
     def output_at(self, t: float) -> list[float]:
-        """r(t) = [x, y, z, yaw] of the reference (sampled, not tabulated)."""
-        return self.reference.sample(max(0.0, float(t))).output.tolist()
+        """r(t) = [x, y, z, yaw] of the reference (sampled, not tabulated; its position alone where the
+        reference has ``output_at``: :func:`nrd.trajectories.base.output_at`, the same numbers)."""
+        return list(output_at(self.reference, max(0.0, float(t))))
 
     def output_rate_at(self, t: float) -> list[float]:
         """r'(t) = [vx, vy, vz, yaw rate] of the reference (sampled)."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
+from nrd.control.compiled import predictor_path
 from nrd.control.nr_flow import NRConfig, NRStep
 from nrd.control.nr_flow import NRController as NRFlow
 from nrd.controllers.base import Setpoint
@@ -120,6 +121,8 @@ class NRController:
             "controller_horizon_s": self.horizon_s,
             "controller_notes": list(self.notes),
             "predictor": c.predictor,
+            # which code the predictor runs: numba's kernels or the plain-Python reference (nrd.control.compiled)
+            "controller_backend": predictor_path(self.controller.predictor),
             "alpha": list(c.alpha),
             "rate_limit_radps": list(c.rate_limit_radps),
             "thrust_limits_n": [c.thrust_min_n, c.thrust_max_n],

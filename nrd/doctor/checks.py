@@ -608,6 +608,24 @@ def pose_sources(availability: Mapping[str, Optional[str]], configured: str) -> 
     return CheckResult("pose_sources", "pass", f"pose.source {configured}; {detail}")
 
 
+def compiled_kernels(backend: Mapping[str, Any], controller: str, predictor: str) -> CheckResult:
+    """Which code the controller's predictor runs (:func:`nrd.control.compiled.backend`, issue #27).
+
+    pass: numba's kernels (or the controller does not use the nonlinear predictor); warn: ``controller`` flies the
+    nonlinear predictor on the plain-Python reference path, several times slower per tick (``nrd bench controller``)."""
+    name, reason = backend.get("name"), backend.get("reason", "")
+    if name == "numba":
+        return CheckResult("compiled_kernels", "pass", f"nonlinear predictor compiled: {reason} "
+                                                       f"(loaded in {float(backend.get('load_s', 0.0)):.2f} s)")
+    if predictor != "nonlinear":
+        return CheckResult("compiled_kernels", "pass", f"{controller} uses the {predictor} predictor (numpy); "
+                                                       f"the compiled path is not needed ({reason})")
+    return CheckResult("compiled_kernels", "warn",
+                       f"{controller} runs the nonlinear predictor on the plain-Python path: {reason}",
+                       fix="install numba where it has wheels (x86_64, aarch64: pip install numba) and unset "
+                           "NRD_COMPILED; `nrd bench controller` shows the cost per step")
+
+
 def run_checks(params: Mapping[str, Optional[float]], cfg: Any, link: LinkReport,
                vehicle: VehicleSnapshot) -> list:
     """Every check, in a fixed order: the autopilot, its parameters, RC, battery, then the link."""

@@ -67,9 +67,13 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"nrd: error: {exc}", file=sys.stderr)
         return 2
-    from nrd.doctor.checks import pose_sources
+    from nrd.control.compiled import backend
+    from nrd.doctor.checks import compiled_kernels, pose_sources
     from nrd.pose import pose_source_availability
 
-    results = run_checks(params, cfg, link, vehicle) + [pose_sources(pose_source_availability(), cfg.pose.source)]
+    name = cfg.loop.controller
+    predictor = cfg.nr_plus.apply(cfg.controller).predictor if name == "nr-plus" else cfg.controller.predictor
+    results = run_checks(params, cfg, link, vehicle) + [pose_sources(pose_source_availability(), cfg.pose.source),
+                                                        compiled_kernels(backend().as_dict(), name, predictor)]
     print(render(results, link, args.json))
     return 1 if any(r.level == "fail" for r in results) else 0

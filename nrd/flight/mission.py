@@ -192,6 +192,16 @@ class MissionReference:
             return self.traj.sample(t - self.t_track)
         return self.back.sample(t - self.t_return)
 
+    def derivative_stack(self, t: float) -> np.ndarray:
+        """:meth:`sample` at ``t`` as a (5, 4) stack (:meth:`RefSample.stack`'s layout): while tracking the
+        trajectory's own ``derivative_stack`` where it has one (no RefSample made: nr-plus's reference table
+        reads a row a tick, issue #27), else ``sample(t).stack()``; the same numbers either way."""
+        if self.t_track <= t < self.t_return and t < self._hold_from:
+            f = getattr(self.traj, "derivative_stack", None)
+            if f is not None:
+                return f(t - self.t_track)
+        return self.sample(t).stack()
+
     def output_at(self, t: float) -> tuple[float, float, float, float]:
         """r(t) = (x, y, z, yaw): :meth:`sample`'s position and yaw without its derivative stack."""
         if t >= self._hold_from:

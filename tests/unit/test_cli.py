@@ -10,9 +10,14 @@ from nrd.cli import main
 def test_bench_controller_json(capsys):
     assert main(["bench", "controller", "--json", "--iterations", "300"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("linear_step_us", "nonlinear_step_us", "nr_plus_step_us"):
+    for key in ("linear_step_us", "nonlinear_step_us", "nr_plus_step_us", "nr_plus_tracking_step_us",
+                "nr_plus_python_step_us"):
         assert set(out[key]) >= {"median", "p99"}
         assert 0.0 < out[key]["median"] <= out[key]["p99"]
+    assert out["backend"]["name"] in ("numba", "python") and out["backend"]["reason"]
+    assert out["ratios"]["nr_plus_over_linear"] == pytest.approx(
+        out["nr_plus_step_us"]["median"] / out["linear_step_us"]["median"], rel=0.01)
+    assert 0.0 <= out["nr_plus_tracking_ladder_share"] < 0.5  # the tracking row is the base horizon's tick
 
 
 def test_trajectories_table_and_json(capsys):

@@ -370,7 +370,8 @@ def test_cli_human_output_and_exit_codes(monkeypatch, capsys):
     assert out[0].startswith("PASS autopilot: ")
     assert any(line.startswith("WARN offboard-loss-action: COM_OBL_RC_ACT is 0") for line in out)
     assert "  fix: set COM_OBL_RC_ACT 4 (Land)" in out
-    assert out[-1] == "nrd doctor on udpin:127.0.0.1:14540: OK: 13 pass, 2 warn, 0 fail"  # + pose_sources (#26)
+    # + pose_sources (#26) + compiled_kernels (#27: nr uses the linear predictor, a pass wherever it runs)
+    assert out[-1] == "nrd doctor on udpin:127.0.0.1:14540: OK: 14 pass, 2 warn, 0 fail"
     _stub_probe(monkeypatch, {**PX4_MAIN_DEFAULTS, "MPC_THR_HOVER": 0.75})
     assert args.func(args) == 1
     assert "FAIL hover-throttle: " in capsys.readouterr().out
@@ -438,3 +439,17 @@ def test_pose_source_availability_looks_libraries_up_without_importing(monkeypat
     assert avail["px4"] is None  # needs nothing beyond nrd
     assert avail["vicon"].startswith("motioncapture not installed: pip install 'nrd[vicon]'")
     assert set(pose.POSE_LIBRARIES) == set(pose.POSE_SOURCES)  # a new source names its library
+
+
+# --- which code the predictor runs (issue #27) ---------------------------------------------------------------
+
+def test_compiled_kernels_passes_on_numba_and_on_the_linear_predictor_and_warns_for_nr_plus_without():
+    numba = {"name": "numba", "reason": "numba 0.68.1, cache /c", "load_s": 0.4}
+    python = {"name": "python", "reason": "numba is not installed (No module named 'numba')", "load_s": 0.0}
+    ok = C.compiled_kernels(numba, "nr-plus", "nonlinear")
+    assert ok.level == PASS and "numba 0.68.1" in ok.detail and "0.40 s" in ok.detail
+    lin = C.compiled_kernels(python, "nr", "linear")
+    assert lin.level == PASS and "linear predictor" in lin.detail
+    slow = C.compiled_kernels(python, "nr-plus", "nonlinear")
+    assert slow.level == "warn" and "plain-Python path: numba is not installed" in slow.detail
+    assert "pip install numba" in slow.fix and "nrd bench controller" in slow.fix

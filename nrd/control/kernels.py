@@ -1,0 +1,314 @@
+"""The nonlinear predictor's RK4 and its Newton solve as one array kernel, written for numba (issue #27).
+
+The same equations as :func:`nrd.control.nonlinear_predictor.rk4_outputs` followed by
+:func:`nrd.control.nonlinear_predictor.solve4` (the reference path, plain floats): RK4 of the
+point-mass-with-attitude model under stage inputs ``base[j] + gain[j] * u`` at s_j = j h / 2, the exact
+forward sensitivities S = dx/du through every stage, output i after ``n_steps[i]`` steps, then
+e = target - rho (yaw wrapped into [-pi, pi)) and J^-1 e by Gaussian elimination with partial pivoting.
+Written on flat float64 arrays, no allocation inside the loop, and compiled by numba at import: import it
+only through :mod:`nrd.control.compiled`, which decides whether numba is used and where its cache lives
+(``NUMBA_CACHE_DIR``, set before numba's import; no cache when it is unset).  ``predict_solve.py_func`` is
+the uncompiled function.
+
+Not bit for bit the reference: the two evaluate the same expressions in a different order in a few places
+(the extra acceleration is added per stage), so they agree to rounding (tests/unit/test_compiled_kernels.py:
+1e-9 relative over randomised states and inputs).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numba
+import numpy as np
+
+from nrd.control.nonlinear_predictor import _stage as _reference_stage
+
+__all__ = ["predict_solve", "rung_solve", "propagate"]
+
+_TWO_PI = 2.0 * math.pi
+_CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
+
+
+#: the reference path's stage (nrd.control.nonlinear_predictor._stage: plain floats in, tuples out), compiled as is
+_stage = numba.njit(cache=_CACHE)(_reference_stage)
+
+
+@numba.njit(cache=_CACHE)
+def predict_solve(x, u, base, gain, h, n_steps, inv_m, g, acc, target, out):
+    """rho, e and J^-1 e of the profile predictor (module docstring) into ``out`` (13 float64):
+    out[0:4] rho, out[4:8] e, out[8:12] the Newton step, out[12] 1.0 when J is singular (no step then).
+
+    ``x`` (9), ``u`` (4), ``base`` and ``gain`` (2 max(n) + 1, 4), ``n_steps`` (4, int64), ``acc``
+    (2 max(n) + 1, 3: the u-independent extra acceleration, zeros for none), ``target`` (4), all float64."""
+    px, py, pz, vx, vy, vz, phi, th, psi = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8]
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
+    h2, h6, hh6 = 0.5 * h, h / 6.0, h * h / 6.0
+    T = np.zeros(9)
+    Ts = np.zeros(9)
+    Sp = np.zeros(12)
+    Sv = np.zeros(12)
+    b1, b2, b3, b4 = np.empty(3), np.empty(3), np.empty(3), np.empty(3)  # the stages' accelerations + acc
+    J = np.zeros((4, 5))
+    n_max = max(n_steps[0], n_steps[1], n_steps[2], n_steps[3])
+    for step in range(n_max):
+        j = 2 * step
+        F1 = base[j, 0] + gain[j, 0] * u0
+        p1 = base[j, 1] + gain[j, 1] * u1
+        q1 = base[j, 2] + gain[j, 2] * u2
+        r1 = base[j, 3] + gain[j, 3] * u3
+        Fm = base[j + 1, 0] + gain[j + 1, 0] * u0
+        pm = base[j + 1, 1] + gain[j + 1, 1] * u1
+        qm = base[j + 1, 2] + gain[j + 1, 2] * u2
+        rm = base[j + 1, 3] + gain[j + 1, 3] * u3
+        F4 = base[j + 2, 0] + gain[j + 2, 0] * u0
+        p4 = base[j + 2, 1] + gain[j + 2, 1] * u1
+        q4 = base[j + 2, 2] + gain[j + 2, 2] * u2
+        r4 = base[j + 2, 3] + gain[j + 2, 3] * u3
+        k10, k11, k12, K1, a1, A1 = _stage(phi, th, psi, T, F1, p1, q1, r1, inv_m, g,
+                                           gain[j, 0], gain[j, 1], gain[j, 2], gain[j, 3])
+        for i in range(9):
+            Ts[i] = T[i] + h2 * K1[i]
+        k20, k21, k22, K2, a2, A2 = _stage(phi + h2 * k10, th + h2 * k11, psi + h2 * k12, Ts, Fm, pm, qm, rm,
+                                           inv_m, g, gain[j + 1, 0], gain[j + 1, 1], gain[j + 1, 2], gain[j + 1, 3])
+        for i in range(9):
+            Ts[i] = T[i] + h2 * K2[i]
+        k30, k31, k32, K3, a3, A3 = _stage(phi + h2 * k20, th + h2 * k21, psi + h2 * k22, Ts, Fm, pm, qm, rm,
+                                           inv_m, g, gain[j + 1, 0], gain[j + 1, 1], gain[j + 1, 2], gain[j + 1, 3])
+        for i in range(9):
+            Ts[i] = T[i] + h * K3[i]
+        k40, k41, k42, K4, a4, A4 = _stage(phi + h * k30, th + h * k31, psi + h * k32, Ts, F4, p4, q4, r4,
+                                           inv_m, g, gain[j + 2, 0], gain[j + 2, 1], gain[j + 2, 2], gain[j + 2, 3])
+        for i in range(3):
+            b1[i] = a1[i] + acc[j, i]
+            b2[i] = a2[i] + acc[j + 1, i]
+            b3[i] = a3[i] + acc[j + 1, i]
+            b4[i] = a4[i] + acc[j + 2, i]
+        px += h * vx + hh6 * (b1[0] + b2[0] + b3[0])
+        py += h * vy + hh6 * (b1[1] + b2[1] + b3[1])
+        pz += h * vz + hh6 * (b1[2] + b2[2] + b3[2])
+        vx += h6 * (b1[0] + 2.0 * (b2[0] + b3[0]) + b4[0])
+        vy += h6 * (b1[1] + 2.0 * (b2[1] + b3[1]) + b4[1])
+        vz += h6 * (b1[2] + 2.0 * (b2[2] + b3[2]) + b4[2])
+        for i in range(12):
+            Sp[i] += h * Sv[i] + hh6 * (A1[i] + A2[i] + A3[i])
+            Sv[i] += h6 * (A1[i] + 2.0 * (A2[i] + A3[i]) + A4[i])
+        phi += h6 * (k10 + 2.0 * (k20 + k30) + k40)
+        th += h6 * (k11 + 2.0 * (k21 + k31) + k41)
+        psi += h6 * (k12 + 2.0 * (k22 + k32) + k42)
+        for i in range(9):
+            T[i] += h6 * (K1[i] + 2.0 * (K2[i] + K3[i]) + K4[i])
+        done = step + 1
+        if done == n_steps[0]:
+            out[0] = px
+            for c in range(4):
+                J[0, c] = Sp[c]
+        if done == n_steps[1]:
+            out[1] = py
+            for c in range(4):
+                J[1, c] = Sp[4 + c]
+        if done == n_steps[2]:
+            out[2] = pz
+            for c in range(4):
+                J[2, c] = Sp[8 + c]
+        if done == n_steps[3]:
+            out[3] = psi
+            J[3, 0] = 0.0
+            J[3, 1], J[3, 2], J[3, 3] = T[6], T[7], T[8]
+    for i in range(3):
+        out[4 + i] = target[i] - out[i]
+    w = (target[3] - out[3] + math.pi) % _TWO_PI - math.pi  # nrd.core.frames.wrap_pi
+    out[7] = -math.pi if w >= math.pi else w
+    for i in range(4):
+        J[i, 4] = out[4 + i]
+    out[12] = 0.0
+    for col in range(4):  # Gaussian elimination with partial pivoting (nonlinear_predictor.solve4)
+        piv = col
+        best = abs(J[col, col])
+        for i in range(col + 1, 4):
+            if abs(J[i, col]) > best:
+                piv, best = i, abs(J[i, col])
+        if best < 1e-12:
+            out[12] = 1.0
+            return out
+        if piv != col:
+            for k in range(5):
+                J[col, k], J[piv, k] = J[piv, k], J[col, k]
+        inv = 1.0 / J[col, col]
+        for i in range(col + 1, 4):
+            f = J[i, col] * inv
+            if f != 0.0:
+                for k in range(col, 5):
+                    J[i, k] -= f * J[col, k]
+    for i in range(3, -1, -1):
+        s = J[i, 4]
+        for k in range(i + 1, 4):
+            s -= J[i, k] * out[8 + k]
+        out[8 + i] = s / J[i, i]
+    return out
+
+
+@numba.njit(cache=_CACHE)
+def _lag(w, c, s, tau):
+    """:func:`nrd.control.actuator_lag._lag`: w after s of w' = (c - w) / tau."""
+    if s <= 0.0:
+        return w
+    if tau <= 0.0:
+        return c
+    return c + (w - c) * math.exp(-s / tau)
+
+
+@numba.njit(cache=_CACHE)
+def _advance(w, t0, t1, tau, active, te, cc, count):
+    """:meth:`nrd.control.actuator_lag.ActuatorModel._advance` on one channel's commands (te, cc)[:count]."""
+    t = t0
+    for k in range(count):
+        if te[k] <= t0:
+            active = cc[k]
+        elif te[k] >= t1:
+            break
+        else:
+            w = _lag(w, active, te[k] - t, tau)
+            t, active = te[k], cc[k]
+    return _lag(w, active, t1 - t, tau)
+
+
+@numba.njit(cache=_CACHE)
+def _interp(tab, k0, grid_ref, t, col):
+    """:meth:`nrd.control.reference_inputs.ReferenceInputs.rows_at`, one column at one time."""
+    t = max(t, 0.0)
+    f = t / grid_ref
+    k = math.floor(f)
+    i = int(k) - k0
+    w = f - k
+    return tab[i, col] * (1.0 - w) + tab[i + 1, col] * w
+
+
+@numba.njit(cache=_CACHE)
+def rung_solve(x, u, t_a, dt, tab, k0, grid_ref, delayed, lead, grid, before_dead, lo, hi, profile, scale,
+               lag, lag_maps, dead, tau, w0, active, te, cc, count, drag, has_drag, dist, has_dist,
+               gain, h, n_steps, inv_m, g, target, out):
+    """One rung of nr-plus's flow (:meth:`nrd.control.nr_plus.NRPlusController._solve` after the latency
+    compensation) into ``out`` (17): out[0:13] as :func:`predict_solve`, out[13:17] the profile's slope u_ref'.
+
+    The reference rows (u_ref at t_a + ``delayed``, t_a + ``lead``, t_a + lead + dt; v_ref at t_a + ``grid``) from
+    the table ``tab`` (row 0 at grid index ``k0``, step ``grid_ref``); the profile Delta (``profile``; ``scale``
+    or clip into [lo, hi]; 0 where ``before_dead``); the effective input base = the actuator's free response
+    (``lag``: w0 at t_a, ``active`` commands and the pending ones (te, cc)[:count] per channel, ``dead``, ``tau``)
+    + the lagged profile (``lag_maps``), else Delta; the drag -(D/m)(v - v_ref(t_a) + v_ref(t_a + s)) and the
+    disturbance ``dist`` as the extra acceleration; then :func:`predict_solve`."""
+    n = grid.shape[0]
+    U = np.empty((n + 2, 4))
+    delta = np.zeros((n, 4))
+    ff = np.zeros(4)
+    if profile:
+        for ch in range(4):
+            for j in range(n):
+                U[j, ch] = _interp(tab, k0, grid_ref, t_a + delayed[j, ch], ch)
+            U[n, ch] = _interp(tab, k0, grid_ref, t_a + lead[ch], ch)
+            U[n + 1, ch] = _interp(tab, k0, grid_ref, (t_a + lead[ch]) + dt, ch)
+        for ch in range(4):
+            if scale:
+                k = 1.0
+                for j in range(n):
+                    d = U[j, ch] - U[n, ch]
+                    if d > 0.0:
+                        k = min(k, (hi[ch] - u[ch]) / d)
+                    elif d < 0.0:
+                        k = min(k, (lo[ch] - u[ch]) / d)
+                k = min(max(k, 0.0), 1.0)
+                for j in range(n):
+                    delta[j, ch] = (U[j, ch] - U[n, ch]) * k
+            else:
+                for j in range(n):
+                    delta[j, ch] = min(max(u[ch] + (U[j, ch] - U[n, ch]), lo[ch]), hi[ch]) - u[ch]
+            for j in range(n):
+                if before_dead[j, ch]:
+                    delta[j, ch] = 0.0
+            ff[ch] = (min(max((u[ch] + U[n + 1, ch]) - U[n, ch], lo[ch]), hi[ch]) - u[ch]) / dt
+    base = np.zeros((n, 4))
+    if lag:
+        for ch in range(4):
+            d, ta = dead[ch], tau[ch]
+            w, t = w0[ch], t_a
+            have_wd = False
+            w_d = 0.0
+            for j in range(n):
+                s = grid[j]
+                if s <= d:
+                    t1 = t_a + s
+                    if t1 > t:
+                        w = _advance(w, t, t1, ta, active[ch], te[ch], cc[ch], count[ch])
+                        t = t1
+                    base[j, ch] = w
+                else:
+                    if not have_wd:
+                        w_d = _advance(w, t, t_a + d, ta, active[ch], te[ch], cc[ch], count[ch]) \
+                            if t_a + d > t else w
+                        have_wd = True
+                    base[j, ch] = w_d * math.exp(-(s - d) / ta) if ta > 0.0 else 0.0
+            if profile:
+                for j in range(n):
+                    acc_j = 0.0
+                    for k in range(n):
+                        acc_j += lag_maps[ch, j, k] * delta[k, ch]
+                    base[j, ch] += acc_j
+    elif profile:
+        for j in range(n):
+            for ch in range(4):
+                base[j, ch] = delta[j, ch]
+    acc = np.zeros((n, 3))
+    if has_drag:
+        for i in range(3):
+            v0 = x[3 + i] - _interp(tab, k0, grid_ref, t_a + grid[0], 4 + i)
+            for j in range(n):
+                acc[j, i] = -drag[i] * (v0 + _interp(tab, k0, grid_ref, t_a + grid[j], 4 + i))
+    if has_dist:
+        for j in range(n):
+            for i in range(3):
+                acc[j, i] += dist[i]
+    predict_solve(x, u, base, gain, h, n_steps, inv_m, g, acc, target, out)
+    for ch in range(4):
+        out[13 + ch] = ff[ch]
+    return out
+
+
+@numba.njit(cache=_CACHE)
+def _point_mass(s, F, p, q, r, mass_kg, g, out):
+    """:func:`nrd.control.nr_plus.propagate_state`'s model derivative (nrd.control.model) into ``out`` (9)."""
+    a = F / mass_kg
+    ph, th, psi = s[6], s[7], s[8]
+    sf, cf, st, ct, sp, cp = math.sin(ph), math.cos(ph), math.sin(th), math.cos(th), math.sin(psi), math.cos(psi)
+    w = q * sf + r * cf
+    out[0], out[1], out[2] = s[3], s[4], s[5]
+    out[3] = -a * (cp * st * cf + sp * sf)
+    out[4] = -a * (sp * st * cf - cp * sf)
+    out[5] = g - a * ct * cf
+    out[6] = p + w * st / ct
+    out[7] = q * cf - r * sf
+    out[8] = w / ct
+
+
+@numba.njit(cache=_CACHE)
+def propagate(x, inputs, h, n, mass_kg, g, out):
+    """:func:`nrd.control.nr_plus.propagate_state` (RK4, ``n`` steps of ``h``) with the input given at the
+    stages' times: ``inputs[2 k]`` at k h, ``inputs[2 k + 1]`` at (k + 0.5) h (9 -> ``out``)."""
+    for i in range(9):
+        out[i] = x[i]
+    k1, k2, k3, k4, s = np.empty(9), np.empty(9), np.empty(9), np.empty(9), np.empty(9)
+    for k in range(n):
+        u0, um, ue = inputs[2 * k], inputs[2 * k + 1], inputs[2 * k + 2]
+        _point_mass(out, u0[0], u0[1], u0[2], u0[3], mass_kg, g, k1)
+        for i in range(9):
+            s[i] = out[i] + 0.5 * h * k1[i]
+        _point_mass(s, um[0], um[1], um[2], um[3], mass_kg, g, k2)
+        for i in range(9):
+            s[i] = out[i] + 0.5 * h * k2[i]
+        _point_mass(s, um[0], um[1], um[2], um[3], mass_kg, g, k3)
+        for i in range(9):
+            s[i] = out[i] + h * k3[i]
+        _point_mass(s, ue[0], ue[1], ue[2], ue[3], mass_kg, g, k4)
+        for i in range(9):
+            out[i] = out[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return out
