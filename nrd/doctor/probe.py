@@ -164,7 +164,7 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
                 scenario: Optional[str] = None, window_s: float = 3.0, settle_s: float = 3.0):
     """(params, LinkReport, VehicleSnapshot) of the autopilot on ``connect`` (None: the embedded sitl_mock,
     as ``nrd fly`` starts it).  DoctorError if no HEARTBEAT comes within ``timeout_s``."""
-    from nrd.app.runner import EmbeddedMock, _vehicle_state, open_link
+    from nrd.app.wiring import EmbeddedMock, open_link, vehicle_state
     from nrd.core.clock import WallClock
     from nrd.link.connection import parse_connection
 
@@ -176,7 +176,7 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
         load_vehicle(vehicle or cfg.sim.vehicle)
         load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
     clock = WallClock()
-    state = _vehicle_state(cfg, clock)
+    state = vehicle_state(cfg, clock)
     transport, session = open_link(cfg, clock, state, connect, on_received=lambda: None, on_event=lambda ev: None)
     reader = ParamReader(PARAMS)
     meter = LinkMeter(session, state, reader, scan=True)

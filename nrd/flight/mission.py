@@ -78,7 +78,7 @@ from nrd.trajectories.base import RefSample, output_at
 from nrd.trajectories.transition import QuinticTransition
 from nrd.trajectories.waypoints import WaypointTrajectory
 
-__all__ = ["Phase", "MissionTimes", "MissionReference", "Mission"]
+__all__ = ["Phase", "MissionTimes", "MissionReference", "Mission", "already_flying", "on_ground"]
 
 _OFFBOARD = (float(BASE_MODE_CUSTOM), float(MainMode.OFFBOARD), 0.0)  # DO_SET_MODE params 1-3
 _AUTO_LOITER = (float(BASE_MODE_CUSTOM), float(MainMode.AUTO), float(AutoSubMode.LOITER))
@@ -449,7 +449,7 @@ class Mission:
             health = getattr(vehicle, "pose_health", None)
             if vehicle.pose is not None and vehicle.age("pose") < 0.1 and vehicle.rate_hz("pose") >= 20.0 and ready \
                     and (health is None or health.ready(t, vehicle)):
-                found = _already_flying(vehicle)
+                found = already_flying(vehicle)
                 problems = health.preflight(t, vehicle) if health is not None else []
                 if problems:  # the mocap's rate band, frame self-test or a PX4 that does not fuse it: nothing sent
                     self.refused = "; ".join(problems)
@@ -466,7 +466,7 @@ class Mission:
                 self._fail(t, f"preflight: {why} after {tm.pose_timeout_s:g} s", "exit")
                 self._go(t, Phase.DONE)
         elif ph == Phase.STREAM:
-            found = _already_flying(vehicle) if self._held is None else None
+            found = already_flying(vehicle) if self._held is None else None
             if found is not None and not self._refuse_or_take_over(t, vehicle, found):
                 pass  # armed or launched by someone else while nrd streamed: refused, nothing was commanded
             elif t - self.t_phase >= tm.stream_before_offboard_s:
@@ -714,7 +714,7 @@ def _disarm_suspected(vehicle, t: float) -> bool:
 def _landed_held(vehicle, t: float) -> bool:
     """ON_GROUND, held over time (``vehicle.landed_evidence``); a vehicle without evidence: its latest landed state."""
     ev = getattr(vehicle, "landed_evidence", None)
-    return _on_ground(vehicle) if ev is None else ev.held(True, t=t)
+    return on_ground(vehicle) if ev is None else ev.held(True, t=t)
 
 
 def _in_air_at_disarm(vehicle) -> bool:
@@ -728,7 +728,7 @@ def _in_air_at_disarm(vehicle) -> bool:
     return not landed.held(True, t=armed.since_t)
 
 
-def _already_flying(vehicle) -> Optional[str]:
+def already_flying(vehicle) -> Optional[str]:
     """Why the vehicle counts as flying already (HEARTBEAT armed, or landed_state IN_AIR / TAKEOFF / LANDING), or
     None: on the ground and disarmed (or landed_state unknown and disarmed)."""
     hb = vehicle.heartbeat
@@ -741,8 +741,8 @@ def _already_flying(vehicle) -> Optional[str]:
     return None
 
 
-def _on_ground(vehicle) -> bool:
-    """EXTENDED_SYS_STATE.landed_state == MAV_LANDED_STATE_ON_GROUND (1)."""
+def on_ground(vehicle) -> bool:
+    """Whether the vehicle says it is on the ground: EXTENDED_SYS_STATE.landed_state == MAV_LANDED_STATE_ON_GROUND (1)."""
     ls = vehicle.landed_state
     return ls is not None and bool(ls.on_ground)
 

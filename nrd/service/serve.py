@@ -27,7 +27,7 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
     """Run the service until a stop signal; the last mission's summary (``on_ready(service)`` once it listens)."""
     from nrd.app.mocap import build_mocap
     from nrd.app.mock_sched import batch_preexec
-    from nrd.app.runner import MOCK_LOG_FILE, EmbeddedMock, _vehicle_state, open_link
+    from nrd.app.wiring import MOCK_LOG_FILE, EmbeddedMock, open_link, vehicle_state
     from nrd.app.runtime import DaemonLock
     from nrd.pose.mocap import PoseSourceError
     from nrd.service.control import ControlServer, control_socket_path
@@ -52,7 +52,7 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
         "embedded sitl_mock", key=f"embedded-serve-{os.getpid()}")
     lock.acquire()  # one daemon per link: a second serve or fly on the same port / device stops here
     clock = WallClock()
-    state = _vehicle_state(cfg, clock)
+    state = vehicle_state(cfg, clock)
     holder: dict = {}
 
     def on_received() -> None:

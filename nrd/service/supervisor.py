@@ -187,7 +187,7 @@ class Service:
                                         "warnings": list(order.warnings)}}
 
     def _start_problem(self, t: float, source: str) -> Optional[str]:
-        from nrd.flight.mission import _already_flying
+        from nrd.flight.mission import already_flying
         from nrd.service.rundirs import free_space_problem
 
         if self._shutdown is not None:
@@ -207,7 +207,7 @@ class Service:
             return f"the link is down: the last autopilot HEARTBEAT is {hb_age:.1f} s old on {self.connect_label}"
         if self.refusing is not None:
             return self.refusing
-        flying = _already_flying(self.state)
+        flying = already_flying(self.state)
         if flying is not None and not self.cfg.mission.takeover:
             mode = self.state.mode_name or "unknown"
             return (f"the vehicle is {flying} (mode {mode}): nrd flies only a vehicle it arms itself; land and "
@@ -320,7 +320,7 @@ class Service:
                 self._event(t, "foreign", sender=key, messages=n, new=new)
 
     def _watch_vehicle(self, t: float) -> None:
-        from nrd.flight.mission import _already_flying, _on_ground
+        from nrd.flight.mission import already_flying, on_ground
 
         st = self.state
         if not self.ready and st.target is not None and st.heartbeat is not None:
@@ -331,14 +331,14 @@ class Service:
         if self.ready and self._boot_check and (st.landed_state is not None
                                                 or t - self.t_link_up >= _LANDED_STATE_WAIT_S):
             self._boot_check = False
-            flying = _already_flying(st)
+            flying = already_flying(st)
             if flying is not None and not self.cfg.mission.takeover:
                 self.refusing = (f"the vehicle was already {flying} (mode {st.mode_name}) when this service started "
                                  "(a restart mid-air?): nrd will not command it; the pilot or PX4 must land and "
                                  "disarm it, then missions are allowed again")
                 self.last_error = self.refusing
                 self._event(t, "refusing", reason=self.refusing)
-        if (self.refusing is not None and st.heartbeat is not None and not st.heartbeat.armed and _on_ground(st)
+        if (self.refusing is not None and st.heartbeat is not None and not st.heartbeat.armed and on_ground(st)
                 and _held(st, "armed_evidence", False, t) and _held(st, "landed_evidence", True, t)):
             # held over time (nrd.telemetry.evidence), not one message: a forged "disarmed, on the ground" pair
             # must not re-allow missions on a vehicle still in the air (#25)
@@ -391,7 +391,7 @@ class Service:
     # --- one mission ------------------------------------------------------------------------------------
 
     async def _fly(self, order: MissionOrder) -> None:
-        from nrd.app.runner import _open_log
+        from nrd.app.wiring import open_log
         from nrd.app.signals import SignalEscalation
         from nrd.daemon import Daemon
         from nrd.service.rundirs import rotate
@@ -399,7 +399,7 @@ class Service:
         cfg, clock = self.cfg, self.clock
         self._pending = None
         try:
-            log = _open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
+            log = open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
         except OSError as exc:  # the log root unwritable (full, read-only): nothing was sent; the service stays up
             self.last_error = f"{order.traj.name}: not started: {exc}"
             self._event(clock.now(), "start_failed", source=order.source, reason=str(exc))
