@@ -14,42 +14,10 @@ from typing import Sequence
 
 from nrd import __version__
 from nrd.bench.cli_args import duration_s, log_root, period_s, seconds, seed
+from nrd.cli_types import UserError, nonnegative_int, positive_float, positive_int, progress, with_pose
 from nrd.core.config import ConfigError
 
 __all__ = ["main", "build_parser"]
-
-
-class UserError(Exception):
-    """An error caused by the user's input, reported without a traceback."""
-
-
-def _whole_number(text: str, minimum: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < minimum:
-        raise argparse.ArgumentTypeError(f"{v} must be a positive whole number" if minimum == 1 else
-                                         f"{v} must be {minimum} or more")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    return _whole_number(text, 1)
-
-
-def _nonnegative_int(text: str) -> int:
-    return _whole_number(text, 0)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0.0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"{v} must be a positive finite number")
-    return v
 
 
 def _cmd_bench_controller(args: argparse.Namespace) -> int:
@@ -78,7 +46,7 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
 
 def _rate_hz(text: str) -> float:
     """A loop rate for ``bench loop``: loop.rate_hz allows 10..500 Hz."""
-    v = _positive_float(text)
+    v = positive_float(text)
     if not 10.0 <= v <= 500.0:
         raise argparse.ArgumentTypeError(f"{v:g} Hz is outside the loop's allowed range 10..500 Hz")
     return v
@@ -128,7 +96,7 @@ def _cmd_bench_loop(args: argparse.Namespace) -> int:
     stress = None if args.stress is None else {"n_cpu": args.stress}
     result = bench_loop(cfg, args.rate or LOOP_RATES_HZ, duration_s=args.duration, quick=args.quick,
                         traj_name=args.traj or "lemniscate", run_root=args.log_root,
-                        on_progress=None if args.json else _progress, stress=stress, make_viewer=make_viewer)
+                        on_progress=None if args.json else progress, stress=stress, make_viewer=make_viewer)
     print(json.dumps(result) if args.json else format_loop(result))
     return 0 if all(r["outcome"] == "completed" for r in result["rates"]) else 1
 
@@ -145,7 +113,7 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
         repeat = QUICK["repeat"] if repeat is None else repeat
     result = bench_sim(cfg, traj_name=args.traj, duration_s=30.0 if duration is None else duration,
                        repeat=3 if repeat is None else repeat, scenario=args.scenario, seed=args.seed,
-                       profile=args.profile, run_root=args.log_root, on_progress=None if args.json else _progress)
+                       profile=args.profile, run_root=args.log_root, on_progress=None if args.json else progress)
     print(json.dumps(result) if args.json else format_sim(result))
     return 0 if all(r["outcome"] == "completed" for r in result["runs"]) else 1
 
@@ -159,7 +127,7 @@ def _cmd_bench_sweep(args: argparse.Namespace) -> int:
     load_app_config(args.config)  # a bad config is one error line before any worker starts
     result = bench_sweep(quick=args.quick, workers=args.workers, out_dir=out, duration_s=args.duration,
                          seed=args.seed, config=args.config, keep_logs=args.keep_logs,
-                         on_progress=None if args.json else _progress)
+                         on_progress=None if args.json else progress)
     print(json.dumps(result) if args.json else format_sweep(result))
     return 0
 
@@ -184,7 +152,7 @@ def _add_bench_timing_parsers(bench_sub) -> None:
                    help="loop schedule (default: the config's loop.schedule): fixed deadlines, or a tick per new pose")
     p.add_argument("--controller", default=None, metavar="NAME",
                    help="controller to fly (default: the config's loop.controller); e.g. nr-plus")
-    p.add_argument("--stress", type=_nonnegative_int, nargs="?", const=1, default=None, metavar="N",
+    p.add_argument("--stress", type=nonnegative_int, nargs="?", const=1, default=None, metavar="N",
                    help="fly beside a busy machine: N CPU-bound numpy processes (default 1) and two fsync writers")
     p.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
                    help="with the live view on: 'save FILE.rrd', 'spawn' or 'connect [URL]' (its cost: stage viewer)")
@@ -192,7 +160,7 @@ def _add_bench_timing_parsers(bench_sub) -> None:
 
     p = bench_sub.add_parser("sim", help="lockstep real-time factor of a 30 s mission (target >= 20x)")
     p.add_argument("--duration", type=duration_s, default=None, help="tracking time, s (default 30)")
-    p.add_argument("--repeat", type=_positive_int, default=None, help="missions flown; the median counts (default 3)")
+    p.add_argument("--repeat", type=positive_int, default=None, help="missions flown; the median counts (default 3)")
     p.add_argument("--traj", default="lemniscate", choices=names, metavar="NAME", help="trajectory (default lemniscate)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s) (default realistic)")
     p.add_argument("--seed", type=seed, default=1, help="random seed (default 1)")
@@ -207,7 +175,7 @@ def _add_bench_timing_parsers(bench_sub) -> None:
     p = bench_sub.add_parser("sweep", help="sensitivity of nr to alpha, T, latency, pose noise, mass and thrust error")
     p.add_argument("--out", default="bench_out/sweep", help="output directory (default bench_out/sweep)")
     p.add_argument("--quick", action="store_true", help="two alphas on the circle, 8 s tracking (CI)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--duration", type=duration_s, default=None, help="tracking time per run, s (default from config)")
     p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml)")
@@ -244,7 +212,7 @@ def _cmd_bench_paper(args: argparse.Namespace) -> int:
     out, cmd = _bench_out_and_command(args, "paper")
     settings = make_settings(quick=args.quick, seed=args.seed, scenario=args.scenario, config_path=args.config)
     results = run_paper_bench(settings, out, workers=args.workers, log_root=args.log_root, command=cmd,
-                              on_progress=None if args.json else _progress)
+                              on_progress=None if args.json else progress)
     if args.write_docs:
         from nrd.bench.variants import keep_blocks
 
@@ -270,7 +238,7 @@ def _cmd_bench_variants(args: argparse.Namespace) -> int:
 
     out, cmd = _bench_out_and_command(args, "variants")
     results = run_variants(quick=args.quick, config=args.config, seed=args.seed, workers=args.workers, out_dir=out,
-                           log_root=args.log_root, command=cmd, on_progress=None if args.json else _progress)
+                           log_root=args.log_root, command=cmd, on_progress=None if args.json else progress)
     md = render_markdown(results)
     if args.write_docs:
         doc_path = Path(args.write_docs)
@@ -312,7 +280,7 @@ def _add_bench_variants_parser(bench_sub) -> None:
     """``bench identify`` and ``bench variants`` (issue #7's two benches)."""
     p = bench_sub.add_parser("identify", help="actuator dead time + lag of a sitl_mock vehicle (nr_plus numbers)")
     p.add_argument("--vehicle", default="x500v2_paper", help="configs/vehicles/NAME.yaml or a path (default x500v2_paper)")
-    p.add_argument("--amp", type=_positive_float, default=0.3, help="rate pulse amplitude, rad/s (default 0.3)")
+    p.add_argument("--amp", type=positive_float, default=0.3, help="rate pulse amplitude, rad/s (default 0.3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_bench_identify)
 
@@ -322,7 +290,7 @@ def _add_bench_variants_parser(bench_sub) -> None:
     p.add_argument("--quick", action="store_true", help="2 rows, 2 conditions, 8 s tracking (CI)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml; its nr_plus section)")
     p.add_argument("--log-root", type=log_root, default=None,
                    help="keep the flight logs here (default: a temporary directory)")
@@ -338,7 +306,7 @@ def _add_bench_paper_parser(bench_sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s), comma-separated (default realistic)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config, one parameter set for all rows (default configs/sim.yaml)")
     p.add_argument("--log-root", type=log_root, default=None,
                    help="keep the flight logs here (default: a temporary directory)")
@@ -378,27 +346,9 @@ def _mission_inputs(args: argparse.Namespace):
 
         cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, takeover=True))
     if getattr(args, "pose", None):
-        cfg = _with_pose(cfg, args.pose)
+        cfg = with_pose(cfg, args.pose)
     traj = make_trajectory(args.traj, period_s=args.period)
     return cfg, traj
-
-
-def _with_pose(cfg, spec: str):
-    """``--pose SOURCE[:ADDRESS]`` over the config's ``pose`` section (validated as the YAML would be)."""
-    import dataclasses
-
-    from nrd.pose import pose_source_names
-
-    name, _, address = str(spec).partition(":")
-    if name not in pose_source_names():
-        raise UserError(f"--pose {spec!r}: the source must be one of {', '.join(pose_source_names())}, optionally "
-                        "with :HOST[:PORT] (e.g. --pose natnet:192.168.1.10)")
-    if address and name == "px4":
-        raise UserError(f"--pose {spec!r}: px4's pose comes over --connect; an address is for natnet, qtm or vicon")
-    try:
-        return dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, source=name, address=address or None))
-    except ConfigError as exc:
-        raise UserError(f"--pose {spec!r}: {exc}") from None
 
 
 def _print_summary(summary: dict, as_json: bool) -> None:
@@ -448,10 +398,6 @@ def _exit_code(summary: dict) -> int:
     return 3 if summary.get("log_degraded") else 0
 
 
-def _progress(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
 def _make_viewer(args: argparse.Namespace, cfg, traj):
     """The rerun live view of ``--rerun MODE [ARG]`` (None without the flag)."""
     from nrd.viz.rerun_view import parse_rerun_args
@@ -476,7 +422,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     cfg, traj = _mission_inputs(args)
     summary = run_sim(cfg, traj, args.controller or cfg.loop.controller, vehicle=args.vehicle, scenario=args.scenario,
                       duration_s=args.duration, seed=args.seed, run_root=args.log_root,
-                      on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
+                      on_progress=None if args.json else progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
     return _exit_code(summary)
 
@@ -493,7 +439,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     cfg, traj = _mission_inputs(args)
     summary = run_fly(cfg, traj, args.controller or cfg.loop.controller, connect=args.connect, duration_s=args.duration,
                       run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
-                      on_progress=None if args.json else _progress, viewer=_make_viewer(args, cfg, traj))
+                      on_progress=None if args.json else progress, viewer=_make_viewer(args, cfg, traj))
     _print_summary(summary, args.json)
     return _exit_code(summary)
 
@@ -608,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_traj = sub.add_parser("trajectories", help="list the built-in reference trajectories")
     p_traj.add_argument("--period", type=period_s, default=None, help="override every period (s; 0.1..3600)")
-    p_traj.add_argument("--mass", type=_positive_float, default=1.69, help="vehicle mass for thrust/tilt (kg)")
+    p_traj.add_argument("--mass", type=positive_float, default=1.69, help="vehicle mass for thrust/tilt (kg)")
     p_traj.add_argument("--json", action="store_true", help="machine-readable output")
     p_traj.set_defaults(func=_cmd_trajectories)
 
@@ -646,8 +592,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_replay.add_argument("run_dir", metavar="RUN_DIR", help="a run directory (ticks.csv, events.jsonl, summary.json)")
     p_replay.add_argument("--rerun", nargs="+", required=True, metavar=("MODE", "ARG"),
                           help="'save FILE.rrd' (as fast as possible), 'spawn' or 'connect [URL]' (paced)")
-    p_replay.add_argument("--speed", type=_positive_float, default=1.0, help="pace factor for spawn/connect (default 1)")
-    p_replay.add_argument("--every", type=_positive_int, default=4, help="log every N-th tick (default 4)")
+    p_replay.add_argument("--speed", type=positive_float, default=1.0, help="pace factor for spawn/connect (default 1)")
+    p_replay.add_argument("--every", type=positive_int, default=4, help="log every N-th tick (default 4)")
     p_replay.add_argument("--config", default=None, help="YAML config for the geofence and limits drawn "
                                                         "(default configs/sim.yaml)")
     p_replay.set_defaults(func=_cmd_replay)
@@ -665,7 +611,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench_sub = p_bench.add_subparsers(dest="bench_command", metavar="BENCH")
     p_bc = bench_sub.add_parser("controller", help="time one full controller step (linear and nonlinear predictor, "
                                                           "nr-plus)")
-    p_bc.add_argument("--iterations", type=_positive_int, default=20000, help="steps timed for the linear predictor")
+    p_bc.add_argument("--iterations", type=positive_int, default=20000, help="steps timed for the linear predictor")
     p_bc.add_argument("--seed", type=seed, default=1)
     p_bc.add_argument("--json", action="store_true", help="print one JSON object")
     p_bc.set_defaults(func=_cmd_bench_controller)

@@ -715,7 +715,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 def _cmd(args) -> int:
     """``nrd bench aggressive``: exit 0 when every flight completed, 1 when one aborted, 2 on bad input."""
-    from nrd.cli import UserError, _progress
+    from nrd.cli_types import UserError, progress
 
     if args.quick and args.write_docs:
         raise UserError("--write-docs needs the full run (docs/aggressive.md holds the full table): drop --quick")
@@ -741,7 +741,7 @@ def _cmd(args) -> int:
     if args.write_docs:
         cmd += " --write-docs" + ("" if args.write_docs == "docs/aggressive.md" else f" {args.write_docs}")
     results = run_aggressive_bench(settings, out, workers=args.workers, log_root=args.log_root, command=cmd,
-                                   on_progress=None if args.json else _progress)
+                                   on_progress=None if args.json else progress)
     if args.write_docs:
         doc_path = Path(args.write_docs)
         doc_path.parent.mkdir(parents=True, exist_ok=True)
@@ -758,7 +758,7 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """Register ``nrd bench aggressive`` on the ``bench`` subparsers (called by :func:`nrd.cli.build_parser`)."""
-    from nrd.cli import _positive_float, _positive_int
+    from nrd.cli_types import positive_float, positive_int
     from nrd.bench.cli_args import seed
 
     p = bench_sub.add_parser("aggressive", help="the paper's trajectories at shrinking periods with the vehicle's own "
@@ -768,17 +768,17 @@ def add_parser(bench_sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--seed", type=seed, default=1, help="random seed, the same for every run (default 1)")
     p.add_argument("--scenario", default="realistic", help="sitl_mock scenario(s), comma-separated (default realistic)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--workers", type=positive_int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--config", default=None, help="YAML config (default configs/sim.yaml); its limits are replaced "
                                                   "by the vehicle's")
     p.add_argument("--log-root", default=None, help="keep the flight logs here (default: a temporary directory)")
     p.add_argument("--ratio", type=_ratio, default=None,
                    help=f"period shrink factor per step, 0 < r < 1 (default {PERIOD_RATIO:g})")
-    p.add_argument("--duration", type=_positive_float, default=None,
+    p.add_argument("--duration", type=positive_float, default=None,
                    help=f"tracking seconds per flight (default {FULL_DURATION_S:g}, quick {QUICK_DURATION_S:g})")
     p.add_argument("--transient", type=_non_negative_float, default=None,
                    help=f"seconds cut from the RMSE (default {FULL_TRANSIENT_S:g}, quick {QUICK_TRANSIENT_S:g})")
-    p.add_argument("--max-periods", type=_positive_int, default=None,
+    p.add_argument("--max-periods", type=positive_int, default=None,
                    help="fly at most this many periods per trajectory (default: all feasible; quick 2)")
     p.add_argument("--traj", type=_names, default=None, help="comma-separated subset of "
                    + ", ".join(t.traj for t in TRAJECTORIES))

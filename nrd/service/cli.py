@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from nrd.cli_types import progress, with_pose
+
 __all__ = ["add_parsers", "format_status"]
 
 
@@ -29,14 +31,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         parse_connection(args.connect)  # a bad string is one clear error before anything starts
     cfg = load_app_config(args.config)
     if args.pose:
-        from nrd.cli import _with_pose
-
-        cfg = _with_pose(cfg, args.pose)
+        cfg = with_pose(cfg, args.pose)
     connect = args.connect if args.connect is not None else cfg.link.connect
-
-    def progress(line: str) -> None:
-        print(line, file=sys.stderr, flush=True)
-
     run_serve(cfg, connect=connect, run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
               on_progress=None if args.quiet else progress,
               socket_path=Path(args.socket) if args.socket else None)
