@@ -19,6 +19,10 @@ matplotlib's Agg canvas (no display, no pyplot global state):
 
 Every problem with the input is a :class:`ReportError` (a ``ValueError``) naming
 the file and what is wrong; nothing is drawn before the whole log is read.
+
+The time plots (error, commands, timing) start at the mission's start: t = 0 at the flight's first logged tick
+(:attr:`FlightRecord.t_mission`; the log records no other start time).  ticks.csv stamps the daemon's clock, which
+in a real-time ``nrd fly`` is the host's monotonic time (a fresh flight's first stamp was 306 s).
 """
 
 from __future__ import annotations
@@ -64,6 +68,12 @@ class FlightRecord:
     @property
     def n(self) -> int:
         return int(self.num["t_s"].shape[0])
+
+    @property
+    def t_mission(self) -> np.ndarray:
+        """Seconds since the flight's first logged tick (the mission's start): the plots' time axis."""
+        t = self.num["t_s"]
+        return t - t[0]
 
 
 def _log_columns() -> tuple[str, ...]:
@@ -278,8 +288,11 @@ def _plot_path(rec: FlightRecord, path: Path, dpi: int) -> Path:
     return _save(fig, path, dpi)
 
 
+_TIME_LABEL = "time since the mission's start (first tick) [s]"
+
+
 def _shade_phases(ax, rec: FlightRecord, legend: bool = False) -> None:
-    spans = phase_spans(rec.num["t_s"], rec.text["phase"])
+    spans = phase_spans(rec.t_mission, rec.text["phase"])
     order: list[str] = []
     for name, _, _ in spans:
         if name not in order:
@@ -298,7 +311,7 @@ def _shade_phases(ax, rec: FlightRecord, legend: bool = False) -> None:
 
 def _plot_error(rec: FlightRecord, path: Path, dpi: int) -> Path:
     n = rec.num
-    t = n["t_s"]
+    t = rec.t_mission
     e = np.column_stack([n["px"] - n["rx"], n["py"] - n["ry"], n["pz"] - n["rz"]])
     fig = _figure((12.0, 6.0))
     ax1, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
@@ -315,7 +328,7 @@ def _plot_error(rec: FlightRecord, path: Path, dpi: int) -> Path:
     for i, (a, c) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:purple"))):
         ax2.plot(t, e[:, i], color=c, linewidth=0.8, label=f"p{a} - r{a}")
     ax2.set_ylabel("error per axis [m] (NED)")
-    ax2.set_xlabel("time [s]")
+    ax2.set_xlabel(_TIME_LABEL)
     ax2.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
@@ -326,7 +339,7 @@ def _plot_error(rec: FlightRecord, path: Path, dpi: int) -> Path:
 
 def _plot_commands(rec: FlightRecord, path: Path, dpi: int) -> Path:
     n = rec.num
-    t = n["t_s"]
+    t = rec.t_mission
     limits, found = rate_limits(rec.summary)
     src = "summary.json" if found else "default, paper"
     fig = _figure((12.0, 9.0))
@@ -342,7 +355,7 @@ def _plot_commands(rec: FlightRecord, path: Path, dpi: int) -> Path:
     _shade_phases(ax, rec)
     ax.plot(t, n["u_thrust_n"], color="tab:blue", linewidth=0.9, label="thrust [N]")
     ax.set_ylabel("thrust [N]")
-    ax.set_xlabel("time [s]")
+    ax.set_xlabel(_TIME_LABEL)
     axn = ax.twinx()
     axn.plot(t, n["throttle"], color="tab:orange", linewidth=0.8, label="throttle (normalized)")
     for lim in (0.0, 1.0):
@@ -364,7 +377,7 @@ def _plot_commands(rec: FlightRecord, path: Path, dpi: int) -> Path:
 
 def _plot_timing(rec: FlightRecord, path: Path, dpi: int) -> Path:
     n = rec.num
-    t = n["t_s"]
+    t = rec.t_mission
     s = rec.summary or {}
     fig = _figure((12.0, 7.0))
     rows = (("compute_us", "compute [us]", "compute_us"), ("jitter_ms", "loop jitter [ms]", "loop_jitter_ms"),
@@ -382,7 +395,7 @@ def _plot_timing(rec: FlightRecord, path: Path, dpi: int) -> Path:
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
         if k == 2:
-            ax.set_xlabel("time [s]")
+            ax.set_xlabel(_TIME_LABEL)
     fig.suptitle(_title(rec) + ": loop timing")
     fig.tight_layout()
     return _save(fig, path, dpi)
@@ -407,7 +420,8 @@ def _markdown(rec: FlightRecord, plots: Sequence[Path]) -> str:
     s = rec.summary
     t = rec.num["t_s"]
     out = [f"# Flight report: {_title(rec)}", "",
-           f"Run directory: `{rec.run_dir}`; {rec.n} ticks, t = {t[0]:g} .. {t[-1]:g} s.", ""]
+           f"Run directory: `{rec.run_dir}`; {rec.n} ticks, t = {t[0]:g} .. {t[-1]:g} s (the log's stamps; the "
+           f"plots' time axis is 0 .. {t[-1] - t[0]:g} s from the first tick).", ""]
     if s is not None:
         rmse = s.get("rmse_m")
         out.append(f"**Outcome: {s.get('outcome', 'n/a')}**"

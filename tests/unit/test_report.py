@@ -117,6 +117,63 @@ def test_phase_spans():
     assert phase_spans(t, ["a", "a", "b", "b", "c"]) == [("a", 0.0, 2.0), ("b", 2.0, 4.0), ("c", 4.0, 4.0)]
 
 
+def _shift_stamps(src, dst, offset_s: float) -> list[list[str]]:
+    """Copy the run to ``dst`` with every ticks.csv stamp ``offset_s`` later (as a real-time ``nrd fly`` stamps its
+    host's monotonic clock); the rows as written."""
+    import csv
+
+    shutil.copytree(src, dst)
+    with open(dst / "ticks.csv", newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    col = rows[0].index("t_s")
+    for row in rows[1:]:
+        row[col] = repr(float(row[col]) + offset_s)
+    with open(dst / "ticks.csv", "w", newline="", encoding="utf-8") as f:
+        csv.writer(f, lineterminator="\n").writerows(rows)
+    return rows
+
+
+def test_the_time_plots_start_at_the_missions_first_tick_and_name_the_phases(run_dir, tmp_path, monkeypatch):
+    import matplotlib.patches as mpatches
+
+    from nrd.records import report as report_mod
+
+    rows = _shift_stamps(run_dir[0], tmp_path / "run", 306.0)
+    col, phase_col = rows[0].index("t_s"), rows[0].index("phase")
+    stamps = np.array([float(r[col]) for r in rows[1:]])
+    assert stamps[0] >= 306.0  # the log's first stamp, as in a fresh nrd fly
+    expected_t = stamps - stamps[0]
+    # the phase changes, read from the CSV rows: (name, start) relative to the first row
+    changes = [(r[phase_col], float(r[col]) - stamps[0]) for k, r in enumerate(rows[1:])
+               if k == 0 or r[phase_col] != rows[k][phase_col]]
+    ends = [t for _, t in changes[1:]] + [float(expected_t[-1])]
+    shaded = [(n, t) for (n, t), end in zip(changes, ends) if end > t]  # a phase of no duration is not drawn
+    figures = {}
+
+    def keep(fig, path, dpi):
+        figures[path.name] = fig
+        return path
+
+    monkeypatch.setattr(report_mod, "_save", keep)
+    write_report(tmp_path / "run", tmp_path / "out")
+    for name in ("error.png", "commands.png", "timing.png"):
+        series = [line.get_xdata() for ax in figures[name].axes for line in ax.lines
+                  if len(line.get_xdata()) == len(stamps)]
+        assert series, name
+        for x in series:  # every time series is drawn against seconds from the first tick
+            np.testing.assert_allclose(np.asarray(x, dtype=float), expected_t, atol=1e-9, err_msg=name)
+    for name in ("error.png", "commands.png"):  # the phases shaded from 0, at the CSV's phase changes
+        for ax in figures[name].axes:
+            spans = [p for p in ax.patches if isinstance(p, mpatches.Rectangle)]
+            if not spans:
+                continue
+            starts = sorted(p.get_x() for p in spans)
+            assert starts[0] == pytest.approx(0.0, abs=1e-9), name
+            np.testing.assert_allclose(starts, [t for _, t in shaded], atol=1e-9, err_msg=name)
+    labels = {t.get_text() for t in figures["error.png"].axes[0].get_legend().get_texts()}
+    assert labels - {"|p - r| (err_m)"} == {n for n, _ in shaded} and "track" in labels  # marked by name
+
+
 # --- bad input -------------------------------------------------------------------------------------
 
 
