@@ -23,7 +23,7 @@ import os
 import numba
 import numpy as np
 
-from nrd.control.nonlinear_predictor import _stage as _reference_stage
+from nrd.control.attitude_stage import rk4_stage
 
 __all__ = ["predict_solve", "rung_solve", "propagate"]
 
@@ -31,8 +31,8 @@ _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
 
 
-#: the reference path's stage (nrd.control.nonlinear_predictor._stage: plain floats in, tuples out), compiled as is
-_stage = numba.njit(cache=_CACHE)(_reference_stage)
+#: the reference path's stage (nrd.control.attitude_stage.rk4_stage: plain floats in, tuples out), compiled as is
+_stage = numba.njit(cache=_CACHE)(rk4_stage)
 
 
 @numba.njit(cache=_CACHE)

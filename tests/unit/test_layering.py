@@ -201,17 +201,9 @@ def _shortest_cycle(graph: dict[str, dict[str, int]], start: str, members: set[s
         frontier = nxt_frontier
 
 
-# The one cycle tolerated, by its exact modules: inside nrd.control, ``nonlinear_predictor`` loads the compiled
-# backend lazily (``compiled`` -> ``kernels`` -> ``nonlinear_predictor._stage``). nrd/control is being changed under
-# issue #27; remove this entry when that cycle is cut, and the test keeps any other cycle (or a longer one) out.
-TOLERATED_CYCLES = [
-    ["nrd.control.compiled", "nrd.control.kernels", "nrd.control.nonlinear_predictor", "nrd.control.compiled"],
-]
-
-
 def test_no_import_cycle_among_nrd_modules():
     graph = _graph(_modules())
-    cycles = [cycle for cycle in _cycles(graph) if cycle not in TOLERATED_CYCLES]
+    cycles = _cycles(graph)
     assert not cycles, "import cycles (each: a module, the line of its import of the next, ... back to the first):\n" \
         + "\n".join(" -> ".join(f"{a} (line {graph[a][b]})" for a, b in zip(cycle, cycle[1:])) + f" -> {cycle[0]}"
                      for cycle in cycles)
