@@ -145,6 +145,8 @@ mission:
   transient_s: 5.0               # first seconds of tracking cut from the RMSE
   return_duration_s: 4.0         # flight back to the start after tracking
   land_timeout_s: 30.0           # NAV_LAND to landed and disarmed, else the mission fails
+  autopilot_wait_s: 15.0         # no autopilot HEARTBEAT this long: refuse, saying what was heard
+  pose_wait_s: 10.0              # autopilot heard, no usable pose this long: refuse, saying why
   default_duration_s: 20.0       # tracking time when --duration is not given
   takeover: false                # true (or --takeover): fly a vehicle found armed / in the air, from a hold
                                  # where it is; false: refuse it, send nothing

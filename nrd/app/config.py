@@ -203,6 +203,11 @@ class MissionConfig:
     transient_s: float = bounded(5.0, 0.0, 600.0, unit="s", doc="start of tracking cut from the RMSE")
     return_duration_s: float = bounded(4.0, 0.5, 60.0, unit="s", doc="flight back to the start")
     land_timeout_s: float = bounded(30.0, 1.0, 600.0, unit="s", doc="NAV_LAND to landed and disarmed")
+    autopilot_wait_s: float = bounded(15.0, 1.0, 600.0, unit="s",
+                                      doc="wait for the autopilot's first HEARTBEAT before refusing (PX4 sends "
+                                          "1 Hz); also how long a silent autopilot is waited for after an abort")
+    pose_wait_s: float = bounded(10.0, 1.0, 600.0, unit="s",
+                                 doc="wait for the first usable pose after the autopilot is heard before refusing")
     default_duration_s: float = bounded(20.0, 0.1, 3600.0, unit="s", doc="tracking time without --duration")
     takeover: bool = field(default=False, metadata={
         "doc": "fly a vehicle found already armed or in the air, starting from a hold where it is (--takeover); "

@@ -70,7 +70,8 @@ def _mission_times(cfg, duration_s: Optional[float]) -> MissionTimes:
                         command_timeout_s=ln.command_timeout_s * (ln.command_retries + 1) + 0.5,
                         takeoff_duration_s=m.takeoff_duration_s, settle_s=m.settle_s,
                         duration_s=duration_s if duration_s is not None else m.default_duration_s,
-                        return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s)
+                        return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s,
+                        link_timeout_s=m.autopilot_wait_s, pose_timeout_s=m.pose_wait_s)
 
 
 class MissionClockVehicle:

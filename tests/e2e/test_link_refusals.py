@@ -33,6 +33,8 @@ from .test_fuzz import _Autopilot, _free_udp_port, wait_bound
 from .test_udp_peer_pin import short_config
 
 ROOT = Path(__file__).resolve().parents[2]
+#: the refusal waits shortened from 15 s / 10 s (mission.autopilot_wait_s, pose_wait_s): the same refusals, 17 s sooner
+WAITS = (("  autopilot_wait_s: 15.0 ", "  autopilot_wait_s: 4.0 "), ("  pose_wait_s: 10.0 ", "  pose_wait_s: 4.0 "))
 
 
 def _fly(tmp_path: Path, port: int, cfg: Path) -> subprocess.Popen:
@@ -53,7 +55,7 @@ def _autopilot(tmp_path: Path, port: int) -> _Autopilot:
 @pytest.mark.slow
 def test_a_foreign_px4_heartbeating_first_is_named_with_the_fix(tmp_path):
     port = _free_udp_port()
-    proc = _fly(tmp_path, port, short_config(tmp_path))
+    proc = _fly(tmp_path, port, short_config(tmp_path, WAITS))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     foreign_port = sock.getsockname()[1]
@@ -85,7 +87,7 @@ def test_a_foreign_px4_heartbeating_first_is_named_with_the_fix(tmp_path):
     s = json.loads(out)
     reason = s["abort_reason"]
     print("\nrefusal:", reason)
-    assert reason.startswith("preflight: no pose after 10 s; autopilots heard: "), reason
+    assert reason.startswith("preflight: no pose after 4 s; autopilots heard: "), reason
     assert f"system 2 component 1 at 127.0.0.1:{foreign_port} (the target)" in reason
     assert f"system 1 component 1 at 127.0.0.1:{ap.port}, " in reason
     assert "if the vehicle is not system 2, set link.target_system: 1" in reason
@@ -96,7 +98,7 @@ def test_a_foreign_px4_heartbeating_first_is_named_with_the_fix(tmp_path):
 def test_a_signing_nrd_against_an_unsigned_autopilot_says_so(tmp_path):
     key = tmp_path / "nrd.key"
     write_new_key(key)
-    cfg = short_config(tmp_path, (("  signing_key_file: null ", f"  signing_key_file: {key} "),))
+    cfg = short_config(tmp_path, (("  signing_key_file: null ", f"  signing_key_file: {key} "),) + WAITS)
     port = _free_udp_port()
     proc = _fly(tmp_path, port, cfg)
     ap = _autopilot(tmp_path, port)
@@ -113,8 +115,8 @@ def test_a_signing_nrd_against_an_unsigned_autopilot_says_so(tmp_path):
     reason = s["abort_reason"]
     print("\nrefusal:", reason)
     n = s["link"]["unsigned_rejected"]
-    assert n > 1000  # 15 s of sitl_mock's streams
-    assert reason.startswith("no autopilot HEARTBEAT within 15 s"), reason
+    assert n > 250  # 4 s of sitl_mock's streams
+    assert reason.startswith("no autopilot HEARTBEAT within 4 s"), reason
     assert f"heard {n} unsigned frames from system 1: the autopilot does not sign (or uses another key)" in reason
     assert "link.signing_key_file" in reason
 

@@ -159,6 +159,9 @@ def test_unknown_key_names_file_key_and_allowed_keys(tmp_path):
     ("nr_plus", "velocity_fusion_s", -1.0, ">= 0 and <= 10 s"),
     # issue #25's keys
     ("guard", "rc_override_hold_s", 3.0, ">= 0 and <= 2 s"),
+    # issue #27: the refusal waits
+    ("mission", "autopilot_wait_s", 0.5, ">= 1 and <= 600 s"),
+    ("mission", "pose_wait_s", 700.0, ">= 1 and <= 600 s"),
 ])
 def test_out_of_range_names_file_key_and_range(tmp_path, section, key, value, allowed):
     data = default_data()
