@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 from nrd import __version__
-from nrd.bench.cli_args import duration_s, log_root, period_s, seconds, seed
+from nrd.cli_types import duration_s, log_root, period_s, seconds, seed
 from nrd.cli_types import UserError, nonnegative_int, positive_float, positive_int, progress, with_pose
 from nrd.core.config import ConfigError
 

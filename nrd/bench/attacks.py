@@ -824,7 +824,7 @@ def render_markdown(results: Mapping) -> str:
 
 def _cmd(args) -> int:
     """``nrd bench attacks``: exit 1 if a cell is not safe."""
-    from nrd.bench.cli_args import default_workers
+    from nrd.cli_types import default_workers
     from nrd.bench.faults import write_docs_block
 
     if args.quick and args.write_docs:
@@ -898,7 +898,7 @@ def _cmd_px4(args, cells) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench attacks [--quick] [--json] [--cells K,..] [--seed N] [--workers N] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import worker_count
+    from nrd.cli_types import worker_count
 
     p = bench_sub.add_parser("attacks", help="seeded attack matrix over UDP on 127.0.0.1 (issue #25): forged "
                                              "autopilot frames, a full log disk, judged on sitl_mock's true state")

@@ -782,7 +782,7 @@ def _cmd(args) -> int:
     cmd += "" if args.config is None else f" --config {args.config}"
     if args.write_docs:
         cmd += " --write-docs" + ("" if args.write_docs == "docs/faults.md" else f" {args.write_docs}")
-    from nrd.bench.cli_args import default_workers as _default_workers
+    from nrd.cli_types import default_workers as _default_workers
 
     cells = [c.strip() for c in args.cells.split(",") if c.strip()] if args.cells else None
     try:
@@ -807,7 +807,7 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench faults [--quick] [--json] [--out DIR] [--workers N] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import add_matrix_arguments
+    from nrd.cli_types import add_matrix_arguments
 
     p = bench_sub.add_parser("faults", help="fault matrix: link, pose, plant, commander and MAVLink faults in every "
                                             "mission phase, each a full lockstep mission that must end safe (issue #14)")

@@ -217,7 +217,7 @@ def _cmd(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
-    from nrd.bench.cli_args import duration_s, seed
+    from nrd.cli_types import duration_s, seed
 
     p = bench_sub.add_parser("identified", help="nrd identify on a perturbed airframe: identified numbers vs "
                                                 "truth, and nr-plus flown with them vs the nominal numbers")

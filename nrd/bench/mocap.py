@@ -129,7 +129,7 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench mocap [--duration S] [--workers N] [--cells K,...] [--json] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import duration_s, seed, worker_count
+    from nrd.cli_types import duration_s, seed, worker_count
 
     p = bench_sub.add_parser("mocap", help="mocap poses (NatNet, QTM; velocity filter vs PX4's) against PX4's "
                                            "ODOMETRY, RMSE against sitl_mock's truth (issue #13)")

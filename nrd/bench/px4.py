@@ -862,7 +862,7 @@ def _cmd(args) -> int:
 def add_parser(bench_sub) -> None:
     """``nrd bench px4 [--quick] [--workers N] [--duration S] [--cells K,...] [--json] [--write-docs [PATH]]
     [--out DIR] [--log-root DIR]``."""
-    from nrd.bench.cli_args import worker_count
+    from nrd.cli_types import worker_count
 
     p = bench_sub.add_parser("px4", help="sitl_mock's fidelity against real PX4 SITL: the paper's rows x nr, nr-plus, "
                                          "px4-ff x 4 vehicles on both (issue #23; needs NRD_PX4_SITL)")

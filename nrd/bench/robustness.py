@@ -523,7 +523,7 @@ def _cmd(args) -> int:
     cmd += "" if args.config is None else f" --config {args.config}"
     if args.write_docs:
         cmd += " --write-docs" + ("" if args.write_docs == "docs/robustness.md" else f" {args.write_docs}")
-    from nrd.bench.cli_args import default_workers as _default_workers
+    from nrd.cli_types import default_workers as _default_workers
 
     cells = [c.strip() for c in args.cells.split(",") if c.strip()] if args.cells else None
     try:
@@ -550,7 +550,7 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench robustness [--quick] [--json] [--out DIR] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import add_matrix_arguments
+    from nrd.cli_types import add_matrix_arguments
 
     p = bench_sub.add_parser("robustness", help="disturbances, un-ramped/offset starts, actuator/plant/link/pose "
                                                 "errors: nr, nr-plus, px4-ff, each a full mission (issue #11)")

@@ -129,7 +129,7 @@ def _cmd(args) -> int:
 
 def add_parser(bench_sub) -> None:
     """``nrd bench soak [--duration S] [--json] [--write-docs [PATH]]``."""
-    from nrd.bench.cli_args import duration_s
+    from nrd.cli_types import duration_s
 
     p = bench_sub.add_parser("soak", help="one long lockstep flight: RSS, fds and loop timing over time (issue #14)")
     p.add_argument("--duration", type=duration_s, default=3600.0, help="tracking time, simulated s (default 3600)")

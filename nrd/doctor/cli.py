@@ -18,7 +18,7 @@ __all__ = ["add_parser", "cmd_doctor", "render"]
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``doctor`` to ``subparsers`` (its ``func`` is :func:`cmd_doctor`)."""
-    from nrd.bench.cli_args import seconds
+    from nrd.cli_types import seconds
 
     p = subparsers.add_parser("doctor", help="check PX4's parameters, the link and the vehicle against the config "
                                              "(read-only: never arms or commands)")

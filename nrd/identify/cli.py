@@ -74,7 +74,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub) -> None:
-    from nrd.bench.cli_args import log_root, seed
+    from nrd.cli_types import log_root, seed
 
     p = sub.add_parser("identify", help="fly a short identification mission and write the vehicle's config "
                                         "(hover thrust, rate-loop and thrust lags, drag)")

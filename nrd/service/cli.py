@@ -119,7 +119,7 @@ def format_status(a: dict) -> str:
 
 def add_parsers(sub) -> None:
     """``serve`` and ``ctl`` under the ``nrd`` subcommands."""
-    from nrd.bench.cli_args import log_root
+    from nrd.cli_types import log_root
     from nrd.controllers.registry import CONTROLLER_NAMES
     from nrd.trajectories import list_trajectories, trajectory_aliases
 

@@ -38,7 +38,7 @@ def run_install_service(args: argparse.Namespace, *, run=None, echo: Callable[[s
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """``nrd install-service [--user U] [--instance NAME] [--config PATH] [--root DIR] [--nrd-bin PATH]
     [--dry-run] [--force]``."""
-    from nrd.bench.cli_args import directory
+    from nrd.cli_types import directory
 
     p = subparsers.add_parser("install-service", help="install nrd as the systemd service nrd@INSTANCE "
                                                       "(user, unit, config, state directory; as root)")
