@@ -37,6 +37,7 @@ from nrd.control.nr_plus import Measurement, NRPlus
 from nrd.controllers.base import Setpoint
 from nrd.controllers.nr import NRController
 from nrd.link.timesync import one_way_latency_s
+from nrd.trajectories.base import output_at
 
 __all__ = ["NRPlusController", "make", "make_variants"]
 
@@ -111,7 +112,7 @@ class NRPlusController(NRController):
         step = self.plus.step_measurement(meas, dt)
         cmd = self.thrust_model.throttle_from_force(step.u[0] / self.plus.flow.thrust_gain)
         sp = self._rates(t, step.u, cmd, step)
-        sp.r_future = tuple(reference.sample(meas.t_arrive_s + self.horizon_s).output)
+        sp.r_future = output_at(reference, meas.t_arrive_s + self.horizon_s)  # the position and yaw alone
         return sp
 
     def reset(self) -> None:

@@ -185,3 +185,41 @@ def test_the_backend_is_decided_once_and_reported():
     assert set(d) == {"name", "reason", "load_s"} and d["load_s"] >= 0.0
     assert math.isfinite(d["load_s"])
     assert dataclasses.is_dataclass(b)
+
+
+def _sim_ticks(tmp_path, name: str, env_extra: dict):
+    """A lockstep `nrd sim` of nr-plus (8 s of the tall lemniscate on sitl_mock, whole mission) in a subprocess
+    with ``env_extra``: (the ticks' numeric columns, the summary)."""
+    import csv
+    import json
+
+    root = tmp_path / name
+    env = {**os.environ, **env_extra}
+    r = subprocess.run([sys.executable, "-m", "nrd.cli", "sim", "--traj", "lemniscate_vertical_tall", "--controller",
+                        "nr-plus", "--duration", "8", "--log-root", str(root), "--json"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout)
+    (run,) = [p for p in root.iterdir() if p.is_dir()]
+    with open(run / "ticks.csv", newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    cols = ("px", "py", "pz", "u_thrust_n", "u_p", "u_q", "u_r")
+    data = np.array([[float(row[c]) for c in cols] for row in rows if row["phase"] in ("takeoff", "settle", "track",
+                                                                                         "return")])
+    return data, summary
+
+
+@needs_kernels
+@pytest.mark.slow
+def test_a_lockstep_nr_plus_flight_is_the_same_on_both_paths(tmp_path):
+    """The whole mission (take-off, settle, track, return, land) in lockstep on sitl_mock, once compiled and once
+    with NRD_COMPILED=0: the same ticks, the same commands and trajectory to 1e-6 (measured: 4e-18 apart; a wrong
+    term moves them by millimetres), the same RMSE."""
+    fast, s_fast = _sim_ticks(tmp_path, "compiled", {})
+    slow, s_slow = _sim_ticks(tmp_path, "python", {"NRD_COMPILED": "0"})
+    assert s_fast["controller_backend"]["path"] == "numba"
+    assert s_slow["controller_backend"]["path"] == "python" and "NRD_COMPILED=0" in s_slow["controller_backend"]["reason"]
+    assert s_fast["outcome"] == s_slow["outcome"] == "completed"
+    assert fast.shape == slow.shape and fast.shape[0] > 500
+    assert np.max(np.abs(fast - slow)) < 1e-6, np.max(np.abs(fast - slow))
+    assert s_fast["rmse_m"] is not None and s_fast["rmse_m"] == pytest.approx(s_slow["rmse_m"], abs=1e-6)
