@@ -757,7 +757,7 @@ def _cmd(args) -> int:
 
 
 def add_parser(bench_sub) -> None:
-    """Register ``nrd bench aggressive`` on the ``bench`` subparsers (called by :func:`nrd.cli.build_parser`)."""
+    """Register ``nrd bench aggressive`` on the ``bench`` subparsers (called by :func:`nrd.bench.cli.add_parser`)."""
     from nrd.cli_types import positive_float, positive_int, seed
 
     p = bench_sub.add_parser("aggressive", help="the paper's trajectories at shrinking periods with the vehicle's own "
