@@ -20,7 +20,7 @@ __all__ = ["run_cells"]
 def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: Optional[int],
               on_done: Optional[Callable[[int, int, Any], None]] = None, fresh_process: bool = False,
               in_order: bool = False, always_pool: bool = False) -> list:
-    """``[fly_one(cell) for cell in cells]``, flown in ``workers`` processes (None: one per CPU).
+    """``[fly_one(cell) for cell in cells]``, flown in ``workers`` processes (None: one per CPU; 0 is <= 1).
 
     ``workers`` <= 1 flies them here, one after another, unless ``always_pool`` (one child process, as a bench whose
     flights never ran in the caller's process did).  ``on_done(done, index, result)``: as each cell finishes
@@ -28,7 +28,7 @@ def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: O
     complete.  ``fresh_process``: a new process per cell (its modules imported anew: a tree edited while a long
     matrix runs)."""
     cells = list(cells)
-    n_workers = int(workers or os.cpu_count() or 1)
+    n_workers = int(os.cpu_count() or 1) if workers is None else int(workers)
     results: list[Any] = [None] * len(cells)
     count = 0
 

@@ -16,7 +16,6 @@ pose.  The latency budget per hop is the summary's ``latency_budget_ms``.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import tempfile
 import time
@@ -74,11 +73,10 @@ def _job(args):
 
 
 def run_matrix(duration_s: float = 20.0, seed: int = 1, workers: int = 1, cells=None, config=None) -> list[dict]:
+    from nrd.bench.matrix import run_cells
+
     jobs = [(k, c, duration_s, seed, config) for k in (cells or CELLS) for c in CONTROLLERS]
-    if workers <= 1:
-        return [_job(j) for j in jobs]
-    with cf.ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_job, jobs))
+    return run_cells(jobs, _job, workers=workers, in_order=True)
 
 
 def _fmt(v, nd=3) -> str:
