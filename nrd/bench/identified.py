@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Optional
 
@@ -79,6 +78,8 @@ def _fly_job(args) -> dict:
 def bench_identified(out_dir: Path, *, scenario: str = "realistic", seed: int = 1, duration_s: float = 20.0,
                      workers: Optional[int] = None) -> dict:
     """The identification and closed-loop rows of the module docstring; configs written in ``out_dir``."""
+    from nrd.bench.matrix import run_cells
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs = str(out_dir / "runs")
@@ -86,17 +87,16 @@ def bench_identified(out_dir: Path, *, scenario: str = "realistic", seed: int = 
     t0 = time.perf_counter()
     jobs = [(pert, scenario, seed, str(out_dir / "perturbed_identified.yaml"), runs),
             (None, scenario, seed, str(out_dir / "nominal_identified.yaml"), runs)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        idents = list(pool.map(_identify_job, jobs))
-        flights = [("nominal airframe, shipped config", None, False, None),
-                   ("nominal airframe, identified config", str(out_dir / "nominal_identified.yaml"), False, None),
-                   ("perturbed airframe, shipped config (nominal numbers)", None, False, pert),
-                   ("perturbed airframe, identified config", str(out_dir / "perturbed_identified.yaml"), False, pert),
-                   ("perturbed airframe, true numbers", None, True, pert)]
-        ok = {None: True, str(out_dir / "nominal_identified.yaml"): idents[1]["ok"],
-              str(out_dir / "perturbed_identified.yaml"): idents[0]["ok"]}
-        todo = [(lbl, c, tv, v, scenario, seed, duration_s, runs) for lbl, c, tv, v in flights if ok[c]]
-        rows = list(pool.map(_fly_job, todo))
+    idents = run_cells(jobs, _identify_job, workers=workers, in_order=True, always_pool=True)
+    flights = [("nominal airframe, shipped config", None, False, None),
+               ("nominal airframe, identified config", str(out_dir / "nominal_identified.yaml"), False, None),
+               ("perturbed airframe, shipped config (nominal numbers)", None, False, pert),
+               ("perturbed airframe, identified config", str(out_dir / "perturbed_identified.yaml"), False, pert),
+               ("perturbed airframe, true numbers", None, True, pert)]
+    ok = {None: True, str(out_dir / "nominal_identified.yaml"): idents[1]["ok"],
+          str(out_dir / "perturbed_identified.yaml"): idents[0]["ok"]}
+    todo = [(lbl, c, tv, v, scenario, seed, duration_s, runs) for lbl, c, tv, v in flights if ok[c]]
+    rows = run_cells(todo, _fly_job, workers=workers, in_order=True, always_pool=True)
     return {"scenario": scenario, "seed": seed, "duration_s": duration_s,
             "identify": {"perturbed": idents[0], "nominal": idents[1]}, "flights": rows,
             "wall_s": round(time.perf_counter() - t0, 1)}
