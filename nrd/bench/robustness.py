@@ -48,6 +48,7 @@ the WHOLE tracking phase (no transient cut: the start cells' error is the point)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import shutil
@@ -296,6 +297,11 @@ def run_cell(cell: Cell, controller: str, *, duration_s: float, disturb_after_s:
     return res
 
 
+def _fly_cell(kw: dict, cell_controller: tuple) -> dict:
+    cell, controller = cell_controller
+    return run_cell(cell, controller, **kw)
+
+
 def _ray_to_box_m(p, d, lo, hi) -> float:
     """Distance from ``p`` (inside the box [lo, hi]) along the unit vector ``d`` to the box's boundary."""
     t = math.inf
@@ -358,6 +364,7 @@ def run_robustness(*, quick: bool = False, config: Optional[str] = None, seed: i
     """Fly the matrix (``workers`` processes; 1: one flight after another); write ``results.json`` and
     ``robustness.md``."""
     from nrd.app.config import load_app_config
+    from nrd.bench.matrix import run_cells
     from nrd.bench.paper import prepare_log_root
 
     app_cfg = load_app_config(config)  # once: a bad config fails here, and a file edited mid-run changes nothing
@@ -372,31 +379,23 @@ def run_robustness(*, quick: bool = False, config: Optional[str] = None, seed: i
     out.mkdir(parents=True, exist_ok=True)
     run_root, tmp = prepare_log_root(log_root, "nrd-robustness-")
     t0 = time.perf_counter()
-    runs: dict[str, dict] = {}
     jobs = [(key, c) for key in keys for c in controllers]
     n = len(jobs)
 
-    def done(key: str, c: str, r: dict) -> None:
-        runs[f"{key}|{c}"] = r
+    def done(count: int, i: int, r: dict) -> None:
         if on_progress is not None:
-            on_progress(f"[{len(runs)}/{n}] {key} {c}: {r.get('outcome')} rmse {r.get('rmse_m')} "
+            key, c = jobs[i]
+            on_progress(f"[{count}/{n}] {key} {c}: {r.get('outcome')} rmse {r.get('rmse_m')} "
                         f"max {r.get('max_err_m')} ({r['wall_s']} s)")
 
     try:
         _write_cell_scenarios([table[k] for k in keys], after, run_root)  # before any worker reads them
         kw = dict(duration_s=duration, disturb_after_s=after, run_root=run_root, config=config, seed=seed,
                   app_cfg=app_cfg)
-        if workers <= 1:
-            for key, c in jobs:
-                done(key, c, run_cell(table[key], c, **kw))
-        else:  # lockstep flights are independent and deterministic: the same results in any order
-            import concurrent.futures as cf
-
-            with cf.ProcessPoolExecutor(max_workers=workers) as pool:
-                futs = {pool.submit(run_cell, table[key], c, **kw): (key, c) for key, c in jobs}
-                for fut in cf.as_completed(futs):
-                    done(*futs[fut], fut.result())
-        runs = {f"{key}|{c}": runs[f"{key}|{c}"] for key, c in jobs}  # table order
+        # lockstep flights are independent and deterministic: the same results in any order; kept in table order
+        flown = run_cells([(table[key], c) for key, c in jobs], functools.partial(_fly_cell, kw), workers=workers,
+                          on_done=done)
+        runs = {f"{key}|{c}": r for (key, c), r in zip(jobs, flown)}
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
