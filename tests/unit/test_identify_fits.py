@@ -5,7 +5,6 @@ the PX4 SIH recording's roll-rate pulses (tests/data/px4_reference)."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -245,17 +244,19 @@ def test_the_second_orders_dead_time_search_stops_past_the_first_orders_bound():
             assert whole.params[k].value == pytest.approx(best.params[k].value, rel=1e-9, abs=1e-12)
 
 
-def test_fit_lag_on_a_30_s_record_takes_under_a_second():
+def test_fit_lag_on_a_30_s_record_finds_the_second_order_it_was_made_with():
+    """A 30 s record (the size `nrd identify` fits) of a known second-order response with noise: the fit finds
+    it.  (How long the fit takes is measured by `nrd bench identify`, never asserted as wall time here.)"""
     pulses = (2.0, 8.0, 14.0, 20.0, 26.0)
     tc, uc, edges = pulse_command(30.0, pulses)
     t = np.arange(0.0, 30.0, 0.01) + 0.004
     y = sopdt_response(t, edges, 0.03, 25.0, 0.6, 1.0, 0.0) + np.random.default_rng(1).normal(0.0, 0.01, t.size)
-    best = math.inf
-    for _ in range(2):
-        t0 = time.perf_counter()
-        f = fit_lag(tc, uc, t, y)
-        best = min(best, time.perf_counter() - t0)
-    assert f.model == "sopdt" and best < 1.0, best
+    f = fit_lag(tc, uc, t, y)
+    assert f.model == "sopdt"
+    value = {k: getattr(f.params[k], "value", f.params[k]) for k in ("dead_s", "wn_radps", "zeta")}
+    assert value["dead_s"] == pytest.approx(0.03, abs=0.006)
+    assert value["wn_radps"] == pytest.approx(25.0, rel=0.1)
+    assert value["zeta"] == pytest.approx(0.6, abs=0.08)
 
 
 def test_px4_sih_roll_rate_pulses():
