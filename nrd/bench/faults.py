@@ -553,18 +553,18 @@ def observed_text(res: Mapping) -> str:
 def run_pool(fn: Callable, jobs: list, workers: int, on_done: Callable[[str, Any], None], *,
              fresh: bool = False) -> None:
     """Run ``fn(*args, **kw)`` for every ``(key, args, kw)`` of ``jobs``, in ``workers`` processes (1: here, in
-    order), calling ``on_done(key, result)`` as each finishes (independent, deterministic flights: any order).
+    order), calling ``on_done(key, result)`` as each finishes (independent, deterministic flights: any order);
+    :func:`nrd.bench.matrix.run_cells` flies them.
     ``fresh``: a new process per job (its modules imported anew: a tree edited while a long matrix runs)."""
-    if workers <= 1:
-        for key, args, kw in jobs:
-            on_done(key, fn(*args, **kw))
-        return
-    import concurrent.futures as cf
+    from nrd.bench.matrix import run_cells
 
-    with cf.ProcessPoolExecutor(max_workers=workers, max_tasks_per_child=1 if fresh else None) as pool:
-        futs = {pool.submit(fn, *args, **kw): key for key, args, kw in jobs}
-        for fut in cf.as_completed(futs):
-            on_done(futs[fut], fut.result())
+    run_cells([(fn, args, kw) for _key, args, kw in jobs], _call, workers=workers, fresh_process=fresh,
+              on_done=lambda _count, i, res: on_done(jobs[i][0], res))
+
+
+def _call(job: tuple) -> Any:
+    fn, args, kw = job
+    return fn(*args, **kw)
 
 
 def _block_marks(name: str) -> tuple[str, str]:
