@@ -557,8 +557,10 @@ class NRPlusController:
         for k in range(n):
             inputs.append(applied_at(t_p + (k + 0.5) * h))
             inputs.append(applied_at(t_p + (k + 1) * h))
-        out = self._fused.propagate(np.asarray(x, dtype=float), np.asarray(inputs, dtype=float), h, n, c.mass_kg,
-                                    c.gravity_mps2, np.empty(9))
+        # every argument of the types the warm-up compiled (nrd.control.compiled.warm_up): a YAML integer (g: 10)
+        # must not make numba compile a new version in the middle of a flight
+        out = self._fused.propagate(np.asarray(x, dtype=float), np.asarray(inputs, dtype=float), float(h), int(n),
+                                    float(c.mass_kg), float(c.gravity_mps2), np.empty(9))
         return out.tolist()
 
     def _solve_compiled(self, meas: Measurement, ref, dt: float, u, x):
@@ -580,7 +582,7 @@ class NRPlusController:
             self._hi, bool(profile), self._k_scale, bool(c.lag_compensation), self._lag_maps, self._k_dead,
             self._k_tau, w0, active, te, cc, count, np.asarray(drag if drag else (0.0, 0.0, 0.0), dtype=float),
             bool(drag), np.asarray(d if d is not None else (0.0, 0.0, 0.0), dtype=float), d is not None,
-            self._k_gain, self.predictor.step_s, self._k_steps, 1.0 / c.mass_kg, c.gravity_mps2,
+            self._k_gain, float(self.predictor.step_s), self._k_steps, 1.0 / c.mass_kg, float(c.gravity_mps2),
             np.asarray(target, dtype=float), self._k_out)
         if out[12] != 0.0:
             raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")

@@ -223,3 +223,26 @@ def test_a_lockstep_nr_plus_flight_is_the_same_on_both_paths(tmp_path):
     assert fast.shape == slow.shape and fast.shape[0] > 500
     assert np.max(np.abs(fast - slow)) < 1e-6, np.max(np.abs(fast - slow))
     assert s_fast["rmse_m"] is not None and s_fast["rmse_m"] == pytest.approx(s_slow["rmse_m"], abs=1e-6)
+
+
+@needs_kernels
+def test_no_tick_compiles_a_new_version_of_a_kernel():
+    """Every call passes the types the warm-up compiled (nrd.control.compiled.warm_up): a config of integers
+    (mass 2, g 10, a YAML user's), a ladder, the paper's nonlinear predictor -- one signature per kernel, so no
+    tick waits seconds for numba."""
+    from nrd.control.nr_flow import NRController
+
+    cfg = nr_plus_config(NRConfig(mass_kg=2, gravity_mps2=10))
+    ctl = NRPlusController(cfg)
+    ref = ReferenceInputs(make_trajectory("circle_horizontal", period_s=3.14), cfg.mass_kg, cfg.predictor,
+                          drag_n_per_mps=cfg.drag_n_per_mps, gravity_mps2=cfg.gravity_mps2)
+    ctl.reset(None, 0.0)
+    paper = NRController(NRConfig(predictor="nonlinear", mass_kg=2, gravity_mps2=10))
+    for k in range(30):
+        t = 0.01 * (k + 1)
+        x = [0.8 + 0.3 * (k == 10), 0.0, -1.25, 0.0, 1.6, 0.0, 0.0, 0.0, 0.0]  # a kick: the ladder too
+        ctl.step(Measurement(x, t - 0.01, t + 0.005), ref, 0.01)
+        paper.update(paper.u, x, [0.8, 0.0, -1.25, 0.0], 0.01)
+    k = kernels()
+    assert {n: len(getattr(k, n).signatures) for n in ("predict_solve", "rung_solve", "propagate")} == \
+        {"predict_solve": 1, "rung_solve": 1, "propagate": 1}
