@@ -32,7 +32,6 @@ import math
 import os
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional
 
@@ -194,6 +193,7 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
                  on_progress: Optional[Callable[[str], None]] = None) -> dict:
     """Fly every job in a process pool; write ``results.json`` and ``variants.md``; the results."""
     from nrd.app.config import load_app_config
+    from nrd.bench.matrix import run_cells
 
     cfg = load_app_config(config)  # a bad config fails here, before any flight
     out = Path(out_dir)
@@ -203,14 +203,14 @@ def run_variants(*, quick: bool = False, config: Optional[str] = None, seed: int
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     t0 = time.perf_counter()
     done: dict[str, dict] = {}
+
+    def record(_count: int, _i: int, r: dict) -> None:
+        done[r["key"]] = r  # as they finish, as before
+        if on_progress is not None:
+            on_progress(f"[{len(done)}/{len(jobs)}] {r['key']}: rmse {r.get('rmse_m')} ({r.get('outcome')})")
+
     try:
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
-            futs = [pool.submit(_worker, j) for j in jobs]
-            for f in as_completed(futs):
-                r = f.result()
-                done[r["key"]] = r
-                if on_progress is not None:
-                    on_progress(f"[{len(done)}/{len(jobs)}] {r['key']}: rmse {r.get('rmse_m')} ({r.get('outcome')})")
+        run_cells(jobs, _worker, workers=n_workers, on_done=record, always_pool=True)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
