@@ -46,8 +46,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+from nrd.app.signals import SignalEscalation
+from nrd.app.wiring import open_log
+from nrd.controllers.registry import make_controller
+from nrd.daemon import Daemon
+from nrd.doctor.probe import ParamReader, preflight_problem
+from nrd.flight.mission import already_flying, on_ground
+from nrd.flight.preflight import preflight
+from nrd.records.flightlog import json_safe
+from nrd.service.journal import event_fields, event_priority
 from nrd.service.protocol import Request
 from nrd.service.rc_start import RcStreamCheck, RcSwitchEdge, switch_value
+from nrd.service.rundirs import free_space_problem, rotate
+from nrd.trajectories import list_trajectories, make_trajectory, trajectory_aliases
 
 __all__ = ["Service", "ServiceLog", "MissionOrder", "rc_start_refusal"]
 
@@ -83,7 +94,6 @@ class ServiceLog:
         self._f = open(self.path, "a", encoding="utf-8")
 
     def event(self, t: float, kind: str, **fields: Any) -> None:
-        from nrd.records.flightlog import json_safe
 
         line = json.dumps({"t": round(t, 4), "unix": round(time.time(), 3), "kind": kind, **json_safe(fields)},
                           default=str)
@@ -150,7 +160,6 @@ class Service:
         self._shutdown: Optional[str] = None
         self._escalate = None
         self._wake = asyncio.Event()
-        from nrd.doctor.probe import ParamReader
 
         self.doctor_params = ParamReader()  #: the PX4 parameters nrd doctor's preflight reads, asked while idle
         self._t_status = -math.inf
@@ -187,8 +196,6 @@ class Service:
                                         "warnings": list(order.warnings)}}
 
     def _start_problem(self, t: float, source: str) -> Optional[str]:
-        from nrd.flight.mission import already_flying
-        from nrd.service.rundirs import free_space_problem
 
         if self._shutdown is not None:
             return f"the service is stopping ({self._shutdown})"
@@ -217,7 +224,6 @@ class Service:
             return (f"the RC offboard switch (channel {self.cfg.guard.rc_offboard_channel}) reads {switch:.0f} us, "
                     "off: PX4 would take the vehicle back at once; the pilot starts with the switch (it flies "
                     f"service.traj {self.settings.traj})")
-        from nrd.doctor.probe import preflight_problem
 
         doctor = preflight_problem(self.cfg, self.state, t, self.doctor_params)  # PX4's parameters: FAIL refuses
         if doctor is not None:
@@ -225,9 +231,6 @@ class Service:
         return free_space_problem(self.run_root, self.settings.min_free_mb)
 
     def _order(self, req: Request, source: str, t: float) -> MissionOrder:
-        from nrd.controllers.registry import make_controller
-        from nrd.flight.preflight import preflight
-        from nrd.trajectories import list_trajectories, make_trajectory, trajectory_aliases
 
         names = list_trajectories() + sorted(trajectory_aliases())
         name = req.traj or self.settings.traj
@@ -320,7 +323,6 @@ class Service:
                 self._event(t, "foreign", sender=key, messages=n, new=new)
 
     def _watch_vehicle(self, t: float) -> None:
-        from nrd.flight.mission import already_flying, on_ground
 
         st = self.state
         if not self.ready and st.target is not None and st.heartbeat is not None:
@@ -391,10 +393,6 @@ class Service:
     # --- one mission ------------------------------------------------------------------------------------
 
     async def _fly(self, order: MissionOrder) -> None:
-        from nrd.app.wiring import open_log
-        from nrd.app.signals import SignalEscalation
-        from nrd.daemon import Daemon
-        from nrd.service.rundirs import rotate
 
         cfg, clock = self.cfg, self.clock
         self._pending = None
@@ -538,7 +536,6 @@ class Service:
     def _journal(self, t: float, kind: str, fields: dict) -> None:
         if not getattr(self.journal, "enabled", False):
             return
-        from nrd.service.journal import event_fields, event_priority
 
         text = fields.get("reason") or fields.get("text") or fields.get("phase") or fields.get("what") or ""
         self.journal.send(f"{kind}: {text}" if text else kind, event_priority(kind, fields),
