@@ -43,10 +43,10 @@ import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
+from nrd.bench.matrix import run_cells
 from nrd.controllers.registry import CONTROLLER_NAMES
 from nrd.core.frames import GRAVITY_MPS2
 
@@ -291,7 +291,7 @@ def run_paper_bench(settings: BenchSettings, out_dir: str | Path, *, workers: Op
     t_start = time.perf_counter()
     done: dict[int, dict] = {}
     try:
-        def record(res: dict) -> None:
+        def record(_count: int, _i: int, res: dict) -> None:
             done[res["index"]] = res
             if on_progress is not None:
                 j, r = jobs[res["index"]], res["run"]
@@ -299,13 +299,7 @@ def run_paper_bench(settings: BenchSettings, out_dir: str | Path, *, workers: Op
                 on_progress(f"[{len(done)}/{len(jobs)}] {j['traj']} {j['period_s']:.2f} s {j['controller']}: "
                             f"RMSE {rmse}, {r['outcome']} ({r['wall_s']:.1f} s)")
 
-        if workers == 1 or len(jobs) <= 1:
-            for job in jobs:
-                record(_run_one(job))
-        else:
-            with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-                for res in pool.map(_run_one, jobs):
-                    record(res)
+        run_cells(jobs, _run_one, workers=1 if len(jobs) <= 1 else workers, on_done=record, in_order=True)
         wall = time.perf_counter() - t_start
         results = _assemble(settings, jobs, done, cfg, wall, workers, command, refused, kept_logs=tmp is None)
         write_outputs(results, {i: done[i]["track"] for i in done}, out)
