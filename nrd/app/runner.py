@@ -27,10 +27,10 @@ from typing import Optional, Sequence
 
 from nrd.core.clock import SimClock, WallClock
 from nrd.controllers.registry import make_controller
-from nrd.app.mock_sched import batch_preexec
 from nrd.app.signals import SignalEscalation
-from nrd.app.wiring import (COMPANION_IDS, MOCK_LOG_FILE, TRUTH_LOG_FILE, EmbeddedMock, keep_signing, load_signing,
-                            make_session, open_link, open_log, save_signing, vehicle_state)
+from nrd.app.wiring import (COMPANION_IDS, MOCK_LOG_FILE, TRUTH_LOG_FILE, EmbeddedMock, embedded_mock, keep_signing,
+                            load_signing, make_session, mocap_address, open_link, open_log, save_signing,
+                            vehicle_state)
 from nrd.app.wiring import _preexec, mock_exit_text  # noqa: F401  (tests import them from here: the old names)
 from nrd.daemon import Daemon
 from nrd.link.codec import signing_timestamp_from_unix
@@ -203,15 +203,10 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     await transport.open()
     log = open_log(traj.name, controller.name, run_root, clock, background=True)
     mock = None
-    mocap_proto = None
-    if connect is None:
-        if cfg.pose.mocap and cfg.pose.address is None:  # the embedded mock is the motion-capture system too
-            mocap_proto = cfg.pose.source
-        mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
-                            transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
-                            log.run_dir / MOCK_LOG_FILE, cfg.link.signing_key_file, mocap=mocap_proto,
-                            truth_log=log.run_dir / TRUTH_LOG_FILE,
-                            preexec=batch_preexec() if cfg.sim.mock_batch else None)
+    if connect is None:  # the embedded mock (and the motion-capture system too, when the config flies on one)
+        mock = embedded_mock(cfg, transport.local_address[1], (duration_s or cfg.mission.default_duration_s) + 180.0,
+                             log.run_dir / MOCK_LOG_FILE, vehicle=vehicle, scenario=scenario,
+                             truth_log=log.run_dir / TRUTH_LOG_FILE)
     summary = None
     loop = asyncio.get_running_loop()
     daemon = Daemon(cfg, traj, controller, clock, session, state, cfg.make_guard(), log, duration_s=duration_s,
@@ -232,9 +227,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
         else None
     try:
         if cfg.pose.mocap:
-            address = cfg.pose.address
-            if mocap_proto is not None:
-                address = await mock.mocap_address()
+            address = await mocap_address(cfg, mock)
             parts = build_mocap(cfg, clock, state, session, lambda t, kind, **f: _daemon_event(holder, t, kind, **f),
                                 address=address)
             daemon.mocap_source, daemon.vision_relay = parts.source, parts.relay

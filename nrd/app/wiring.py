@@ -15,12 +15,14 @@ import sys
 from pathlib import Path
 from typing import Callable, Optional
 
+from nrd.app.mock_sched import batch_preexec
 from nrd.link.codec import MavCodec
 from nrd.pose.mocap import PoseSourceError
 from nrd.records.ticks_schema import LOG_COLUMNS
 
 __all__ = ["COMPANION_IDS", "make_session", "load_signing", "keep_signing", "save_signing", "vehicle_state",
-           "open_log", "open_link", "MOCK_LOG_FILE", "TRUTH_LOG_FILE", "mock_exit_text", "EmbeddedMock"]
+           "open_log", "open_link", "MOCK_LOG_FILE", "TRUTH_LOG_FILE", "mock_exit_text", "EmbeddedMock",
+           "embedded_mock", "mocap_address"]
 
 #: our MAVLink identity: the vehicle's system, MAV_COMP_ID_ONBOARD_COMPUTER (191)
 COMPANION_IDS = (1, 191)
@@ -285,3 +287,25 @@ class EmbeddedMock:
         self._log.close()
 
 
+
+
+def embedded_mock(cfg, port: int, lifetime_s: float, log_path: Path, *, vehicle: Optional[str] = None,
+                  scenario: Optional[str] = None, truth_log: Optional[Path] = None) -> EmbeddedMock:
+    """The built-in sitl_mock of ``nrd fly`` / ``nrd serve`` without --connect, from the config: its vehicle and
+    scenario (the arguments over ``cfg.sim``), the link's signing key, a motion-capture server of the config's
+    protocol when the config flies on motion capture without an address (the mock is the mocap system too:
+    ``mock.mocap``), SCHED_BATCH when ``cfg.sim.mock_batch`` (:mod:`nrd.app.mock_sched`)."""
+    proto = cfg.pose.source if cfg.pose.mocap and cfg.pose.address is None else None
+    mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario, port,
+                        lifetime_s, log_path, cfg.link.signing_key_file, mocap=proto, truth_log=truth_log,
+                        preexec=batch_preexec() if cfg.sim.mock_batch else None)
+    mock.mocap = proto
+    return mock
+
+
+async def mocap_address(cfg, mock: Optional[EmbeddedMock]):
+    """Where the motion capture streams: the config's ``pose.address``, or the embedded mock's own server when it
+    is the mocap system (:func:`embedded_mock`)."""
+    if mock is not None and getattr(mock, "mocap", None) is not None:
+        return await mock.mocap_address()
+    return cfg.pose.address

@@ -26,8 +26,7 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
                 on_ready: Optional[Callable[[object], None]] = None) -> dict:
     """Run the service until a stop signal; the last mission's summary (``on_ready(service)`` once it listens)."""
     from nrd.app.mocap import build_mocap
-    from nrd.app.mock_sched import batch_preexec
-    from nrd.app.wiring import MOCK_LOG_FILE, EmbeddedMock, open_link, vehicle_state
+    from nrd.app.wiring import MOCK_LOG_FILE, embedded_mock, mocap_address, open_link, vehicle_state
     from nrd.app.runtime import DaemonLock
     from nrd.pose.mocap import PoseSourceError
     from nrd.service.control import ControlServer, control_socket_path
@@ -80,20 +79,15 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
     try:
         await transport.open()
         label = connect or f"embedded sitl_mock -> udpin:127.0.0.1:{transport.local_address[1]}"
-        mocap_proto = None
         if connect is None:
-            if cfg.pose.mocap and cfg.pose.address is None:
-                mocap_proto = cfg.pose.source
-            mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
-                                transport.local_address[1], EMBEDDED_MOCK_LIFETIME_S, service_dir / MOCK_LOG_FILE,
-                                cfg.link.signing_key_file, mocap=mocap_proto,
-                                preexec=batch_preexec() if cfg.sim.mock_batch else None)  # nrd.app.mock_sched
+            mock = embedded_mock(cfg, transport.local_address[1], EMBEDDED_MOCK_LIFETIME_S,
+                                 service_dir / MOCK_LOG_FILE, vehicle=vehicle, scenario=scenario)
         service = Service(cfg, clock, session, state, run_root=run_root, connect_label=label,
                           vehicle_name=(vehicle or cfg.sim.vehicle) if connect is None else cfg.vehicle.name,
                           notifier=notifier, journal=journal, log=log, on_progress=on_progress, transport=transport)
         holder["service"] = service
         if cfg.pose.mocap:  # the relay runs all the time, missions or not
-            address = cfg.pose.address if mocap_proto is None else await mock.mocap_address()
+            address = await mocap_address(cfg, mock)
             parts = build_mocap(cfg, clock, state, session,
                                 lambda t, kind, **f: service._event(t, kind, **f), address=address)
             service.mocap = parts
