@@ -360,9 +360,8 @@ def run_aggressive_bench(settings: AggressiveSettings, out_dir: str | Path, *, w
                          log_root: Optional[str | Path] = None, command: str = "",
                          on_progress: Optional[Callable[[str], None]] = None) -> dict:
     """Plan every trajectory's schedule, fly every feasible cell, write results.json, table.md, PNGs."""
-    from concurrent.futures import ProcessPoolExecutor
-
     from nrd.app.config import load_app_config
+    from nrd.bench.matrix import run_cells
     from nrd.bench.paper import _plain, prepare_log_root
     from sitl_mock.vehicle import load_vehicle
 
@@ -400,7 +399,7 @@ def run_aggressive_bench(settings: AggressiveSettings, out_dir: str | Path, *, w
     t_start = time.perf_counter()
     results_by_job: list[Optional[dict]] = [None] * len(jobs)
     try:
-        def record(i: int, res: dict) -> None:
+        def record(_count: int, i: int, res: dict) -> None:
             results_by_job[i] = res
             if on_progress is not None:
                 j = jobs[i]
@@ -412,13 +411,7 @@ def run_aggressive_bench(settings: AggressiveSettings, out_dir: str | Path, *, w
                             + (f" ({res['abort_reason']})" if res.get("abort_reason") else "")
                             + f" ({res['wall_s']:.1f} s)")
 
-        if workers == 1 or len(jobs) <= 1:
-            for i, job in enumerate(jobs):
-                record(i, _run_one(job))
-        else:
-            with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
-                for i, res in enumerate(pool.map(_run_one, jobs)):
-                    record(i, res)
+        run_cells(jobs, _run_one, workers=1 if len(jobs) <= 1 else workers, on_done=record, in_order=True)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
