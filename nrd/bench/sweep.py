@@ -48,7 +48,6 @@ import os
 import shutil
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
@@ -217,6 +216,7 @@ def bench_sweep(*, quick: bool = False, workers: Optional[int] = None, out_dir: 
     ``workers`` None: all cores.  ``config``: the YAML config path (None = configs/sim.yaml).
     ``keep_logs``: flight logs under ``out_dir/runs`` (else a temporary directory, removed).
     """
+    from nrd.bench.matrix import run_cells
     from sitl_mock.scenarios import load_scenarios
 
     if workers is not None and workers < 1:
@@ -263,14 +263,15 @@ def bench_sweep(*, quick: bool = False, workers: Optional[int] = None, out_dir: 
                                  seed=int(seed), run_root=str(log_root)))
         n_workers = min(workers or os.cpu_count() or 1, len(jobs))
         results: dict[tuple[str, str], dict] = {}
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
-            futures = {pool.submit(_run_job, j): j for j in jobs}
-            for i, fut in enumerate(as_completed(futures), 1):
-                j = futures[fut]
-                results[(j.traj, j.key)] = r = fut.result()
-                if on_progress is not None:
-                    rmse = "-" if r["rmse_m"] is None else f"{r['rmse_m']:.3f} m"
-                    on_progress(f"[{i}/{len(jobs)}] {j.traj} {j.key}: RMSE {rmse}, {r['status']} ({r['wall_s']:.1f} s)")
+
+        def record(i: int, k: int, r: dict) -> None:
+            j = jobs[k]
+            results[(j.traj, j.key)] = r
+            if on_progress is not None:
+                rmse = "-" if r["rmse_m"] is None else f"{r['rmse_m']:.3f} m"
+                on_progress(f"[{i}/{len(jobs)}] {j.traj} {j.key}: RMSE {rmse}, {r['status']} ({r['wall_s']:.1f} s)")
+
+        run_cells(jobs, _run_job, workers=n_workers, on_done=record, always_pool=True)
     finally:
         shutil.rmtree(scen_dir, ignore_errors=True)
         if tmp is not None:
