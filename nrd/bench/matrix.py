@@ -19,14 +19,15 @@ __all__ = ["run_cells"]
 
 def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: Optional[int],
               on_done: Optional[Callable[[int, int, Any], None]] = None, fresh_process: bool = False,
-              in_order: bool = False, always_pool: bool = False) -> list:
+              in_order: bool = False, always_pool: bool = False, threads: bool = False) -> list:
     """``[fly_one(cell) for cell in cells]``, flown in ``workers`` processes (None: one per CPU; 0 is <= 1).
 
     ``workers`` <= 1 flies them here, one after another, unless ``always_pool`` (one child process, as a bench whose
     flights never ran in the caller's process did).  ``on_done(done, index, result)``: as each cell finishes
     (``done`` counts from 1); ``in_order``: in the cells' order (as ``pool.map`` yields) rather than as they
     complete.  ``fresh_process``: a new process per cell (its modules imported anew: a tree edited while a long
-    matrix runs)."""
+    matrix runs).  ``threads``: a thread pool instead (flights that wait on something outside, real PX4: each its
+    own simulator, nothing to share across processes)."""
     cells = list(cells)
     n_workers = int(os.cpu_count() or 1) if workers is None else int(workers)
     results: list[Any] = [None] * len(cells)
@@ -47,8 +48,12 @@ def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: O
         return results
     import concurrent.futures as cf
 
-    with cf.ProcessPoolExecutor(max_workers=max(1, min(n_workers, len(cells))),
-                                max_tasks_per_child=1 if fresh_process else None) as pool:
+    size = max(1, min(n_workers, len(cells)))
+    if threads:
+        pool_cm: cf.Executor = cf.ThreadPoolExecutor(max_workers=size)
+    else:
+        pool_cm = cf.ProcessPoolExecutor(max_workers=size, max_tasks_per_child=1 if fresh_process else None)
+    with pool_cm as pool:
         if in_order:
             for i, res in enumerate(pool.map(fly_one, cells)):
                 done(i, res)

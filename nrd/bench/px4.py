@@ -46,11 +46,11 @@ import statistics
 import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence
 
+from nrd.bench.matrix import run_cells
 from nrd.bench.paper import PAPER_ROWS, QUICK_ROW_KEYS, FULL_DURATION_S, PaperRow, prepare_log_root
 
 __all__ = [
@@ -758,19 +758,15 @@ def run_px4_bench(cells: Sequence[Cell], *, duration_s: float, workers: int, out
     try:
         t0 = time.perf_counter()
         if workers > 1 and fly_mock is fly_mock_cell and len(mock_cells) > 1:
-            with ProcessPoolExecutor(max_workers=min(workers, len(mock_cells))) as pool:
-                futs = {pool.submit(fly_mock, job(c, "sitl_mock")): c for c in mock_cells}
-                for fut in as_completed(futs):
-                    done(mock_res, futs[fut], "sitl_mock", fut.result())
-        else:
-            for c in mock_cells:
-                done(mock_res, c, "sitl_mock", fly_mock(job(c, "sitl_mock")))
+            run_cells([job(c, "sitl_mock") for c in mock_cells], fly_mock, workers=workers,
+                      on_done=lambda _n, i, r: done(mock_res, mock_cells[i], "sitl_mock", r))
+        else:  # here, each job made as its flight starts (an injected fly_mock need not pickle)
+            run_cells(mock_cells, lambda c: fly_mock(job(c, "sitl_mock")), workers=1,
+                      on_done=lambda _n, i, r: done(mock_res, mock_cells[i], "sitl_mock", r))
         meta["mock_wall_s"] = round(time.perf_counter() - t0, 1)
         t0 = time.perf_counter()
-        with ThreadPoolExecutor(max_workers=max(1, min(workers, len(px4_cells) or 1))) as pool:
-            futs = {pool.submit(fly_px4, job(c, "px4")): c for c in px4_cells}
-            for fut in as_completed(futs):
-                done(px4_res, futs[fut], "px4", fut.result())
+        run_cells([job(c, "px4") for c in px4_cells], fly_px4, workers=max(1, min(workers, len(px4_cells) or 1)),
+                  always_pool=True, threads=True, on_done=lambda _n, i, r: done(px4_res, px4_cells[i], "px4", r))
         meta["px4_wall_s"] = round(time.perf_counter() - t0, 1)
         meta["machine"]["load_end"] = _load()
         meta["wall_s"] = round(time.perf_counter() - t_start, 1)

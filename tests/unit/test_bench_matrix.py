@@ -58,6 +58,15 @@ def test_always_pool_and_fresh_process_run_in_children():
     assert os.getpid() not in fresh and len(set(fresh)) == 3  # a new process per cell
 
 
+def test_threads_keep_order_in_this_process():
+    import threading
+
+    out = run_cells([0, 1, 2], lambda x: (x * x, os.getpid(), threading.current_thread() is threading.main_thread()),
+                    workers=1, always_pool=True, threads=True)
+    assert out == [(0, os.getpid(), False), (1, os.getpid(), False), (4, os.getpid(), False)]
+    assert run_cells([0, 1, 2, 3], _square_slow_first, workers=2, threads=True) == [0, 1, 4, 9]
+
+
 def test_empty_and_workers_none():
     assert run_cells([], _pid, workers=4) == []
     assert run_cells([1, 2], _square_slow_first, workers=None) == [1, 4]
