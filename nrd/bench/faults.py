@@ -592,12 +592,12 @@ def write_docs_block(path: str | Path, name: str, text: str) -> None:
             rest = rest[j:]
         new = text.rstrip("\n") + "\n" + "".join(f"\n{b}\n" for b in kept)
     else:
+        from nrd.bench.matrix import replace_docs_block
+
         begin, end = _block_marks(name)
-        block = f"{begin}\n{text.rstrip()}\n{end}"
-        if begin in old and end in old:
-            new = old[:old.index(begin)] + block + old[old.index(end) + len(end):]
-        else:
-            new = (old.rstrip("\n") + "\n\n" if old.strip() else "") + block + "\n"
+        new = replace_docs_block(old, begin, end, text.rstrip())
+        if new is None:
+            new = (old.rstrip("\n") + "\n\n" if old.strip() else "") + f"{begin}\n{text.rstrip()}\n{end}" + "\n"
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(f".{p.name}.{os.getpid()}")
     tmp.write_text(new, encoding="utf-8")

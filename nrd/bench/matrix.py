@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 from typing import Any, Callable, Optional, Sequence
 
-__all__ = ["run_cells"]
+__all__ = ["run_cells", "replace_docs_block"]
 
 
 def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: Optional[int],
@@ -62,3 +62,12 @@ def run_cells(cells: Sequence[Any], fly_one: Callable[[Any], Any], *, workers: O
             for fut in cf.as_completed(futs):
                 done(futs[fut], fut.result())
     return results
+
+
+def replace_docs_block(text: str, begin: str, end: str, block: str) -> Optional[str]:
+    """``text`` with its generated block (from the ``begin`` marker to the ``end`` marker, both included) replaced by
+    ``begin``, ``block``, ``end`` on their own lines, the rest as it was; None when ``text`` has not both markers
+    (each bench appends a new block its own way)."""
+    if begin in text and end in text:
+        return text[:text.index(begin)] + f"{begin}\n{block}\n{end}" + text[text.index(end) + len(end):]
+    return None

@@ -113,14 +113,13 @@ def _cmd(args) -> int:
     else:
         print(table)
     if args.write_docs:
+        from nrd.bench.matrix import replace_docs_block
+
         p = Path(args.write_docs)
         text = p.read_text(encoding="utf-8") if p.exists() else ""
         start, end = "<!-- bench mocap -->", "<!-- /bench mocap -->"
-        block = f"{start}\n{table}\n{end}"
-        if start in text and end in text:
-            text = text[:text.index(start)] + block + text[text.index(end) + len(end):]
-        else:
-            text = text + "\n" + block + "\n"
+        new = replace_docs_block(text, start, end, table)
+        text = new if new is not None else text + "\n" + f"{start}\n{table}\n{end}" + "\n"
         p.write_text(text, encoding="utf-8")
     return 0 if all(r["outcome"] == "completed" for r in rows) else 1
 

@@ -416,11 +416,10 @@ SPEED_END = "<!-- nrd speed: end -->"
 def splice_block(doc: str, block: str, begin: str = BEGIN, end: str = END) -> str:
     """``doc`` with the text between ``begin`` and ``end`` (default the variants markers) replaced by ``block``
     (appended if absent)."""
-    wrapped = f"{begin}\n{block.rstrip()}\n{end}"
-    if begin in doc and end in doc:
-        i, j = doc.index(begin), doc.index(end) + len(end)
-        return doc[:i] + wrapped + doc[j:]
-    return doc.rstrip() + "\n\n" + wrapped + "\n"
+    from nrd.bench.matrix import replace_docs_block
+
+    new = replace_docs_block(doc, begin, end, block.rstrip())
+    return new if new is not None else doc.rstrip() + "\n\n" + f"{begin}\n{block.rstrip()}\n{end}" + "\n"
 
 
 def existing_block(doc: str, begin: str = BEGIN, end: str = END) -> Optional[str]:

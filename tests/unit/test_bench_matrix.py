@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from nrd.bench.matrix import run_cells
+from nrd.bench.matrix import replace_docs_block, run_cells
 
 
 def _square_slow_first(x: int) -> int:
@@ -76,3 +76,11 @@ def test_empty_and_workers_none():
 def test_a_failing_cell_raises_its_error(workers):
     with pytest.raises(ValueError, match="cell 2 failed"):
         run_cells([0, 1, 2, 3], _boom, workers=workers)
+
+
+def test_replace_docs_block_keeps_the_rest_and_says_when_absent():
+    doc = "# Title\n\nhand text\n<!-- b -->\nold\nrows\n<!-- e -->\nnotes after\n"
+    assert replace_docs_block(doc, "<!-- b -->", "<!-- e -->", "new") == \
+        "# Title\n\nhand text\n<!-- b -->\nnew\n<!-- e -->\nnotes after\n"
+    assert replace_docs_block("# Title\n", "<!-- b -->", "<!-- e -->", "new") is None
+    assert replace_docs_block("<!-- b --> only the start", "<!-- b -->", "<!-- e -->", "new") is None
