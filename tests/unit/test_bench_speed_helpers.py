@@ -20,9 +20,10 @@ def test_regenerating_the_paper_doc_keeps_the_variants_and_the_speed_blocks():
 def test_the_stress_load_runs_during_the_body_and_is_gone_after():
     from nrd.bench.stress import cpu_and_fsync_load
 
+    before = set(_children())  # children this worker already has (a process pool's resource tracker, ...)
     with cpu_and_fsync_load(n_cpu=1, n_fsync=1, limit_s=30.0) as info:
         assert info == {"cpu_processes": 1, "fsync_writers": 1, "threads": 1}
-        mine = _children()
+        mine = set(_children()) - before
         assert len(mine) >= 2  # the matmul process and the writer's shell
     time.sleep(0.2)
     assert not (set(mine) & set(_children()))
