@@ -28,9 +28,9 @@ from typing import Optional, Sequence
 from nrd.core.clock import SimClock, WallClock
 from nrd.controllers.registry import make_controller
 from nrd.app.signals import SignalEscalation
-from nrd.app.wiring import (COMPANION_IDS, MOCK_LOG_FILE, TRUTH_LOG_FILE, EmbeddedMock, embedded_mock, keep_signing,
-                            load_signing, make_session, mocap_address, open_link, open_log, save_signing,
-                            vehicle_state)
+from nrd.app.wiring import (COMPANION_IDS, MOCK_LOG_FILE, TRUTH_LOG_FILE, EmbeddedMock, check_embedded_mock_inputs,
+                            embedded_mock, keep_signing, load_signing, make_session, mocap_address, open_link,
+                            open_log, save_signing, vehicle_state)
 from nrd.app.wiring import _preexec, mock_exit_text  # noqa: F401  (tests import them from here: the old names)
 from nrd.daemon import Daemon
 from nrd.link.codec import signing_timestamp_from_unix
@@ -164,11 +164,7 @@ async def _fly(cfg, traj, controller, connect, duration_s, run_root, vehicle, sc
         raise PoseSourceError("pose.source vicon: the embedded sitl_mock streams NatNet and QTM only (the Vicon "
                               "DataStream protocol is closed); give --pose vicon:HOST for a real Vicon system")
     if connect is None:  # the embedded mock's own inputs, checked here: a clear error now, not a mock that dies
-        from sitl_mock.scenarios import load_scenarios
-        from sitl_mock.vehicle import load_vehicle
-
-        load_vehicle(vehicle or cfg.sim.vehicle)
-        load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
+        check_embedded_mock_inputs(cfg, vehicle, scenario)
     from nrd.app.runtime import DaemonLock
     from nrd.link.transport import make_transport
 

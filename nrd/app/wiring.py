@@ -22,7 +22,7 @@ from nrd.records.ticks_schema import LOG_COLUMNS
 
 __all__ = ["COMPANION_IDS", "make_session", "load_signing", "keep_signing", "save_signing", "vehicle_state",
            "open_log", "open_link", "MOCK_LOG_FILE", "TRUTH_LOG_FILE", "mock_exit_text", "EmbeddedMock",
-           "embedded_mock", "mocap_address"]
+           "embedded_mock", "mocap_address", "check_embedded_mock_inputs"]
 
 #: our MAVLink identity: the vehicle's system, MAV_COMP_ID_ONBOARD_COMPUTER (191)
 COMPANION_IDS = (1, 191)
@@ -309,3 +309,13 @@ async def mocap_address(cfg, mock: Optional[EmbeddedMock]):
     if mock is not None and getattr(mock, "mocap", None) is not None:
         return await mock.mocap_address()
     return cfg.pose.address
+
+
+def check_embedded_mock_inputs(cfg, vehicle: Optional[str] = None, scenario: Optional[str] = None) -> None:
+    """The embedded mock's vehicle and scenario (the arguments over ``cfg.sim``) loaded here first: a bad name is
+    one clear error now (ValueError from sitl_mock's loaders), not a mock that dies after start."""
+    from sitl_mock.scenarios import load_scenarios
+    from sitl_mock.vehicle import load_vehicle
+
+    load_vehicle(vehicle or cfg.sim.vehicle)
+    load_scenarios(scenario if scenario is not None else cfg.sim.scenario)

@@ -164,17 +164,13 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
                 scenario: Optional[str] = None, window_s: float = 3.0, settle_s: float = 3.0):
     """(params, LinkReport, VehicleSnapshot) of the autopilot on ``connect`` (None: the embedded sitl_mock,
     as ``nrd fly`` starts it).  DoctorError if no HEARTBEAT comes within ``timeout_s``."""
-    from nrd.app.wiring import EmbeddedMock, open_link, vehicle_state
+    from nrd.app.wiring import check_embedded_mock_inputs, embedded_mock, open_link, vehicle_state
     from nrd.core.clock import WallClock
     from nrd.link.connection import parse_connection
 
     spec = parse_connection(connect) if connect is not None else None  # ValueError: one line, exit 2
     if connect is None:  # the embedded mock's inputs first: a clear error, not a mock that dies
-        from sitl_mock.scenarios import load_scenarios
-        from sitl_mock.vehicle import load_vehicle
-
-        load_vehicle(vehicle or cfg.sim.vehicle)
-        load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
+        check_embedded_mock_inputs(cfg, vehicle, scenario)
     clock = WallClock()
     state = vehicle_state(cfg, clock)
     transport, session = open_link(cfg, clock, state, connect, on_received=lambda: None, on_event=lambda ev: None)
@@ -186,12 +182,10 @@ async def probe(cfg: Any, connect: Optional[str], *, timeout_s: float = 8.0, veh
         label = connect
         if connect is None:
             tmp = tempfile.TemporaryDirectory(prefix="nrd-doctor-")
-            mocap = cfg.pose.source if cfg.pose.mocap and cfg.pose.address is None else None
             port = transport.local_address[1]
             label = f"the embedded sitl_mock (udpin:127.0.0.1:{port})"
-            mock = EmbeddedMock(vehicle or cfg.sim.vehicle, scenario if scenario is not None else cfg.sim.scenario,
-                                port, timeout_s + settle_s + window_s + 30.0, Path(tmp.name) / "sitl_mock.log",
-                                cfg.link.signing_key_file, mocap=mocap)
+            mock = embedded_mock(cfg, port, timeout_s + settle_s + window_s + 30.0, Path(tmp.name) / "sitl_mock.log",
+                                 vehicle=vehicle, scenario=scenario)  # as nrd fly starts it
         t0 = clock.now()
 
         def linked() -> bool:

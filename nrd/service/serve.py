@@ -26,7 +26,8 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
                 on_ready: Optional[Callable[[object], None]] = None) -> dict:
     """Run the service until a stop signal; the last mission's summary (``on_ready(service)`` once it listens)."""
     from nrd.app.mocap import build_mocap
-    from nrd.app.wiring import MOCK_LOG_FILE, embedded_mock, mocap_address, open_link, vehicle_state
+    from nrd.app.wiring import (MOCK_LOG_FILE, check_embedded_mock_inputs, embedded_mock, mocap_address, open_link,
+                                vehicle_state)
     from nrd.app.runtime import DaemonLock
     from nrd.pose.mocap import PoseSourceError
     from nrd.service.control import ControlServer, control_socket_path
@@ -38,11 +39,7 @@ async def serve(cfg, *, connect: Optional[str] = None, run_root="runs", vehicle:
         raise PoseSourceError("pose.source vicon: the embedded sitl_mock streams NatNet and QTM only; give "
                               "pose.address (the Vicon host) for a real Vicon system")
     if connect is None:  # the embedded mock's own inputs: a clear error now, not a mock that dies
-        from sitl_mock.scenarios import load_scenarios
-        from sitl_mock.vehicle import load_vehicle
-
-        load_vehicle(vehicle or cfg.sim.vehicle)
-        load_scenarios(scenario if scenario is not None else cfg.sim.scenario)
+        check_embedded_mock_inputs(cfg, vehicle, scenario)
     run_root = Path(run_root)
     notifier = notifier if notifier is not None else SystemdNotifier()
     journal = journal if journal is not None else JournalWriter(identifier="nrd")
