@@ -40,6 +40,7 @@ loop waits on I/O: the only await is the clock's ``sleep_until``.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -178,6 +179,19 @@ class Daemon:
     # --- the loop ------------------------------------------------------------------------------
 
     async def run(self) -> dict:
+        """The mission from the first tick to the summary.  For its length the heap that exists at its start is
+        out of the garbage collector's full scans (``gc.collect()`` then ``gc.freeze()``, ``gc.unfreeze()`` at the
+        end, also on an exception): a full collection visits every tracked object, and in a process with a large
+        heap (a pytest worker, a long-lived service) one took 376 ms and stopped the setpoint stream
+        (``command_gap``); the objects the flight itself makes are collected as usual."""
+        gc.collect()
+        gc.freeze()
+        try:
+            return await self._run()
+        finally:
+            gc.unfreeze()
+
+    async def _run(self) -> dict:
         clock = self.clock
         t_start = self._t_start = clock.now()
         wall_start = self._wall_start = time.monotonic()
