@@ -111,34 +111,33 @@ def make_viewer(args: argparse.Namespace, cfg, traj):
                      path_duration_s=args.duration or cfg.mission.default_duration_s)
 
 
-def _cmd_sim(args: argparse.Namespace) -> int:
-    from nrd.app.runner import run_sim
+def _run_mission(args: argparse.Namespace, run, **extra) -> int:
+    """``nrd sim`` / ``nrd fly``: a bad --rerun is one error line before anything starts; then the mission by
+    ``run`` (:func:`nrd.app.runner.run_sim` or ``run_fly``) with the shared flags and ``extra``, its summary printed."""
     from nrd.viz.rerun_view import parse_rerun_args
 
-    parse_rerun_args(args.rerun)  # a bad --rerun is one error line before anything starts
+    parse_rerun_args(args.rerun)
     cfg, traj = _mission_inputs(args)
-    summary = run_sim(cfg, traj, args.controller or cfg.loop.controller, vehicle=args.vehicle, scenario=args.scenario,
-                      duration_s=args.duration, seed=args.seed, run_root=args.log_root,
-                      on_progress=None if args.json else progress, viewer=make_viewer(args, cfg, traj))
+    summary = run(cfg, traj, args.controller or cfg.loop.controller, vehicle=args.vehicle, scenario=args.scenario,
+                  duration_s=args.duration, run_root=args.log_root, on_progress=None if args.json else progress,
+                  viewer=make_viewer(args, cfg, traj), **extra)
     _print_summary(summary, args.json)
     return exit_code(summary)
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from nrd.app.runner import run_sim
+
+    return _run_mission(args, run_sim, seed=args.seed)
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from nrd.link.connection import parse_connection
     from nrd.app.runner import run_fly
-
-    from nrd.viz.rerun_view import parse_rerun_args
+    from nrd.link.connection import parse_connection
 
     if args.connect is not None:
         parse_connection(args.connect)  # a bad string is a clear error before anything starts
-    parse_rerun_args(args.rerun)
-    cfg, traj = _mission_inputs(args)
-    summary = run_fly(cfg, traj, args.controller or cfg.loop.controller, connect=args.connect, duration_s=args.duration,
-                      run_root=args.log_root, vehicle=args.vehicle, scenario=args.scenario,
-                      on_progress=None if args.json else progress, viewer=make_viewer(args, cfg, traj))
-    _print_summary(summary, args.json)
-    return exit_code(summary)
+    return _run_mission(args, run_fly, connect=args.connect)
 
 
 def _cmd_keygen(args: argparse.Namespace) -> int:
