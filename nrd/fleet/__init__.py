@@ -1,0 +1,1 @@
+"""The fleet: several vehicles flying one formation in one room frame."""
