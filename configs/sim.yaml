@@ -142,6 +142,7 @@ mission:
   settle_s: 2.0                  # hold at the start before tracking
   transient_s: 5.0               # first seconds of tracking cut from the RMSE
   return_duration_s: 4.0         # flight back to the start after tracking
+  return_to: start              # start: fly back to the start point; path: slow to rest along the trajectory (a fleet's default)
   land_timeout_s: 30.0           # NAV_LAND to landed and disarmed, else the mission fails
   autopilot_wait_s: 15.0         # no autopilot HEARTBEAT this long: refuse, saying what was heard
   pose_wait_s: 10.0              # autopilot heard, no usable pose this long: refuse, saying why

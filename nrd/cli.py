@@ -2,7 +2,7 @@
 
 Each command's arguments and handler live beside the command, in its package's ``cli`` module (``nrd.app.cli``:
 trajectories, fly, sim, kill, keygen; ``nrd.records.cli``: report, replay; ``nrd.service.cli``: serve, ctl;
-``nrd.service.install_cli``: install-service; ``nrd.identify.cli``; ``nrd.doctor.cli``; ``nrd.bench.cli``: bench);
+``nrd.service.install_cli``: install-service; ``nrd.identify.cli``; ``nrd.doctor.cli``; ``nrd.bench.cli``: bench; ``nrd.fleet.cli``: fleet);
 what their parsers share is :mod:`nrd.cli_types`.
 
 Every user error (bad flag value, bad config file, unknown trajectory) ends as
@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_doctor_parser(sub)  # nrd doctor
     from nrd.bench.cli import add_parser as _add_bench_parser
     _add_bench_parser(sub)  # nrd bench ...
+    from nrd.fleet.cli import add_parser as _add_fleet_parser
+    _add_fleet_parser(sub)  # nrd fleet fly | sim | plan
     return parser
 
 

@@ -202,6 +202,10 @@ class MissionConfig:
     settle_s: float = bounded(2.0, 0.0, 60.0, unit="s", doc="hold at the start before tracking")
     transient_s: float = bounded(5.0, 0.0, 600.0, unit="s", doc="start of tracking cut from the RMSE")
     return_duration_s: float = bounded(4.0, 0.5, 60.0, unit="s", doc="flight back to the start")
+    return_to: str = one_of("start", ("start", "path"),
+                            doc="how tracking ends: start = a minimum-jerk flight back to the start point; path = "
+                                "slow to rest along the trajectory over return_duration_s and land there (a "
+                                "fleet's default: every vehicle slows on the same warp, the spacing holds)")
     land_timeout_s: float = bounded(30.0, 1.0, 600.0, unit="s", doc="NAV_LAND to landed and disarmed")
     autopilot_wait_s: float = bounded(15.0, 1.0, 600.0, unit="s",
                                       doc="wait for the autopilot's first HEARTBEAT before refusing (PX4 sends "

@@ -219,9 +219,12 @@ class EmbeddedMock:
 
     def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path,
                  signing_key_file: Optional[str] = None, mocap: Optional[str] = None,
-                 truth_log: Optional[Path] = None, preexec: Optional[Callable[[], None]] = None):
+                 truth_log: Optional[Path] = None, preexec: Optional[Callable[[], None]] = None,
+                 system_id: int = 1):
         cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}",
                "--local-port", "0", "--duration", f"{duration_s:.0f}"]
+        if system_id != 1:  # a fleet's vehicle: its own MAVLink system id (nrd.fleet)
+            cmd += ["--system-id", str(int(system_id))]
         if mocap:  # a motion-capture stream of its true pose (NatNet / QTM) on an ephemeral port of 127.0.0.1
             cmd += ["--mocap", mocap, "--mocap-port", "0"]
         if truth_log is not None:

@@ -5,15 +5,18 @@
   simulated world (sitl_mock and the link) run up to ``t`` through the ``world``
   callback, then sets the time to ``t`` and returns at once.  A 30 s mission takes
   as long as its computation.
+* :class:`SharedSimClock` -- simulated time for several tasks at once (a fleet in lockstep):
+  time moves to the earliest deadline only once every participant sleeps.
 """
 
 from __future__ import annotations
 
 import asyncio
+import heapq
 import time
 from typing import Callable, Optional, Protocol
 
-__all__ = ["SupportsNow", "Clock", "Wake", "WallClock", "SimClock"]
+__all__ = ["SupportsNow", "Clock", "Wake", "WallClock", "SimClock", "SharedSimClock"]
 
 
 class SupportsNow(Protocol):
@@ -138,3 +141,69 @@ class SimClock:
                 self.world(t)
             self._t = t
         await asyncio.sleep(0)
+
+
+class SharedSimClock:
+    """Simulated seconds shared by ``participants`` tasks (a fleet's daemons in lockstep, one event loop).
+
+    The rule: time stands still while any participant runs; once every participant sleeps, ``world(t)``
+    advances everything outside the daemons to the earliest deadline t, the time becomes t, and every
+    sleeper due at t wakes (in the order it went to sleep).  A sleep until now or earlier returns at once
+    (after a yield).  A participant must :meth:`join` before the first one sleeps and :meth:`leave` when it
+    ends (else the others wait for it forever).  ``wake``: the sleep also ends at the first ``step_s``
+    increment after which the flag is set, as :class:`SimClock`.
+    """
+
+    def __init__(self, t0: float = 0.0, world: Optional[Callable[[float], None]] = None, step_s: float = 0.001):
+        self._t = float(t0)
+        self.world = world
+        self.step_s = float(step_s)
+        self.participants = 0
+        self._sleepers: list = []  # heap of (deadline, sequence, future)
+        self._seq = 0
+
+    def now(self) -> float:
+        return self._t
+
+    def join(self) -> None:
+        self.participants += 1
+
+    def leave(self) -> None:
+        self.participants -= 1
+        self._advance()
+
+    async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
+        while True:
+            if wake is not None and wake.is_set():
+                wake.clear()
+                return
+            target = float(t) if wake is None else min(float(t), self._t + self.step_s)
+            if target <= self._t:
+                await asyncio.sleep(0)
+                if wake is not None:
+                    wake.clear()
+                return
+            fut = asyncio.get_running_loop().create_future()
+            self._seq += 1
+            heapq.heappush(self._sleepers, (target, self._seq, fut))
+            self._advance()
+            await fut
+            if wake is None or self._t >= t:
+                if wake is not None:
+                    wake.clear()
+                return
+
+    def _advance(self) -> None:
+        """Every participant asleep: move to the earliest deadline and wake whoever is due then."""
+        heap = self._sleepers
+        if not heap or len(heap) < self.participants:
+            return
+        t_next = heap[0][0]
+        if t_next > self._t:
+            if self.world is not None:
+                self.world(t_next)
+            self._t = t_next
+        while heap and heap[0][0] <= self._t:
+            _, _, fut = heapq.heappop(heap)
+            if not fut.done():
+                fut.set_result(None)

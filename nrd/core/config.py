@@ -83,6 +83,8 @@ def check_ranges(obj: Any) -> None:
         if rng is None:
             continue
         value = getattr(obj, f.name)
+        if value is None and ("Optional" in str(f.type) or "None" in str(f.type)):
+            continue  # an Optional field left unset: nothing to range-check
         values = value if isinstance(value, tuple) else (value,)
         for i, v in enumerate(values):
             key = f"{cls}.{f.name}" + (f"[{i}]" if isinstance(value, tuple) else "")

@@ -62,16 +62,18 @@ from nrd.trajectories.base import output_at
 #: over time (nrd.telemetry.evidence: 1.1-2.1 s after a change at PX4's 1 Hz HEARTBEAT), s
 EVIDENCE_WAIT_S = 2.5
 
-__all__ = ["Daemon", "MissionClockVehicle"]
+__all__ = ["Daemon", "MissionClockVehicle", "mission_times"]
 
 
-def _mission_times(cfg, duration_s: Optional[float]) -> MissionTimes:
+def mission_times(cfg, duration_s: Optional[float]) -> MissionTimes:
+    """The mission's phase durations from ``cfg`` (``mission``, ``link``); ``duration_s`` None: the default."""
     m, ln = cfg.mission, cfg.link
     return MissionTimes(stream_before_offboard_s=m.stream_before_offboard_s,
                         command_timeout_s=ln.command_timeout_s * (ln.command_retries + 1) + 0.5,
                         takeoff_duration_s=m.takeoff_duration_s, settle_s=m.settle_s,
                         duration_s=duration_s if duration_s is not None else m.default_duration_s,
-                        return_duration_s=m.return_duration_s, land_timeout_s=m.land_timeout_s,
+                        return_duration_s=m.return_duration_s, return_along_path=m.return_to == "path",
+                        land_timeout_s=m.land_timeout_s,
                         link_timeout_s=m.autopilot_wait_s, pose_timeout_s=m.pose_wait_s)
 
 
@@ -113,7 +115,7 @@ class Daemon:
         self.guard = guard
         self.log = log
         self.perf = perf_counter
-        self.times = _mission_times(cfg, duration_s)
+        self.times = mission_times(cfg, duration_s)
         self.mission = Mission(traj, self.times, self._command, takeover=bool(getattr(cfg.mission, "takeover", False)))
         self.controller = make_controller(controller, cfg) if isinstance(controller, str) else controller
         self.controller_name = self.controller.name
@@ -131,6 +133,7 @@ class Daemon:
         self._stop_reason: Optional[str] = None
         self._kill = False
         self._land_reason: Optional[str] = None
+        self._guard_requests: list[tuple[str, str]] = []  # (kind, reason) from outside the loop (a fleet's guard)
         self._last_mode = None
         self._last_phase = None
         self._poses_seen = 0
@@ -162,6 +165,11 @@ class Daemon:
     def request_land(self, reason: str) -> None:
         """Land now (the operator's second stop signal): the guard's ``operator_land``, no hold first."""
         self._land_reason = reason
+
+    def request_guard(self, kind: str, reason: str) -> None:
+        """Raise guard event ``kind`` (:data:`nrd.flight.guard.ACTIONS`: ``separation``, ``fleet_abort``) at the
+        next tick, as if the guard had found it: a fleet's coordinator (nrd.fleet.coordinator) lands this vehicle."""
+        self._guard_requests.append((kind, reason))
 
     def notify_received(self) -> None:
         """Called by the shell after received bytes were fed to the session: wakes a pose-scheduled loop."""
@@ -268,6 +276,9 @@ class Daemon:
         if self._land_reason is not None:
             self._guard_event(t, self.guard.trigger(t, "operator_land", self._land_reason, phase=mission.phase))
             self._land_reason = None
+        while self._guard_requests:
+            kind, why = self._guard_requests.pop(0)
+            self._guard_event(t, self.guard.trigger(t, kind, why, phase=mission.phase))
         mission.step(t, v)
         self._drain_mission_events()
         if self.on_progress is not None and mission.phase != self._last_phase:

@@ -173,7 +173,8 @@ def check_separation_plan(vehicles: Sequence[PlannedVehicle], min_separation_m: 
         ends[v.name] = float(ref.t_end)
         paths[v.name] = np.array([output_at(ref, float(t))[:3] for t in grid]) + o
         takeoffs[v.name] = (ground, start)
-        landings[v.name] = (start, np.array([start[0], start[1], ground[2]]))
+        stop = np.array(output_at(ref, float(ref.t_end))[:3]) + o  # where the return ends: the start, or on the path
+        landings[v.name] = (stop, np.array([stop[0], stop[1], ground[2]]))
     by_name = {v.name: v for v in vehicles}
     worst = []
     for a, b in combinations(sorted(names), 2):

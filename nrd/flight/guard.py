@@ -71,6 +71,12 @@ battery_low    return_land       remaining < ``battery_low_pct`` (unknown, i.e.
                                  None, NaN or negative as MAVLink's -1: not checked).
 operator_land  abort_land        the operator's second stop signal (:mod:`nrd.app.signals`).
 kill           force_disarm      :meth:`Guard.kill` (``nrd kill`` or a signal).
+separation     brake_land        a fleet's separation guard: two vehicles predicted closer than the fleet's
+                                 ``guard_separation_m`` (:mod:`nrd.fleet.separation`, raised from outside the
+                                 loop: :meth:`nrd.daemon.Daemon.request_guard`).
+fleet_abort    brake_land        another vehicle of the fleet aborted: every one lands (:mod:`nrd.fleet`).
+                                 brake_land: the reference brakes from its state to rest along its velocity
+                                 (:meth:`nrd.flight.mission.MissionReference.brake_from`), then NAV_LAND.
 ============== ================= ===============================================
 
 Loop health.  What PX4 needs from the loop is a fresh setpoint: it holds the last
@@ -91,7 +97,7 @@ loop that has stopped or halved.
 
 Latching: the first event wins unless a more severe one arrives, severity
 force_disarm > stop_commanding > exit_safely > px4_hold_land > abort_land >
-return_land.  :meth:`Guard.check` returns an event only when the latched
+brake_land > return_land.  :meth:`Guard.check` returns an event only when the latched
 event changes (the first one, or an escalation); the event in force is
 :attr:`Guard.latched`, and :attr:`Guard.history` keeps the first occurrence of
 every kind seen, and :attr:`Guard.events` every event that became the latched one,
@@ -142,17 +148,20 @@ ACTIONS: dict[str, str] = {
     "autopilot_reboot": "exit_safely",
     "battery_low": "return_land",
     "operator_land": "abort_land",
+    "separation": "brake_land",  # a fleet's separation guard (nrd.fleet.separation): stop the pair, then land
+    "fleet_abort": "brake_land",  # another vehicle of the fleet aborted: every one lands (nrd.fleet.coordinator)
     "kill": "force_disarm",
 }
 
 #: action -> severity (higher wins)
 SEVERITY: dict[str, int] = {
     "return_land": 1,
-    "abort_land": 2,
-    "px4_hold_land": 3,
-    "exit_safely": 4,
-    "stop_commanding": 5,
-    "force_disarm": 6,
+    "brake_land": 2,  # brake the reference smoothly to rest, then land (a fleet's separation guard and abort)
+    "abort_land": 3,
+    "px4_hold_land": 4,
+    "exit_safely": 5,
+    "stop_commanding": 6,
+    "force_disarm": 7,
 }
 
 #: mission phases in which :meth:`Guard.check` does nothing (no link / pose yet, or finished)

@@ -75,11 +75,14 @@ from nrd.flight.clock_hold import ClockHold
 from nrd.link.mavlink_ids import FORCE_DISARM_MAGIC, MavCmd, MavResult, result_name
 from nrd.link.px4_modes import BASE_MODE_CUSTOM, AutoSubMode, MainMode
 from nrd.trajectories.base import RefSample, output_at
+from nrd.trajectories.ramp import RampOut
 from nrd.trajectories.transition import QuinticTransition
 from nrd.trajectories.waypoints import WaypointTrajectory
 
 __all__ = ["Phase", "MissionTimes", "MissionReference", "Mission", "already_flying", "on_ground"]
 
+#: brake_land: the shortest stop, and the rest held after it before the landing, s
+BRAKE_MIN_S = 0.5
 _OFFBOARD = (float(BASE_MODE_CUSTOM), float(MainMode.OFFBOARD), 0.0)  # DO_SET_MODE params 1-3
 _AUTO_LOITER = (float(BASE_MODE_CUSTOM), float(MainMode.AUTO), float(AutoSubMode.LOITER))
 
@@ -119,6 +122,8 @@ class MissionTimes:
     link_timeout_s: float = 15.0
     pose_timeout_s: float = 10.0
     px4_control_exit_s: float = 5.0
+    brake_decel_mps2: float = 4.0  #: brake_land's peak deceleration (MissionReference.brake_from)
+    return_along_path: bool = False  #: RETURN slows along the trajectory to rest (RampOut) instead of flying to the start
 
 
 class MissionReference:
@@ -138,14 +143,19 @@ class MissionReference:
         self.t_track = self.t_settle + times.settle_s
         self.t_return = self.t_track + times.duration_s
         self.t_end = self.t_return + times.return_duration_s
+        self._duration_s, self._return_s = times.duration_s, times.return_duration_s
         p0 = np.array(start_pose_ned_m, dtype=float)
         self.takeoff = WaypointTrajectory([0.0, times.takeoff_duration_s], np.vstack([p0, self.start_ned_m]),
                                           [start_yaw_rad, self.start_yaw], name="takeoff")
         end = traj.sample(times.duration_s)
         self.end_ned_m = np.array(end.pos_ned_m, dtype=float)
-        # from the trajectory's state at the end of tracking (moving) to the start at rest: C2-continuous
-        self.back = QuinticTransition(end, self.start_ned_m, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad),
-                                      times.return_duration_s, name="return")
+        # from the trajectory's state at the end of tracking (moving) to the start at rest: C2-continuous; or
+        # (return_along_path) slowed to rest along the trajectory itself, C4 (nrd.trajectories.ramp.RampOut)
+        if times.return_along_path:
+            self.back = RampOut(traj, times.duration_s, times.return_duration_s, name="return")
+        else:
+            self.back = QuinticTransition(end, self.start_ned_m, end.yaw_rad + _shortest(self.start_yaw - end.yaw_rad),
+                                          times.return_duration_s, name="return")
         self._hold: Optional[RefSample] = None
         self._hold_output = self._settle_output
         self._hold_from: float = math.inf
@@ -171,6 +181,39 @@ class MissionReference:
         self._hold_output = self._settle_output
         self._hold_from = math.inf
         self.version += 1
+
+    def defer_tracking(self) -> None:
+        """SETTLE at the start until :meth:`start_tracking_at` says when tracking begins (a fleet's shared start:
+        :mod:`nrd.fleet.coordinator`); TRACK, RETURN and the landing move out to infinity meanwhile."""
+        self.t_track = self.t_return = self.t_end = math.inf
+        self.version += 1
+
+    def start_tracking_at(self, t: float) -> None:
+        """Tracking begins at ``t`` (the reference's own time; not before the take-off ends), the return
+        ``duration_s`` later and the landing ``return_duration_s`` after that, as the constructor lays them out."""
+        self.t_track = max(float(t), self.t_settle)
+        self.t_return = self.t_track + self._duration_s
+        self.t_end = self.t_return + self._return_s
+        self.version += 1
+
+    def brake_from(self, t: float, decel_mps2: float) -> float:
+        """From ``t`` on, brake from the reference's state at ``t`` (p0, v0, a0) to rest at p0 + v0 T / 2 (a quintic:
+        the velocity v0 (1 - 10 s^3 + 15 s^4 - 6 s^5) for a0 = 0, peak deceleration 1.875 |v0| / T), with
+        T = max(0.5 s, 1.875 |v0| / ``decel_mps2``), then hold there (a RETURN that ends 0.5 s after the stop, then
+        the landing).  Returns T.  The stop runs along the velocity, so vehicles flying one formation stop in step."""
+        now = self.sample(t)
+        v0 = np.asarray(now.vel_ned_mps, dtype=float)
+        duration = max(BRAKE_MIN_S, 1.875 * float(np.linalg.norm(v0)) / float(decel_mps2))
+        stop = np.asarray(now.pos_ned_m, dtype=float) + v0 * (0.5 * duration)
+        self.back = QuinticTransition(now, stop, now.yaw_rad + 0.5 * now.yaw_rate_radps * duration, duration,
+                                      name="brake")
+        self._hold, self._hold_from, self._hold_output = None, math.inf, self._settle_output
+        self.t_settle = min(self.t_settle, t)
+        self.t_track = min(self.t_track, t)
+        self.t_return = t
+        self.t_end = t + duration + BRAKE_MIN_S
+        self.version += 1
+        return duration
 
     def return_from(self, t: float, duration_s: float) -> None:
         """From ``t`` on, fly back to the start (battery low) from the reference's state at t, then hold there."""
@@ -267,6 +310,11 @@ class Mission:
     _suspect_since: Optional[float] = None  # a disarm reported, not yet held: the hold streamed since then
     _exit_safely: bool = False  # an exit_safely abort lands through LAND, giving up only once the link is gone
     clock: ClockHold = field(default_factory=ClockHold)  #: the mission clock the reference runs on
+    #: a fleet's gates (nrd.fleet.coordinator; both False flying alone): ``hold_arm`` keeps the mission streaming
+    #: on the ground (no OFFBOARD, no arming) until released; ``hold_track`` keeps it settling at the start after
+    #: the take-off until :meth:`start_tracking_at` gives the shared start
+    hold_arm: bool = False
+    hold_track: bool = False
 
     # --- helpers -----------------------------------------------------------------------
 
@@ -343,6 +391,13 @@ class Mission:
 
     # --- external requests ----------------------------------------------------------------
 
+    def start_tracking_at(self, t: float) -> None:
+        """Release ``hold_track``: tracking starts at local time ``t`` (on the mission clock: ``reference_time(t)``)."""
+        self.hold_track = False
+        if self.reference is not None:
+            self.reference.start_tracking_at(self.reference_time(t))
+            self.events.append((t, "fleet", "start_tracking", f"tracking starts at {t:.3f} s"))
+
     def request_stop(self, t: float, reason: str) -> None:
         """Ctrl-C / SIGTERM: the safe path (hold, land, disarm); on the ground just finish."""
         self._fail(t, reason, "hold_land")
@@ -392,7 +447,11 @@ class Mission:
             self._pending = self.send_command(MavCmd.DO_SET_MODE, *_AUTO_LOITER)  # AUTO.LOITER: PX4 holds on its own estimate
             self._go(t, Phase.HOLD, "PX4 holds on its own estimate")
             return
-        if action == "abort_land":
+        if action == "brake_land" and self.reference is not None and pose is not None:
+            took = self.reference.brake_from(tau, self.times.brake_decel_mps2)
+            self._go(t, Phase.RETURN, f"braking to a stop in {took:.2f} s, then landing")
+            return
+        if action in ("abort_land", "brake_land"):
             self._land(t)
             return
         # hold_land (signals): hold where we are briefly, then land
@@ -469,7 +528,7 @@ class Mission:
             found = already_flying(vehicle) if self._held is None else None
             if found is not None and not self._refuse_or_take_over(t, vehicle, found):
                 pass  # armed or launched by someone else while nrd streamed: refused, nothing was commanded
-            elif t - self.t_phase >= tm.stream_before_offboard_s:
+            elif t - self.t_phase >= tm.stream_before_offboard_s and not self.hold_arm:
                 self._go(t, Phase.OFFBOARD)
                 self._pending = self.send_command(MavCmd.DO_SET_MODE, *_OFFBOARD)
         elif ph == Phase.OFFBOARD:
@@ -479,6 +538,8 @@ class Mission:
             elif ok and vehicle.heartbeat is not None and vehicle.heartbeat.mode_name == "OFFBOARD":
                 if self._held is not None and vehicle.heartbeat.armed:  # takeover: fly on from the hold
                     self.reference = MissionReference(self.traj, t, self._held[0], self._held[1], tm)
+                    if self.hold_track:
+                        self.reference.defer_tracking()
                     self.clock.start(t)
                     self._go(t, Phase.TAKEOFF, "takeover: already armed, flying from the hold")
                 else:
@@ -494,6 +555,8 @@ class Mission:
                 pose = vehicle.pose
                 self._ground_ned_m = tuple(float(v) for v in pose.pos_ned_m)
                 self.reference = MissionReference(self.traj, t, pose.pos_ned_m, _yaw(pose), tm)
+                if self.hold_track:
+                    self.reference.defer_tracking()
                 self.clock.start(t)
                 self._go(t, Phase.TAKEOFF)
         elif ph in (Phase.TAKEOFF, Phase.SETTLE, Phase.TRACK, Phase.RETURN):

@@ -33,7 +33,7 @@ import numpy as np
 from nrd.trajectories import _checks
 from nrd.trajectories.base import RefSample, Trajectory, output_at
 
-__all__ = ["RampedTrajectory", "ramp_warp"]
+__all__ = ["RampedTrajectory", "RampOut", "ramp_warp"]
 
 
 def ramp_warp(t_s: float, ramp_s: float) -> tuple[float, float, float, float, float]:
@@ -53,6 +53,23 @@ def ramp_warp(t_s: float, ramp_s: float) -> tuple[float, float, float, float, fl
     d3 = 420.0 * (x * y) ** 2 * (1.0 - 2.0 * x) / (T * T)
     d4 = 840.0 * x * y * (5.0 * x2 - 5.0 * x + 1.0) / (T * T * T)
     return tau, d1, d2, d3, d4
+
+
+def _warped(inner: np.ndarray, d1: float, d2: float, d3: float, d4: float) -> np.ndarray:
+    """The (5, 4) stack of X(tau(t)) from X's stack at tau and tau's derivatives (the chain rule above)."""
+    d1s = d1 * d1
+    chain = np.array(
+        [
+            [1.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, d1, 0.0, 0.0, 0.0],
+            [0.0, d2, d1s, 0.0, 0.0],
+            [0.0, d3, 3.0 * d1 * d2, d1s * d1, 0.0],
+            [0.0, d4, 3.0 * d2 * d2 + 4.0 * d1 * d3, 6.0 * d1s * d2, d1s * d1s],
+        ]
+    )
+    out = chain @ inner
+    out[3:, 3] = 0.0  # yaw is specified to 2nd order only
+    return out
 
 
 def _stack_of(traj, t_s: float) -> np.ndarray:
@@ -104,19 +121,7 @@ class RampedTrajectory:
         inner = _stack_of(self.inner, tau)
         if d1 == 1.0 and d2 == 0.0 and d3 == 0.0 and d4 == 0.0:
             return inner
-        d1s = d1 * d1
-        chain = np.array(
-            [
-                [1.0, 0.0, 0.0, 0.0, 0.0],
-                [0.0, d1, 0.0, 0.0, 0.0],
-                [0.0, d2, d1s, 0.0, 0.0],
-                [0.0, d3, 3.0 * d1 * d2, d1s * d1, 0.0],
-                [0.0, d4, 3.0 * d2 * d2 + 4.0 * d1 * d3, 6.0 * d1s * d2, d1s * d1s],
-            ]
-        )
-        out = chain @ inner
-        out[3:, 3] = 0.0  # yaw is specified to 2nd order only
-        return out
+        return _warped(inner, d1, d2, d3, d4)
 
     def sample(self, t_s: float) -> RefSample:
         t = _checks.time_s(t_s)
@@ -133,3 +138,47 @@ class RampedTrajectory:
 
     def __repr__(self) -> str:
         return f"RampedTrajectory({self.inner!r}, ramp_s={self.ramp_s:g})"
+
+
+class RampOut:
+    """``traj`` from its time ``t_start_s`` on, slowed smoothly to rest over ``ramp_s``, then held there: the ramp-in
+    mirrored.  Its own time s starts at 0: ``sample(s) = traj.sample(u(s))`` with (w = the ramp warp's tau)
+
+        u(s) = t_start + T/2 - w(T - s),  u' = w'(T - s),  u'' = -w''(T - s),  u''' = w'''(T - s),
+        u'''' = -w''''(T - s)
+
+    for 0 <= s <= T (u'(0) = 1, u'(T) = 0, every higher derivative 0 at both ends: C^4 joins), u = t_start + T/2
+    after.  A fleet's return (``mission.return_to: path``): every vehicle slows along its own path on the same
+    warp, so the formation's spacing holds down to rest."""
+
+    period_s = None
+
+    def __init__(self, traj: Trajectory, t_start_s: float, ramp_s: float, *, name: str = "ramp_out"):
+        if not callable(getattr(traj, "sample", None)):
+            raise ValueError(f"traj must be a Trajectory (with sample(t_s)), got {type(traj).__name__}")
+        self.traj = traj
+        self.t_start_s = _checks.non_negative(t_start_s, "t_start_s", "s")
+        self.ramp_s = _checks.positive(ramp_s, "ramp_s", "s")
+        self.name = name
+
+    @property
+    def duration_s(self) -> float:
+        return self.ramp_s
+
+    def warp(self, s_s: float) -> tuple[float, float, float, float, float]:
+        """(u, u', u'', u''', u'''') at ``s_s`` (class docstring)."""
+        T = self.ramp_s
+        s = min(max(float(s_s), 0.0), T)
+        w, d1, d2, d3, d4 = ramp_warp(T - s, T)
+        return self.t_start_s + 0.5 * T - w, d1, -d2, d3, -d4
+
+    def derivative_stack(self, s_s: float) -> np.ndarray:
+        u, d1, d2, d3, d4 = self.warp(s_s)
+        inner = _stack_of(self.traj, u)
+        return _warped(inner, d1, d2, d3, d4)
+
+    def sample(self, s_s: float) -> RefSample:
+        return RefSample.from_stack(self.derivative_stack(s_s))
+
+    def output_at(self, s_s: float) -> tuple[float, float, float, float]:
+        return output_at(self.traj, self.warp(s_s)[0])

@@ -398,7 +398,7 @@ def test_a_single_spoofed_heartbeat_does_not_end_the_commanding():
 
 # --- latching -----------------------------------------------------------------------------------
 
-ORDER = ["force_disarm", "stop_commanding", "exit_safely", "px4_hold_land", "abort_land", "return_land"]
+ORDER = ["force_disarm", "stop_commanding", "exit_safely", "px4_hold_land", "abort_land", "brake_land", "return_land"]
 
 
 def test_severity_table_is_the_documented_order():

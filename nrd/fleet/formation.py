@@ -1,0 +1,55 @@
+"""A fleet's formation: each vehicle's trajectory in its own local frame, and the plan over the room.
+
+Vehicle i flies the formation's trajectory (room frame) turned by ``rotation_deg`` about its centre, shifted by
+``phase`` periods plus ``time_shift_s`` and moved by ``offset_room_ned_m`` (:func:`nrd.trajectories.placed.place`),
+expressed in its local frame: room = local + ``origin_room_ned_m`` (the frames are NED-aligned: nrd.fleet.config).
+The plan (:mod:`nrd.fleet.plan`) samples every vehicle's whole mission (:class:`nrd.flight.mission.MissionReference`,
+the same reference the mission flies) from its ground point, by default its local origin (where PX4 powered up).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping, Optional
+
+from nrd.daemon import mission_times
+from nrd.fleet.plan import PlannedVehicle, check_separation_plan
+from nrd.flight.mission import MissionReference
+from nrd.trajectories import make_trajectory, place
+
+__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation"]
+
+
+def vehicle_trajectory(fleet, vehicle):
+    """The trajectory ``vehicle`` (a :class:`nrd.fleet.config.LoadedVehicle`) flies, in its local NED frame."""
+    spec, v = fleet.spec, vehicle.spec
+    base = make_trajectory(v.trajectory or spec.trajectory, period_s=spec.period_s, scale=spec.scale,
+                           center_ned_m=spec.center_room_ned_m)
+    offset = tuple(o - g for o, g in zip(v.offset_room_ned_m, v.origin_room_ned_m))
+    return place(base, phase=v.phase, time_shift_s=v.time_shift_s, rotation_rad=math.radians(v.rotation_deg),
+                 offset_ned_m=offset)
+
+
+def fleet_duration_s(fleet, duration_s: Optional[float] = None) -> float:
+    """Tracking time: the argument, else the fleet file's, else the configs' ``mission.default_duration_s``."""
+    if duration_s is not None:
+        return float(duration_s)
+    if fleet.spec.duration_s is not None:
+        return float(fleet.spec.duration_s)
+    return float(fleet.vehicles[0].cfg.mission.default_duration_s)
+
+
+def planned_vehicles(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
+    """One :class:`PlannedVehicle` per vehicle: its mission reference from its ground point (``grounds_local``
+    {name: local NED}, default the local origin) with take-off at t = 0."""
+    out = []
+    for v in fleet.vehicles:
+        ground = (grounds_local or {}).get(v.name, (0.0, 0.0, 0.0))
+        ref = MissionReference(vehicle_trajectory(fleet, v), 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
+        out.append(PlannedVehicle(v.name, ref, tuple(v.spec.origin_room_ned_m)))
+    return out
+
+
+def plan_separation(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
+    """The planned separation (:class:`nrd.fleet.plan.SeparationPlan`) against the fleet's ``min_separation_m``."""
+    return check_separation_plan(planned_vehicles(fleet, duration_s, grounds_local), fleet.spec.min_separation_m)

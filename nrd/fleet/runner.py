@@ -1,0 +1,302 @@
+"""The fleet's shell: N daemons on one event loop and one clock, one coordinator, one run directory.
+
+* :func:`run_fleet_sim` -- lockstep: one sitl_mock per vehicle in-process (its own system id, seed and scenario),
+  every daemon on one :class:`nrd.core.clock.SharedSimClock` (time moves once every daemon sleeps).
+* :func:`run_fleet_fly` -- real time on a :class:`nrd.core.clock.WallClock`: each vehicle over its own link
+  (``connect``: UDP or serial, e.g. PX4 SITL instance N on ``udpin:127.0.0.1:14540+N``), or, without one, its own
+  built-in sitl_mock process on 127.0.0.1.
+
+Both refuse a plan that breaks the fleet's ``min_separation_m`` before any file or process exists
+(:class:`nrd.fleet.plan.SeparationPlanError`), run every vehicle's preflight, fly the vehicles through
+:class:`nrd.fleet.coordinator.FleetCoordinator` (gates, shared start, separation guard, one abort for all) and
+write ``RUN/<vehicle>/`` (each vehicle's flight log and summary.json, as ``nrd fly`` writes them) and
+``RUN/fleet.json`` (:func:`fleet_summary`).  Every daemon's log is closed and every mock stopped on every path.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Optional
+
+from nrd.app.signals import SignalEscalation
+from nrd.app.wiring import (EmbeddedMock, make_session, open_link, save_signing, vehicle_state, load_signing,
+                            check_embedded_mock_inputs)
+from nrd.core.clock import SharedSimClock, WallClock
+from nrd.controllers.registry import make_controller
+from nrd.daemon import LOG_COLUMNS, Daemon
+from nrd.fleet.coordinator import FleetCoordinator, FleetMember, GateSettings
+from nrd.fleet.formation import fleet_duration_s, plan_separation, vehicle_trajectory
+from nrd.fleet.plan import SeparationPlanError
+from nrd.flight.preflight import preflight
+from nrd.records.flightlog import FlightLog, make_run_dir
+from nrd.records.truth import TruthTracker, read_truth_log
+
+__all__ = ["run_fleet_sim", "run_fleet_fly", "fleet_summary", "FLEET_SUMMARY_FILE"]
+
+FLEET_SUMMARY_FILE = "fleet.json"
+#: vehicle i's mock runs on seed + i x this (its noise independent of the others'; vehicle 0 as ``nrd sim``)
+MOCK_SEED_STEP = 7919
+
+
+class _Vehicle:
+    """One vehicle's pieces while the fleet flies."""
+
+    def __init__(self, loaded, traj, controller, warnings):
+        self.loaded, self.traj, self.controller, self.warnings = loaded, traj, controller, warnings
+        self.name = loaded.name
+        self.cfg = loaded.cfg
+        self.state = self.session = self.log = self.daemon = None
+        self.truth = TruthTracker()
+        self.summary: Optional[dict] = None
+        self.mock = self.bench = self.transport = None
+
+
+def _prepare(fleet, duration_s: Optional[float]):
+    """The plan (refused: SeparationPlanError), each vehicle's trajectory, controller and preflight warnings."""
+    dur = fleet_duration_s(fleet, duration_s)
+    plan = plan_separation(fleet, dur)
+    if not plan.ok:
+        raise SeparationPlanError(f"fleet {fleet.spec.name}: refused before anything arms: {plan.describe()}")
+    out = []
+    for v in fleet.vehicles:
+        traj = vehicle_trajectory(fleet, v)
+        try:
+            warnings = preflight(v.cfg, traj, dur)
+        except ValueError as exc:
+            raise type(exc)(f"vehicle {v.name}: {exc}") from None
+        out.append(_Vehicle(v, traj, make_controller(v.controller, v.cfg), warnings))
+    return dur, plan, out
+
+
+def _horizon_s(fleet, vehicles) -> float:
+    if fleet.spec.guard_horizon_s is not None:
+        return fleet.spec.guard_horizon_s
+    return max([float(getattr(v.controller, "horizon_s", 0.0) or 0.0) for v in vehicles] + [0.3])
+
+
+def _coordinator(fleet, vehicles, dur: float) -> FleetCoordinator:
+    s = fleet.spec
+    settings = GateSettings(settle_tolerance_m=s.settle_tolerance_m, settle_speed_mps=s.settle_speed_mps,
+                            sync_timeout_s=s.sync_timeout_s, guard_m=s.guard_separation,
+                            horizon_s=_horizon_s(fleet, vehicles),
+                            period_s=max(1.0 / v.cfg.loop.rate_hz for v in vehicles))
+    members = [FleetMember(v.name, v.daemon, tuple(v.loaded.spec.origin_room_ned_m)) for v in vehicles]
+    coord = FleetCoordinator(members, settings, plan_check=lambda grounds: plan_separation(fleet, dur, grounds))
+    for v in vehicles:
+        v.daemon.tick_hook = coord.step
+    return coord
+
+
+def _daemon(v: _Vehicle, clock, run_dir: Path, dur: float, on_progress, background: bool) -> Daemon:
+    v.log = FlightLog(run_dir / v.name, LOG_COLUMNS, clock, background=background)
+    progress = (lambda text, name=v.name: on_progress(f"{name}: {text}")) if on_progress is not None else None
+    d = Daemon(v.cfg, v.traj, v.controller, clock, v.session, v.state, v.cfg.make_guard(), v.log, duration_s=dur,
+               on_progress=progress)
+    d.truth_probe = v.truth.probe
+    v.daemon = d
+    return d
+
+
+def _vehicle_row(v: _Vehicle) -> dict:
+    s = v.summary or {}
+    return {"outcome": s.get("outcome"), "abort_reason": s.get("abort_reason"), "landed": s.get("landed"),
+            "disarmed": s.get("disarmed"), "rmse_m": s.get("rmse_m"), "truth_rmse_m": s.get("truth_rmse_m"),
+            "max_error_m": s.get("max_error_m"), "target_system": v.loaded.spec.target_system,
+            "origin_room_ned_m": list(v.loaded.spec.origin_room_ned_m),
+            "tick_p99_ms": _tick_p99_ms(s), "log_dir": s.get("log_dir")}
+
+
+def _tick_p99_ms(s: dict):
+    """The whole tick's p99 (nrd.daemon.stages ``tick``; else the compute p99), ms."""
+    tick = (s.get("tick_stages_us") or {}).get("tick") or s.get("compute_us") or {}
+    p99 = tick.get("p99") if isinstance(tick, dict) else None
+    return round(p99 / 1000.0, 3) if isinstance(p99, (int, float)) else None
+
+
+def fleet_summary(fleet, mode: str, dur: float, plan, coord: FleetCoordinator, vehicles, wall_s: float) -> dict:
+    """``fleet.json``: every vehicle's outcome and RMSE, the planned and the reached separation, what the fleet did."""
+    rows = {v.name: _vehicle_row(v) for v in vehicles}
+    done = all(r["outcome"] == "completed" for r in rows.values())
+    live = coord.live_plan
+    return {
+        "fleet": fleet.spec.name, "file": str(fleet.path), "mode": mode, "duration_s": dur,
+        "outcome": "completed" if done else "aborted",
+        "vehicles": rows,
+        "planned_separation_m": round(plan.min_separation_m, 4),
+        "planned_pair": list(plan.pair), "planned_t_s": plan.to_dict().get("t_s"), "planned_phase": plan.phase,
+        "live_planned_separation_m": round(live.min_separation_m, 4) if live is not None else None,
+        "min_separation_m": round(coord.min_separation_m, 4) if coord.min_separation_m != float("inf") else None,
+        "min_separation_pair": list(coord.min_separation_pair), "min_separation_t_s": coord.min_separation_t,
+        "min_separation_limit_m": fleet.spec.min_separation_m, "guard_separation_m": fleet.spec.guard_separation,
+        "guard_horizon_s": coord.settings.horizon_s,
+        "breach": coord.breach, "aborted_by": coord.aborted_by, "abort_reason": coord.abort_reason,
+        "refused": coord.refused, "t_start_tracking_s": coord.t_start_tracking,
+        "events": [{"t_s": round(t, 3), "kind": k, **f} for t, k, f in coord.events],
+        "wall_s": round(wall_s, 2),
+    }
+
+
+def _write_fleet_summary(run_dir: Path, summary: dict) -> None:
+    tmp = run_dir / (FLEET_SUMMARY_FILE + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(summary, f, indent=2, default=str)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, run_dir / FLEET_SUMMARY_FILE)
+
+
+def _close(vehicles) -> None:
+    """Every exit path: signing timestamps saved, logs closed (flushed), links closed, mock processes stopped."""
+    for v in vehicles:
+        if v.session is not None:
+            save_signing(v.session.codec)
+        if v.log is not None:
+            v.log.close()
+        if v.transport is not None:
+            v.transport.close()
+        if isinstance(v.mock, EmbeddedMock):
+            v.mock.stop()
+
+
+async def _fly_all(clock, vehicles) -> None:
+    """Every daemon to its summary; a daemon that raises does not stop the others (its vehicle: no summary)."""
+    async def one(v: _Vehicle):
+        try:
+            v.summary = await v.daemon.run()
+        finally:
+            if isinstance(clock, SharedSimClock):
+                clock.leave()
+    if isinstance(clock, SharedSimClock):
+        for _ in vehicles:
+            clock.join()
+    results = await asyncio.gather(*(one(v) for v in vehicles), return_exceptions=True)
+    for r in results:
+        if isinstance(r, BaseException):
+            raise r
+
+
+def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None,
+                  on_progress=None) -> dict:
+    """Fly the fleet in lockstep with one sitl_mock per vehicle; ``fleet.json``'s dict."""
+    from sitl_mock.lockstep import Lockstep
+    from sitl_mock.scenarios import load_scenarios
+    from sitl_mock.sim import SitlMock
+
+    dur, plan, vehicles = _prepare(fleet, duration_s)
+    clock = SharedSimClock(0.0)
+    run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
+    for i, v in enumerate(vehicles):
+        key, _ = load_signing(v.cfg.link)
+        scenario = load_scenarios(v.cfg.sim.scenario)
+        v.mock = SitlMock(v.cfg.sim.vehicle, scenario, seed=(scenario.seed if seed is None else seed) + MOCK_SEED_STEP * i,
+                          system_id=v.loaded.spec.target_system, physics_rate_hz=v.cfg.sim.physics_rate_hz,
+                          signing_key=key, signing_timestamp=0)
+        v.bench = Lockstep(v.mock)
+        v.state = vehicle_state(v.cfg, clock)
+        v.session = make_session(v.cfg, clock, v.state, lambda data, b=v.bench: b.companion_send(data, clock.now()))
+
+    def world(t: float) -> None:
+        for v in vehicles:
+            v.bench.run_until(t)
+            v.truth.add_truth(v.mock.t_s / v.bench.rate, v.mock.state.pos_ned_m)
+            got = v.bench.companion_receive(t)
+            for t_arrive, data in got:
+                v.session.on_bytes(data, t_arrive)
+            if got and v.daemon is not None:
+                v.daemon.notify_received()
+
+    clock.world = world
+    wall0 = time.monotonic()
+    try:
+        for v in vehicles:
+            _daemon(v, clock, run_dir, dur, on_progress, background=False)
+            v.daemon.summary_extra = {"vehicle": v.mock.nominal_model.name, "scenario": v.mock.scenario.name,
+                                      "mode": "fleet-sim", "fleet": fleet.spec.name, "warnings": v.warnings}
+        coord = _coordinator(fleet, vehicles, dur)
+        asyncio.run(_fly_all(clock, vehicles))
+        for v in vehicles:
+            v.summary.update(v.truth.summary())
+            v.log.write_summary(v.summary)
+    finally:
+        _close(vehicles)
+    summary = fleet_summary(fleet, "sim", dur, plan, coord, vehicles, time.monotonic() - wall0)
+    summary["run_dir"] = str(run_dir)
+    _write_fleet_summary(run_dir, summary)
+    return summary
+
+
+def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None) -> dict:
+    """Fly the fleet in real time over each vehicle's link (none: its own built-in sitl_mock); ``fleet.json``'s dict."""
+    return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress))
+
+
+async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
+    dur, plan, vehicles = _prepare(fleet, duration_s)
+    for v in vehicles:
+        if v.cfg.link.connect is None:
+            check_embedded_mock_inputs(v.cfg)
+    clock = WallClock()
+    run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
+    loop = asyncio.get_running_loop()
+    wall0 = time.monotonic()
+    coord = None
+    escalations = []
+    try:
+        for v in vehicles:
+            v.state = vehicle_state(v.cfg, clock)
+            v.transport, v.session = open_link(
+                v.cfg, clock, v.state, v.cfg.link.connect,
+                on_received=lambda v=v: v.daemon.notify_received() if v.daemon is not None else None,
+                on_event=lambda ev, v=v: v.daemon.log.event(ev.t, "transport", event=ev.kind, detail=ev.detail,
+                                                             attempt=ev.attempt) if v.daemon is not None else None)
+            await v.transport.open()
+            _daemon(v, clock, run_dir, dur, on_progress, background=True)
+            if v.cfg.link.connect is None:
+                v.mock = EmbeddedMock(v.cfg.sim.vehicle, v.cfg.sim.scenario, v.transport.local_address[1], dur + 180.0,
+                                      run_dir / v.name / "sitl_mock.log", v.cfg.link.signing_key_file,
+                                      truth_log=run_dir / v.name / "truth.csv",
+                                      system_id=v.loaded.spec.target_system)
+            v.daemon.summary_extra = {
+                "vehicle": v.cfg.sim.vehicle if v.mock is not None else v.cfg.vehicle.name, "mode": "fleet-fly",
+                "fleet": fleet.spec.name, "warnings": v.warnings,
+                "connect": v.cfg.link.connect or f"embedded sitl_mock -> udpin:127.0.0.1:{v.transport.local_address[1]}"}
+        coord = _coordinator(fleet, vehicles, dur)
+        escalations = [SignalEscalation(v.daemon) for v in vehicles]
+
+        def on_signal(name: str) -> None:
+            if coord is not None:
+                coord.abort_all(clock.now(), f"operator: {name}")
+            for esc in escalations:
+                esc(name)
+
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+            loop.add_signal_handler(sig, on_signal, sig.name)
+        watches = [asyncio.create_task(v.mock.watch(v.daemon)) for v in vehicles if v.mock is not None]
+        try:
+            await _fly_all(clock, vehicles)
+        finally:
+            for w in watches:
+                w.cancel()
+        for v in vehicles:
+            v.summary["transport"] = dict(vars(v.transport.counters)) if hasattr(v.transport, "counters") else {}
+            if v.mock is not None:
+                v.mock.stop()
+                v.summary.update(read_truth_log(run_dir / v.name / "truth.csv", v.truth).summary())
+                if v.mock.failure is not None:
+                    v.summary["embedded_mock"] = v.mock.failure
+            v.log.write_summary(v.summary)
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+            with contextlib.suppress(Exception):
+                loop.remove_signal_handler(sig)
+        _close(vehicles)
+    summary = fleet_summary(fleet, "fly", dur, plan, coord, vehicles, time.monotonic() - wall0)
+    summary["run_dir"] = str(run_dir)
+    _write_fleet_summary(run_dir, summary)
+    return summary
