@@ -20,16 +20,16 @@ from __future__ import annotations
 import asyncio
 import time
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from nrd.link.impairment import Impairment
 from nrd.link.transport import PtyTransport, UdpTransport
-from sitl_mock.mocap import MocapModel, make_server, stream_frame
+from sitl_mock.mocap import MocapConfig, MocapModel, make_server, server_address, stream_frame
 from sitl_mock.sim import SitlMock
 
-__all__ = ["EndpointConfig", "MockEndpoint"]
+__all__ = ["EndpointConfig", "MockEndpoint", "run_on_deadlines"]
 
 PX4_SITL_LOCAL_PORT = 14580
 PX4_SITL_REMOTE = ("127.0.0.1", 14540)
@@ -49,11 +49,39 @@ class EndpointConfig:
     mocap_port: int = 0
 
 
+async def run_on_deadlines(runner, now: Callable[[], float], step: Callable[[float], None],
+                           duration_s: Optional[float]) -> None:
+    """Call ``step(now())`` on absolute deadlines ``runner.config.tick_s`` apart (or ``runner.tick_s``) on
+    ``runner.clock`` until ``now() >= duration_s`` (None: until ``runner._stop`` is set); far behind (> 50 ms: the
+    machine was busy) it resynchronises instead of bursting, counted in ``runner.late_ticks``."""
+    tick = runner.tick_s
+    clock = runner.clock
+    next_deadline = clock()
+    while not runner._stop.is_set():
+        t = now()
+        if duration_s is not None and t >= duration_s:
+            break
+        step(t)
+        next_deadline += tick
+        wait = next_deadline - clock()
+        if wait < -0.05:
+            runner.late_ticks += 1
+            next_deadline = clock()
+            wait = 0.0
+        await asyncio.sleep(max(wait, 0.0))
+
+
 class MockEndpoint:
     """Serve one SitlMock in real time.  ``await start()``, then ``await run(duration_s)``, ``close()``."""
 
     def __init__(self, mock: SitlMock, config: EndpointConfig = EndpointConfig(), *,
-                 clock: Callable[[], float] = time.monotonic, seed: Optional[int] = None):
+                 clock: Callable[[], float] = time.monotonic, seed: Optional[int] = None,
+                 mocap_config: Optional[MocapConfig] = None, serve_mocap: bool = True,
+                 room_offset_ned_m: Sequence[float] = (0.0, 0.0, 0.0)):
+        """``mocap_config``: the mocap system instead of the scenario's (e.g. another body name / id);
+        ``serve_mocap`` False: the model only (a :class:`sitl_mock.fleet.FleetEndpoint` steps it and serves every
+        vehicle's body from one server); ``room_offset_ned_m``: the mock's frame origin in the room (mocap) frame,
+        added to the truth the mocap model sees and the truth log writes (the mock flies in its local frame)."""
         self.mock = mock
         self._rate = float(mock.scenario.clock_rate)  # autopilot seconds per wall second (Scenario.clock_rate)
         self.config = config
@@ -65,10 +93,14 @@ class MockEndpoint:
         (mocap_rng,) = rng.spawn(1)  # after the link's: their streams stay as they were
         self.mocap_model: Optional[MocapModel] = None
         self.mocap_server = None
+        offset = tuple(float(v) for v in room_offset_ned_m)
+        self.room_offset_ned_m: Optional[tuple] = offset if any(offset) else None
         if config.mocap is not None:
             sc = mock.scenario
-            self.mocap_model = MocapModel(sc.mocap, mocap_rng, stream_frame(sc.mocap, config.mocap), sc.events)
-            self.mocap_server = make_server(config.mocap, sc.mocap, config.mocap_port)
+            mc = sc.mocap if mocap_config is None else mocap_config
+            self.mocap_model = MocapModel(mc, mocap_rng, stream_frame(mc, config.mocap), sc.events)
+            if serve_mocap:
+                self.mocap_server = make_server(config.mocap, mc, config.mocap_port)
         self.transport = None
         self.t0: Optional[float] = None
         self._loop: Optional[asyncio.AbstractEventLoop] = None
@@ -77,6 +109,10 @@ class MockEndpoint:
         self.truth_log = None
         self._truth: list = []
         self._truth_t = -1.0
+
+    @property
+    def tick_s(self) -> float:
+        return self.config.tick_s
 
     @property
     def address(self) -> str:
@@ -91,8 +127,7 @@ class MockEndpoint:
     @property
     def mocap_address(self) -> str:
         """"127.0.0.1:PORT" of the mocap server ('' when none is up)."""
-        srv = self.mocap_server
-        return f"127.0.0.1:{srv.port}" if srv is not None and srv.port else ""
+        return server_address(self.mocap_server)
 
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
@@ -134,38 +169,38 @@ class MockEndpoint:
 
     async def run(self, duration_s: Optional[float] = None) -> None:
         """Tick until ``duration_s`` of mock time (None: until :meth:`stop`)."""
-        tick = self.config.tick_s
-        next_deadline = self.clock()
-        while not self._stop.is_set():
-            now = self._now()
-            if duration_s is not None and now >= duration_s:
-                break
-            for t_send, frame in self.mock.advance(now):
-                for t_arrive, chunk in self.downlink.schedule(frame, t_send):
-                    delay = (t_arrive - now) / self._rate
-                    if delay <= 0.0:
-                        self._send(chunk)
-                    else:
-                        self._loop.call_later(delay, self._send, chunk)
-            if self.mocap_model is not None:
-                self._mocap_step(now)
-            if self.truth_log is not None and self.mock.t_s - self._truth_t >= 0.01:
-                self._truth_t = self.mock.t_s
-                p = self.mock.state.pos_ned_m  # on the clock nrd reads too (monotonic): t0 + mock time
-                self._truth.append((self.t0 + self.mock.t_s / self._rate, p[0], p[1], p[2]))
-            next_deadline += tick
-            wait = next_deadline - self.clock()
-            if wait < -0.05:  # far behind (machine busy): resynchronise instead of bursting
-                self.late_ticks += 1
-                next_deadline = self.clock()
-                wait = 0.0
-            await asyncio.sleep(max(wait, 0.0))
+        await run_on_deadlines(self, self._now, self.step, duration_s)
+
+    def step(self, now: float) -> None:
+        """One tick at mock time ``now``: advance the mock, send its frames through the downlink, the mocap frames
+        (when this endpoint serves them), the truth log."""
+        for t_send, frame in self.mock.advance(now):
+            for t_arrive, chunk in self.downlink.schedule(frame, t_send):
+                delay = (t_arrive - now) / self._rate
+                if delay <= 0.0:
+                    self._send(chunk)
+                else:
+                    self._loop.call_later(delay, self._send, chunk)
+        if self.mocap_server is not None:
+            self._mocap_step(now)
+        if self.truth_log is not None and self.mock.t_s - self._truth_t >= 0.01:
+            self._truth_t = self.mock.t_s
+            p = self.room_pos_ned_m()  # on the clock nrd reads too (monotonic): t0 + mock time
+            self._truth.append((self.t0 + self.mock.t_s / self._rate, p[0], p[1], p[2]))
+
+    def room_pos_ned_m(self) -> tuple:
+        """The true position in the room (mocap) frame: the mock's plus ``room_offset_ned_m``."""
+        p, off = self.mock.state.pos_ned_m, self.room_offset_ned_m
+        return p if off is None else (p[0] + off[0], p[1] + off[1], p[2] + off[2])
+
+    def mocap_frames(self) -> list:
+        """The mocap model's frames captured up to the mock's time, of the true body in the room frame."""
+        return self.mocap_model.step(self.mock.t_s, self.room_pos_ned_m(), self.mock.state.quat_wxyz)
 
     def _mocap_step(self, now: float) -> None:
         """Frames captured up to the mock's time, each sent at its send time (at once if due)."""
-        state = self.mock.state
         send = self.mocap_server.send
-        for frame in self.mocap_model.step(self.mock.t_s, state.pos_ned_m, state.quat_wxyz):
+        for frame in self.mocap_frames():
             delay = (frame.t_send_s - now) / self._rate
             if delay <= 0.0:
                 send(frame)

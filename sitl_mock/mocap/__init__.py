@@ -5,14 +5,15 @@ put it on the wire on 127.0.0.1.
 """
 
 from sitl_mock.mocap.model import (MOCAP_EVENT_KINDS, PROTOCOL_FRAMES, PROTOCOLS, MocapConfig, MocapFrame, MocapModel,
-                                   stream_frame)
+                                   group_captures, stream_frame)
 
 __all__ = ["MOCAP_EVENT_KINDS", "PROTOCOL_FRAMES", "PROTOCOLS", "MocapConfig", "MocapFrame", "MocapModel",
-           "stream_frame", "make_server"]
+           "group_captures", "stream_frame", "make_server", "server_address"]
 
 
-def make_server(protocol: str, config: MocapConfig, port: int = 0):
-    """A (not yet started) NatNetServer or QtmServer for ``protocol`` ('natnet' | 'qtm')."""
+def make_server(protocol: str, config, port: int = 0):
+    """A (not yet started) NatNetServer or QtmServer for ``protocol`` ('natnet' | 'qtm'); ``config``: a MocapConfig,
+    or a sequence of them, one per rigid body it streams."""
     if protocol == "natnet":
         from sitl_mock.mocap.natnet_server import NatNetServer
 
@@ -22,3 +23,8 @@ def make_server(protocol: str, config: MocapConfig, port: int = 0):
 
         return QtmServer(config, port)
     raise ValueError(f"mocap protocol {protocol!r}: choose one of {', '.join(PROTOCOLS)}")
+
+
+def server_address(server) -> str:
+    """"127.0.0.1:PORT" of a started mocap server ('' for None or one not started)."""
+    return f"127.0.0.1:{server.port}" if server is not None and server.port else ""

@@ -34,7 +34,7 @@ from nrd.core.config import ConfigError, bounded, check_ranges, one_of
 from nrd.core.frames import MOCAP_UP_AXES, mocap_from_ned, quat_mocap_from_ned_frd, quat_multiply_tuple
 
 __all__ = ["MocapConfig", "MocapFrame", "MocapModel", "MOCAP_EVENT_KINDS", "PROTOCOL_FRAMES", "PROTOCOLS",
-           "stream_frame"]
+           "group_captures", "stream_frame"]
 
 #: scenario event kinds the model applies
 MOCAP_EVENT_KINDS = ("mocap_dropout", "mocap_tracking_loss", "mocap_latency_spike")
@@ -193,6 +193,21 @@ class MocapModel:
         norm = math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
         return MocapFrame(k, t_c, t_send, cfg.body_id, cfg.body_name, pos,
                           (w / norm, qx / norm, qy / norm, qz / norm), True)
+
+
+def group_captures(per_body: Sequence[Sequence[MocapFrame]]) -> list[tuple[MocapFrame, ...]]:
+    """Several bodies' frames (each body's own :meth:`MocapModel.step` list, every model stepped to the same time on
+    the same capture grid) as one tuple per capture, in frame-number order, bodies in ``per_body`` order.  A body
+    whose model dropped that capture is absent from its tuple; a capture every model dropped gives none.  One
+    capture is one multi-body frame (Motive and QTM send every rigid body in one frame): it goes out when its last
+    body is due, ``max(t_send_s)``."""
+    if len(per_body) == 1:
+        return [(f,) for f in per_body[0]]
+    groups: dict[int, list[MocapFrame]] = {}
+    for frames in per_body:
+        for f in frames:
+            groups.setdefault(f.frame_number, []).append(f)
+    return [tuple(groups[k]) for k in sorted(groups)]
 
 
 def _quat_exp(hx: float, hy: float, hz: float) -> tuple[float, float, float, float]:

@@ -7,16 +7,16 @@ parser), little-endian.  Every packet: ``message id u16, payload size u16, paylo
   high-resolution clock frequency u64, data port u16, multicast u8 (0), multicast group u8[4].
 * ``NAT_REQUEST_MODELDEF`` (4) -> ``NAT_MODELDEF`` (5): dataset count i32, then per dataset type i32 (1 = rigid
   body) and the rigid-body description: name (NUL-terminated), id i32, parent id i32 (-1), offset float[3], marker
-  count i32 (0; 3.x puts marker positions and active labels here, names only from 4.0).
+  count i32 (0; 3.x puts marker positions and active labels here, names only from 4.0); one dataset per body.
 * ``NAT_REQUEST`` (2) -> ``NAT_RESPONSE`` (3) with an i32 0; ``NAT_KEEPALIVE`` (10) ignored; ``NAT_DISCONNECT`` (9)
   forgets the client; anything else -> ``NAT_UNRECOGNIZED_REQUEST`` (100).
-* ``NAT_FRAMEOFDATA`` (7), sent to the address each client's ``NAT_CONNECT`` came from: frame number i32; marker
-  sets i32 0; unlabeled markers i32 0; rigid bodies i32 1: id i32, position float[3] (m), orientation float[4]
-  (qx, qy, qz, qw: NatNet puts w LAST), mean marker error float (m), params i16 (bit 0: tracking valid; an
-  untracked body is sent with its last tracked pose and the bit cleared); skeletons i32 0 (2.1+); labeled markers
-  i32 0 (2.3+); force plates i32 0 (2.9+); devices i32 0 (2.11+); suffix: timecode u32, timecode sub u32,
-  timestamp double (s since start, 2.7+), camera mid-exposure, data received and transmit stamps u64 in ticks of
-  the high-resolution clock (3.0+), params i16 (0), end-of-data tag i32 (0).
+* ``NAT_FRAMEOFDATA`` (7), sent to the address each client's ``NAT_CONNECT`` came from: frame number i32; marker sets
+  i32 0; unlabeled markers i32 0; rigid bodies i32 n (every body captured), per body: id i32, position float[3] (m),
+  orientation float[4] (qx, qy, qz, qw: NatNet puts w LAST), mean marker error float (m), params i16 (bit 0: tracking
+  valid; an untracked body is sent with its last tracked pose and the bit cleared); skeletons i32 0 (2.1+); labeled
+  markers i32 0 (2.3+); force plates i32 0 (2.9+); devices i32 0 (2.11+); suffix: timecode u32, timecode sub u32,
+  timestamp double (s since start, 2.7+), camera mid-exposure, data received and transmit stamps u64 in ticks of the
+  high-resolution clock (3.0+), params i16 (0), end-of-data tag i32 (0).
 
 Stamps: mid-exposure = capture time, transmit = send time, data received = capture + 70 % of capture-to-send.
 """
@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import asyncio
 import struct
-from typing import Optional
+from typing import Optional, Sequence
 
 from sitl_mock.mocap.model import MocapConfig, MocapFrame
 
 __all__ = ["NatNetServer", "HOST", "NATNET_VERSION", "SERVER_VERSION", "pack_server_info", "pack_modeldef",
-           "pack_frame_of_data", "NAT_CONNECT", "NAT_SERVERINFO", "NAT_REQUEST", "NAT_RESPONSE",
+           "pack_modeldefs", "pack_frame_of_data", "pack_frame_of_bodies", "NAT_CONNECT", "NAT_SERVERINFO",
+           "NAT_REQUEST", "NAT_RESPONSE",
            "NAT_REQUEST_MODELDEF", "NAT_MODELDEF", "NAT_FRAMEOFDATA", "NAT_DISCONNECT", "NAT_KEEPALIVE",
            "NAT_UNRECOGNIZED_REQUEST"]
 
@@ -51,6 +52,8 @@ _RIGID_BODY = struct.Struct("<i3f4ffh")
 _SUFFIX = struct.Struct("<IIdQQQhi")
 _FRAME_HEAD = struct.Struct("<iiii")  # frame number, marker sets, unlabeled markers, rigid bodies
 _FRAME_TAIL_COUNTS = struct.Struct("<iiii")  # skeletons, labeled markers, force plates, devices
+#: the pose an untracked body is sent with before its first tracked frame
+_ORIGIN_POSE = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
 
 
 def _packet(message_id: int, payload: bytes) -> bytes:
@@ -67,27 +70,39 @@ def pack_server_info(clock_hz: int, data_port: int, app_name: str = "Motive") ->
 
 def pack_modeldef(body_name: str, body_id: int) -> bytes:
     """``NAT_MODELDEF`` with one rigid-body description (no markers, no parent)."""
-    payload = (struct.pack("<ii", 1, 1) + body_name.encode("utf-8") + b"\0"
-               + struct.pack("<ii3fi", int(body_id), -1, 0.0, 0.0, 0.0, 0))
-    return _packet(NAT_MODELDEF, payload)
+    return pack_modeldefs(((body_name, body_id),))
+
+
+def pack_modeldefs(bodies: Sequence[tuple[str, int]]) -> bytes:
+    """``NAT_MODELDEF`` with one rigid-body description per ``(name, id)`` (no markers, no parent)."""
+    parts = [struct.pack("<i", len(bodies))]
+    for name, body_id in bodies:
+        parts.append(struct.pack("<i", 1) + name.encode("utf-8") + b"\0"
+                     + struct.pack("<ii3fi", int(body_id), -1, 0.0, 0.0, 0.0, 0))
+    return _packet(NAT_MODELDEF, b"".join(parts))
 
 
 def pack_frame_of_data(frame: MocapFrame, pos, quat_wxyz, mean_error_m: float, clock_hz: int) -> bytes:
     """``NAT_FRAMEOFDATA`` for one rigid body at ``pos``/``quat_wxyz`` (the pose to send: the frame's, or the last
     tracked one when ``frame.tracking_valid`` is False)."""
-    w, x, y, z = quat_wxyz
-    params = 0x01 if frame.tracking_valid else 0x00
-    t_c, t_s = frame.t_capture_s, frame.t_send_s
+    return pack_frame_of_bodies(frame.frame_number, frame.t_capture_s, frame.t_send_s,
+                                ((frame.body_id, pos, quat_wxyz, mean_error_m, frame.tracking_valid),), clock_hz)
+
+
+def pack_frame_of_bodies(frame_number: int, t_capture_s: float, t_send_s: float, bodies, clock_hz: int) -> bytes:
+    """``NAT_FRAMEOFDATA`` of one capture with every rigid body of ``bodies``: ``(id, pos, quat_wxyz, mean error m,
+    tracking valid)`` each, in that order (Motive sends all its rigid bodies in one frame)."""
+    t_c, t_s = t_capture_s, t_send_s
     mid = round(t_c * clock_hz)
     received = round((t_c + DATA_RECEIVED_FRACTION * (t_s - t_c)) * clock_hz)
     transmit = round(t_s * clock_hz)
-    payload = b"".join((
-        _FRAME_HEAD.pack(frame.frame_number, 0, 0, 1),
-        _RIGID_BODY.pack(frame.body_id, pos[0], pos[1], pos[2], x, y, z, w, mean_error_m, params),
-        _FRAME_TAIL_COUNTS.pack(0, 0, 0, 0),
-        _SUFFIX.pack(0, 0, t_c, mid, received, transmit, 0, 0),
-    ))
-    return _packet(NAT_FRAMEOFDATA, payload)
+    parts = [_FRAME_HEAD.pack(frame_number, 0, 0, len(bodies))]
+    for body_id, pos, (w, x, y, z), mean_error_m, valid in bodies:
+        parts.append(_RIGID_BODY.pack(body_id, pos[0], pos[1], pos[2], x, y, z, w, mean_error_m,
+                                      0x01 if valid else 0x00))
+    parts.append(_FRAME_TAIL_COUNTS.pack(0, 0, 0, 0))
+    parts.append(_SUFFIX.pack(0, 0, t_c, mid, received, transmit, 0, 0))
+    return _packet(NAT_FRAMEOFDATA, b"".join(parts))
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -99,14 +114,18 @@ class _Protocol(asyncio.DatagramProtocol):
 
 
 class NatNetServer:
-    """``await start()``; ``send(frame)`` for each frame due; ``close()``.  ``port``: the command port bound."""
+    """``await start()``; ``send(frame)`` for each frame due (``send_group(frames)``: the bodies of one capture);
+    ``close()``.  ``port``: the command port bound.  ``config``: one MocapConfig, or one per rigid body (its
+    ``body_name`` / ``body_id``; the first's ``clock_hz``)."""
 
-    def __init__(self, config: MocapConfig, port: int = 0):
-        self.config = config
+    def __init__(self, config: MocapConfig | Sequence[MocapConfig], port: int = 0):
+        self.configs = (config,) if isinstance(config, MocapConfig) else tuple(config)
+        self.config = self.configs[0]
+        self._error_by_id = {c.body_id: c.pos_noise_std_m for c in self.configs}
         self.requested_port = int(port)
         self.clients: list[tuple[str, int]] = []
         self.transport: Optional[asyncio.DatagramTransport] = None
-        self._last_pose = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))
+        self._last_pose: dict[int, tuple] = {}  # body id -> its last tracked (pos, quat_wxyz)
         self.frames_sent = 0
 
     @property
@@ -132,7 +151,7 @@ class NatNetServer:
                 self.clients.append(addr)
             self._reply(pack_server_info(cfg.clock_hz, self.port), addr)
         elif message_id == NAT_REQUEST_MODELDEF:
-            self._reply(pack_modeldef(cfg.body_name, cfg.body_id), addr)
+            self._reply(pack_modeldefs([(c.body_name, c.body_id) for c in self.configs]), addr)
         elif message_id == NAT_REQUEST:
             self._reply(_packet(NAT_RESPONSE, struct.pack("<i", 0)), addr)
         elif message_id == NAT_DISCONNECT:
@@ -143,14 +162,25 @@ class NatNetServer:
 
     def send(self, frame: MocapFrame) -> None:
         """Send ``frame`` to every connected client (nothing before the first NAT_CONNECT)."""
-        if frame.tracking_valid:
-            self._last_pose = (frame.pos, frame.quat_wxyz)
-            error = self.config.pos_noise_std_m
-        else:
-            error = 0.0
-        if self.transport is None or not self.clients:
+        self.send_group((frame,))
+
+    def send_group(self, frames: Sequence[MocapFrame]) -> None:
+        """One NAT_FRAMEOFDATA with the bodies of ``frames`` (one capture: the first's frame number and capture
+        time, the latest send time); a body not in ``frames`` (not captured) is not in it."""
+        bodies = []
+        for f in frames:
+            if f.tracking_valid:
+                self._last_pose[f.body_id] = (f.pos, f.quat_wxyz)
+                error = self._error_by_id.get(f.body_id, self.config.pos_noise_std_m)
+            else:
+                error = 0.0
+            pos, quat = self._last_pose.get(f.body_id, _ORIGIN_POSE)
+            bodies.append((f.body_id, pos, quat, error, f.tracking_valid))
+        if self.transport is None or not self.clients or not frames:
             return
-        data = pack_frame_of_data(frame, *self._last_pose, error, self.config.clock_hz)
+        first = frames[0]
+        data = pack_frame_of_bodies(first.frame_number, first.t_capture_s, max(f.t_send_s for f in frames), bodies,
+                                    self.config.clock_hz)
         for addr in self.clients:
             self.transport.sendto(data, addr)
         self.frames_sent += 1

@@ -13,9 +13,11 @@ Command (1) and XML (2) bodies are NUL-terminated text, an Event (6) body is one
   anything else -> Error "Parse error".
 * Data (3): timestamp i64 (us, QTM's clock: capture time since start + :data:`TIMESTAMP_OFFSET_US`), frame number
   u32, component count u32; per component: size u32 (its 8-byte header included), type u32 (5 = 6D, 11 = 6DRes),
-  body count i32, 2D drop rate u16, 2D out-of-sync rate u16, per body: position float[3] in MILLIMETRES, rotation
-  matrix float[9] column by column (``r11 r21 r31 r12 ...``), 6DRes: + residual float (mm).  An untracked body is
-  all NaN.  The body's index in The_6D is its id (the config's ``body_id`` is NatNet's only).
+  body count i32 (every body of The_6D, in its order), 2D drop rate u16, 2D out-of-sync rate u16, per body:
+  position float[3] in MILLIMETRES, rotation matrix float[9] column by column (``r11 r21 r31 r12 ...``), 6DRes:
+  + residual float (mm).  An untracked body is
+  all NaN (so is a body not captured in a multi-body frame).  The body's index in The_6D is its id for the client
+  (the config's ``body_id`` only maps a frame to its body here).
 """
 
 from __future__ import annotations
@@ -23,14 +25,15 @@ from __future__ import annotations
 import asyncio
 import math
 import struct
-from typing import Optional
+from typing import Optional, Sequence
 from xml.sax.saxutils import escape
 
 from nrd.core.frames import rotmat_rows_from_quat
 
 from sitl_mock.mocap.model import MocapConfig, MocapFrame
 
-__all__ = ["QtmServer", "HOST", "RT_VERSION", "TIMESTAMP_OFFSET_US", "pack_packet", "pack_data", "parameters_xml",
+__all__ = ["QtmServer", "HOST", "RT_VERSION", "TIMESTAMP_OFFSET_US", "pack_packet", "pack_data", "pack_data_bodies",
+           "parameters_xml",
            "rotmat_colmajor_from_quat", "PACKET_ERROR", "PACKET_COMMAND", "PACKET_XML", "PACKET_DATA",
            "PACKET_NO_MORE_DATA", "PACKET_EVENT", "COMPONENT_6D", "COMPONENT_6D_RES", "EVENT_CONNECTED"]
 
@@ -68,21 +71,38 @@ def rotmat_colmajor_from_quat(quat_wxyz) -> tuple[float, ...]:
 
 def pack_data(frame: MocapFrame, components: tuple[int, ...], residual_mm: float) -> bytes:
     """A Data packet with ``components`` (6D / 6DRes) of one body."""
-    if frame.tracking_valid:
-        values = tuple(1000.0 * v for v in frame.pos) + rotmat_colmajor_from_quat(frame.quat_wxyz)
-    else:
-        values, residual_mm = _NAN12, math.nan
+    return pack_data_bodies((frame,), components, (residual_mm,))
+
+
+def pack_data_bodies(frames: Sequence[Optional[MocapFrame]], components: tuple[int, ...],
+                     residuals_mm: Sequence[float]) -> bytes:
+    """A Data packet with ``components`` of every body of one capture, in The_6D order: ``frames[i]`` is body i's
+    frame (None: not captured, sent untracked, all NaN, as QTM sends a body it does not see); the stamp and frame
+    number are the first captured one's."""
+    rows = []
+    for f, res in zip(frames, residuals_mm):
+        if f is not None and f.tracking_valid:
+            rows.append((tuple(1000.0 * v for v in f.pos) + rotmat_colmajor_from_quat(f.quat_wxyz), res))
+        else:
+            rows.append((_NAN12, math.nan))
     parts = []
     for c in components:
-        body = _BODY_RES.pack(*values, residual_mm) if c == COMPONENT_6D_RES else _BODY.pack(*values)
-        parts.append(_COMPONENT_HEAD.pack(_COMPONENT_HEAD.size + len(body), c, 1, 0, 0) + body)
-    stamp_us = round(frame.t_capture_s * 1e6) + TIMESTAMP_OFFSET_US
-    return pack_packet(PACKET_DATA, _DATA_HEAD.pack(stamp_us, frame.frame_number & 0xFFFFFFFF, len(parts))
+        if c == COMPONENT_6D_RES:
+            body = b"".join(_BODY_RES.pack(*values, res) for values, res in rows)
+        else:
+            body = b"".join(_BODY.pack(*values) for values, _res in rows)
+        parts.append(_COMPONENT_HEAD.pack(_COMPONENT_HEAD.size + len(body), c, len(rows), 0, 0) + body)
+    first = next(f for f in frames if f is not None)
+    stamp_us = round(first.t_capture_s * 1e6) + TIMESTAMP_OFFSET_US
+    return pack_packet(PACKET_DATA, _DATA_HEAD.pack(stamp_us, first.frame_number & 0xFFFFFFFF, len(parts))
                        + b"".join(parts))
 
 
-def parameters_xml(config: MocapConfig, sections) -> str:
-    """``<QTM_Parameters_Ver_1.25>`` with the requested sections ('general', '6d', '3d'; 'all': every one)."""
+def parameters_xml(config: MocapConfig | Sequence[MocapConfig], sections) -> str:
+    """``<QTM_Parameters_Ver_1.25>`` with the requested sections ('general', '6d', '3d'; 'all': every one); one
+    ``<Body>`` per config (the first's rate)."""
+    configs = (config,) if isinstance(config, MocapConfig) else tuple(config)
+    config = configs[0]
     want = {s.lower() for s in sections}
     if "all" in want:
         want = {"general", "3d", "6d"}
@@ -95,11 +115,13 @@ def parameters_xml(config: MocapConfig, sections) -> str:
     if "3d" in want:
         out.append("<The_3D><AxisUpwards>+Z</AxisUpwards><Labels>0</Labels></The_3D>")
     if "6d" in want:
-        out.append(f"<The_6D><Bodies>1</Bodies><Body><Name>{escape(config.body_name)}</Name><Enabled>true</Enabled>"
-                   '<Color R="255" G="0" B="0"/><MaximumResidual>10</MaximumResidual>'
-                   "<MinimumMarkersInBody>3</MinimumMarkersInBody><BoneLengthTolerance>5</BoneLengthTolerance>"
-                   '<Filter Preset="No filter"/></Body>'
-                   "<Euler><First>X</First><Second>Y</Second><Third>Z</Third></Euler></The_6D>")
+        out.append(f"<The_6D><Bodies>{len(configs)}</Bodies>")
+        for c in configs:
+            out.append(f"<Body><Name>{escape(c.body_name)}</Name><Enabled>true</Enabled>"
+                       '<Color R="255" G="0" B="0"/><MaximumResidual>10</MaximumResidual>'
+                       "<MinimumMarkersInBody>3</MinimumMarkersInBody><BoneLengthTolerance>5</BoneLengthTolerance>"
+                       '<Filter Preset="No filter"/></Body>')
+        out.append("<Euler><First>X</First><Second>Y</Second><Third>Z</Third></Euler></The_6D>")
     out.append(f"</QTM_Parameters_Ver_{RT_VERSION[0]}.{RT_VERSION[1]}>")
     return "".join(out)
 
@@ -158,15 +180,15 @@ class _Client(asyncio.Protocol):
         elif verb == "getstate" and not args:
             reply = pack_packet(PACKET_EVENT, bytes([EVENT_CONNECTED]))
         elif verb == "getparameters" and args and set(args) <= {"all", "general", "3d", "6d"}:
-            reply = _text(PACKET_XML, parameters_xml(self.server.config, args))
+            reply = _text(PACKET_XML, parameters_xml(self.server.configs, args))
         elif verb == "streamframes" and args == ["stop"]:
             self.components = None
         elif verb == "streamframes" and self._stream(args):
             pass
         elif verb == "getcurrentframe" and args and set(args) <= set(COMPONENTS):
-            last = self.server.last_frame
+            last = self.server.last_group
             reply = (pack_packet(PACKET_NO_MORE_DATA, b"") if last is None else
-                     pack_data(last, tuple(COMPONENTS[a] for a in args), self.server.residual_mm))
+                     pack_data_bodies(last, tuple(COMPONENTS[a] for a in args), self.server.residuals_mm))
         else:
             reply = _text(PACKET_ERROR, "Parse error")
         if reply is not None:
@@ -197,24 +219,34 @@ class _Client(asyncio.Protocol):
         self.divisor, self._count = divisor, 0
         return True
 
-    def send(self, frame: MocapFrame, residual_mm: float) -> None:
+    def send(self, frames: Sequence[Optional[MocapFrame]], residuals_mm: Sequence[float]) -> None:
         if self.components is None:
             return
         self._count += 1
         if (self._count - 1) % self.divisor == 0:
-            self._write(pack_data(frame, self.components, residual_mm))
+            self._write(pack_data_bodies(frames, self.components, residuals_mm))
 
 
 class QtmServer:
-    """``await start()``; ``send(frame)`` for each frame due; ``close()``.  ``port``: the TCP port bound."""
+    """``await start()``; ``send(frame)`` for each frame due (``send_group(frames)``: the bodies of one capture);
+    ``close()``.  ``port``: the TCP port bound.  ``config``: one MocapConfig, or one per 6DOF body (The_6D order;
+    the first's rate)."""
 
-    def __init__(self, config: MocapConfig, port: int = 0):
-        self.config = config
+    def __init__(self, config: MocapConfig | Sequence[MocapConfig], port: int = 0):
+        self.configs = (config,) if isinstance(config, MocapConfig) else tuple(config)
+        self.config = self.configs[0]
+        self._index_by_id = {c.body_id: i for i, c in enumerate(self.configs)}
         self.requested_port = int(port)
         self.clients: list[_Client] = []
-        self.last_frame: Optional[MocapFrame] = None
-        self.residual_mm = 1000.0 * config.pos_noise_std_m
+        self.last_group: Optional[tuple] = None  # the last capture's frames, one per body (None: not captured)
+        self.residuals_mm = tuple(1000.0 * c.pos_noise_std_m for c in self.configs)
+        self.residual_mm = self.residuals_mm[0]
         self._server: Optional[asyncio.AbstractServer] = None
+
+    @property
+    def last_frame(self) -> Optional[MocapFrame]:
+        """The first body's frame of the last capture sent."""
+        return None if self.last_group is None else self.last_group[0]
 
     @property
     def port(self) -> int:
@@ -226,9 +258,22 @@ class QtmServer:
 
     def send(self, frame: MocapFrame) -> None:
         """Stream ``frame`` to every client that asked for frames."""
-        self.last_frame = frame
+        self.send_group((frame,))
+
+    def send_group(self, frames: Sequence[MocapFrame]) -> None:
+        """Stream one capture: ``frames`` of some bodies (by ``body_id``); a body without one is sent all NaN."""
+        if not frames:
+            return
+        if len(self.configs) == 1:
+            group = (frames[0],)
+        else:
+            slots: list = [None] * len(self.configs)
+            for f in frames:
+                slots[self._index_by_id[f.body_id]] = f
+            group = tuple(slots)
+        self.last_group = group
         for client in list(self.clients):
-            client.send(frame, self.residual_mm)
+            client.send(group, self.residuals_mm)
 
     def close(self) -> None:
         for client in list(self.clients):
