@@ -197,16 +197,19 @@ class MissionReference:
         self.version += 1
 
     def brake_from(self, t: float, decel_mps2: float) -> float:
-        """From ``t`` on, brake from the reference's state at ``t`` (p0, v0, a0) to rest at p0 + v0 T / 2 (a quintic:
-        the velocity v0 (1 - 10 s^3 + 15 s^4 - 6 s^5) for a0 = 0, peak deceleration 1.875 |v0| / T), with
-        T = max(0.5 s, 1.875 |v0| / ``decel_mps2``), then hold there (a RETURN that ends 0.5 s after the stop, then
-        the landing).  Returns T.  The stop runs along the velocity, so vehicles flying one formation stop in step."""
-        now = self.sample(t)
-        v0 = np.asarray(now.vel_ned_mps, dtype=float)
-        duration = max(BRAKE_MIN_S, 1.875 * float(np.linalg.norm(v0)) / float(decel_mps2))
-        stop = np.asarray(now.pos_ned_m, dtype=float) + v0 * (0.5 * duration)
-        self.back = QuinticTransition(now, stop, now.yaw_rad + 0.5 * now.yaw_rate_radps * duration, duration,
-                                      name="brake")
+        """From ``t`` on, slow to rest along the reference's own path (the segment flown at ``t``: take-off,
+        trajectory or return) over T = max(0.5 s, 2.1875 |v0| / ``decel_mps2``) (:class:`RampOut`: its warp's
+        peak deceleration along the path is 140/64 |v0| / T), covering |v0| T / 2, then hold there (a RETURN that
+        ends 0.5 s after the stop, then the landing).  Returns T.  Along the path: vehicles flying one formation
+        stop in step and on their own lanes (a straight stop along the velocity cuts a curve towards the
+        neighbours).  Held or settling (at rest): the shortest stop, where it is."""
+        seg, local = self._segment_at(t)
+        v0 = float(np.linalg.norm(seg.sample(local).vel_ned_mps)) if seg is not None else 0.0
+        duration = max(BRAKE_MIN_S, 140.0 / 64.0 * v0 / float(decel_mps2))
+        if seg is None:
+            now = self.sample(t)
+            seg, local = QuinticTransition(now, now.pos_ned_m, now.yaw_rad, BRAKE_MIN_S, name="brake"), 0.0
+        self.back = RampOut(seg, local, duration, name="brake")
         self._hold, self._hold_from, self._hold_output = None, math.inf, self._settle_output
         self.t_settle = min(self.t_settle, t)
         self.t_track = min(self.t_track, t)
@@ -214,6 +217,18 @@ class MissionReference:
         self.t_end = t + duration + BRAKE_MIN_S
         self.version += 1
         return duration
+
+    def _segment_at(self, t: float):
+        """(the trajectory flown at ``t``, its own time there), or (None, 0) at rest (held, settling)."""
+        if t >= self._hold_from:
+            return None, 0.0
+        if t < self.t_settle:
+            return self.takeoff, max(0.0, t - self.t_takeoff)
+        if t < self.t_track:
+            return None, 0.0
+        if t < self.t_return:
+            return self.traj, t - self.t_track
+        return self.back, t - self.t_return
 
     def return_from(self, t: float, duration_s: float) -> None:
         """From ``t`` on, fly back to the start (battery low) from the reference's state at t, then hold there."""
