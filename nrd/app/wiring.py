@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 from nrd.app.mock_sched import batch_preexec
 from nrd.link.codec import MavCodec
@@ -217,18 +217,25 @@ class EmbeddedMock:
     error line, instead of a wait for a HEARTBEAT that never comes.
     """
 
-    def __init__(self, vehicle: str, scenario: Optional[str], port: int, duration_s: float, log_path: Path,
+    def __init__(self, vehicle: str, scenario: Optional[str], port, duration_s: float, log_path: Path,
                  signing_key_file: Optional[str] = None, mocap: Optional[str] = None,
-                 truth_log: Optional[Path] = None, preexec: Optional[Callable[[], None]] = None,
-                 system_id: int = 1):
-        cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle, "--remote", f"127.0.0.1:{port}",
-               "--local-port", "0", "--duration", f"{duration_s:.0f}"]
+                 truth_log=None, preexec: Optional[Callable[[], None]] = None,
+                 system_id: int = 1, extra_args: Sequence[str] = ()):
+        """``port`` (and ``truth_log``): one, or one per vehicle of a fleet in one mock (sitl_mock's
+        ``--remote P1,P2,...``: vehicle i is system ``system_id + i``); ``extra_args``: more sitl_mock options
+        (a fleet's ``--start-ned``, ``--vehicle-scenario``, ``--mocap-bodies``)."""
+        ports = [port] if isinstance(port, int) else list(port)
+        cmd = [sys.executable, "-m", "sitl_mock", "--vehicle", vehicle,
+               "--remote", ",".join(f"127.0.0.1:{p}" for p in ports), "--local-port", "0",
+               "--duration", f"{duration_s:.0f}"]
         if system_id != 1:  # a fleet's vehicle: its own MAVLink system id (nrd.fleet)
             cmd += ["--system-id", str(int(system_id))]
         if mocap:  # a motion-capture stream of its true pose (NatNet / QTM) on an ephemeral port of 127.0.0.1
             cmd += ["--mocap", mocap, "--mocap-port", "0"]
         if truth_log is not None:
-            cmd += ["--truth-log", str(truth_log)]
+            logs = [truth_log] if isinstance(truth_log, (str, Path)) else list(truth_log)
+            cmd += ["--truth-log", ",".join(str(p) for p in logs)]
+        cmd += [str(a) for a in extra_args]
         if signing_key_file:  # the mock signs with the same key, as a PX4 set up with SETUP_SIGNING would
             cmd += ["--signing-key-file", signing_key_file]
         if scenario:

@@ -27,7 +27,9 @@ Per vehicle::
     connect:            its link (pymavlink connection string); none: its own built-in sitl_mock
     target_system:      its autopilot's MAVLink system id (PX4 SITL instance N: N + 1)
     signing_key_file:   its MAVLink 2 signing key (none: the config's)
-    origin_room_ned_m:  where its local NED origin (PX4's EKF origin, where it powered up) sits in the room
+    origin_room_ned_m:  where its local NED origin (PX4's EKF origin, where it powered up) sits in the room;
+                        flying on motion capture PX4 fuses the room frame itself: leave it at [0, 0, 0]
+    ground_room_ned_m:  where it stands before take-off (none: its origin); a mocap fleet's vehicles set it
     offset_room_ned_m, phase, time_shift_s, rotation_deg: its place in the formation (nrd.trajectories.placed)
     trajectory:         its own trajectory instead of the formation's (same room frame, placed the same way)
     vehicle, scenario:  its built-in sitl_mock's vehicle model and scenario (faults on one vehicle)
@@ -40,6 +42,7 @@ Errors are :class:`nrd.core.config.ConfigError` naming the fleet file and the ke
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +70,9 @@ class FleetVehicle:
     target_system: int = bounded(1, 1, 255, doc="the autopilot's MAVLink system id")
     signing_key_file: Optional[str] = None
     origin_room_ned_m: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -100.0, 100.0, unit="m")
+    ground_room_ned_m: Optional[tuple[float, float, float]] = bounded(None, -100.0, 100.0, unit="m",
+                                                                      doc="where it stands before take-off; none: "
+                                                                          "its origin (PX4 powered up there)")
     offset_room_ned_m: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -100.0, 100.0, unit="m")
     phase: float = bounded(0.0, -1.0, 1.0, doc="fraction of the formation's period added to its time")
     time_shift_s: float = bounded(0.0, -3600.0, 3600.0, unit="s")
@@ -144,6 +150,16 @@ class LoadedVehicle:
     def name(self) -> str:
         return self.spec.name
 
+    @property
+    def ground_room_ned_m(self) -> tuple:
+        """Where it stands before take-off, room frame (its origin unless the file says)."""
+        g = self.spec.ground_room_ned_m
+        return tuple(g) if g is not None else tuple(self.spec.origin_room_ned_m)
+
+    @property
+    def ground_local_ned_m(self) -> tuple:
+        return tuple(g - o for g, o in zip(self.ground_room_ned_m, self.spec.origin_room_ned_m))
+
 
 @dataclass(frozen=True)
 class Fleet:
@@ -214,13 +230,21 @@ def _check_controller(name: str, key: str, source: str) -> str:
     return name
 
 
-def load_fleet(path) -> Fleet:
+def load_fleet(path, *, links: Optional[dict] = None) -> Fleet:
     """The fleet file ``path`` (a path, or the name of a shipped one in configs/fleets) validated, every vehicle's
-    config loaded with its overrides; :class:`ConfigError` naming the file and the key otherwise."""
+    config loaded with its overrides; :class:`ConfigError` naming the file and the key otherwise.  ``links``
+    {vehicle name: (connect, target_system)} replaces those vehicles' links (a bench's PX4 SITL instances)."""
     p = Path(path)
     if not p.exists() and (FLEETS_DIR / f"{path}.yaml").is_file():
         p = FLEETS_DIR / f"{path}.yaml"
     spec = load_yaml(p, FleetSpec)
+    if links:
+        unknown = sorted(set(links) - {v.name for v in spec.vehicles})
+        if unknown:
+            raise ConfigError(str(p), "vehicles", f"no vehicle named {', '.join(unknown)}")
+        spec = dataclasses.replace(spec, vehicles=tuple(
+            dataclasses.replace(v, connect=links[v.name][0], target_system=int(links[v.name][1]))
+            if v.name in links else v for v in spec.vehicles))
     source = str(p)
     _check_controller(spec.controller, "controller", source)
     loaded = []

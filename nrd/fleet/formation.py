@@ -41,10 +41,10 @@ def fleet_duration_s(fleet, duration_s: Optional[float] = None) -> float:
 
 def planned_vehicles(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
     """One :class:`PlannedVehicle` per vehicle: its mission reference from its ground point (``grounds_local``
-    {name: local NED}, default the local origin) with take-off at t = 0."""
+    {name: local NED}, default the fleet file's ground point) with take-off at t = 0."""
     out = []
     for v in fleet.vehicles:
-        ground = (grounds_local or {}).get(v.name, (0.0, 0.0, 0.0))
+        ground = (grounds_local or {}).get(v.name, v.ground_local_ned_m)
         ref = MissionReference(vehicle_trajectory(fleet, v), 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
         out.append(PlannedVehicle(v.name, ref, tuple(v.spec.origin_room_ned_m)))
     return out

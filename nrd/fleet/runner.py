@@ -55,6 +55,7 @@ class _Vehicle:
         self.truth = TruthTracker()
         self.summary: Optional[dict] = None
         self.mock = self.bench = self.transport = None
+        self.mocap_parts = None
 
 
 def _prepare(fleet, duration_s: Optional[float]):
@@ -164,6 +165,7 @@ def _close(vehicles) -> None:
             v.mock.stop()
 
 
+
 async def _fly_all(clock, vehicles) -> None:
     """Every daemon to its summary; a daemon that raises does not stop the others (its vehicle: no summary)."""
     async def one(v: _Vehicle):
@@ -188,6 +190,11 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
     from sitl_mock.scenarios import load_scenarios
     from sitl_mock.sim import SitlMock
 
+    mocap = [v.name for v in fleet.vehicles if v.cfg.pose.mocap]
+    if mocap:
+        raise ValueError(f"fleet {fleet.spec.name}: nrd fleet sim flies on PX4's pose; {', '.join(mocap)} fly on "
+                         "motion capture: fly it in real time with nrd fleet fly (one built-in sitl_mock streams "
+                         "every body), or give those vehicles pose.source px4")
     dur, plan, vehicles = _prepare(fleet, duration_s)
     clock = SharedSimClock(0.0)
     run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
@@ -236,11 +243,70 @@ def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, o
     return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress))
 
 
+def _one_mock_for_all(vehicles) -> Optional[str]:
+    """Why the vehicles cannot share one sitl_mock process (sitl_mock's fleet mode: one vehicle model, consecutive
+    system ids, one signing key, every ground on the floor, one pose source), or None when they can."""
+    if any(v.cfg.link.connect is not None for v in vehicles):
+        return "a vehicle has its own link"
+    first = vehicles[0]
+    if len({v.cfg.sim.vehicle for v in vehicles}) > 1:
+        return "the vehicles' sim.vehicle models differ"
+    if [v.loaded.spec.target_system for v in vehicles] != list(range(first.loaded.spec.target_system,
+                                                                      first.loaded.spec.target_system + len(vehicles))):
+        return "the target systems are not consecutive"
+    if len({v.cfg.link.signing_key_file for v in vehicles}) > 1:
+        return "the vehicles' signing keys differ"
+    if len({v.cfg.pose.source for v in vehicles}) > 1 or any(v.cfg.pose.address for v in vehicles):
+        return "the vehicles' pose sources differ"
+    if any(abs(v.loaded.ground_room_ned_m[2]) > 1e-9 for v in vehicles):
+        return "a ground point is off the floor (z != 0)"
+    return None
+
+
+def _shared_mock(vehicles, run_dir: Path, lifetime_s: float) -> EmbeddedMock:
+    """One sitl_mock process flying every vehicle (module docstring); on motion capture it is the mocap system too,
+    one server streaming every body (``pose.body`` of each vehicle), each vehicle starting at its ground point in
+    the room (PX4 fuses the room frame); on PX4's pose each flies its own world from its local origin."""
+    first = vehicles[0]
+    mocap = first.cfg.pose.source if first.cfg.pose.mocap else None
+    extra = []
+    for i, v in enumerate(vehicles):
+        if v.cfg.sim.scenario:
+            extra += ["--vehicle-scenario", f"{i}:{v.cfg.sim.scenario}"]
+    if mocap:
+        extra += ["--start-ned", ";".join(",".join(f"{c:g}" for c in v.loaded.ground_room_ned_m) for v in vehicles),
+                  "--mocap-bodies", ",".join(v.cfg.pose.body for v in vehicles)]
+    mock = EmbeddedMock(first.cfg.sim.vehicle, None, [v.transport.local_address[1] for v in vehicles], lifetime_s,
+                        run_dir / "sitl_mock.log", first.cfg.link.signing_key_file, mocap=mocap,
+                        truth_log=[run_dir / v.name / "truth.csv" for v in vehicles],
+                        system_id=first.loaded.spec.target_system, extra_args=extra)
+    mock.mocap = mocap
+    return mock
+
+
+async def _start_mocap(v: _Vehicle, clock, address) -> None:
+    """The vehicle's motion-capture source (its body from the shared stream), attached and started."""
+    from nrd.app.mocap import build_mocap
+
+    d = v.daemon
+    parts = build_mocap(v.cfg, clock, v.state, v.session, lambda t, kind, **f: d._event(t, kind, **f),
+                        address=address)
+    d.mocap_source, d.vision_relay = parts.source, parts.relay
+    v.mocap_parts = parts
+    await parts.source.start()
+
+
 async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
     dur, plan, vehicles = _prepare(fleet, duration_s)
     for v in vehicles:
         if v.cfg.link.connect is None:
             check_embedded_mock_inputs(v.cfg)
+    shared_ok = _one_mock_for_all(vehicles)  # None: one sitl_mock process flies them all
+    if shared_ok is not None and any(v.cfg.pose.mocap and v.cfg.link.connect is None and not v.cfg.pose.address
+                                     for v in vehicles):
+        raise ValueError(f"fleet {fleet.spec.name}: its vehicles fly on the built-in motion capture, which needs one "
+                         f"sitl_mock for all of them, but {shared_ok}; give them one vehicle model, consecutive "
+                         "target_system ids and grounds on the floor, or a real mocap system (pose.address)")
     clock = WallClock()
     run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
     loop = asyncio.get_running_loop()
@@ -257,7 +323,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
                                                              attempt=ev.attempt) if v.daemon is not None else None)
             await v.transport.open()
             _daemon(v, clock, run_dir, dur, on_progress, background=True)
-            if v.cfg.link.connect is None:
+            if v.cfg.link.connect is None and shared_ok is not None:
                 v.mock = EmbeddedMock(v.cfg.sim.vehicle, v.cfg.sim.scenario, v.transport.local_address[1], dur + 180.0,
                                       run_dir / v.name / "sitl_mock.log", v.cfg.link.signing_key_file,
                                       truth_log=run_dir / v.name / "truth.csv",
@@ -266,6 +332,15 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
                 "vehicle": v.cfg.sim.vehicle if v.mock is not None else v.cfg.vehicle.name, "mode": "fleet-fly",
                 "fleet": fleet.spec.name, "warnings": v.warnings,
                 "connect": v.cfg.link.connect or f"embedded sitl_mock -> udpin:127.0.0.1:{v.transport.local_address[1]}"}
+        if shared_ok is None:
+            shared = _shared_mock(vehicles, run_dir, dur + 180.0)
+            for v in vehicles:
+                v.mock = shared
+                v.daemon.summary_extra["connect"] += f" (one sitl_mock for the fleet, system {v.loaded.spec.target_system})"
+        mocap = [v for v in vehicles if v.cfg.pose.mocap]
+        for v in mocap:
+            address = v.cfg.pose.address or (await v.mock.mocap_address() if v.mock is not None else None)
+            await _start_mocap(v, clock, address)
         coord = _coordinator(fleet, vehicles, dur)
         escalations = [SignalEscalation(v.daemon) for v in vehicles]
 
@@ -284,9 +359,11 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
             for w in watches:
                 w.cancel()
         for v in vehicles:
-            v.summary["transport"] = dict(vars(v.transport.counters)) if hasattr(v.transport, "counters") else {}
             if v.mock is not None:
                 v.mock.stop()
+        for v in vehicles:
+            v.summary["transport"] = dict(vars(v.transport.counters)) if hasattr(v.transport, "counters") else {}
+            if v.mock is not None:
                 v.summary.update(read_truth_log(run_dir / v.name / "truth.csv", v.truth).summary())
                 if v.mock.failure is not None:
                     v.summary["embedded_mock"] = v.mock.failure
@@ -295,6 +372,10 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             with contextlib.suppress(Exception):
                 loop.remove_signal_handler(sig)
+        for v in vehicles:
+            if v.mocap_parts is not None:
+                with contextlib.suppress(Exception):
+                    await v.mocap_parts.source.stop()
         _close(vehicles)
     summary = fleet_summary(fleet, "fly", dur, plan, coord, vehicles, time.monotonic() - wall0)
     summary["run_dir"] = str(run_dir)
