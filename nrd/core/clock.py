@@ -161,6 +161,7 @@ class SharedSimClock:
         self.participants = 0
         self._sleepers: list = []  # heap of (deadline, sequence, future)
         self._seq = 0
+        self._advance_pending = False
 
     def now(self) -> float:
         return self._t
@@ -170,7 +171,14 @@ class SharedSimClock:
 
     def leave(self) -> None:
         self.participants -= 1
-        self._advance()
+        self._schedule_advance()
+
+    def _schedule_advance(self) -> None:
+        """:meth:`_advance` once the running task has yielded: the sleepers it wakes then run in the order they went
+        to sleep (the last one to sleep does not run first)."""
+        if not self._advance_pending:
+            self._advance_pending = True
+            asyncio.get_running_loop().call_soon(self._advance)
 
     async def sleep_until(self, t: float, wake: Optional[asyncio.Event] = None) -> None:
         while True:
@@ -186,7 +194,7 @@ class SharedSimClock:
             fut = asyncio.get_running_loop().create_future()
             self._seq += 1
             heapq.heappush(self._sleepers, (target, self._seq, fut))
-            self._advance()
+            self._schedule_advance()
             await fut
             if wake is None or self._t >= t:
                 if wake is not None:
@@ -195,7 +203,11 @@ class SharedSimClock:
 
     def _advance(self) -> None:
         """Every participant asleep: move to the earliest deadline and wake whoever is due then."""
+        self._advance_pending = False
         heap = self._sleepers
+        if any(f.done() for _, _, f in heap):  # a cancelled sleeper is not asleep: forget it
+            heap[:] = [e for e in heap if not e[2].done()]
+            heapq.heapify(heap)
         if not heap or len(heap) < self.participants:
             return
         t_next = heap[0][0]

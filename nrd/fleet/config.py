@@ -124,8 +124,10 @@ class FleetSpec:
                     continue
                 if (what, value) in seen:
                     j = seen[(what, value)]
+                    shown = (f"target_system {v.target_system} on {v.connect or 'the built-in sitl_mock'}"
+                             if what.startswith("target") else repr(value))
                     raise ConfigError("", f"vehicles[{i}].{what.split()[0]}",
-                                      f"{value!r} is vehicles[{j}]'s too: every vehicle needs its own")
+                                      f"{shown} is vehicles[{j}]'s too: every vehicle needs its own")
                 seen[(what, value)] = i
         g = self.guard_separation
         if g > self.min_separation_m:
@@ -195,7 +197,14 @@ def _vehicle_config(v: FleetVehicle, i: int, fleet_path: Path, controller: str) 
     """The vehicle's daemon config: its file, its overrides, its link's target system and key."""
     where = f"{fleet_path}: vehicles[{i}] ({v.name})"
     path = _config_path(v.config, fleet_path)
-    load_yaml(path, AppConfig)  # the file on its own first: its errors name it
+    try:
+        load_yaml(path, AppConfig)  # the file on its own first: its errors name it
+    except ConfigError as exc:
+        if exc.key:  # a key of that config: its own file and key say it
+            raise
+        raise ConfigError(str(fleet_path), f"vehicles[{i}].config", f"{v.config!r} ({path}): {exc.problem}; give a "
+                                                                    "shipped config name (sim, sih, x500v2) or a "
+                                                                    "path relative to the fleet file") from None
     data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     # a fleet returns along the path (the spacing holds down to rest) unless the vehicle's overrides say otherwise
     data = _deep_merge(_deep_merge(data, {"mission": {"return_to": "path"}}), v.overrides)

@@ -156,8 +156,6 @@ def test_phase_out_of_range(tmp_path, phase):
     assert "out of range" in str(exc)
 
 
-@pytest.mark.xfail(strict=True, reason="a vehicle config that does not exist: the error names only the missing "
-                                       "path (load_yaml), neither the fleet file nor vehicles[1].config")
 def test_vehicle_config_that_does_not_exist(tmp_path):
     exc, p = _error(tmp_path, lambda d: d["vehicles"][1].update(config="no_such_config.yaml"))
     assert "no_such_config" in str(exc)

@@ -75,9 +75,6 @@ def test_property_every_task_wakes_at_its_deadlines_in_time_order(spec, t0):
     assert clock.participants == 0
 
 
-@pytest.mark.xfail(strict=True, reason="the last sleeper resolves every due future inside its own sleep_until "
-                                       "(_advance), then 'await fut' on its done future does not yield: it runs "
-                                       "first, not in the order it went to sleep (observed c, a, b)")
 def test_ties_wake_in_the_order_they_went_to_sleep():
     async def go():
         clock = SharedSimClock(0.0)
@@ -224,8 +221,6 @@ def test_a_wake_sleep_without_a_wake_ends_exactly_at_its_deadline():
     assert world == _increments(10.0 * STEP) + [10.3 * STEP]
 
 
-@pytest.mark.xfail(strict=True, reason="a task cancelled while asleep leaves its entry in the sleeper heap: "
-                                       "counted as asleep, time then moves while another participant is awake")
 def test_a_cancelled_sleeper_that_leaves_is_not_counted_asleep():
     async def go():
         clock = SharedSimClock(0.0)
