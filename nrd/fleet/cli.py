@@ -50,11 +50,22 @@ def _exit(summary: dict) -> int:
     return 0 if ok else 1
 
 
+def _rerun(args: argparse.Namespace):
+    """``--rerun MODE [ARG]`` checked before anything starts (one error line), as (mode, target) or None."""
+    from nrd.viz.rerun_view import parse_rerun_args, require_rerun
+
+    spec = parse_rerun_args(args.rerun)
+    if spec is not None:
+        require_rerun()
+    return spec
+
+
 def _cmd_fly(args: argparse.Namespace) -> int:
     from nrd.fleet.runner import run_fleet_fly
 
+    rerun = _rerun(args)
     s = run_fleet_fly(fleet_inputs(args), duration_s=args.duration, run_root=args.log_root,
-                      on_progress=None if args.json or args.quiet else progress)
+                      on_progress=None if args.json or args.quiet else progress, rerun=rerun)
     _print(s, args.json)
     return _exit(s)
 
@@ -62,8 +73,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_sim(args: argparse.Namespace) -> int:
     from nrd.fleet.runner import run_fleet_sim
 
+    rerun = _rerun(args)
     s = run_fleet_sim(fleet_inputs(args), duration_s=args.duration, seed=args.seed, run_root=args.log_root,
-                      on_progress=None if args.json or args.quiet else progress)
+                      on_progress=None if args.json or args.quiet else progress, rerun=rerun)
     _print(s, args.json)
     return _exit(s)
 
@@ -98,6 +110,9 @@ def add_parser(sub) -> None:
         if name != "plan":
             q.add_argument("--log-root", type=log_root, default="runs", help="where the run directory goes")
             q.add_argument("--quiet", action="store_true", help="no progress lines")
+            q.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
+                           help="one live view in rerun with every vehicle: 'spawn', 'connect [URL]' or "
+                                "'save FILE.rrd'")
         if name == "sim":
             q.add_argument("--seed", type=seed, default=None, help="random seed of the mocks (vehicle i: + 7919 i)")
         q.set_defaults(func=func)

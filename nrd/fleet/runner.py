@@ -56,6 +56,7 @@ class _Vehicle:
         self.summary: Optional[dict] = None
         self.mock = self.bench = self.transport = None
         self.mocap_parts = None
+        self.viewer = None
 
 
 def _prepare(fleet, duration_s: Optional[float]):
@@ -94,11 +95,26 @@ def _coordinator(fleet, vehicles, dur: float) -> FleetCoordinator:
     return coord
 
 
-def _daemon(v: _Vehicle, clock, run_dir: Path, dur: float, on_progress, background: bool) -> Daemon:
+def _view(v: _Vehicle, rerun, dur: float, first):
+    """This vehicle's live view in the fleet's one rerun recording (``first``: the view that opened the sink)."""
+    if rerun is None:
+        return None
+    from nrd.viz.rerun_view import RerunView
+
+    ctl, g = v.cfg.controller, v.cfg.guard
+    return RerunView(rerun[0], rerun[1], traj=v.traj, geofence=(g.geofence_min_ned_m, g.geofence_max_ned_m),
+                     limits={"rate_limit_radps": ctl.rate_limit_radps, "thrust_min_n": ctl.thrust_min_n,
+                             "thrust_max_n": ctl.thrust_max_n}, path_duration_s=dur,
+                     recording=first.rec if first is not None else None, vehicle=v.name,
+                     origin_ned_m=v.loaded.spec.origin_room_ned_m, own_sink=first is None)
+
+
+def _daemon(v: _Vehicle, clock, run_dir: Path, dur: float, on_progress, background: bool, viewer=None) -> Daemon:
     v.log = FlightLog(run_dir / v.name, LOG_COLUMNS, clock, background=background)
     progress = (lambda text, name=v.name: on_progress(f"{name}: {text}")) if on_progress is not None else None
+    v.viewer = viewer
     d = Daemon(v.cfg, v.traj, v.controller, clock, v.session, v.state, v.cfg.make_guard(), v.log, duration_s=dur,
-               on_progress=progress)
+               on_progress=progress, viewer=viewer)
     d.truth_probe = v.truth.probe
     v.daemon = d
     return d
@@ -153,7 +169,11 @@ def _write_fleet_summary(run_dir: Path, summary: dict) -> None:
 
 
 def _close(vehicles) -> None:
-    """Every exit path: signing timestamps saved, logs closed (flushed), links closed, mock processes stopped."""
+    """Every exit path: signing timestamps saved, logs closed (flushed), links closed, mock processes stopped, the
+    live views closed (the one that owns the recording's sink last)."""
+    for v in sorted((v for v in vehicles if v.viewer is not None), key=lambda v: v.viewer.own_sink):
+        with contextlib.suppress(Exception):
+            v.viewer.close()
     for v in vehicles:
         if v.session is not None:
             save_signing(v.session.codec)
@@ -184,8 +204,9 @@ async def _fly_all(clock, vehicles) -> None:
 
 
 def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[int] = None, run_root=None,
-                  on_progress=None) -> dict:
-    """Fly the fleet in lockstep with one sitl_mock per vehicle; ``fleet.json``'s dict."""
+                  on_progress=None, rerun=None) -> dict:
+    """Fly the fleet in lockstep with one sitl_mock per vehicle; ``fleet.json``'s dict.  ``rerun``: (mode, target)
+    of one live view with every vehicle (nrd.viz.rerun_view)."""
     from sitl_mock.lockstep import Lockstep
     from sitl_mock.scenarios import load_scenarios
     from sitl_mock.sim import SitlMock
@@ -221,8 +242,10 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
     clock.world = world
     wall0 = time.monotonic()
     try:
+        first = None
         for v in vehicles:
-            _daemon(v, clock, run_dir, dur, on_progress, background=False)
+            _daemon(v, clock, run_dir, dur, on_progress, background=False, viewer=_view(v, rerun, dur, first))
+            first = first or v.viewer
             v.daemon.summary_extra = {"vehicle": v.mock.nominal_model.name, "scenario": v.mock.scenario.name,
                                       "mode": "fleet-sim", "fleet": fleet.spec.name, "warnings": v.warnings}
         coord = _coordinator(fleet, vehicles, dur)
@@ -238,9 +261,9 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
     return summary
 
 
-def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None) -> dict:
-    """Fly the fleet in real time over each vehicle's link (none: its own built-in sitl_mock); ``fleet.json``'s dict."""
-    return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress))
+def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None, rerun=None) -> dict:
+    """Fly the fleet in real time over each vehicle's link (none: the built-in sitl_mock); ``fleet.json``'s dict."""
+    return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress, rerun))
 
 
 def _one_mock_for_all(vehicles) -> Optional[str]:
@@ -296,7 +319,7 @@ async def _start_mocap(v: _Vehicle, clock, address) -> None:
     await parts.source.start()
 
 
-async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
+async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None) -> dict:
     dur, plan, vehicles = _prepare(fleet, duration_s)
     for v in vehicles:
         if v.cfg.link.connect is None:
@@ -313,6 +336,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
     wall0 = time.monotonic()
     coord = None
     escalations = []
+    first = None
     try:
         for v in vehicles:
             v.state = vehicle_state(v.cfg, clock)
@@ -322,7 +346,8 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress) -> dict:
                 on_event=lambda ev, v=v: v.daemon.log.event(ev.t, "transport", event=ev.kind, detail=ev.detail,
                                                              attempt=ev.attempt) if v.daemon is not None else None)
             await v.transport.open()
-            _daemon(v, clock, run_dir, dur, on_progress, background=True)
+            _daemon(v, clock, run_dir, dur, on_progress, background=True, viewer=_view(v, rerun, dur, first))
+            first = first or v.viewer
             if v.cfg.link.connect is None and shared_ok is not None:
                 v.mock = EmbeddedMock(v.cfg.sim.vehicle, v.cfg.sim.scenario, v.transport.local_address[1], dur + 180.0,
                                       run_dir / v.name / "sitl_mock.log", v.cfg.link.signing_key_file,

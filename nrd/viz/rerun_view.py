@@ -146,7 +146,10 @@ class RerunView:
     def __init__(self, mode: str, target: Optional[str] = None, *, traj=None, geofence=None,
                  limits: Optional[Mapping[str, Any]] = None, decimate: int = 4,
                  reference_path: Optional[np.ndarray] = None, path_duration_s: Optional[float] = None,
-                 recording=None):
+                 recording=None, vehicle: Optional[str] = None, origin_ned_m=None, own_sink: bool = True):
+        """``vehicle``: one vehicle of a fleet in a shared ``recording`` (nrd.fleet): its entities under
+        ``world/<vehicle>/`` (placed at ``origin_ned_m`` in the room: its local frame), ``plots/<vehicle>/`` and
+        ``events/<vehicle>``; ``own_sink`` False: another view of the recording opened the sink and closes it."""
         rr = import_rerun()
 
         if mode not in MODES:
@@ -160,7 +163,23 @@ class RerunView:
         self.rate_limits = tuple(float(x) for x in lim.get("rate_limit_radps", (math.nan,) * 3))
         self.thrust_range = (float(lim.get("thrust_min_n", math.nan)), float(lim.get("thrust_max_n", math.nan)))
         self.rec = recording or rr.RecordingStream(APPLICATION_ID)
+        self.vehicle, self.own_sink = vehicle, bool(own_sink)
         bp = self.blueprint()
+        if self.own_sink:
+            self._open_sink(mode, target, bp)
+        self._ticks = 0
+        self._samples = 0
+        self._jobs: deque = deque()
+        self.dropped = 0
+        self._trail: deque = deque(maxlen=TRAIL_POINTS)
+        self._g3 = 0
+        self._closed = False
+        if vehicle is not None:
+            o = [float(v) for v in (origin_ned_m if origin_ned_m is not None else (0.0, 0.0, 0.0))]
+            self.rec.log(f"world/{vehicle}", rr.Transform3D(translation=o), static=True)
+        self._log_static(traj, geofence, reference_path, path_duration_s)
+
+    def _open_sink(self, mode: str, target: Optional[str], bp) -> None:
         if mode == "save":
             if not target:
                 raise ValueError("rerun save needs a file name ending in .rrd")
@@ -169,22 +188,30 @@ class RerunView:
             self.rec.spawn(default_blueprint=bp)
         else:
             self.rec.connect_grpc(target, default_blueprint=bp)
-        self._ticks = 0
-        self._samples = 0
-        self._jobs: deque = deque()
-        self.dropped = 0
-        self._trail: deque = deque(maxlen=TRAIL_POINTS)
-        self._g3 = 0
-        self._closed = False
-        self._log_static(traj, geofence, reference_path, path_duration_s)
+
+    def _path(self, path: str) -> str:
+        """``path`` under this vehicle's own branch (a fleet's view), else as it is."""
+        if self.vehicle is None:
+            return path
+        head, _, rest = path.partition("/")
+        return f"{head}/{self.vehicle}" + (f"/{rest}" if rest else "")
+
+    def _log(self, path: str, *args, **kwargs) -> None:
+        self.rec.log(self._path(path), *args, **kwargs)
 
     # --- layout ------------------------------------------------------------------------------
 
     def blueprint(self):
-        """3D view | time series (position per axis, error, rates, thrust, timing) | text log."""
+        """3D view | time series (position per axis, error, rates, thrust, timing) | text log; a fleet's: the room
+        with every vehicle, every vehicle's plots, every vehicle's events."""
         import rerun.blueprint as rrb
 
         ts = rrb.TimeSeriesView
+        if self.vehicle is not None:
+            return rrb.Blueprint(rrb.Horizontal(
+                rrb.Vertical(rrb.Spatial3DView(origin="/world", name="the room (NED), every vehicle"),
+                             rrb.TextLogView(origin="/events", name="events"), row_shares=[3, 1]),
+                ts(origin="/plots", name="every vehicle"), column_shares=[2, 3]), collapse_panels=True)
         plots = rrb.Vertical(
             rrb.Horizontal(*(ts(origin=f"/plots/position/{a}", name=f"position {a} (m)") for a in "xyz")),
             rrb.Horizontal(ts(origin="/plots/error", name="tracking error (m)"),
@@ -203,10 +230,10 @@ class RerunView:
 
     def _log_static(self, traj, geofence, reference_path, path_duration_s) -> None:
         rr, rec = self.rr, self.rec
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED: z down
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED: z down
         if geofence is not None:
             lo, hi = np.asarray(geofence[0], float), np.asarray(geofence[1], float)
-            rec.log("world/geofence", rr.Boxes3D(mins=[lo], sizes=[hi - lo], colors=[(255, 80, 80)],
+            self._log("world/geofence", rr.Boxes3D(mins=[lo], sizes=[hi - lo], colors=[(255, 80, 80)],
                                                  labels=["geofence"]), static=True)
         path = reference_path
         if path is None and traj is not None:
@@ -216,7 +243,7 @@ class RerunView:
         if path is not None and len(path):
             path = np.asarray(path, float)
             path = path[np.all(np.isfinite(path), axis=1)]
-            rec.log("world/reference_path", rr.LineStrips3D([path], colors=[(120, 120, 255)], radii=[0.01]),
+            self._log("world/reference_path", rr.LineStrips3D([path], colors=[(120, 120, 255)], radii=[0.01]),
                     static=True)
         style = [
             ("plots/position/x", ["x", "x ref"]), ("plots/position/y", ["y", "y ref"]),
@@ -227,10 +254,10 @@ class RerunView:
             ("plots/timing/latency_ms", ["pose-to-command latency (ms)", "deadline jitter (ms)"]),
         ] + [(f"plots/rates/{a}", [f"{a} cmd", f"{a} measured", "+barrier limit", "-barrier limit"]) for a in "pqr"]
         for path_, names in style:
-            rec.log(path_, rr.SeriesLines(names=names), static=True)
-        rec.log("world/reference", rr.Points3D.from_fields(colors=[(80, 80, 255)], radii=[0.04]), static=True)
-        rec.log("world/prediction", rr.Points3D.from_fields(colors=[(255, 160, 0)], radii=[0.04]), static=True)
-        rec.log("world/vehicle", rr.TransformAxes3D(0.3), static=True)
+            self._log(path_, rr.SeriesLines(names=names), static=True)
+        self._log("world/reference", rr.Points3D.from_fields(colors=[(80, 80, 255)], radii=[0.04]), static=True)
+        self._log("world/prediction", rr.Points3D.from_fields(colors=[(255, 160, 0)], radii=[0.04]), static=True)
+        self._log("world/vehicle", rr.TransformAxes3D(0.3), static=True)
 
     # --- the daemon hook -----------------------------------------------------------------------
 
@@ -259,7 +286,7 @@ class RerunView:
         level = {"guard": "WARN", "mode": "INFO", "stop": "INFO"}.get(kind, "DEBUG")
         text = f"{kind}: " + ", ".join(f"{k}={v}" for k, v in fields.items())
         self.rec.set_time(TIMELINE, duration=float(t))
-        self.rec.log("events", rr.TextLog(text, level=level))
+        self._log("events", rr.TextLog(text, level=level))
 
     def close(self) -> None:
         """Log what is pending, flush and disconnect (the .rrd is complete after this)."""
@@ -270,7 +297,8 @@ class RerunView:
             self._log_group(g, *sample)
         self._closed = True
         self.rec.flush()
-        self.rec.disconnect()
+        if self.own_sink:
+            self.rec.disconnect()
 
     def __enter__(self) -> "RerunView":
         return self
@@ -292,42 +320,42 @@ class RerunView:
             att = (_f(row, "roll"), _f(row, "pitch"), _f(row, "yaw"))
             if all_finite(*p, *att):
                 w, x, y, z = quat_from_euler(*att)
-                rec.log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=[x, y, z, w])))
+                self._log("world/vehicle", rr.Transform3D(translation=p, quaternion=rr.Quaternion(xyzw=[x, y, z, w])))
                 self._trail.append(p)
             r = (_f(row, "rx"), _f(row, "ry"), _f(row, "rz"))
             if all_finite(*r):
-                rec.log("world/reference", rr.Points3D([r]))
+                self._log("world/reference", rr.Points3D([r]))
             rho = (_f(row, "rho_x"), _f(row, "rho_y"), _f(row, "rho_z"))
             if all_finite(*rho):
-                rec.log("world/prediction", rr.Points3D([rho]))
+                self._log("world/prediction", rr.Points3D([rho]))
         elif g == 1:
             for a in "xyz":
                 m, r = _f(row, "p" + a), _f(row, "r" + a)
                 if math.isfinite(m) or math.isfinite(r):
-                    rec.log(f"plots/position/{a}", rr.Scalars([m, r]))
+                    self._log(f"plots/position/{a}", rr.Scalars([m, r]))
         elif g == 2:
             err = _f(row, "err_m")
             if math.isfinite(err):
-                rec.log("plots/error", rr.Scalars(err))
+                self._log("plots/error", rr.Scalars(err))
             for i, a in enumerate("pqr"):
                 cmd, meas = _f(row, "u_" + a), _f(row, a + "_meas")
                 if math.isfinite(cmd) or math.isfinite(meas):
                     lim = self.rate_limits[i]
-                    rec.log(f"plots/rates/{a}", rr.Scalars([cmd, meas, lim, -lim]))
+                    self._log(f"plots/rates/{a}", rr.Scalars([cmd, meas, lim, -lim]))
         else:
             thrust = _f(row, "u_thrust_n")
             if math.isfinite(thrust):
-                rec.log("plots/thrust/newton", rr.Scalars([thrust, *self.thrust_range]))
-                rec.log("plots/thrust/normalized", rr.Scalars(_f(row, "throttle")))
+                self._log("plots/thrust/newton", rr.Scalars([thrust, *self.thrust_range]))
+                self._log("plots/thrust/normalized", rr.Scalars(_f(row, "throttle")))
             c = _f(row, "compute_us")
             if math.isfinite(c):
-                rec.log("plots/timing/compute_us", rr.Scalars(c))
+                self._log("plots/timing/compute_us", rr.Scalars(c))
             lat, jit = _f(row, "latency_ms"), _f(row, "jitter_ms")
             if math.isfinite(lat) or math.isfinite(jit):
-                rec.log("plots/timing/latency_ms", rr.Scalars([lat, jit]))
+                self._log("plots/timing/latency_ms", rr.Scalars([lat, jit]))
             c2s = _f(row, "capture_to_send_ms")  # the pose's capture (mocap: its exposure) to the command's send
             if math.isfinite(c2s):
-                rec.log("plots/timing/capture_to_command_ms", rr.Scalars(c2s))
+                self._log("plots/timing/capture_to_command_ms", rr.Scalars(c2s))
             self._g3 += 1
             if len(self._trail) > 1 and self._g3 % 5 == 1:
-                rec.log("world/trail", rr.LineStrips3D([list(self._trail)], colors=[(60, 200, 60)], radii=[0.008]))
+                self._log("world/trail", rr.LineStrips3D([list(self._trail)], colors=[(60, 200, 60)], radii=[0.008]))

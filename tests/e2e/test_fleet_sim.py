@@ -112,3 +112,19 @@ def test_a_predicted_breach_holds_and_lands_the_pair_and_the_fleet(tmp_path):
     for name, v in s["vehicles"].items():
         want = "separation: " if name in (a, b) else "fleet_abort: separation: "
         assert v["abort_reason"].startswith(want), (name, v["abort_reason"])
+
+
+def test_one_rerun_recording_holds_every_vehicle(tmp_path):
+    """``nrd fleet sim --rerun save F.rrd``: one recording, each vehicle under world/NAME (placed at its origin),
+    plots/NAME and events/NAME, read back with rerun's own reader."""
+    from tests.unit.test_rerun_view import _rows_per_entity
+
+    out = tmp_path / "fleet.rrd"
+    code = main(["fleet", "sim", "--fleet", "circle3", "--duration", "2", "--log-root", str(tmp_path / "runs"),
+                 "--quiet", "--rerun", "save", str(out)])
+    assert code == 0
+    rows = _rows_per_entity(out)
+    for name in ("alpha", "bravo", "charlie"):
+        assert rows.get(f"/world/{name}/vehicle", 0) > 100, sorted(rows)
+        assert rows.get(f"/plots/{name}/error", 0) > 10
+        assert f"/events/{name}" in rows
