@@ -321,6 +321,8 @@ def add_parser(sub) -> None:
     _add_bench_identified_parser(bench_sub)  # nrd bench identified
     from nrd.bench.px4 import add_parser as _add_bench_px4_parser
     _add_bench_px4_parser(bench_sub)  # nrd bench px4
+    from nrd.bench.fleet import add_parser as _add_bench_fleet_parser
+    _add_bench_fleet_parser(bench_sub)  # nrd bench fleet
     p_bench.set_defaults(func=lambda a: _missing_sub(p_bench))
 
 

@@ -14,6 +14,7 @@ held for its lifetime, so two users never start the same instance.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import re
@@ -26,7 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Optional
 
-__all__ = ["ENV_VAR", "Px4Sitl", "Px4SitlError", "px4_sitl_root", "px4_sitl_unavailable", "MAX_INSTANCES"]
+__all__ = ["ENV_VAR", "Px4Sitl", "Px4SitlError", "px4_sitl_root", "px4_sitl_unavailable", "MAX_INSTANCES",
+           "px4_instances"]
 
 #: the environment variable naming the prebuilt PX4 SITL folder (the one with ``start`` and ``stop``)
 ENV_VAR = "NRD_PX4_SITL"
@@ -226,3 +228,19 @@ class Px4Sitl:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+@contextlib.contextmanager
+def px4_instances(n: int, run_dir: Path, **params):
+    """``n`` fresh PX4 SITL instances side by side (each its own free instance number, system id, ports and run
+    directory ``run_dir/px4-I``), every one ready for takeoff; all stopped on the way out."""
+    started = [Px4Sitl(run_dir=Path(run_dir) / f"px4-{i}", params=dict(params)) for i in range(int(n))]
+    try:
+        for p in started:
+            p.start()
+        for p in started:
+            p.wait_ready()
+        yield started
+    finally:
+        for p in started:
+            p.stop()

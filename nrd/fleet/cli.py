@@ -39,7 +39,8 @@ def _print(summary: dict, as_json: bool) -> None:
         print(f"  {name:<10} {r['outcome'] or '?':<10} RMSE {rmse:<9} landed {r['landed']}, disarmed {r['disarmed']}"
               + (f"  ({r['abort_reason']})" if r.get("abort_reason") else ""))
     ms = summary.get("min_separation_m")
-    print(f"  separation: planned {summary['planned_separation_m']:.3f} m, reached "
+    planned = summary["planned_separation_m"]
+    print(f"  separation: planned {'-' if planned is None else format(planned, '.3f')} m, reached "
           + (f"{ms:.3f} m ({' / '.join(summary['min_separation_pair'])})" if ms is not None else "-")
           + f"; limit {summary['min_separation_limit_m']:g} m, guard {summary['guard_separation_m']:g} m")
     print(f"  run directory {summary.get('run_dir')}")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import os
 import signal
 import time
@@ -145,9 +146,9 @@ def fleet_summary(fleet, mode: str, dur: float, plan, coord: FleetCoordinator, v
         "fleet": fleet.spec.name, "file": str(fleet.path), "mode": mode, "duration_s": dur,
         "outcome": "completed" if done else "aborted",
         "vehicles": rows,
-        "planned_separation_m": round(plan.min_separation_m, 4),
+        "planned_separation_m": _finite_or_none(plan.min_separation_m),
         "planned_pair": list(plan.pair), "planned_t_s": plan.to_dict().get("t_s"), "planned_phase": plan.phase,
-        "live_planned_separation_m": round(live.min_separation_m, 4) if live is not None else None,
+        "live_planned_separation_m": _finite_or_none(live.min_separation_m) if live is not None else None,
         "min_separation_m": round(coord.min_separation_m, 4) if coord.min_separation_m != float("inf") else None,
         "min_separation_pair": list(coord.min_separation_pair), "min_separation_t_s": coord.min_separation_t,
         "min_separation_limit_m": fleet.spec.min_separation_m, "guard_separation_m": fleet.spec.guard_separation,
@@ -157,6 +158,11 @@ def fleet_summary(fleet, mode: str, dur: float, plan, coord: FleetCoordinator, v
         "events": [{"t_s": round(t, 3), "kind": k, **f} for t, k, f in coord.events],
         "wall_s": round(wall_s, 2),
     }
+
+
+def _finite_or_none(x: float):
+    """A distance for JSON: rounded, or None where there is none (a fleet of one has no pair: inf)."""
+    return round(float(x), 4) if math.isfinite(x) else None
 
 
 def _write_fleet_summary(run_dir: Path, summary: dict) -> None:

@@ -16,7 +16,7 @@ import pytest
 from nrd.cli import main
 from nrd.fleet.config import load_fleet
 from nrd.fleet.runner import run_fleet_sim
-from tests.e2e.fleet_files import fleet_file, push_scenario
+from tests.unit.fleet_files import fleet_file, push_scenario
 
 pytestmark = pytest.mark.slow
 
