@@ -66,7 +66,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     rerun = _rerun(args)
     s = run_fleet_fly(fleet_inputs(args), duration_s=args.duration, run_root=args.log_root,
-                      on_progress=None if args.json or args.quiet else progress, rerun=rerun)
+                      on_progress=None if args.json or args.quiet else progress, rerun=rerun,
+                      control_socket=args.socket)
     _print(s, args.json)
     return _exit(s)
 
@@ -114,6 +115,9 @@ def add_parser(sub) -> None:
             q.add_argument("--rerun", nargs="+", default=None, metavar=("MODE", "ARG"),
                            help="one live view in rerun with every vehicle: 'spawn', 'connect [URL]' or "
                                 "'save FILE.rrd'")
+        if name == "fly":
+            q.add_argument("--socket", default=None, metavar="PATH",
+                           help="a control socket: `nrd ctl --socket PATH abort` lands every vehicle")
         if name == "sim":
             q.add_argument("--seed", type=seed, default=None, help="random seed of the mocks (vehicle i: + 7919 i)")
         q.set_defaults(func=func)

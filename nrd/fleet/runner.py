@@ -267,9 +267,26 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
     return summary
 
 
-def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None, rerun=None) -> dict:
-    """Fly the fleet in real time over each vehicle's link (none: the built-in sitl_mock); ``fleet.json``'s dict."""
-    return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress, rerun))
+def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None, rerun=None,
+                  control_socket=None) -> dict:
+    """Fly the fleet in real time over each vehicle's link (none: the built-in sitl_mock); ``fleet.json``'s dict.
+    ``control_socket``: a path where ``nrd ctl --socket PATH abort`` lands every vehicle (:func:`_control`)."""
+    return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress, rerun, control_socket))
+
+
+def _control(coord_ref: dict, clock, name: str):
+    """The control socket's handler (nrd.service.protocol): ``abort`` lands every vehicle (``fleet_abort``: each
+    brakes along its path, then lands); ``status`` and ``start`` are ``nrd serve``'s and refused with the fix."""
+    def handle(req) -> dict:
+        coord = coord_ref.get("coord")
+        if req.cmd == "abort":
+            if coord is None:
+                return {"ok": False, "error": "the fleet is still starting; abort again in a second or send SIGINT"}
+            coord.abort_all(clock.now(), "operator: nrd ctl abort")
+            return {"ok": True, "aborted": f"every vehicle of fleet {name} takes its safe path (brake, land)"}
+        return {"ok": False, "error": f"nrd fleet fly answers abort only (not {req.cmd}); its state is in the run "
+                                      "directory's fleet.json and each vehicle's summary.json"}
+    return handle
 
 
 def _one_mock_for_all(vehicles) -> Optional[str]:
@@ -325,7 +342,7 @@ async def _start_mocap(v: _Vehicle, clock, address) -> None:
     await parts.source.start()
 
 
-async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None) -> dict:
+async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, control_socket=None) -> dict:
     dur, plan, vehicles = _prepare(fleet, duration_s)
     for v in vehicles:
         if v.cfg.link.connect is None:
@@ -343,6 +360,13 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None) -> di
     coord = None
     escalations = []
     first = None
+    coord_ref: dict = {}
+    server = None
+    if control_socket is not None:
+        from nrd.service.control import ControlServer
+
+        server = ControlServer(Path(control_socket), _control(coord_ref, clock, fleet.spec.name))
+        await server.start()  # a live socket of another process, or a path that is not a socket: an OSError now
     try:
         for v in vehicles:
             v.state = vehicle_state(v.cfg, clock)
@@ -372,7 +396,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None) -> di
         for v in mocap:
             address = v.cfg.pose.address or (await v.mock.mocap_address() if v.mock is not None else None)
             await _start_mocap(v, clock, address)
-        coord = _coordinator(fleet, vehicles, dur)
+        coord = coord_ref["coord"] = _coordinator(fleet, vehicles, dur)
         escalations = [SignalEscalation(v.daemon) for v in vehicles]
 
         def on_signal(name: str) -> None:
@@ -407,6 +431,8 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None) -> di
             if v.mocap_parts is not None:
                 with contextlib.suppress(Exception):
                     await v.mocap_parts.source.stop()
+        if server is not None:
+            await server.close()
         _close(vehicles)
     summary = fleet_summary(fleet, "fly", dur, plan, coord, vehicles, time.monotonic() - wall0)
     summary["run_dir"] = str(run_dir)

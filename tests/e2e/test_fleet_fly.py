@@ -49,3 +49,41 @@ def test_a_link_blackout_on_one_vehicle_lands_all_three_in_real_time(tmp_path):
         assert v["landed"] is True and v["disarmed"] is True, (name, v)
     for name in ("alpha", "charlie"):
         assert s["vehicles"][name]["abort_reason"].startswith("fleet_abort: bravo: ")
+
+
+def test_nrd_ctl_abort_on_the_fleets_socket_lands_every_vehicle(tmp_path):
+    """``nrd fleet fly --socket S``: ``nrd ctl --socket S abort`` while they track lands all three; ``status`` is
+    refused with the fix (it is nrd serve's)."""
+    import time
+
+    sock = tmp_path / "fleet.sock"
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fleet", "fly", "--fleet", "circle3", "--duration",
+                             "30", "--json", "--log-root", str(runs), "--socket", str(sock)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO))
+    try:
+        deadline = time.monotonic() + 60.0
+        tracking = False
+        while time.monotonic() < deadline and not tracking:
+            time.sleep(0.5)
+            for f in runs.glob("*/alpha/summary.json"):
+                try:
+                    tracking = json.loads(f.read_text()).get("phase") == "track"
+                except (OSError, ValueError):
+                    pass
+        assert tracking, "the fleet never reached tracking"
+        ctl = [sys.executable, "-m", "nrd.cli", "ctl", "--socket", str(sock)]
+        status = subprocess.run(ctl + ["status"], capture_output=True, text=True, timeout=20, cwd=str(REPO))
+        assert status.returncode == 1 and "abort only" in status.stderr
+        abort = subprocess.run(ctl + ["abort"], capture_output=True, text=True, timeout=20, cwd=str(REPO))
+        assert abort.returncode == 0, abort.stderr
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    s = json.loads(out)
+    assert s["outcome"] == "aborted" and s["abort_reason"] == "operator: nrd ctl abort", err[-2000:]
+    for name, v in s["vehicles"].items():
+        assert v["landed"] is True and v["disarmed"] is True, (name, v)
+        assert v["abort_reason"] == "fleet_abort: operator: nrd ctl abort", v["abort_reason"]
+    assert not sock.exists()

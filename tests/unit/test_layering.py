@@ -92,7 +92,7 @@ def _violations(folder: str, allowed: tuple[str, ...], root: Path = REPO) -> lis
         # the fleet sits on the daemon and the app's wiring; nothing below it imports it, and it imports no command
         ("nrd/fleet", ("nrd.core", "nrd.link", "nrd.trajectories", "nrd.control", "nrd.pose", "nrd.telemetry",
                        "nrd.records", "nrd.flight", "nrd.controllers", "nrd.daemon", "nrd.app", "nrd.cli_types",
-                       "nrd.fleet")),
+                       "nrd.service.control", "nrd.viz", "nrd.fleet")),
     ],
 )
 def test_layer_imports_only_what_it_may(folder, allowed):
