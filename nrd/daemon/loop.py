@@ -188,11 +188,11 @@ class Daemon:
 
     async def run(self) -> dict:
         """The mission from the first tick to the summary.  For its length the heap that exists at its start is
-        out of the garbage collector's full scans (``gc.collect()`` then ``gc.freeze()``, ``gc.unfreeze()`` at the
-        end, also on an exception): a full collection visits every tracked object, and in a process with a large
-        heap (a pytest worker, a long-lived service) one took 376 ms and stopped the setpoint stream
-        (``command_gap``); the objects the flight itself makes are collected as usual."""
-        gc.collect()
+        out of the garbage collector's full scans (``gc.freeze()``, ``gc.unfreeze()`` at the end, also on an
+        exception): a full collection visits every tracked object, and in a process with a large heap (a pytest
+        worker, a long-lived service) one took 376 ms and stopped the setpoint stream (``command_gap``); the objects
+        the flight itself makes are collected as usual.  No ``gc.collect()`` first: in such a heap it is the same
+        full scan, before every mission (the garbage frozen with the heap waits for the unfreeze: one flight's)."""
         gc.freeze()
         try:
             return await self._run()
