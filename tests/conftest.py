@@ -14,7 +14,8 @@ REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_she
 #: real-time tests with functional bounds, not timing figures (nrd serve, GCS sharing, identify, doctor, the mocap,
 #: signed and SIGKILLed flights): a second group beside the first (each group still one test at a time)
 SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py",
-           "e2e/test_mocap_fly.py", "e2e/test_signing_fly.py", "e2e/test_sigkill.py", "e2e/test_fleet_fly.py")
+           "e2e/test_mocap_fly.py", "e2e/test_signing_fly.py", "e2e/test_sigkill.py", "e2e/test_fleet_fly.py",
+           "e2e/test_fleet_services.py")
 
 #: tests that fly on real PX4 SITL (tests/px4/conftest.py marks them px4 and skips them where NRD_PX4_SITL is unset)
 PX4 = ("px4/",)

@@ -25,6 +25,10 @@ Per vehicle::
     config:             a daemon config (a shipped name: sim, sih, x500v2; or a path, relative to the fleet file)
     overrides:          any of that config's keys, merged over it (e.g. ``{guard: {geofence_max_ned_m: ...}}``)
     connect:            its link (pymavlink connection string); none: its own built-in sitl_mock
+    service:            instead of a link: the control socket of the ``nrd serve`` flying it on its own computer
+                        (an SSH-forwarded Unix socket, relative to the fleet file; nrd.fleet.remote); every vehicle
+                        of a fleet has one or none has; ``config`` is then the one that service runs (the plan uses
+                        its mission times)
     target_system:      its autopilot's MAVLink system id (PX4 SITL instance N: N + 1)
     signing_key_file:   its MAVLink 2 signing key (none: the config's)
     origin_room_ned_m:  where its local NED origin (PX4's EKF origin, where it powered up) sits in the room;
@@ -67,6 +71,7 @@ class FleetVehicle:
     config: str = "sim"
     overrides: Any = field(default_factory=dict, metadata={"doc": "config keys merged over ``config``"})
     connect: Optional[str] = None
+    service: Optional[str] = None
     target_system: int = bounded(1, 1, 255, doc="the autopilot's MAVLink system id")
     signing_key_file: Optional[str] = None
     origin_room_ned_m: tuple[float, float, float] = bounded((0.0, 0.0, 0.0), -100.0, 100.0, unit="m")
@@ -86,6 +91,9 @@ class FleetVehicle:
         if not isinstance(self.name, str) or not _NAME.match(self.name):
             raise ConfigError("", "name", f"{self.name!r}: 1-32 letters, digits, '_' or '-'")
         check_ranges(self)
+        if self.service is not None and self.connect is not None:
+            raise ConfigError("", "service", "a vehicle flown by its own nrd serve has no connect here (its "
+                                             "service has the link): give one of connect, service")
         if not isinstance(self.overrides, dict):
             raise ConfigError("", "overrides", f"expected a mapping of config sections, got "
                                                f"{type(self.overrides).__name__}")
@@ -119,9 +127,11 @@ class FleetSpec:
         seen: dict = {}
         for i, v in enumerate(self.vehicles):
             for what, value in (("name", v.name), ("target_system on one link", (v.connect, v.target_system)),
-                                ("connect", v.connect)):
-                if what == "connect" and value is None:
+                                ("connect", v.connect), ("service", v.service)):
+                if what in ("connect", "service") and value is None:
                     continue
+                if what.startswith("target") and v.service is not None:
+                    continue  # each service has its own link
                 if (what, value) in seen:
                     j = seen[(what, value)]
                     shown = (f"target_system {v.target_system} on {v.connect or 'the built-in sitl_mock'}"
@@ -129,6 +139,10 @@ class FleetSpec:
                     raise ConfigError("", f"vehicles[{i}].{what.split()[0]}",
                                       f"{shown} is vehicles[{j}]'s too: every vehicle needs its own")
                 seen[(what, value)] = i
+        services = [v.service is not None for v in self.vehicles]
+        if any(services) and not all(services):
+            raise ConfigError("", "vehicles", "some vehicles have a service and some do not: a fleet is flown either "
+                                              "from this computer (connect) or by each vehicle's nrd serve (service)")
         g = self.guard_separation
         if g > self.min_separation_m:
             raise ConfigError("", "guard_separation_m", f"{g:g} m is above min_separation_m "

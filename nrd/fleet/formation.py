@@ -17,17 +17,43 @@ from nrd.fleet.plan import PlannedVehicle, check_separation_plan
 from nrd.flight.mission import MissionReference
 from nrd.trajectories import make_trajectory, place
 
-__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation"]
+__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation", "placement",
+           "placed_trajectory", "PLACEMENT_KEYS"]
+
+
+#: the keys of a placement (:func:`placement`, :func:`placed_trajectory`): what a vehicle needs to build its own
+#: trajectory (``nrd serve``'s ``fleet_start`` carries it to a vehicle flying on its own computer)
+PLACEMENT_KEYS = ("trajectory", "period_s", "scale", "center_room_ned_m", "phase", "time_shift_s", "rotation_deg",
+                  "offset_room_ned_m", "origin_room_ned_m")
+
+
+def placement(fleet, vehicle) -> dict:
+    """``vehicle``'s place in the formation as plain numbers and names (JSON-able; :data:`PLACEMENT_KEYS`)."""
+    spec, v = fleet.spec, vehicle.spec
+    return {"trajectory": v.trajectory or spec.trajectory, "period_s": spec.period_s, "scale": spec.scale,
+            "center_room_ned_m": list(spec.center_room_ned_m), "phase": v.phase, "time_shift_s": v.time_shift_s,
+            "rotation_deg": v.rotation_deg, "offset_room_ned_m": list(v.offset_room_ned_m),
+            "origin_room_ned_m": list(v.origin_room_ned_m)}
+
+
+def placed_trajectory(p: Mapping) -> object:
+    """The trajectory of a placement in the vehicle's local NED frame: the formation's trajectory (room frame) turned
+    by ``rotation_deg`` about its centre, shifted by ``phase`` periods + ``time_shift_s``, moved by
+    ``offset_room_ned_m``, less ``origin_room_ned_m`` (room = local + origin).  ValueError naming a bad key."""
+    unknown = sorted(set(p) - set(PLACEMENT_KEYS))
+    if unknown:
+        raise ValueError(f"unknown placement key(s) {', '.join(unknown)}; allowed: {', '.join(PLACEMENT_KEYS)}")
+    base = make_trajectory(p["trajectory"], period_s=p.get("period_s"), scale=p.get("scale", 1.0),
+                           center_ned_m=p.get("center_room_ned_m", (0.0, 0.0, 0.0)))
+    offset = tuple(float(o) - float(g) for o, g in zip(p.get("offset_room_ned_m", (0.0, 0.0, 0.0)),
+                                                       p.get("origin_room_ned_m", (0.0, 0.0, 0.0))))
+    return place(base, phase=float(p.get("phase", 0.0)), time_shift_s=float(p.get("time_shift_s", 0.0)),
+                 rotation_rad=math.radians(float(p.get("rotation_deg", 0.0))), offset_ned_m=offset)
 
 
 def vehicle_trajectory(fleet, vehicle):
     """The trajectory ``vehicle`` (a :class:`nrd.fleet.config.LoadedVehicle`) flies, in its local NED frame."""
-    spec, v = fleet.spec, vehicle.spec
-    base = make_trajectory(v.trajectory or spec.trajectory, period_s=spec.period_s, scale=spec.scale,
-                           center_ned_m=spec.center_room_ned_m)
-    offset = tuple(o - g for o, g in zip(v.offset_room_ned_m, v.origin_room_ned_m))
-    return place(base, phase=v.phase, time_shift_s=v.time_shift_s, rotation_rad=math.radians(v.rotation_deg),
-                 offset_ned_m=offset)
+    return placed_trajectory(placement(fleet, vehicle))
 
 
 def fleet_duration_s(fleet, duration_s: Optional[float] = None) -> float:

@@ -269,9 +269,98 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
 
 def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, on_progress=None, rerun=None,
                   control_socket=None) -> dict:
-    """Fly the fleet in real time over each vehicle's link (none: the built-in sitl_mock); ``fleet.json``'s dict.
-    ``control_socket``: a path where ``nrd ctl --socket PATH abort`` lands every vehicle (:func:`_control`)."""
+    """Fly the fleet in real time over each vehicle's link (none: the built-in sitl_mock), or through each vehicle's
+    own ``nrd serve`` (``service:``, nrd.fleet.remote); ``fleet.json``'s dict.  ``control_socket``: a path where
+    ``nrd ctl --socket PATH abort`` lands every vehicle (:func:`_control`)."""
+    if fleet.vehicles[0].spec.service is not None:
+        if rerun is not None:
+            raise ValueError("--rerun: a fleet of services is viewed on each vehicle (nrd serve --rerun)")
+        return asyncio.run(_fleet_services(fleet, duration_s, run_root, on_progress, control_socket))
     return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress, rerun, control_socket))
+
+
+class _ServiceVehicle:
+    """A vehicle flown by its own nrd serve: what fleet_summary reads."""
+
+    def __init__(self, loaded, remote) -> None:
+        self.loaded, self.remote, self.name = loaded, remote, loaded.name
+
+    @property
+    def summary(self):
+        return self.remote.summary
+
+
+async def _fleet_services(fleet, duration_s, run_root, on_progress, control_socket) -> dict:
+    """The services' fleet (nrd.fleet.remote): start every mission held, coordinate over the polls, collect."""
+    from nrd.fleet.formation import placement
+    from nrd.fleet.remote import POLL_S, RemoteDaemon
+
+    dur = fleet_duration_s(fleet, duration_s)
+    plan = plan_separation(fleet, dur)
+    if not plan.ok:
+        raise SeparationPlanError(f"fleet {fleet.spec.name}: refused before anything arms: {plan.describe()}")
+    clock = WallClock()
+    say = on_progress or (lambda text: None)
+    remotes = []
+    for v in fleet.vehicles:
+        path = Path(v.spec.service)
+        remotes.append(RemoteDaemon(v.name, path if path.is_absolute() else fleet.path.parent / path, clock))
+    vehicles = [_ServiceVehicle(v, r) for v, r in zip(fleet.vehicles, remotes)]
+    senders = [asyncio.create_task(r.sender()) for r in remotes]
+    run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
+    wall0 = time.monotonic()
+    server = None
+    try:
+        for v, r in zip(fleet.vehicles, remotes):
+            why = await r.start(placement(fleet, v), dur, v.controller)
+            if why is not None:
+                for started in remotes[:remotes.index(r)]:
+                    started.request_guard("fleet_abort", f"fleet: {v.name} refused: {why}")
+                await asyncio.sleep(0.5)
+                raise ValueError(f"fleet {fleet.spec.name}: {v.name}'s service refused the mission: {why}")
+            say(f"{v.name}: mission accepted by its service ({r.path})")
+        s = fleet.spec
+        settings = GateSettings(settle_tolerance_m=s.settle_tolerance_m, settle_speed_mps=s.settle_speed_mps,
+                                sync_timeout_s=s.sync_timeout_s, guard_m=s.guard_separation,
+                                horizon_s=s.guard_horizon_s if s.guard_horizon_s is not None else 0.5,
+                                period_s=max(POLL_S, 0.05))
+        members = [FleetMember(v.name, r, tuple(v.spec.origin_room_ned_m)) for v, r in zip(fleet.vehicles, remotes)]
+        coord = FleetCoordinator(members, settings, plan_check=lambda grounds: plan_separation(fleet, dur, grounds))
+        coord_ref = {"coord": coord}
+        if control_socket is not None:
+            from nrd.service.control import ControlServer
+
+            server = ControlServer(Path(control_socket), _control(coord_ref, clock, fleet.spec.name))
+            await server.start()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, lambda name=sig.name: coord.abort_all(clock.now(), f"operator: {name}"))
+        deadline = clock.now() + dur + 240.0
+        phases = {}
+        while not all(r.mission.finished for r in remotes) and clock.now() < deadline:
+            await asyncio.gather(*(r.poll() for r in remotes))
+            coord.step(clock.now())
+            for r in remotes:
+                if phases.get(r.name) != r.mission.phase:
+                    phases[r.name] = r.mission.phase
+                    say(f"{r.name}: {r.mission.phase}")
+            await asyncio.sleep(POLL_S)
+        for r in remotes:
+            if not r.mission.finished:
+                r._lost(f"no end of its mission within {dur + 240.0:.0f} s")
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(Exception):
+                asyncio.get_running_loop().remove_signal_handler(sig)
+        for t in senders:
+            t.cancel()
+        if server is not None:
+            await server.close()
+    summary = fleet_summary(fleet, "services", dur, plan, coord, vehicles, time.monotonic() - wall0)
+    summary["run_dir"] = str(run_dir)
+    summary["service_errors"] = {r.name: r.errors for r in remotes if r.errors}
+    _write_fleet_summary(run_dir, summary)
+    return summary
 
 
 def _control(coord_ref: dict, clock, name: str):

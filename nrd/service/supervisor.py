@@ -75,12 +75,18 @@ _RC_INCONSISTENT_EVERY_S = 5.0
 class MissionOrder:
     """A mission accepted to start: where it came from and what it flies."""
 
-    source: str  # "ctl" | "rc"
+    source: str  # "ctl" | "rc" | "fleet"
     traj: Any
     controller: Any
     duration_s: Optional[float]
     warnings: tuple
     t_accepted: float
+    cfg: Any = None  #: a fleet mission's config (mission.return_to path); None: the service's
+
+
+#: what a fleet's coordinator reads of the last mission (``fleet_state``)
+_FLEET_SUMMARY_KEYS = ("outcome", "abort_reason", "landed", "disarmed", "rmse_m", "truth_rmse_m", "max_error_m",
+                       "tick_stages_us", "compute_us", "log_dir", "traj", "controller")
 
 
 class ServiceLog:
@@ -168,12 +174,65 @@ class Service:
     # --- requests (control socket, RC switch, signals) ----------------------------------------------
 
     def handle(self, req: Request) -> dict:
-        """The control socket's handler: status, start, abort."""
+        """The control socket's handler: status, start, abort, and a fleet coordinator's fleet_* requests."""
         if req.cmd == "status":
             return {"ok": True, **self.status()}
         if req.cmd == "abort":
             return self.abort("nrd ctl abort")
+        if req.cmd == "fleet_start":
+            return self.start(req, source="fleet")
+        if req.cmd.startswith("fleet_"):
+            return self._fleet_request(req)
         return self.start(req, source="ctl")
+
+    # --- a fleet's coordinator (nrd.fleet.remote; protocol: nrd.service.protocol) -------------------------
+
+    def _fleet_request(self, req: Request) -> dict:
+        """fleet_release / fleet_track / fleet_guard on the mission in progress; fleet_state at any time."""
+        if req.cmd == "fleet_state":
+            return self.fleet_state()
+        d = self.daemon
+        if d is None or self.order is None or self.order.source != "fleet":
+            return {"ok": False, "error": f"{req.cmd}: no fleet mission in progress (fleet_start one first)"}
+        t = self.clock.now()
+        mission = d.mission
+        if req.cmd == "fleet_release":
+            mission.hold_arm = False
+            self._event(t, "fleet", what="release", phase=mission.phase)
+            return {"ok": True, "phase": mission.phase}
+        if req.cmd == "fleet_track":
+            if not mission.hold_track or mission.reference is None:
+                return {"ok": False, "error": f"fleet_track: the mission is not settling at its start (phase "
+                                              f"{mission.phase}); it takes one start time, once"}
+            t_local = t + (req.t_unix - time.time())
+            mission.start_tracking_at(t_local)
+            self._event(t, "fleet", what="track", t_local=t_local, phase=mission.phase)
+            return {"ok": True, "t_local": t_local, "in_s": t_local - t}
+        d.request_guard(req.kind, req.reason)
+        self._event(t, "fleet", what="guard", kind=req.kind, reason=req.reason)
+        return {"ok": True, "phase": mission.phase}
+
+    def fleet_state(self) -> dict:
+        """The mission's phase (and how long ago it began), its gates and start point, the pose, both clocks and the
+        last mission's summary: what the fleet's coordinator reads every poll."""
+        t = self.clock.now()
+        d, pose = self.daemon, self.state.pose
+        mission = None
+        if d is not None:
+            m = d.mission
+            mission = {"phase": m.phase, "phase_age_s": t - m.t_phase, "outcome": m.outcome,
+                       "abort_reason": m.abort_reason, "hold_arm": m.hold_arm, "hold_track": m.hold_track,
+                       "start_ned_m": [float(v) for v in m.reference.start_ned_m] if m.reference is not None else None,
+                       "stream_before_offboard_s": m.times.stream_before_offboard_s, "settle_s": m.times.settle_s,
+                       "fleet": self.order is not None and self.order.source == "fleet"}
+        last = self.last_summary or {}
+        return {"ok": True, "t_unix": time.time(), "t_local": t, "missions": self.missions,
+                "pending": self._pending is not None, "mission": mission,
+                "pose": None if pose is None else {"pos_ned_m": [float(v) for v in pose.pos_ned_m],
+                                                    "vel_ned_mps": [float(v) for v in pose.vel_ned_mps],
+                                                    "age_s": t - pose.t_recv},
+                "last_summary": {k: last.get(k) for k in _FLEET_SUMMARY_KEYS} if last else None,
+                "error": self.last_error}
 
     def start(self, req: Request, *, source: str) -> dict:
         """Accept a mission or refuse it with the reason (module docstring)."""
@@ -181,7 +240,7 @@ class Service:
         problem = self._start_problem(t, source)
         if problem is None:
             try:
-                order = self._order(req, source, t)
+                order = self._fleet_order(req, t) if source == "fleet" else self._order(req, source, t)
             except ValueError as exc:  # ConfigError, PreflightError, an unknown trajectory
                 problem = str(exc)
         if problem is not None:
@@ -220,7 +279,7 @@ class Service:
             return (f"the vehicle is {flying} (mode {mode}): nrd flies only a vehicle it arms itself; land and "
                     "disarm it first (or set mission.takeover: true)")
         switch = self.guard_probe.rc_switch_us(t, self.state)
-        if source == "ctl" and switch is not None and switch < self.cfg.guard.rc_switch_threshold_us:
+        if source in ("ctl", "fleet") and switch is not None and switch < self.cfg.guard.rc_switch_threshold_us:
             return (f"the RC offboard switch (channel {self.cfg.guard.rc_offboard_channel}) reads {switch:.0f} us, "
                     "off: PX4 would take the vehicle back at once; the pilot starts with the switch (it flies "
                     f"service.traj {self.settings.traj})")
@@ -241,6 +300,19 @@ class Service:
         warnings = preflight(self.cfg, traj, duration or self.cfg.mission.default_duration_s)
         controller = make_controller(req.controller or self.cfg.loop.controller, self.cfg)
         return MissionOrder(source, traj, controller, duration, tuple(warnings), t)
+
+    def _fleet_order(self, req: Request, t: float) -> MissionOrder:
+        """A fleet's mission: the placed trajectory (nrd.fleet.formation), returning along its path."""
+        from nrd.fleet.formation import placed_trajectory
+
+        try:
+            traj = placed_trajectory(req.placement)
+        except (TypeError, KeyError) as exc:
+            raise ValueError(f"the placement is not valid ({exc}); nrd fleet sends one per vehicle") from None
+        cfg = dataclasses.replace(self.cfg, mission=dataclasses.replace(self.cfg.mission, return_to="path"))
+        warnings = preflight(cfg, traj, req.duration_s or cfg.mission.default_duration_s)
+        controller = make_controller(req.controller or cfg.loop.controller, cfg)
+        return MissionOrder("fleet", traj, controller, req.duration_s, tuple(warnings), t, cfg)
 
     def abort(self, reason: str) -> dict:
         """The mission in progress takes its safe path now (hold, land, disarm); nothing to abort is an error."""
@@ -394,7 +466,7 @@ class Service:
 
     async def _fly(self, order: MissionOrder) -> None:
 
-        cfg, clock = self.cfg, self.clock
+        cfg, clock = order.cfg or self.cfg, self.clock
         self._pending = None
         try:
             log = open_log(order.traj.name, order.controller.name, self.run_root, clock, background=True)
@@ -412,6 +484,8 @@ class Service:
                                     "warnings": list(order.warnings), "connect": self.connect_label}
             daemon.tick_hook = self._mission_tick
             daemon.event_hook = self._journal_mission_event
+            if order.source == "fleet":  # the fleet's gates: released by fleet_release / fleet_track
+                daemon.mission.hold_arm = daemon.mission.hold_track = True
             if self.mocap is not None:
                 daemon.mocap_source, daemon.vision_relay = self.mocap.source, self.mocap.relay
             self.daemon = daemon

@@ -1,0 +1,92 @@
+"""A fleet of three ``nrd serve`` services (each with its built-in sitl_mock, its own control socket: on a lab's
+vehicles each on its own Pi, reached over an SSH-forwarded socket) coordinated by ``nrd fleet fly`` from the
+ground: held starts, one shared start time, all land together; a service that stops answering mid-flight lands
+the other two."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytestmark = pytest.mark.slow
+REPO = Path(__file__).resolve().parents[2]
+NAMES = ("alpha", "bravo", "charlie")
+
+
+@pytest.fixture(scope="module")
+def services(tmp_path_factory):
+    root = tmp_path_factory.mktemp("services")
+    procs = {}
+    for n in NAMES:
+        procs[n] = subprocess.Popen([sys.executable, "-m", "nrd.cli", "serve", "--socket", str(root / f"{n}.sock"),
+                                     "--log-root", str(root / f"runs-{n}"), "--quiet"], cwd=str(REPO),
+                                    stdout=subprocess.DEVNULL, stderr=open(root / f"{n}.log", "wb"))
+    fleet = yaml.safe_load((REPO / "configs" / "fleets" / "circle3.yaml").read_text())
+    fleet["name"] = "services3"
+    for v in fleet["vehicles"]:
+        v.update(service=str(root / f"{v['name']}.sock"), config=str(REPO / "configs" / "sim.yaml"), target_system=1)
+    path = root / "fleet.yaml"
+    path.write_text(yaml.safe_dump(fleet, sort_keys=False))
+    yield root, path, procs
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs.values():
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _fleet(root: Path, path: Path, duration: float) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "nrd.cli", "fleet", "fly", "--fleet", str(path), "--duration",
+                             str(duration), "--json", "--log-root", str(root / "ground")], cwd=str(REPO),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_three_services_fly_the_formation_from_one_shared_start(services):
+    root, path, _ = services
+    proc = _fleet(root, path, 6.0)
+    out, err = proc.communicate(timeout=150)
+    s = json.loads(out)
+    assert s["mode"] == "services" and s["outcome"] == "completed", (s["abort_reason"], err[-2000:])
+    for name, v in s["vehicles"].items():
+        assert v["landed"] is True and v["disarmed"] is True, (name, v)
+        assert v["rmse_m"] is not None and v["rmse_m"] < 0.3
+    starts = set()
+    for n in NAMES:
+        ev = [json.loads(x) for f in (root / f"runs-{n}").glob("*/events.jsonl") for x in f.read_text().splitlines()]
+        starts |= {round(e["t"], 2) for e in ev if e.get("kind") == "fleet" and e.get("what") == "start_tracking"}
+    assert len(starts) == 1, f"the services started tracking at different times: {starts}"
+    assert s["min_separation_m"] >= 0.5
+
+
+def test_a_service_that_stops_answering_lands_the_other_two(services):
+    root, path, procs = services
+    proc = _fleet(root, path, 20.0)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            time.sleep(0.5)
+            phases = [json.loads(f.read_text()).get("phase") for f in (root / "runs-bravo").glob("*/summary.json")]
+            if "track" in phases:
+                break
+        procs["bravo"].send_signal(signal.SIGKILL)  # the vehicle's computer is gone
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    s = json.loads(out)
+    assert s["outcome"] == "aborted" and s["aborted_by"] == "bravo", (s["abort_reason"], err[-2000:])
+    assert "stopped answering" in s["vehicles"]["bravo"]["abort_reason"]
+    for name in ("alpha", "charlie"):
+        v = s["vehicles"][name]
+        assert v["landed"] is True and v["disarmed"] is True, (name, v)
+        assert v["abort_reason"].startswith("fleet_abort: bravo: "), v["abort_reason"]
