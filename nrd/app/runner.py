@@ -39,7 +39,7 @@ from nrd.app.mocap import build_mocap
 from nrd.pose.mocap import PoseSourceError
 from nrd.records.truth import TruthTracker, read_truth_log
 
-__all__ = ["run_sim", "run_fly", "open_link", "EmbeddedMock", "COMPANION_IDS"]
+__all__ = ["run_sim", "run_fly", "open_link", "EmbeddedMock", "COMPANION_IDS", "doctor_preflight"]
 
 #: the old names of make_session and vehicle_state (nrd.app.wiring since issue #28), for the tests that import them
 _session, _vehicle_state = make_session, vehicle_state
@@ -229,7 +229,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
             daemon.mocap_source, daemon.vision_relay = parts.source, parts.relay
             await parts.source.start()  # a PoseSourceError (bad address, unknown body, no frames): exit 2
         link_lock.publish(str(log.run_dir))  # the signal handlers are in: nrd kill may find this daemon now
-        await _doctor_preflight(cfg, session, state, clock, daemon)  # a FAIL: the mission ends before it starts
+        await doctor_preflight(cfg, session, state, clock, daemon)  # a FAIL: the mission ends before it starts
         summary = await _run_daemon(daemon, state)
         summary["transport"] = dataclasses.asdict(transport.counters)
         note = _explain_refusal(summary, cfg, state, session, transport)
@@ -261,7 +261,7 @@ async def _fly_locked(cfg, traj, controller, connect, duration_s, run_root, vehi
     return summary
 
 
-async def _doctor_preflight(cfg, session, state, clock, daemon) -> None:
+async def doctor_preflight(cfg, session, state, clock, daemon) -> None:
     """nrd doctor's parameter checks before the mission (:func:`nrd.doctor.probe.preflight_doctor`: it ticks the
     session, nothing is armed or commanded): each result in events.jsonl (``doctor``) and in the summary
     (``doctor``); a FAIL refuses the mission before anything is sent to fly (``summary['refused']``, exit 2),

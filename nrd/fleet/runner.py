@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
+from nrd.app.runner import doctor_preflight
+from nrd.app.runtime import DaemonLock
 from nrd.app.signals import SignalEscalation
 from nrd.app.wiring import (EmbeddedMock, make_session, open_link, save_signing, vehicle_state, load_signing,
                             check_embedded_mock_inputs)
@@ -451,6 +453,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
     first = None
     coord_ref: dict = {}
     server = None
+    locks: list = []
     if control_socket is not None:
         from nrd.service.control import ControlServer
 
@@ -485,6 +488,15 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
         for v in mocap:
             address = v.cfg.pose.address or (await v.mock.mocap_address() if v.mock is not None else None)
             await _start_mocap(v, clock, address)
+        for v in vehicles:  # one daemon per link: a second nrd on a vehicle's port or device stops here
+            if v.cfg.link.connect is not None:
+                lock = DaemonLock(v.cfg.link.connect)
+                lock.acquire()
+                locks.append(lock)
+                lock.publish(str(run_dir / v.name))
+        # nrd doctor's parameter checks on every vehicle at once (each ticks its own session); a FAIL refuses that
+        # vehicle's mission, and the coordinator then lands (here: keeps on the ground) every other one
+        await asyncio.gather(*(doctor_preflight(v.cfg, v.session, v.state, clock, v.daemon) for v in vehicles))
         coord = coord_ref["coord"] = _coordinator(fleet, vehicles, dur)
         escalations = [SignalEscalation(v.daemon) for v in vehicles]
 
@@ -523,6 +535,8 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
         if server is not None:
             await server.close()
         _close(vehicles)
+        for lock in locks:
+            lock.release()
     summary = fleet_summary(fleet, "fly", dur, plan, coord, vehicles, time.monotonic() - wall0)
     summary["run_dir"] = str(run_dir)
     _write_fleet_summary(run_dir, summary)
