@@ -97,9 +97,18 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if plan.ok else 2
 
 
+def _missing(parser: argparse.ArgumentParser) -> int:
+    """``nrd fleet`` alone: its own help, exit 2."""
+    import sys
+
+    parser.print_help(sys.stderr)
+    return 2
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("fleet", help="fly several vehicles in one formation (a fleet file: configs/fleets)")
     fsub = p.add_subparsers(dest="fleet_command", metavar="fly|sim|plan")
+    p.set_defaults(func=lambda args: _missing(p))
     for name, func, text in (("fly", _cmd_fly, "fly the fleet in real time (default: a built-in sitl_mock each)"),
                              ("sim", _cmd_sim, "fly the fleet in lockstep with sitl_mock, faster than real time"),
                              ("plan", _cmd_plan, "check the planned separation over the whole mission; fly nothing")):

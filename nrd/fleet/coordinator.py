@@ -58,6 +58,9 @@ class GateSettings:
     guard_m: float = 0.3
     horizon_s: float = 0.5
     period_s: float = 0.01
+    #: the shared start lies this long after the tick that releases it (None: two loop periods; a fleet of services
+    #: needs the requests to reach every computer first)
+    start_lead_s: Optional[float] = None
 
 
 @dataclass
@@ -167,7 +170,8 @@ class FleetCoordinator:
         if waiting:
             self._waited_too_long(t, waiting, "settled at their start points")
             return
-        t0 = t + _START_LEAD_PERIODS * self.settings.period_s
+        lead = self.settings.start_lead_s
+        t0 = t + (lead if lead is not None else _START_LEAD_PERIODS * self.settings.period_s)
         self.state, self.t_start_tracking = "tracking", t0
         self.events.append((t, "fleet_gate", {"gate": "track", "t_start_s": t0,
                                               "note": "every vehicle settled: tracking starts together"}))

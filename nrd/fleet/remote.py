@@ -162,7 +162,7 @@ class RemoteDaemon:
                 return None
             error = str(answer.get("error"))
             if not error.startswith("no autopilot HEARTBEAT yet") or self.clock.now() > t_end:
-                return error
+                return f"its service refused the mission: {error}"
             await asyncio.sleep(0.5)
 
     # --- state -------------------------------------------------------------------------------------

@@ -281,6 +281,11 @@ def run_fleet_fly(fleet, *, duration_s: Optional[float] = None, run_root=None, o
     return asyncio.run(_fleet_fly(fleet, duration_s, run_root, on_progress, rerun, control_socket))
 
 
+#: a fleet of services starts tracking this long after the last vehicle settled: the fleet_track requests reach
+#: every computer first (a late one starts that vehicle at once: nrd.service.supervisor)
+SERVICES_START_LEAD_S = 1.0
+
+
 class _ServiceVehicle:
     """A vehicle flown by its own nrd serve: what fleet_summary reads."""
 
@@ -309,7 +314,6 @@ async def _fleet_services(fleet, duration_s, run_root, on_progress, control_sock
         remotes.append(RemoteDaemon(v.name, path if path.is_absolute() else fleet.path.parent / path, clock))
     vehicles = [_ServiceVehicle(v, r) for v, r in zip(fleet.vehicles, remotes)]
     senders = [asyncio.create_task(r.sender()) for r in remotes]
-    run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
     wall0 = time.monotonic()
     server = None
     try:
@@ -319,13 +323,14 @@ async def _fleet_services(fleet, duration_s, run_root, on_progress, control_sock
                 for started in remotes[:remotes.index(r)]:
                     started.request_guard("fleet_abort", f"fleet: {v.name} refused: {why}")
                 await asyncio.sleep(0.5)
-                raise ValueError(f"fleet {fleet.spec.name}: {v.name}'s service refused the mission: {why}")
+                raise ValueError(f"fleet {fleet.spec.name}: {v.name}: {why}")
             say(f"{v.name}: mission accepted by its service ({r.path})")
+        run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")  # every service flies: record it
         s = fleet.spec
         settings = GateSettings(settle_tolerance_m=s.settle_tolerance_m, settle_speed_mps=s.settle_speed_mps,
                                 sync_timeout_s=s.sync_timeout_s, guard_m=s.guard_separation,
                                 horizon_s=s.guard_horizon_s if s.guard_horizon_s is not None else 0.5,
-                                period_s=max(POLL_S, 0.05))
+                                period_s=max(POLL_S, 0.05), start_lead_s=SERVICES_START_LEAD_S)
         members = [FleetMember(v.name, r, tuple(v.spec.origin_room_ned_m)) for v, r in zip(fleet.vehicles, remotes)]
         coord = FleetCoordinator(members, settings, plan_check=lambda grounds: plan_separation(fleet, dur, grounds))
         coord_ref = {"coord": coord}

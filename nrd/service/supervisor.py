@@ -65,6 +65,9 @@ __all__ = ["Service", "ServiceLog", "MissionOrder", "rc_start_refusal"]
 #: after the link is up, how long to wait for EXTENDED_SYS_STATE before judging "already flying" from the
 #: HEARTBEAT alone (PX4 sends it at 5 Hz on the onboard link), s
 _LANDED_STATE_WAIT_S = 2.0
+#: a fleet mission held at a gate aborts when its coordinator has sent nothing for this long (it polls every
+#: 50 ms: nrd.fleet.remote), s
+FLEET_SILENCE_S = 20.0
 #: STATUS= at most this often, s
 _STATUS_EVERY_S = 1.0
 #: an inconsistent RC_CHANNELS stream is logged at most this often, s
@@ -167,6 +170,8 @@ class Service:
         self._escalate = None
         self._wake = asyncio.Event()
 
+        self._fleet_heard_t = -math.inf  #: the last fleet_* request (a held fleet mission watches it)
+        self._fleet_stopped = False
         self.doctor_params = ParamReader()  #: the PX4 parameters nrd doctor's preflight reads, asked while idle
         self._t_status = -math.inf
         self.watchdog_sent = 0
@@ -175,6 +180,10 @@ class Service:
 
     def handle(self, req: Request) -> dict:
         """The control socket's handler: status, start, abort, and a fleet coordinator's fleet_* requests."""
+        if req.cmd.startswith("fleet_"):
+            self._fleet_heard_t = self.clock.now()
+        if req.cmd == "fleet_start":
+            self._fleet_stopped = False
         if req.cmd == "status":
             return {"ok": True, **self.status()}
         if req.cmd == "abort":
@@ -204,10 +213,11 @@ class Service:
             if not mission.hold_track or mission.reference is None:
                 return {"ok": False, "error": f"fleet_track: the mission is not settling at its start (phase "
                                               f"{mission.phase}); it takes one start time, once"}
-            t_local = t + (req.t_unix - time.time())
+            asked = t + (req.t_unix - time.time())
+            t_local = max(asked, t)  # never in the past: a late request starts now, not part-way into the ramp
             mission.start_tracking_at(t_local)
-            self._event(t, "fleet", what="track", t_local=t_local, phase=mission.phase)
-            return {"ok": True, "t_local": t_local, "in_s": t_local - t}
+            self._event(t, "fleet", what="track", t_local=t_local, late_s=max(0.0, t - asked), phase=mission.phase)
+            return {"ok": True, "t_local": t_local, "in_s": t_local - t, "late_s": max(0.0, t - asked)}
         d.request_guard(req.kind, req.reason)
         self._event(t, "fleet", what="guard", kind=req.kind, reason=req.reason)
         return {"ok": True, "phase": mission.phase}
@@ -383,6 +393,21 @@ class Service:
         self._watch_switch(t, idle=False)
         self.notifier.watchdog(t)
         self._status_line(t)
+        self._watch_fleet(t)
+
+    def _watch_fleet(self, t: float) -> None:
+        """A fleet mission still held at a gate (on the ground, or settling at its start) whose coordinator has been
+        silent for FLEET_SILENCE_S takes its safe path: nobody is left to release it.  Once tracking it flies its
+        mission on its own (its guard, PX4's failsafes), as any mission."""
+        d, order = self.daemon, self.order
+        if d is None or order is None or order.source != "fleet" or self._fleet_stopped:
+            return
+        m = d.mission
+        if (m.hold_arm or m.hold_track) and not m.finished and t - self._fleet_heard_t > FLEET_SILENCE_S:
+            self._fleet_stopped = True
+            why = f"fleet: the coordinator went silent for {FLEET_SILENCE_S:g} s while the mission was held"
+            d.request_stop(why)
+            self._event(t, "fleet", what="coordinator_silent", reason=why, phase=m.phase)
 
     def _drain(self, t: float) -> None:
         for t_ev, kind, fields in self.session.drain_events():

@@ -90,3 +90,33 @@ def test_a_service_that_stops_answering_lands_the_other_two(services):
         v = s["vehicles"][name]
         assert v["landed"] is True and v["disarmed"] is True, (name, v)
         assert v["abort_reason"].startswith("fleet_abort: bravo: "), v["abort_reason"]
+
+
+def test_a_held_fleet_mission_whose_coordinator_went_silent_takes_its_safe_path(services):
+    """fleet_start and then nothing (the ground computer died): the mission, still held on the ground, ends by
+    itself after FLEET_SILENCE_S; nothing was armed.  (Polled with plain ``status``: a fleet_* request would count
+    as the coordinator's voice.)"""
+    import asyncio
+
+    from nrd.fleet.remote import request
+    from nrd.service.supervisor import FLEET_SILENCE_S
+
+    root, _, _ = services
+    sock = root / "alpha.sock"
+    placement = {"trajectory": "circle_horizontal", "origin_room_ned_m": [1.8, 0.0, 0.0]}
+    answer = asyncio.run(request(sock, {"cmd": "fleet_start", "placement": placement, "duration_s": 6.0,
+                                        "controller": None}))
+    assert answer["ok"], answer
+    t0 = time.monotonic()
+    deadline = t0 + FLEET_SILENCE_S + 20.0
+    st: dict = {}
+    while time.monotonic() < deadline:
+        time.sleep(1.0)
+        st = asyncio.run(request(sock, {"cmd": "status"}, timeout_s=5.0))
+        last = st.get("last_mission") or {}
+        if st.get("mission") is None and "coordinator went silent" in str(last.get("abort_reason")):
+            break
+    else:
+        raise AssertionError(f"the held mission did not end by itself: {st}")
+    assert time.monotonic() - t0 >= FLEET_SILENCE_S - 1.0
+    assert last.get("disarmed") is True and st["vehicle"]["armed"] is False
