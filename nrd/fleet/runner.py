@@ -450,7 +450,6 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
                          f"sitl_mock for all of them, but {shared_ok}; give them one vehicle model, consecutive "
                          "target_system ids and grounds on the floor, or a real mocap system (pose.address)")
     clock = WallClock()
-    run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
     loop = asyncio.get_running_loop()
     wall0 = time.monotonic()
     coord = None
@@ -465,6 +464,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
         server = ControlServer(Path(control_socket), _control(coord_ref, clock, fleet.spec.name))
         await server.start()  # a live socket of another process, or a path that is not a socket: an OSError now
     try:
+        run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
         for v in vehicles:
             v.state = vehicle_state(v.cfg, clock)
             v.transport, v.session = open_link(
