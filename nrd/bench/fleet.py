@@ -61,21 +61,19 @@ def _fault_file(out: Path, name: str, bravo: dict) -> Path:
 
 def ring_file(out: Path, n: int, *, bravo: Optional[dict] = None) -> Path:
     """N vehicles on circle_horizontal at phases i/N, each powered up 1.0 m outside the circle on its own radius."""
+    from nrd.app.config import CONFIGS_DIR
+
     names = ["alpha", "bravo", "charlie", "delta", "echo", "foxtrot"]
     vehicles = []
     for i in range(n):
         a = 2.0 * math.pi * i / n
-        v = {"name": names[i], "config": "sim", "target_system": i + 1,
+        v = {"name": names[i], "config": str(CONFIGS_DIR / "sim.yaml"), "target_system": i + 1,
              "origin_room_ned_m": [round(1.8 * math.cos(a), 4), round(1.8 * math.sin(a), 4), 0.0], "phase": i / n}
         if i == 1 and bravo:
             v.update(bravo)
         vehicles.append(v)
     data = {"name": f"ring{n}" + ("_link" if bravo else ""), "trajectory": "circle_horizontal", "controller": "nr",
             "min_separation_m": 0.5, "guard_separation_m": 0.3, "vehicles": vehicles}
-    from nrd.app.config import CONFIGS_DIR
-
-    for v in vehicles:
-        v["config"] = str(CONFIGS_DIR / "sim.yaml")
     path = out / f"{data['name']}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path

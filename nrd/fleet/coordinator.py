@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import combinations
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from nrd.fleet.separation import breaches, min_pair_distance
+from nrd.fleet.separation import breaches
 from nrd.flight.mission import Phase
 
 __all__ = ["FleetMember", "FleetCoordinator", "GateSettings"]
@@ -101,15 +102,21 @@ class FleetCoordinator:
             self._track_gate(t)
         self._separation(t)
 
-    def abort_all(self, t: float, reason: str, *, by: Optional[str] = None) -> None:
-        """Every vehicle not finished lands by its own safe path (``fleet_abort``); the gates stay shut."""
-        if self.state == "aborted":
+    def abort_all(self, t: float, reason: str, *, by: Optional[str] = None, pair: tuple = ()) -> None:
+        """Every vehicle not finished lands by its own safe path (``fleet_abort``; ``by``, the vehicle that aborted,
+        is on its own already); a breaching ``pair`` gets ``separation`` instead.  The first abort is the one
+        recorded and the gates stay shut; a later breach still stops its pair."""
+        first = self.state != "aborted"
+        if not first and not pair:
             return
-        self.state = "aborted"
-        self.aborted_by, self.abort_reason = by, reason
-        self.events.append((t, "fleet_abort", {"by": by, "reason": reason}))
+        if first:
+            self.state = "aborted"
+            self.aborted_by, self.abort_reason = ("+".join(pair) if pair else by), reason
+            self.events.append((t, "fleet_abort", {"by": self.aborted_by, "reason": reason}))
         for m in self.members:
-            if m.name != by and not m.daemon.mission.finished:
+            if m.name in pair:
+                m.daemon.request_guard("separation", reason.removeprefix("separation: "))
+            elif first and m.name != by and not m.daemon.mission.finished:
                 m.daemon.request_guard("fleet_abort", reason if by is None else f"{by}: {reason}")
 
     def _abort_fan_out(self, t: float) -> None:
@@ -201,16 +208,14 @@ class FleetCoordinator:
             if st is not None:
                 states[m.name] = st
         positions = {k: p for k, (p, _) in states.items()}
-        for a in sorted(positions):
-            for b in sorted(positions):
-                if a < b and (a in airborne or b in airborne):
-                    d, _, _ = min_pair_distance({a: positions[a], b: positions[b]})
-                    if d < self.min_separation_m:
-                        self.min_separation_m, self.min_separation_pair, self.min_separation_t = d, (a, b), t
+        for (a, pa), (b, pb) in combinations(sorted(positions.items()), 2):
+            if a in airborne or b in airborne:
+                d = float(np.linalg.norm(pb - pa))
+                if d < self.min_separation_m:
+                    self.min_separation_m, self.min_separation_pair, self.min_separation_t = d, (a, b), t
         if self.breach is not None:
             return
-        live = {k: s for k, s in states.items() if k in airborne or any(o in airborne for o in states)}
-        found = [br for br in breaches(live, self.settings.guard_m, self.settings.horizon_s)
+        found = [br for br in breaches(states, self.settings.guard_m, self.settings.horizon_s)
                  if br.a in airborne or br.b in airborne]
         if not found:
             return
@@ -220,11 +225,4 @@ class FleetCoordinator:
         reason = (f"{br.a} and {br.b} {br.distance_m:.2f} m apart, predicted {br.predicted_m:.2f} m in "
                   f"{br.t_ahead_s:.2f} s (guard_separation_m {self.settings.guard_m:g})")
         self.events.append((t, "separation", dict(self.breach, reason=reason)))
-        for m in self.members:
-            if m.name in (br.a, br.b):
-                m.daemon.request_guard("separation", reason)
-        self.state = "aborted" if self.state != "aborted" else self.state
-        self.aborted_by, self.abort_reason = f"{br.a}+{br.b}", f"separation: {reason}"
-        for m in self.members:
-            if m.name not in (br.a, br.b) and not m.daemon.mission.finished:
-                m.daemon.request_guard("fleet_abort", f"separation: {reason}")
+        self.abort_all(t, f"separation: {reason}", pair=(br.a, br.b))
