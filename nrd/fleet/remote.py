@@ -144,7 +144,7 @@ class RemoteDaemon:
                     await asyncio.sleep(POLL_S)
 
     async def start(self, placement: dict, duration_s: float, controller: Optional[str],
-                    link_wait_s: float = 15.0) -> Optional[str]:
+                    link_wait_s: float = 30.0) -> Optional[str]:
         """``fleet_start``; None, or why the service refused it.  A service that has not heard its autopilot yet
         (just started beside the fleet) is asked again for up to ``link_wait_s``."""
         t_end = self.clock.now() + link_wait_s

@@ -34,6 +34,7 @@ def services(tmp_path_factory):
         v.update(service=str(root / f"{v['name']}.sock"), config=str(REPO / "configs" / "sim.yaml"), target_system=1)
     path = root / "fleet.yaml"
     path.write_text(yaml.safe_dump(fleet, sort_keys=False))
+    _wait_until_linked(root)
     yield root, path, procs
     for p in procs.values():
         if p.poll() is None:
@@ -43,6 +44,30 @@ def services(tmp_path_factory):
             p.wait(10)
         except subprocess.TimeoutExpired:
             p.kill()
+
+
+def _wait_until_linked(root: Path, timeout_s: float = 60.0) -> None:
+    """Every service up and hearing its autopilot (a loaded machine starts three services and mocks slowly)."""
+    import asyncio
+
+    from nrd.fleet.remote import request
+
+    deadline = time.monotonic() + timeout_s
+    for n in NAMES:
+        while True:
+            try:
+                st = asyncio.run(request(root / f"{n}.sock", {"cmd": "status"}, timeout_s=5.0))
+                if st.get("link", {}).get("up"):
+                    break
+            except (OSError, asyncio.TimeoutError, ValueError):
+                pass
+            assert time.monotonic() < deadline, f"service {n} never heard its autopilot"
+            time.sleep(0.5)
+
+
+def _json(out: str, err: str) -> dict:
+    assert out.strip(), f"nrd fleet fly printed no summary:\n{err[-3000:]}"
+    return json.loads(out)
 
 
 def _fleet(root: Path, path: Path, duration: float) -> subprocess.Popen:
@@ -55,7 +80,7 @@ def test_three_services_fly_the_formation_from_one_shared_start(services):
     root, path, _ = services
     proc = _fleet(root, path, 6.0)
     out, err = proc.communicate(timeout=150)
-    s = json.loads(out)
+    s = _json(out, err)
     assert s["mode"] == "services" and s["outcome"] == "completed", (s["abort_reason"], err[-2000:])
     for name, v in s["vehicles"].items():
         assert v["landed"] is True and v["disarmed"] is True, (name, v)
@@ -83,7 +108,7 @@ def test_a_service_that_stops_answering_lands_the_other_two(services):
     finally:
         if proc.poll() is None:
             proc.kill()
-    s = json.loads(out)
+    s = _json(out, err)
     assert s["outcome"] == "aborted" and s["aborted_by"] == "bravo", (s["abort_reason"], err[-2000:])
     assert "stopped answering" in s["vehicles"]["bravo"]["abort_reason"]
     for name in ("alpha", "charlie"):
