@@ -262,13 +262,16 @@ def rotmat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.n
 def euler_from_rotmat(R) -> tuple[float, float, float]:
     """(roll, pitch, yaw) in rad of ``R = Rz Ry Rx``; pitch in [-pi/2, pi/2].
 
-    At gimbal lock (|pitch| = pi/2) roll is set to 0 and yaw absorbs the rest.
+    At gimbal lock (|pitch| = pi/2) roll is set to 0 and yaw absorbs the rest.  Lock is decided on
+    cos(pitch) = hypot(R21, R22) < 1e-9 (below it roll and yaw are not separable in float64), and pitch is
+    atan2(sin, cos): a test on |sin(pitch)| near 1 (1e-12 of it is 1.4e-6 rad of pitch) lost the sign of
+    cos(pitch) within 1.4e-6 rad of the lock and turned the rotation by up to 2.8e-6 rad.
     """
     R = np.asarray(R, dtype=float)
     sp = -R[2, 0]
-    sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
-    pitch = math.asin(sp)
-    if abs(sp) > 1.0 - 1e-12:
+    cp = math.hypot(R[2, 1], R[2, 2])
+    pitch = math.atan2(sp, cp)
+    if cp < 1e-9:
         roll = 0.0
         yaw = math.atan2(-R[0, 1], R[1, 1])
     else:
