@@ -62,6 +62,7 @@ controller:
   thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
   thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
   velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
+  rate_lag_adapt_s: 0.0          # time constant of the in-flight estimate of the rate loop's roll/pitch lag (0 = off)
   drag_adapt_radps: 0.0          # bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
 
@@ -92,16 +93,19 @@ nr_plus:
                                  # rung of the ladder: a steady 3 m/s wind on real PX4 SITL 0.555 m -> 0.009-0.013
                                  # m (the long rung latched with the integral frozen); nominal within 5 %
   disturbance_limit_mps2: 3.0    # bound on its estimate
-  thrust_gain_radps: 0.0         # thrust-gain estimator (nrd/control/thrust_gain.py), off: on real PX4 SITL with
-                                 # SIH_MASS 1.15 + MC_ROLL/PITCHRATE_K 0.6 it made the vertical circle 0.156 m
-                                 # (off: 0.017); sitl_mock had it 1.6x better (docs/stability.md section 8)
+  thrust_gain_radps: 1.0         # thrust-gain estimator (nrd/control/thrust_gain.py, vertical; z's observer then
+                                 # off), re-derived on real PX4 SITL beside rate_lag_adapt_s: SIH_MASS 1.15 + MC_ROLL/
+                                 # PITCHRATE_K 0.6, nrd not told, five rows 0.017-0.131 -> 0.011-0.014 m; nominal
+                                 # and wind unchanged (docs/stability.md sections 8 and 10, docs/px4.md)
+  rate_lag_adapt_s: 3.0          # the rate loop's roll/pitch tau learnt in flight from ODOMETRY's rates
+                                 # (nrd/control/rate_lag.py): actuator_tau_s's p, q are where it starts
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
   velocity_fusion_s: 0.0         # EKF2's velocity toward its position's derivative (EKF2 on SIH disagrees by 1-2
                                  # cm/s), off: 1.0 s measured no better on real PX4 (horizontal circle 0.014 m)
-  drag_adapt_radps: 0.0          # drag estimator (nrd/control/drag_estimate.py), off: real PX4 SITL, SIH_KDV 3,
-                                 # horizontal circle at the vehicle's rate limits 0.173 -> 0.035 m with it alone, but
-                                 # beside the disturbance observer 0.106 m, and with a 3 m/s wind the two together
-                                 # aborted (1 m): for a draggy vehicle set it with disturbance_observer_radps 0
+  drag_adapt_radps: 2.0          # the drag the model misses, estimated with the disturbance observer on one
+                                 # innovation (nrd/control/disturbance.py; two separate estimators had fought: SIH_KDV 3
+                                 # 0.106 m, with wind aborted); real PX4 SITL, SIH_KDV 3, horizontal circle at the
+                                 # vehicle's rate limits 0.219 -> see docs/px4.md; nominal and wind unchanged
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it

@@ -60,6 +60,7 @@ controller:
   thrust_gain_radps: 0.0         # thrust-gain estimator bandwidth (mass / thrust-curve error; 0 = off)
   thrust_gain_limit: 0.3         # the estimated gain is kept within 1 +- this
   velocity_fusion_s: 0.0         # velocity corrected toward the position's derivative, time constant (0 = off)
+  rate_lag_adapt_s: 0.0          # time constant of the in-flight estimate of the rate loop's roll/pitch lag (0 = off)
   drag_adapt_radps: 0.0          # bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
 
@@ -86,10 +87,11 @@ nr_plus:
   offset_limit_m: 0.5            # the integral's target shift is kept within +-0.5 m (its own barrier)
   disturbance_observer_radps: 2.0  # acceleration-disturbance observer, shared by every rung (configs/sih.yaml: wind)
   disturbance_limit_mps2: 3.0    # bound on its estimate
-  thrust_gain_radps: 0.0         # thrust-gain estimator, off as in configs/sih.yaml (worse on real PX4 SITL)
+  thrust_gain_radps: 1.0         # thrust-gain estimator (vertical), on as in configs/sih.yaml (real PX4 SITL)
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
   velocity_fusion_s: 0.0         # velocity toward the position's derivative, off as in configs/sih.yaml
-  drag_adapt_radps: 0.0          # drag estimator, off by default as in configs/sih.yaml
+  rate_lag_adapt_s: 3.0          # rate-loop lag learnt in flight (nrd/control/rate_lag.py), as configs/sih.yaml
+  drag_adapt_radps: 2.0          # drag error estimated with the disturbance observer, as configs/sih.yaml
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it

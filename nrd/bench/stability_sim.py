@@ -591,12 +591,50 @@ def blend_table(long_horizons_s=(1.15, 0.8)) -> list[str]:
     return rows
 
 
-if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|...|thrust_gain|disturbance]
+#: the p, q time constants of table 8 (s): PX4 SITL's default loop (38 ms), MC_ROLL/PITCHRATE_K 0.6 (90 ms, nrd identify
+#: on that PX4), and either side
+RATE_TAUS_S = (0.025, 0.038, 0.060, 0.090, 0.120)
+
+
+def _with_rate_tau(lag: dict, tau_s: float) -> dict:
+    t = lag["actuator_tau_s"]
+    return dict(lag, actuator_tau_s=(t[0], tau_s, tau_s, t[3]))
+
+
+def rate_lag_rows(plant_tau_s: float, model_factors=(None, 0.8, 1.0, 1.25), horizon_s: float = 0.3) -> list[dict]:
+    """x delay margin (ms) and decay rate (1/s) of nr-plus on a plant whose p, q tau is ``plant_tau_s``
+    (PX4_SITL_LAG otherwise), the controller's model tau = configs/sih.yaml's (None) or factor x the plant's
+    (1.0: the rate-lag estimator's fixed point, 0.8 / 1.25: its error either side)."""
+    from nrd.control.stability import PlantLag, growth_per_s, max_extra_delay
+
+    pl = _with_rate_tau(PX4_SITL_LAG, plant_tau_s)
+    plant = PlantLag(pl["actuator_dead_s"], pl["actuator_tau_s"], pl["drag_n_per_mps"], SIH_VEHICLE["mass_kg"])
+    out = []
+    for f in model_factors:
+        tau = PX4_SITL_LAG["actuator_tau_s"][1] if f is None else f * plant_tau_s
+        cfg = px4_config(horizon_s, _with_rate_tau(PX4_SITL_LAG, tau))
+        out.append({"model_tau_ms": 1e3 * tau, "factor": f, "margin_ms": 1e3 * max_extra_delay(cfg, "x", plant),
+                    "decay_per_s": -growth_per_s(cfg, "x", plant)})
+    return out
+
+
+def rate_lag_table(taus_s=RATE_TAUS_S) -> list[str]:
+    """Table 8 of docs/stability.md (:func:`rate_lag_rows` per plant tau)."""
+    rows = ["| plant p, q tau (ms) | model = config's 38 ms: x margin (ms) / decay (1/s) | model 0.8 x plant | "
+            "model = plant (the estimate's fixed point) | model 1.25 x plant |", "|---|---|---|---|---|"]
+    for tau in taus_s:
+        r = rate_lag_rows(tau)
+        rows.append(f"| {1e3 * tau:.0f} | " + " | ".join(
+            f"{x['margin_ms']:.0f} / {x['decay_per_s']:+.2f}" for x in r) + " |")
+    return rows
+
+
+if __name__ == "__main__":  # python3 -m nrd.bench.stability_sim [boundary|...|disturbance|rate_lag]
     import sys
 
     tables = {"boundary": boundary_table, "horizon": horizon_table, "blend": blend_table,
               "perturbation": perturbation_table, "px4": px4_table, "thrust_gain": thrust_gain_table,
-              "disturbance": disturbance_table}
+              "disturbance": disturbance_table, "rate_lag": rate_lag_table}
     for w in sys.argv[1:] or list(tables):
         print("\n".join(tables[w]()))
         print()

@@ -104,6 +104,15 @@ class ActuatorModel:
         self._hist = [deque([(-math.inf, u0[i])]) for i in range(4)]
         self._pending = None  # (t0, arrays) of the last pending_arrays, until the next command or reset
 
+    def set_params(self, params: LagParams) -> None:
+        """Time constants changed in flight (the dead times must stay: the recorded commands' effective times
+        were placed with them); the state and the recorded commands are kept."""
+        if tuple(params.dead_s) != tuple(self.params.dead_s):
+            raise ValueError(f"set_params changes tau only: dead_s {params.dead_s} differs from {self.params.dead_s}")
+        self.params = params
+        self._plans = {}
+        self._pending = None
+
     def command(self, t_a: float, c: Sequence[float]) -> None:
         """Command ``c`` reaches the autopilot at ``t_a``; it acts from ``t_a + d`` on (per channel)."""
         d = self.params.dead_s

@@ -75,6 +75,9 @@ class NRConfig:
                                       doc="bandwidth (at 1 m/s) of the estimator of the drag the model misses (0 = off)")
     drag_adapt_limit_n_per_mps: float = bounded(5.0, 0.0, 100.0, lo_open=True, unit="N/(m/s)",
                                                 doc="the largest extra drag it may estimate")
+    rate_lag_adapt_s: float = bounded(0.0, 0.0, 60.0, unit="s",
+                                      doc="time constant of the in-flight estimate of the rate loop's roll/pitch "
+                                          "lag (nrd.control.rate_lag; 0 = off, the configured actuator_tau_s)")
     velocity_fusion_s: float = bounded(0.0, 0.0, 10.0, unit="s",
                                        doc="time constant of the velocity's correction toward the position's derivative "
                                            "(an estimator whose velocity disagrees with its position; 0 = off)")
@@ -160,6 +163,8 @@ class NRConfig:
             on.append("thrust_gain_radps")
         if self.drag_adapt_radps > 0.0:
             on.append("drag_adapt_radps")
+        if self.rate_lag_adapt_s > 0.0:
+            on.append("rate_lag_adapt_s")
         if self.large_error_horizon_s > 0.0:
             on.append("large_error_horizon_s")  # named as its key (nrd.controllers.nr maps other names to keys)
         return tuple(on)

@@ -44,8 +44,13 @@ reaches PX4 (t_a = t without latency compensation):
    (:meth:`NRPlusController._schedule`): base -> middle rung -> long, each rung on its own step.
 10. **Thrust gain** (``thrust_gain_radps``): the plant's thrust gain k_hat (mass or thrust-curve
     error) estimated in flight (:mod:`nrd.control.thrust_gain`); the thrust to send is u[0] / k_hat
-    (:attr:`NRPlusController.thrust_gain`), so every rung's model holds.  Likewise off by default:
-    ``drag_adapt_radps`` (:mod:`nrd.control.drag_estimate`: the drag the model misses, on every rung) and
+    (:attr:`NRPlusController.thrust_gain`), so every rung's model holds.
+11. **Rate-loop lag** (``rate_lag_adapt_s``): the roll/pitch time constant of the actuator model learnt in
+    flight from the commands sent and the pose's body rates (:mod:`nrd.control.rate_lag`); the prediction's lag
+    is rebuilt on every rung when it moves (:meth:`NRPlusController.set_rate_tau`).
+12. **Drag error** (``drag_adapt_radps``): the drag the model misses, estimated by the disturbance observer on its
+    own innovation (:mod:`nrd.control.disturbance`; :mod:`nrd.control.drag_estimate` where the observer is off), on
+    every rung.  Off by default:
     ``velocity_fusion_s`` (the velocity pulled toward the position's derivative, :meth:`NRPlusController._fuse_velocity`).
 
 With every option off this module is not used: ``nr`` is the paper's
@@ -72,6 +77,7 @@ from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.drag_estimate import DragEstimator
 from nrd.control.nr_flow import NRConfig, NRStep, box_limited_euler, hover_input, wrap_yaw
 from nrd.control.profile_predictor import make_profile_predictor
+from nrd.control.rate_lag import RateLagEstimator
 from nrd.control.reference_inputs import ReferenceInputs
 from nrd.control.thrust_gain import ThrustGainEstimator
 from nrd.control.yaw import yaw_error
@@ -129,14 +135,18 @@ NR_PLUS_DEFAULTS: dict = {
     "mid_error_horizon_s": 0.6,
     "mid_error_on": 2.0,
     "mid_error_full": 4.0,
-    # mass / thrust-curve error estimated in flight (nrd.control.thrust_gain), off: sitl_mock x500v2_paper, T 0.3 s,
-    # had it better (mass +20 % 0.034 -> 0.021 m, thrust -15 % 0.030 -> 0.019 m) but real PX4 SITL with SIH_MASS 1.15
-    # and MC_ROLL/PITCHRATE_K 0.6 flew the vertical circle at 0.156 m with it, 0.017 m without (issue #24)
-    "thrust_gain_radps": 0.0,
+    # mass / thrust-curve error estimated in flight (nrd.control.thrust_gain, vertical; the observer's z then off),
+    # with the rate loop's roll/pitch lag learnt in flight (nrd.control.rate_lag): real PX4 SITL with SIH_MASS 1.15
+    # and MC_ROLL/PITCHRATE_K 0.6, nrd not told, five paper rows 0.013-0.131 -> 0.011-0.014 m (issue #24; alone the
+    # thrust gain had made the vertical circle 0.156 m there: the unknown lag's limit cycle fed it)
+    "thrust_gain_radps": 1.0,
     "thrust_gain_limit": 0.3,
     "velocity_fusion_s": 0.0,
-    "drag_adapt_radps": 0.0,
+    # the drag the model misses, estimated by the disturbance observer on its own innovation (nrd.control.disturbance;
+    # issue #24: real PX4 SITL, SIH_KDV 3, horizontal circle at the vehicle's rate limits 0.219 m -> docs/px4.md)
+    "drag_adapt_radps": 2.0,
     "drag_adapt_limit_n_per_mps": 5.0,
+    "rate_lag_adapt_s": 3.0,
 }
 
 
@@ -152,6 +162,8 @@ _BLEND_FREEZE = 0.1
 
 #: RK4 step of the latency compensation (s): the applied input changes within a tick
 _PROPAGATE_STEP_S = 0.025
+#: the rate-lag factor's change (log) that rebuilds the prediction's lag (nrd.control.rate_lag)
+_RATE_FACTOR_STEP = math.log(1.02)
 
 
 @dataclass(frozen=True)
@@ -167,16 +179,18 @@ class Measurement:
     x: Sequence[float]  #: state vector of the pose (nrd.telemetry.state.VehicleState.state_vector)
     t_pose_s: float  #: time the pose describes = tick time - pose age (s)
     t_arrive_s: float  #: when this tick's command reaches the autopilot = tick time + command delay (s)
+    #: the pose's body rates (p, q, r FRD, rad/s; PX4: ODOMETRY's filtered gyro), None where the source has none
+    rates_frd_radps: Optional[Sequence[float]] = None
 
     @classmethod
     def from_ages(cls, x: Sequence[float], t_s: float, pose_age_s: float = 0.0,
-                  command_delay_s: float = 0.0) -> "Measurement":
+                  command_delay_s: float = 0.0, rates_frd_radps: Optional[Sequence[float]] = None) -> "Measurement":
         """The measurement of a tick at ``t_s`` whose pose is ``pose_age_s`` old and whose command reaches the
         autopilot ``command_delay_s`` later (both >= 0, finite; ValueError naming the bad one otherwise)."""
         for name, v in (("t_s", t_s), ("pose_age_s", pose_age_s), ("command_delay_s", command_delay_s)):
             if not math.isfinite(v) or (name != "t_s" and v < 0.0):
                 raise ValueError(f"{name} must be finite{'' if name == 't_s' else ' and >= 0'} (s), got {v!r}")
-        return cls(x, t_s - pose_age_s, t_s + command_delay_s)
+        return cls(x, t_s - pose_age_s, t_s + command_delay_s, rates_frd_radps)
 
 
 def propagate_state(x: Sequence[float], u, duration_s: float, mass_kg: float,
@@ -249,38 +263,30 @@ class NRPlusController:
         self.horizons_s = self.predictor.horizons_s
         self.alpha = tuple(float(a) for a in c.alpha)
         self.lower, self.upper = c.lower, c.upper
-        self.lag = LagParams(tuple(c.actuator_dead_s), tuple(c.actuator_tau_s)) if c.lag_compensation \
-            else LagParams.none()
-        self.lead_s = tuple(d + t for d, t in zip(self.lag.dead_s, self.lag.tau_s))
-        #: d u_eff(s_j) / du per channel: the actuator's unit step response (1 without lag)
-        self.gain = [tuple(step_response(s, d, t) for d, t in zip(self.lag.dead_s, self.lag.tau_s))
-                     for s in self.grid]
-        grid = np.asarray(self.grid)
-        dead = np.asarray(self.lag.dead_s)
-        self._delayed_offsets = np.maximum(grid[:, None] - dead[None, :], 0.0) + np.asarray(self.lead_s)[None, :]
-        self._lead = np.asarray(self.lead_s)
-        self._before_dead = grid[:, None] <= dead[None, :]
-        n = len(self.grid)
-        self._diag_rows = np.arange(4 * (n + 2))  # time k of the profile lookup is channel k % 4 of row k // 4
-        self._diag_cols = np.tile(np.arange(4), n + 2)
+        self._diag_rows = np.arange(4 * (len(self.grid) + 2))  # time k of the profile lookup is channel k % 4 of row k // 4
+        self._diag_cols = np.tile(np.arange(4), len(self.grid) + 2)
         self._grid_arr = np.asarray(self.grid, dtype=float)
         self._lo, self._hi = np.asarray(self.lower), np.asarray(self.upper)
-        self._lag_maps = np.stack([_lag_map(self.grid, t) for t in self.lag.tau_s])
         #: the compiled rung (nrd.control.kernels.rung_solve) where the predictor is compiled; None: plain Python
         self._fused = getattr(self.predictor, "kernels", None)
         if self._fused is not None:
-            self._k_dead = np.asarray(self.lag.dead_s, dtype=float)
-            self._k_tau = np.asarray(self.lag.tau_s, dtype=float)
-            self._k_gain = np.asarray(self.gain, dtype=float)
             self._k_steps = np.asarray(self.predictor.n_steps, dtype=np.int64)
             self._k_out = np.zeros(17)
-            self._k_off_lo = min(0.0, float(self._delayed_offsets.min()), float(self._lead.min()))
-            self._k_off_hi = max(float(self._delayed_offsets.max()), float(self._grid_arr[-1]))
-            self._k_lead_hi = float(self._lead.max())
             self._k_scale = c.profile_limit != "clip"
+        self._apply_lag(LagParams(tuple(c.actuator_dead_s), tuple(c.actuator_tau_s)) if c.lag_compensation
+                        else LagParams.none())
+        #: the rate loop's time constant estimated in flight (nrd.control.rate_lag): p, q's tau = config's x factor
+        self.rate_lag = RateLagEstimator(c.actuator_dead_s[1:3], c.actuator_tau_s[1:3], adapt_s=c.rate_lag_adapt_s) \
+            if c.rate_lag_adapt_s > 0.0 and c.lag_compensation and min(c.actuator_tau_s[1:3]) > 0.0 else None
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
+        #: one estimator per residual (nrd.control.disturbance): z is the thrust-gain estimator's where it runs; with
+        #: drag_adapt_radps the observer estimates the drag error on its own innovation (the separate drag estimator
+        #: only without the observer)
         self.observer = DisturbanceObserver(c.disturbance_observer_radps, c.mass_kg, c.drag_n_per_mps,
-                                            c.disturbance_limit_mps2, c.gravity_mps2) \
+                                            c.disturbance_limit_mps2, c.gravity_mps2,
+                                            axes=(True, True, not c.thrust_gain_radps > 0.0),
+                                            drag_adapt_radps=c.drag_adapt_radps,
+                                            drag_limit_n_per_mps=c.drag_adapt_limit_n_per_mps) \
             if c.disturbance_observer_radps > 0.0 else None
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
         #: thrust-gain estimator (nrd.control.thrust_gain): the thrust to send is u[0] / thrust_gain
@@ -290,8 +296,8 @@ class NRPlusController:
         #: drag estimator (nrd.control.drag_estimate): the prediction's drag is the model's plus its estimate
         self.drag_estimator = DragEstimator(c.drag_adapt_radps, c.mass_kg, c.drag_n_per_mps,
                                             c.drag_adapt_limit_n_per_mps, g=c.gravity_mps2) \
-            if c.drag_adapt_radps > 0.0 else None
-        if self.drag_estimator is not None and self.drag is None:
+            if c.drag_adapt_radps > 0.0 and self.observer is None else None
+        if c.drag_adapt_radps > 0.0 and self.drag is None:
             self.drag = (0.0, 0.0, 0.0)
         #: False holds the estimators' estimates (on the ground: the adapter's mission phase)
         self.adapting = True
@@ -299,6 +305,7 @@ class NRPlusController:
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
         self.actuator = ActuatorModel(self.lag, self.u)
+        self._rate_factor = 1.0  #: the rate-lag factor the prediction was built with
         self._t_last: Optional[float] = None
         #: large-error schedule (docs/stability.md): the flow at large_error_horizon_s, sharing u, z and the
         #: actuator model; ``blend`` is its weight in the direction (0: the base horizon alone)
@@ -336,6 +343,44 @@ class NRPlusController:
         """u at hover: thrust m g, zero rates (clipped into the thrust limits)."""
         return hover_input(self.config)
 
+    def _apply_lag(self, lag: LagParams) -> None:
+        """Everything the prediction derives from the actuator model ``lag`` (dead time, tau per channel)."""
+        self.lag = lag
+        self.lead_s = tuple(d + t for d, t in zip(lag.dead_s, lag.tau_s))
+        #: d u_eff(s_j) / du per channel: the actuator's unit step response (1 without lag)
+        self.gain = [tuple(step_response(s, d, t) for d, t in zip(lag.dead_s, lag.tau_s)) for s in self.grid]
+        grid = self._grid_arr
+        dead = np.asarray(lag.dead_s)
+        self._delayed_offsets = np.maximum(grid[:, None] - dead[None, :], 0.0) + np.asarray(self.lead_s)[None, :]
+        self._lead = np.asarray(self.lead_s)
+        self._before_dead = grid[:, None] <= dead[None, :]
+        maps: dict = {}  # one map per distinct tau; a channel whose tau is unchanged keeps its map
+        old = getattr(self, "_lag_maps", None)
+        for i, t in enumerate(getattr(self, "_lag_tau_built", ())):
+            maps.setdefault(t, old[i])
+        self._lag_maps = np.stack([maps[t] if t in maps else maps.setdefault(t, _lag_map(self.grid, t))
+                                   for t in lag.tau_s])
+        self._lag_tau_built = tuple(lag.tau_s)
+        if self._fused is not None:
+            self._k_dead = np.asarray(lag.dead_s, dtype=float)
+            self._k_tau = np.asarray(lag.tau_s, dtype=float)
+            self._k_gain = np.asarray(self.gain, dtype=float)
+            self._k_off_lo = min(0.0, float(self._delayed_offsets.min()), float(self._lead.min()))
+            self._k_off_hi = max(float(self._delayed_offsets.max()), float(self._grid_arr[-1]))
+            self._k_lead_hi = float(self._lead.max())
+
+    def set_rate_tau(self, tau_p_s: float, tau_q_s: float) -> None:
+        """Predict with the rate loop's p, q time constants ``tau_p_s``, ``tau_q_s`` (s) from now on, on this flow,
+        every rung of its ladder and the actuator model they share (its recorded commands kept:
+        :mod:`nrd.control.rate_lag`)."""
+        t = self.lag.tau_s
+        lag = LagParams(self.lag.dead_s, (t[0], float(tau_p_s), float(tau_q_s), t[3]))
+        flow = self
+        while flow is not None:
+            flow._apply_lag(lag)
+            flow = flow._long
+        self.actuator.set_params(lag)
+
     def _set_drag(self, drag_n_per_mps) -> None:
         """The prediction's drag (N/(m/s)) on this flow and every rung of its ladder."""
         flow = self
@@ -355,11 +400,15 @@ class NRPlusController:
         self.actuator.reset(self.u, t_s)
         if self.observer is not None:
             self.observer.reset()
+            if self.observer.gamma_d > 0.0:
+                self._set_drag(self.observer.drag_n_per_mps)
         if self.gain_estimator is not None:
             self.gain_estimator.reset()
         if self.drag_estimator is not None:
             self.drag_estimator.reset()
             self._set_drag(self.drag_estimator.drag_n_per_mps)
+        if self.rate_lag is not None:
+            self.rate_lag.reset()  # its factor (the vehicle's) is kept
         self._pose_prev, self._v_bias = None, [0.0, 0.0, 0.0]
         self._t_last = None
         self.blend = 0.0
@@ -461,6 +510,10 @@ class NRPlusController:
             self._set_drag(self.drag_estimator.update(x[3:6], x[6], x[7], x[8],
                                                       self.actuator.applied_at(meas.t_pose_s)[0], dt,
                                                       adapt=self.adapting))
+        elif self.observer is not None and self.observer.gamma_d > 0.0:
+            self._set_drag(self.observer.drag_n_per_mps)  # the joint estimate after the last pose
+        if self.rate_lag is not None:
+            self._adapt_rate_lag(meas)
         rho, err, nr, enh, ff = self._solve(meas, ref, dt, u)
         if not all(math.isfinite(v) for v in nr) or not math.isfinite(dt):
             raise ValueError(f"non-finite controller input: state {list(meas.x)}, dt {dt_s}")
@@ -479,8 +532,19 @@ class NRPlusController:
         self.u = new_u
         self.actuator.applied(t_a)  # the model's state to t_a (done already by the lag prediction when on)
         self.actuator.command(t_a, self.u)  # without lag_compensation: applied from t_a on (LagParams.none)
+        if self.rate_lag is not None:
+            self.rate_lag.command(t_a, self.u[1], self.u[2])
         self._t_last = t_a
         return NRStep(self.u, tuple(nr), eta, tuple(rho), tuple(err), dt)
+
+    def _adapt_rate_lag(self, meas: Measurement) -> None:
+        """The rate loop's p, q time constant from this pose's body rates (:mod:`nrd.control.rate_lag`); the
+        prediction is rebuilt when the factor has moved 2 % from the one it predicts with."""
+        est = self.rate_lag
+        f = est.update(meas.t_pose_s, meas.rates_frd_radps, adapt=self.adapting)
+        if abs(math.log(f / self._rate_factor)) > _RATE_FACTOR_STEP:
+            self.set_rate_tau(*est.tau_s)
+            self._rate_factor = f
 
     def _fuse_velocity(self, meas: Measurement) -> Measurement:
         """The measurement with its velocity made consistent with its position at low frequency: v + b, with b the
@@ -499,7 +563,7 @@ class NRPlusController:
                             for b, p, q, v, w in zip(self._v_bias, x[:3], prev[1], x[3:6], prev[2])]
             self._pose_prev = (meas.t_pose_s, x[:3], x[3:6])
         x[3:6] = [v + b for v, b in zip(x[3:6], self._v_bias)]
-        return Measurement(x, meas.t_pose_s, meas.t_arrive_s)
+        return Measurement(x, meas.t_pose_s, meas.t_arrive_s, meas.rates_frd_radps)
 
     def _solve(self, meas: Measurement, ref, dt: float, u, x_now: Optional[list] = None):
         """(rho, e, J^-1 e, the enhanced term or None, the profile's slope u_ref') of this flow at input ``u``.
@@ -630,7 +694,7 @@ class NRPlusController:
         """d_hat after this pose (nrd.control.disturbance), with the thrust applied at the pose's time."""
         thrust = self.actuator.applied_at(meas.t_pose_s)[0]
         x = meas.x
-        return self.observer.update(x[3:6], x[6], x[7], x[8], thrust, dt)
+        return self.observer.update(x[3:6], x[6], x[7], x[8], thrust, dt, adapt_drag=self.adapting)
 
     def _integrate(self, meas: Measurement, ref, dt: float, saturated: bool) -> None:
         """z' = ki (r(t_p) - y(t_p)), frozen while the input barrier acts, |z| kept <= offset_limit_m (box I-CBF)."""
@@ -741,14 +805,18 @@ class NRPlus:
 
 def _lag_map(grid: Sequence[float], tau_s: float) -> np.ndarray:
     """L (n x n) with w = L c: the first-order lag's response on the grid to input samples c_j,
-    linear between samples, from w(0) = 0 (exact first-order-hold steps, :func:`foh_lag_step`)."""
+    linear between samples, from w(0) = 0 (exact first-order-hold steps, :func:`foh_lag_step`, whose
+    w_j = e w_{j-1} + (tau/h (1 - e) - e) c_{j-1} + (1 - tau/h (1 - e)) c_j, e = exp(-h / tau), gives L row by row)."""
     n = len(grid)
     L = np.zeros((n, n))
-    for k in range(n):  # response to a unit sample at grid point k (a hat function)
-        w, prev_c = 0.0, 1.0 if k == 0 else 0.0
-        for j in range(1, n):
-            c = 1.0 if j == k else 0.0
-            w = foh_lag_step(w, prev_c, c, grid[j] - grid[j - 1], tau_s)
-            L[j, k] = w
-            prev_c = c
+    if tau_s <= 0.0:  # no lag: w = c from the first step on
+        L[1:, 1:] = np.eye(n - 1)
+        return L
+    for j in range(1, n):
+        h = grid[j] - grid[j - 1]
+        e = math.exp(-h / tau_s)
+        f = tau_s / h * (1.0 - e)
+        L[j] = e * L[j - 1]
+        L[j, j - 1] += f - e
+        L[j, j] += 1.0 - f
     return L

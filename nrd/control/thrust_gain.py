@@ -8,12 +8,16 @@ that turns with the attitude (on the horizontal circle: a 2 rad/s rotating one, 
 tracks with a large phase error); estimating k itself removes it in every direction at once, the way PX4's
 hover-thrust estimator (MPC_USE_HTE, mc_hover_thrust_estimator) removes a hover-throttle error.
 
-Adaptive observer on the measured velocity v (NED), with e = v - v_hat:
+Adaptive observer on the measured vertical velocity v_z (NED down), with e = v_z - v_hat:
 
-    v_hat' = g e3 - k_hat (F / m) b - (D / m) v + l1 e
-    k_hat' = -gamma (F / m) (b . e)
+    v_hat' = g - k_hat (F / m) b_z - (D_z / m) v_z + l1 e
+    k_hat' = -gamma (F / m) b_z e
 
-(gradient of the prediction error along d a / d k = -(F / m) b).  With k_tilde = k - k_hat the error obeys, along
+(gradient of the prediction error along d a_z / d k = -(F / m) b_z).  Vertical only: k is as observable there
+(the weight balance at hover, the thrust's changes in flight) and the horizontal residual belongs to the
+disturbance observer (:mod:`nrd.control.disturbance`, x and y).  Along all of b, a steady wind's force, which this
+model lacks, leaves a horizontal e = d / l1 that b_x e_x turns into a drift of k_hat on every tilted stretch (real
+PX4 SITL, 3 m/s wind, horizontal circle: 0.021 m with the full projection; sitl_mock 0.019 -> 0.008 m vertical-only).  With k_tilde = k - k_hat the error obeys, along
 b at hover (F / m = g / k_hat ~ g): e' = -l1 e - g k_tilde, k_tilde' = gamma g e, i.e. s^2 + l1 s + gamma g^2 = 0:
 both poles at -w (bandwidth w rad/s) for l1 = 2 w, gamma = w^2 / g^2.  A constant k is estimated without bias.
 Forward Euler with the measured interval (w dt << 1); k_hat kept within 1 +- ``limit`` by the box barrier of
@@ -65,16 +69,15 @@ class ThrustGainEstimator:
         if self.v_hat is None or not dt > 0.0:
             self.v_hat = v
             return self.k_hat
-        b = body_z_ned_from_euler(roll, pitch, yaw)  # the thrust acts along -b
-        f = float(thrust_sent_n) * self.inv_m
-        e = [vi - hi for vi, hi in zip(v, self.v_hat)]
         if not adapt:
             self.v_hat = v
             return self.k_hat
-        a = [-self.k_hat * f * b[0] - self.drag[0] * v[0], -self.k_hat * f * b[1] - self.drag[1] * v[1],
-             self.g - self.k_hat * f * b[2] - self.drag[2] * v[2]]
-        self.v_hat = [h + dt * (ai + self.l1 * ei) for h, ai, ei in zip(self.v_hat, a, e)]
-        rate = -self.gamma * f * (b[0] * e[0] + b[1] * e[1] + b[2] * e[2])
+        bz = body_z_ned_from_euler(roll, pitch, yaw)[2]  # the thrust acts along -b
+        f = float(thrust_sent_n) * self.inv_m
+        e = v[2] - self.v_hat[2]
+        a = self.g - self.k_hat * f * bz - self.drag[2] * v[2]
+        self.v_hat = [v[0], v[1], self.v_hat[2] + dt * (a + self.l1 * e)]
+        rate = -self.gamma * f * bz * e
         lo, hi = 1.0 - self.limit, 1.0 + self.limit
         limited = box_limited_rate([self.k_hat], [rate], (lo,), (hi,), 1.0 / dt, (1.0,), dt)
         self.k_hat = min(max(self.k_hat + dt * limited[0], lo), hi)

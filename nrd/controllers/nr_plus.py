@@ -100,13 +100,16 @@ class NRPlusController(NRController):
 
     def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
         pose_age, delay = self.ages(t, vehicle)
-        meas = Measurement.from_ages(vehicle.state_vector(), t, pose_age, delay)
+        pose = vehicle.pose
+        meas = Measurement.from_ages(vehicle.state_vector(), t, pose_age, delay,
+                                     getattr(pose, "omega_frd_radps", None))
         if not self.plus._engaged:
             self.plus.choose_horizon(reference)
         if reference is not self.plus.reference:
             self.plus.set_reference(reference)
         flow = self.plus.flow
-        if flow.gain_estimator is not None or flow.drag_estimator is not None:
+        if flow.gain_estimator is not None or flow.drag_estimator is not None or flow.rate_lag is not None \
+                or flow.observer is not None:
             phase_at = getattr(reference, "phase_at", None)  # the mission's: the estimators adapt in the air only
             flow.adapting = phase_at is None or phase_at(t) in _ADAPT_PHASES
         step = self.plus.step_measurement(meas, dt)
@@ -125,6 +128,12 @@ class NRPlusController(NRController):
         c = self.config
         out.update(latency_compensation=c.latency_compensation, infeasible_horizon_s=c.infeasible_horizon_s,
                    horizons_s=[float(h) for h in self.controller.horizons_s])
+        flow = self.plus.flow
+        if flow.rate_lag is not None:  # what the estimators learnt of the vehicle (at the end of the flight)
+            out.update(rate_lag_factor=round(flow.rate_lag.factor, 4),
+                       rate_tau_ms=[round(1e3 * t, 2) for t in flow.rate_lag.tau_s])
+        if flow.gain_estimator is not None:
+            out.update(thrust_gain=round(flow.thrust_gain, 4))
         return out
 
 

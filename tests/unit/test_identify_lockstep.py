@@ -101,8 +101,10 @@ def test_a_flight_that_does_not_complete_writes_nothing(tmp_path):
 
 
 def test_nr_plus_with_the_identified_config_recovers_its_accuracy_on_the_perturbed_airframe(tmp_path):
-    """Realistic conditions (noise, 15 ms link, wind): shipped numbers degrade, identified ones nearly match the
-    true ones (docs/identify.md has the whole table)."""
+    """Realistic conditions (noise, 15 ms link, wind): the shipped numbers, held fixed, degrade; identified ones nearly
+    match the true ones (docs/identify.md has the whole table).  The shipped config as it flies, learning the
+    vehicle in flight (thrust gain, rate-loop lag, drag error: docs/stability.md sections 8-10), comes close to
+    the identified one without being told (measured 0.0067 against 0.0054 m, fixed 0.017 m)."""
     from nrd.app.runner import run_sim
     from nrd.bench.identified import _true_config
     from nrd.trajectories import make_trajectory
@@ -112,12 +114,15 @@ def test_nr_plus_with_the_identified_config_recovers_its_accuracy_on_the_perturb
                        out=tmp_path / "v.yaml", run_root=tmp_path)
     assert rep["ok"], rep["problems"]
     rmse = {}
-    for label, c in (("shipped", cfg), ("identified", load_app_config(tmp_path / "v.yaml")),
+    fixed = dataclasses.replace(cfg, nr_plus=dataclasses.replace(cfg.nr_plus, thrust_gain_radps=0.0,
+                                                                  rate_lag_adapt_s=0.0, drag_adapt_radps=0.0))
+    for label, c in (("fixed", fixed), ("shipped", cfg), ("identified", load_app_config(tmp_path / "v.yaml")),
                      ("true", _true_config(cfg, PERTURBED))):
         s = run_sim(c, make_trajectory("lemniscate"), "nr-plus", vehicle=PERTURBED, scenario="realistic", seed=1,
                     duration_s=12.0, run_root=tmp_path)
         assert s["outcome"] == "completed", (label, s.get("abort_reason"))
         rmse[label] = s["truth_rmse_m"]
     print(f"nr-plus on the perturbed airframe, RMSE vs truth: {rmse}")
-    assert rmse["identified"] < 0.5 * rmse["shipped"]
+    assert rmse["identified"] < 0.6 * rmse["fixed"]
     assert rmse["identified"] < 1.3 * rmse["true"]
+    assert rmse["shipped"] < 1.5 * rmse["identified"]

@@ -109,9 +109,14 @@ def test_the_adapter_sends_the_thrust_divided_by_the_estimated_gain():
 def test_the_drag_estimate_reaches_every_rung_of_the_ladder():
     """The prediction's drag is the model's plus the estimate on the base flow and both rungs (per unit mass)."""
     c = nr_plus_config(horizon_s=0.3, mid_error_horizon_s=0.6, large_error_horizon_s=1.15, drag_adapt_radps=1.0,
-                       drag_n_per_mps=(0.0, 0.0, 0.0))
+                       drag_n_per_mps=(0.0, 0.0, 0.0), disturbance_observer_radps=0.0)
     flow = NRPlusController(c)
     assert flow.drag == (0.0, 0.0, 0.0) and flow.drag_estimator is not None
+    joint = NRPlusController(dataclasses.replace(c, disturbance_observer_radps=2.0))
+    assert joint.drag_estimator is None and joint.observer.gamma_d > 0.0  # the observer estimates it (one innovation)
+    joint.observer.delta = [0.3, 0.0, 0.0]
+    joint.reset()
+    assert joint.observer.delta == [0.0, 0.0, 0.0] and joint._long._long.drag == (0.0, 0.0, 0.0)
     flow._set_drag((0.5, 0.25, 0.0))
     m = c.mass_kg
     for f in (flow, flow._long, flow._long._long):
