@@ -95,8 +95,8 @@ nr_plus:
   disturbance_limit_mps2: 3.0    # bound on its estimate
   thrust_gain_radps: 1.0         # thrust-gain estimator (nrd/control/thrust_gain.py, vertical; z's observer then
                                  # off), re-derived on real PX4 SITL beside rate_lag_adapt_s: SIH_MASS 1.15 + MC_ROLL/
-                                 # PITCHRATE_K 0.6, nrd not told, five rows 0.017-0.131 -> 0.011-0.014 m; nominal
-                                 # and wind unchanged (docs/stability.md sections 8 and 10, docs/px4.md)
+                                 # PITCHRATE_K 0.6, nrd not told, five rows 0.013-0.131 -> 0.009-0.013 m (with the
+                                 # two below); nominal and wind unchanged (docs/stability.md sections 8-10, docs/px4.md)
   rate_lag_adapt_s: 3.0          # the rate loop's roll/pitch tau learnt in flight from ODOMETRY's rates
                                  # (nrd/control/rate_lag.py): actuator_tau_s's p, q are where it starts
   thrust_gain_limit: 0.3         # the estimated gain within 1 +- 0.3
@@ -105,7 +105,7 @@ nr_plus:
   drag_adapt_radps: 2.0          # the drag the model misses, estimated with the disturbance observer on one
                                  # innovation (nrd/control/disturbance.py; two separate estimators had fought: SIH_KDV 3
                                  # 0.106 m, with wind aborted); real PX4 SITL, SIH_KDV 3, horizontal circle at the
-                                 # vehicle's rate limits 0.219 -> see docs/px4.md; nominal and wind unchanged
+                                 # vehicle's rate limits 0.219 -> 0.020 m; nominal and wind within run-to-run spread
   drag_adapt_limit_n_per_mps: 5.0  # the largest extra drag it may estimate, N/(m/s)
   latency_compensation: true     # predict the pose forward to when the command reaches PX4 (TIMESYNC)
   latency_default_s: 0.0         # one-way link latency until TIMESYNC has measured it

@@ -137,13 +137,13 @@ NR_PLUS_DEFAULTS: dict = {
     "mid_error_full": 4.0,
     # mass / thrust-curve error estimated in flight (nrd.control.thrust_gain, vertical; the observer's z then off),
     # with the rate loop's roll/pitch lag learnt in flight (nrd.control.rate_lag): real PX4 SITL with SIH_MASS 1.15
-    # and MC_ROLL/PITCHRATE_K 0.6, nrd not told, five paper rows 0.013-0.131 -> 0.011-0.014 m (issue #24; alone the
+    # and MC_ROLL/PITCHRATE_K 0.6, nrd not told, five paper rows 0.013-0.131 -> 0.009-0.013 m (issue #24; alone the
     # thrust gain had made the vertical circle 0.156 m there: the unknown lag's limit cycle fed it)
     "thrust_gain_radps": 1.0,
     "thrust_gain_limit": 0.3,
     "velocity_fusion_s": 0.0,
     # the drag the model misses, estimated by the disturbance observer on its own innovation (nrd.control.disturbance;
-    # issue #24: real PX4 SITL, SIH_KDV 3, horizontal circle at the vehicle's rate limits 0.219 m -> docs/px4.md)
+    # issue #24: real PX4 SITL, SIH_KDV 3, horizontal circle at the vehicle's rate limits 0.219 -> 0.020 m)
     "drag_adapt_radps": 2.0,
     "drag_adapt_limit_n_per_mps": 5.0,
     "rate_lag_adapt_s": 3.0,

@@ -301,10 +301,9 @@ def euler_from_quat(q) -> tuple[float, float, float]:
     on plain floats (no array; the same numbers)."""
     w, x, y, z = q
     r00, r01, _, r10, r11, _, r20, r21, r22 = rotmat_rows_from_quat(float(w), float(x), float(y), float(z))
-    sp = -r20
-    sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
-    pitch = math.asin(sp)
-    if abs(sp) > 1.0 - 1e-12:
+    cp = math.hypot(r21, r22)
+    pitch = math.atan2(-r20, cp)
+    if cp < 1e-9:
         return 0.0, pitch, math.atan2(-r01, r11)
     return math.atan2(r21, r22), pitch, math.atan2(r10, r00)
 

@@ -29,7 +29,14 @@ def _fleet_fly(tmp_path, fleet: str, duration: float) -> dict:
 
 
 def test_mocap_fleet_completes_on_one_mock_streaming_every_body(tmp_path):
-    s = _fleet_fly(tmp_path, "circle3_mocap", 6.0)
+    """circle3_mocap with the guard's pose timeout at 0.25 s instead of 0.1 s: the test is of the mocap fleet's
+    plumbing, and a CI machine with both cores busy (the other worker's tests, three daemons, the mock and its NatNet
+    server) once stalled a loop 0.4 ms past 100 ms; the guard's timeout itself is tested in tests/unit."""
+    vehicles = {name: {"overrides": {"pose": {"source": "natnet", "body": f"nrd_quad_{i}"},
+                                     "guard": {"pose_timeout_s": 0.25}}}
+                for i, name in enumerate(("alpha", "bravo", "charlie"), start=1)}
+    path = fleet_file(tmp_path, "circle3_mocap", name="circle3_mocap_ci", vehicles=vehicles)
+    s = _fleet_fly(tmp_path, str(path), 6.0)
     assert s["outcome"] == "completed", s["abort_reason"]
     for name, v in s["vehicles"].items():
         assert v["landed"] is True and v["disarmed"] is True, (name, v)
