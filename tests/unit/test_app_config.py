@@ -157,6 +157,8 @@ def test_unknown_key_names_file_key_and_allowed_keys(tmp_path):
     ("nr_plus", "thrust_gain_limit", 1.0, "> 0 and <= 0.9"),
     ("nr_plus", "drag_adapt_radps", -1.0, ">= 0 and <= 10 rad/s"),
     ("nr_plus", "velocity_fusion_s", -1.0, ">= 0 and <= 10 s"),
+    ("nr_plus", "rate_lag_adapt_s", 61.0, ">= 0 and <= 60 s"),
+    ("controller", "rate_lag_adapt_s", -0.5, ">= 0 and <= 60 s"),
     # issue #25's keys
     ("guard", "rc_override_hold_s", 3.0, ">= 0 and <= 2 s"),
     # issue #27: the refusal waits
