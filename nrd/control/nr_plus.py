@@ -354,13 +354,7 @@ class NRPlusController:
         self._delayed_offsets = np.maximum(grid[:, None] - dead[None, :], 0.0) + np.asarray(self.lead_s)[None, :]
         self._lead = np.asarray(self.lead_s)
         self._before_dead = grid[:, None] <= dead[None, :]
-        maps: dict = {}  # one map per distinct tau; a channel whose tau is unchanged keeps its map
-        old = getattr(self, "_lag_maps", None)
-        for i, t in enumerate(getattr(self, "_lag_tau_built", ())):
-            maps.setdefault(t, old[i])
-        self._lag_maps = np.stack([maps[t] if t in maps else maps.setdefault(t, _lag_map(self.grid, t))
-                                   for t in lag.tau_s])
-        self._lag_tau_built = tuple(lag.tau_s)
+        self._lag_maps = np.stack([_lag_map(self.grid, t) for t in lag.tau_s])
         if self._fused is not None:
             self._k_dead = np.asarray(lag.dead_s, dtype=float)
             self._k_tau = np.asarray(lag.tau_s, dtype=float)

@@ -30,7 +30,7 @@ once through :meth:`NRPlusController.drain_notes`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Optional
 
 from nrd.control.nr_flow import NRConfig
 from nrd.control.nr_plus import Measurement, NRPlus
@@ -39,11 +39,25 @@ from nrd.controllers.nr import NRController
 from nrd.link.timesync import one_way_latency_s
 from nrd.trajectories.base import output_at
 
-__all__ = ["NRPlusController", "make", "make_variants"]
+__all__ = ["NRPlusController", "make", "make_variants", "gyro_rates"]
 
 #: mission phases in which nr-plus's estimators adapt (hovering at the start, tracking, flying back): in the air,
 #: where thrust and drag act on the vehicle (nrd.control.thrust_gain, nrd.control.drag_estimate)
 _ADAPT_PHASES = ("settle", "track", "return")
+
+
+#: the pose provider whose body rates are the autopilot's gyro (nrd.pose.POSE_SOURCES["px4"]: ODOMETRY, its
+#: filtered gyro); a motion-capture pose's rate is a finite difference over its velocity window
+_GYRO_PROVIDER = "px4"
+
+
+def gyro_rates(pose) -> Optional[tuple]:
+    """The pose's body rates where they are PX4's gyro, else None (the rate-lag estimator then holds the config's
+    tau: a motion-capture rate lags by half its differencing window, which the estimator would learn as rate-loop
+    lag and over-predict with; docs/stability.md section 10)."""
+    if pose is None or getattr(pose, "provider", None) != _GYRO_PROVIDER:
+        return None
+    return getattr(pose, "omega_frd_radps", None)
 
 
 class NRPlusController(NRController):
@@ -100,9 +114,7 @@ class NRPlusController(NRController):
 
     def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
         pose_age, delay = self.ages(t, vehicle)
-        pose = vehicle.pose
-        meas = Measurement.from_ages(vehicle.state_vector(), t, pose_age, delay,
-                                     getattr(pose, "omega_frd_radps", None))
+        meas = Measurement.from_ages(vehicle.state_vector(), t, pose_age, delay, gyro_rates(vehicle.pose))
         if not self.plus._engaged:
             self.plus.choose_horizon(reference)
         if reference is not self.plus.reference:

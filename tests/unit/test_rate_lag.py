@@ -165,8 +165,9 @@ def test_the_actuator_model_changes_tau_only():
 
 
 def test_measurement_carries_the_rates_and_the_controller_learns_from_them():
-    """The flow's estimator sees the pose's rates (Measurement.rates_frd_radps) and the commands it sends: flown
-    on its own commands echoed through a 90 ms loop, its prediction ends with the loop's tau."""
+    """The flow's estimator, driven with a 90 ms loop's commands and rates, hands its tau to the prediction at the
+    next tick (NRPlusController._adapt_rate_lag, as step() calls it; a tick without rates keeps the factor);
+    Measurement carries the rates; only PX4's own (its gyro) reach it, a motion-capture pose's none."""
     c = nr_plus_config(horizon_s=0.3, actuator_dead_s=(0.0, DEAD, DEAD, 0.1), actuator_tau_s=(0.02, TAU0, TAU0, 0.3),
                        rate_lag_adapt_s=3.0)
     flow = NRPlusController(c)
@@ -178,6 +179,14 @@ def test_measurement_carries_the_rates_and_the_controller_learns_from_them():
     flow._adapt_rate_lag(Measurement([0.0] * 9, 20.0, 20.0, None))  # no rates: the factor kept, applied
     assert flow.lag.tau_s[1] == pytest.approx(est.tau_s[0]) and flow.lag.tau_s[1] == pytest.approx(0.090, rel=0.1)
     assert Measurement.from_ages([0.0] * 9, 1.0, 0.01, 0.002, (0.1, 0.2, 0.3)).rates_frd_radps == (0.1, 0.2, 0.3)
+    from types import SimpleNamespace
+
+    from nrd.controllers.nr_plus import gyro_rates
+
+    w = (0.1, -0.2, 0.3)
+    assert gyro_rates(SimpleNamespace(provider="px4", omega_frd_radps=w)) == w
+    assert gyro_rates(SimpleNamespace(provider="natnet", omega_frd_radps=w)) is None  # finite-differenced: lags
+    assert gyro_rates(None) is None
     off = NRPlusController(dataclasses.replace(c, rate_lag_adapt_s=0.0))
     assert off.rate_lag is None and "rate_lag_adapt_s" in c.variants and "rate_lag_adapt_s" not in off.config.variants
 
