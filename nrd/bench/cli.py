@@ -31,7 +31,7 @@ def _cmd_bench_controller(args: argparse.Namespace) -> int:
         r, b = result["ratios"], result["backend"]
         print(f"nr-plus: all three ladder rungs every step (worst case); tracking: the ladder engaged on "
               f"{100 * result['nr_plus_tracking_ladder_share']:.0f} % of steps; python: the reference path")
-        print(f"ratios: nr-plus / linear {r['nr_plus_over_linear']:g} (target <= 8), tracking / linear "
+        print(f"ratios (median over {result['rounds']['n']} interleaved rounds): nr-plus / linear {r['nr_plus_over_linear']:g} (target <= 8), tracking / linear "
               f"{r['nr_plus_tracking_over_linear']:g}, nr-plus p99 / median {r['nr_plus_p99_over_median']:g} "
               f"(target <= 3), python / compiled {r['python_over_compiled']:g}")
         print(f"predictor path: {b['name']} ({b['reason']})")

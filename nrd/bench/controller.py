@@ -56,9 +56,9 @@ def _timed(calls, warmup: int) -> list[float]:
     return samples
 
 
-def _time_steps(controller: NRController, n: int, warmup: int, seed: int) -> list[float]:
+def _step_calls(controller: NRController, n: int, seed: int) -> list:
     update = controller.update
-    return _timed([(lambda x=x, r=r, u=u: update(u, x, r, 0.01)) for x, r, u in _states(n + warmup, seed)], warmup)
+    return [(lambda x=x, r=r, u=u: update(u, x, r, 0.01)) for x, r, u in _states(n, seed)]
 
 
 def _nr_plus(compiled):
@@ -75,8 +75,8 @@ def _nr_plus(compiled):
     return ctl, ref, traj
 
 
-def _time_nr_plus_steps(n: int, warmup: int, seed: int, compiled=None) -> list[float]:
-    """One :meth:`nrd.control.nr_plus.NRPlusController.step` with the recommended set (``nr_plus`` defaults):
+def _nr_plus_calls(n: int, seed: int, compiled=None) -> list:
+    """One :meth:`nrd.control.nr_plus.NRPlusController.step` each with the recommended set (``nr_plus`` defaults):
     latency compensation, actuator history, reference input profile (tabulated), drag, nonlinear RK4 with
     the exact Jacobian, integral, barriers -- on the horizontal circle with the same perturbed states.
     Their random inputs put the Newton step far outside the box: every tick runs all three rungs of the
@@ -89,70 +89,112 @@ def _time_nr_plus_steps(n: int, warmup: int, seed: int, compiled=None) -> list[f
         ctl.u = u
         ctl.step(Measurement(x, 3.0 + 0.01 * i - 0.015, 3.0 + 0.01 * i + 0.0075), ref, 0.01)
 
-    calls = [(lambda i=i, x=x, u=u: call(i, x, u)) for i, (x, _, u) in enumerate(_states(n + warmup, seed))]
-    return _timed(calls, warmup)
+    return [(lambda i=i, x=x, u=u: call(i, x, u)) for i, (x, _, u) in enumerate(_states(n, seed))]
 
 
-def _time_nr_plus_tracking(n: int, warmup: int, seed: int) -> tuple[list[float], float]:
+class _Tracking:
     """The in-flight tick of nr-plus: closed loop on the horizontal circle, the plant the controller's own
     point-mass model (:func:`nrd.control.nr_plus.propagate_state`, the command applied as sent) started on the
     reference, measured with tracking-sized noise (2 mm, 1 cm/s, 0.2 deg): mostly the base horizon alone.
-    Returns (us per step, the share of timed steps on which the ladder was engaged)."""
-    ctl, ref, traj = _nr_plus(None)
-    rng = np.random.default_rng(seed)
-    s = traj.sample(0.0)
-    x = [*s.pos_ned_m, *s.vel_ned_mps, 0.0, 0.0, float(s.yaw_rad)]
-    clock = time.perf_counter_ns
-    samples, engaged = [], []
+    :meth:`run` flies on from where the last call stopped; ``engaged`` counts the timed steps on the ladder."""
+
+    def __init__(self, seed: int):
+        self.ctl, self.ref, traj = _nr_plus(None)
+        self.rng = np.random.default_rng(seed)
+        s = traj.sample(0.0)
+        self.x = [*s.pos_ned_m, *s.vel_ned_mps, 0.0, 0.0, float(s.yaw_rad)]
+        self.k = 0
+        self.engaged = 0
+        self.timed = 0
+
+    def run(self, ticks: int, timed: bool = True) -> list[float]:
+        """``ticks`` closed-loop ticks; their step times (us) when ``timed``."""
+        from nrd.control.nr_plus import Measurement, propagate_state
+
+        ctl, ref, rng, clock = self.ctl, self.ref, self.rng, time.perf_counter_ns
+        samples = []
+        for _ in range(ticks):
+            self.k += 1
+            t = 0.01 * self.k
+            self.x = propagate_state(self.x, ctl.u, 0.01, ctl.config.mass_kg)
+            meas = Measurement((np.asarray(self.x) + rng.normal(0.0, [0.002] * 3 + [0.01] * 3 + [0.0035] * 3)).tolist(),
+                               t - 0.015, t + 0.0075)
+            t0 = clock()
+            ctl.step(meas, ref, 0.01)
+            t1 = clock()
+            if timed:
+                samples.append((t1 - t0) / 1000.0)
+                self.timed += 1
+                self.engaged += ctl.blend > 0.0
+        return samples
+
+
+def _timed_gc_off(fn):
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        _track(ctl, ref, x, rng, n + warmup + 100, warmup + 100, clock, samples, engaged)
+        return fn()
     finally:
         if gc_was_enabled:
             gc.enable()
-    return samples, sum(engaged) / max(1, len(engaged))
 
 
-def _track(ctl, ref, x, rng, ticks, skip, clock, samples, engaged) -> None:
-    from nrd.control.nr_plus import Measurement, propagate_state
-
-    for k in range(ticks):  # 1 s to settle onto the circle first (the start is not ramped)
-        t = 0.01 * (k + 1)
-        x = propagate_state(x, ctl.u, 0.01, ctl.config.mass_kg)
-        meas = Measurement((np.asarray(x) + rng.normal(0.0, [0.002] * 3 + [0.01] * 3 + [0.0035] * 3)).tolist(),
-                           t - 0.015, t + 0.0075)
-        t0 = clock()
-        ctl.step(meas, ref, 0.01)
-        t1 = clock()
-        if k >= skip:
-            samples.append((t1 - t0) / 1000.0)
-            engaged.append(ctl.blend > 0.0)
+def _median(values) -> float:
+    v = sorted(values)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
-def bench_controller(n_linear: int = 20000, n_nonlinear: int = 2000, seed: int = 1) -> dict:
+def bench_controller(n_linear: int = 20000, n_nonlinear: int = 2000, seed: int = 1, rounds: int = 10) -> dict:
     """{"linear_step_us", "nonlinear_step_us", "nr_plus_step_us", "nr_plus_tracking_step_us",
     "nr_plus_python_step_us"}: each {median, p99, max, n} in us; ``nr_plus_tracking_ladder_share``; ``backend``
-    (:func:`nrd.control.compiled.backend`: which path ran); ``ratios`` (issue #27's: nr-plus median / linear
-    median, nr-plus p99 / its median, the reference path / the compiled one)."""
+    (:func:`nrd.control.compiled.backend`: which path ran); ``ratios`` (issue #27's) and ``rounds``.
+
+    The linear, nonlinear, nr-plus and tracking steps are timed interleaved, in ``rounds`` rounds of a
+    ``1/rounds`` share of each: this VM's speed moves by up to 2x between seconds (the linear step 9 us in one
+    run, 16 us in the next), so a ratio of two medians measured a minute apart says more about the machine than
+    about the code.  ``ratios``: the median over rounds of each round's nr-plus median / linear median (and
+    tracking / linear), nr-plus p99 / its median over all steps, the reference path / the compiled one (timed
+    after, apart).  ``rounds`` keeps each round's medians."""
     from nrd.control.compiled import backend
 
-    lin = NRController(NRConfig(predictor="linear"))
-    nonlin = NRController(NRConfig(predictor="nonlinear"))
-    out = {
-        "linear_step_us": summarize(_time_steps(lin, n_linear, 500, seed)),
-        "nonlinear_step_us": summarize(_time_steps(nonlin, n_nonlinear, 50, seed)),
-        "nr_plus_step_us": summarize(_time_nr_plus_steps(n_nonlinear, 50, seed)),
-    }
-    tracking, share = _time_nr_plus_tracking(n_nonlinear, 50, seed)
-    out["nr_plus_tracking_step_us"] = summarize(tracking)
-    out["nr_plus_tracking_ladder_share"] = round(share, 3)
-    out["nr_plus_python_step_us"] = summarize(_time_nr_plus_steps(max(100, n_nonlinear // 4), 20, seed,
-                                                                  compiled=False))
+    rounds = max(1, min(int(rounds), n_linear, n_nonlinear))
+    lin_calls = _step_calls(NRController(NRConfig(predictor="linear")), n_linear + 500, seed)
+    nonlin_calls = _step_calls(NRController(NRConfig(predictor="nonlinear")), n_nonlinear + 50, seed)
+    plus_calls = _nr_plus_calls(n_nonlinear + 50, seed)
+    tracking = _Tracking(seed)
+    for warm in (lin_calls[:500], nonlin_calls[:50], plus_calls[:50]):
+        _timed(warm, len(warm))
+    tracking.run(150, timed=False)  # 1 s to settle onto the circle first (the start is not ramped), then warm-up
+    samples = {"linear": [], "nonlinear": [], "nr_plus": [], "tracking": []}
+    per_round = {"linear": [], "nonlinear": [], "nr_plus": [], "tracking": []}
+
+    def slice_of(calls, skip, n, r):
+        return calls[skip + r * n // rounds: skip + (r + 1) * n // rounds]
+
+    for r in range(rounds):
+        got = {"linear": _timed(slice_of(lin_calls, 500, n_linear, r), 0),
+               "nonlinear": _timed(slice_of(nonlin_calls, 50, n_nonlinear, r), 0),
+               "nr_plus": _timed(slice_of(plus_calls, 50, n_nonlinear, r), 0),
+               "tracking": _timed_gc_off(lambda: tracking.run((r + 1) * n_nonlinear // rounds
+                                                              - r * n_nonlinear // rounds))}
+        for key, v in got.items():
+            samples[key].extend(v)
+            per_round[key].append(round(_median(v), 3))
+    out = {"linear_step_us": summarize(samples["linear"]),
+           "nonlinear_step_us": summarize(samples["nonlinear"]),
+           "nr_plus_step_us": summarize(samples["nr_plus"]),
+           "nr_plus_tracking_step_us": summarize(samples["tracking"]),
+           "nr_plus_tracking_ladder_share": round(tracking.engaged / max(1, tracking.timed), 3)}
+    python = _nr_plus_calls(max(100, n_nonlinear // 4) + 20, seed, compiled=False)
+    out["nr_plus_python_step_us"] = summarize(_timed(python, 20))
     out["backend"] = backend().as_dict()
-    lin_m, plus = out["linear_step_us"]["median"], out["nr_plus_step_us"]
-    out["ratios"] = {"nr_plus_over_linear": round(plus["median"] / lin_m, 2),
-                     "nr_plus_tracking_over_linear": round(out["nr_plus_tracking_step_us"]["median"] / lin_m, 2),
-                     "nr_plus_p99_over_median": round(plus["p99"] / plus["median"], 2),
-                     "python_over_compiled": round(out["nr_plus_python_step_us"]["median"] / plus["median"], 2)}
+    plus = out["nr_plus_step_us"]
+    lin = per_round["linear"]
+    out["ratios"] = {
+        "nr_plus_over_linear": round(_median([p / q for p, q in zip(per_round["nr_plus"], lin)]), 2),
+        "nr_plus_tracking_over_linear": round(_median([p / q for p, q in zip(per_round["tracking"], lin)]), 2),
+        "nr_plus_p99_over_median": round(plus["p99"] / plus["median"], 2),
+        "python_over_compiled": round(out["nr_plus_python_step_us"]["median"] / plus["median"], 2)}
+    out["rounds"] = {"n": rounds, **{f"{k}_median_us": v for k, v in per_round.items()}}
     return out

@@ -15,8 +15,11 @@ def test_bench_controller_json(capsys):
         assert set(out[key]) >= {"median", "p99"}
         assert 0.0 < out[key]["median"] <= out[key]["p99"]
     assert out["backend"]["name"] in ("numba", "python") and out["backend"]["reason"]
-    assert out["ratios"]["nr_plus_over_linear"] == pytest.approx(
-        out["nr_plus_step_us"]["median"] / out["linear_step_us"]["median"], rel=0.01)
+    rounds = out["rounds"]  # the ratio is the median over interleaved rounds of each round's ratio
+    per_round = sorted(p / q for p, q in zip(rounds["nr_plus_median_us"], rounds["linear_median_us"]))
+    assert rounds["n"] == len(per_round) == 10
+    assert out["ratios"]["nr_plus_over_linear"] == pytest.approx(0.5 * (per_round[4] + per_round[5]), rel=0.01)
+    assert per_round[0] <= out["ratios"]["nr_plus_over_linear"] <= per_round[-1]
     assert 0.0 <= out["nr_plus_tracking_ladder_share"] < 0.5  # the tracking row is the base horizon's tick
 
 
