@@ -103,6 +103,7 @@ class ActuatorModel:
         # per channel: (t_effective = t_a + d, command) in time order; the last one before _t is the active one
         self._hist = [deque([(-math.inf, u0[i])]) for i in range(4)]
         self._pending = None  # (t0, arrays) of the last pending_arrays, until the next command or reset
+        self._at = None  # (t, w) of the last applied_at, until the state or the commands change
 
     def set_params(self, params: LagParams) -> None:
         """Time constants changed in flight (the dead times must stay: the recorded commands' effective times
@@ -111,12 +112,12 @@ class ActuatorModel:
             raise ValueError(f"set_params changes tau only: dead_s {params.dead_s} differs from {self.params.dead_s}")
         self.params = params
         self._plans = {}
-        self._pending = None
+        self._pending = self._at = None
 
     def command(self, t_a: float, c: Sequence[float]) -> None:
         """Command ``c`` reaches the autopilot at ``t_a``; it acts from ``t_a + d`` on (per channel)."""
         d = self.params.dead_s
-        self._pending = None
+        self._pending = self._at = None
         for i in range(4):
             h = self._hist[i]
             te = t_a + d[i]
@@ -144,12 +145,12 @@ class ActuatorModel:
     def applied(self, t: float) -> tuple[float, float, float, float]:
         """w(t); also moves the model's state to t when t is later than it (history before is dropped)."""
         if self._t == -math.inf:
-            self._t = t
+            self._t, self._at = t, None
             return tuple(self._w)
         if t <= self._t:
             return tuple(self._w)
         w = [self._advance(i, self._w[i], self._t, t) for i in range(4)]
-        self._w, self._t = w, t
+        self._w, self._t, self._at = w, t, None
         self._past.append((t, tuple(w)))
         for h in self._hist:  # keep the command active at t and everything after
             while len(h) > 1 and h[1][0] <= t:
@@ -158,7 +159,16 @@ class ActuatorModel:
 
     def applied_at(self, t: float) -> tuple[float, float, float, float]:
         """w(t) at any t: :meth:`peek` from the model's time on; before it, linear between the two states
-        the model passed through around t (one a tick; exact at those times), the oldest one before them."""
+        the model passed through around t (one a tick; exact at those times), the oldest one before them.
+        The last answer is kept until the state or the commands change (a tick asks for the pose's time 4 times)."""
+        memo = self._at
+        if memo is not None and memo[0] == t:
+            return memo[1]
+        w = self._applied_at(t)
+        self._at = (t, w)
+        return w
+
+    def _applied_at(self, t: float) -> tuple[float, float, float, float]:
         if t >= self._t or not self._past:
             return self.peek(t)
         past = self._past

@@ -314,6 +314,32 @@ def test_applied_at_recalls_the_input_the_model_passed_through():
     assert act.applied_at(-1.0) == (16.0, 0.0, 0.0, 0.0)  # before every state: the oldest
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["tick", "ask", "ask_again", "tau"]), st.floats(-0.05, 0.05)),
+                min_size=1, max_size=60))
+def test_applied_at_kept_answer_is_always_the_fresh_one(ops):
+    """applied_at's kept answer (asked again at the same time) equals what a model that keeps nothing answers, after
+    any sequence of ticks (applied + command), questions about the past and ahead, and time-constant changes."""
+    lag = LagParams((0.004, 0.038, 0.038, 0.1), (0.0125, 0.051, 0.051, 0.1))
+    act = ActuatorModel(lag, (16.0, 0.0, 0.0, 0.0))
+    act.reset((16.0, 0.0, 0.0, 0.0), 0.0)
+    t, t_ask = 0.0, 0.0
+    for k, (op, v) in enumerate(ops):
+        if op == "tick":
+            t += 0.01
+            act.applied(t)
+            act.command(t, (16.0 + 10.0 * v, v, -v, 0.1 * k))
+        elif op == "tau":
+            tau = (0.0125, 0.051 * (1.0 + 10.0 * abs(v)), 0.051, 0.1)
+            act.set_params(LagParams(lag.dead_s, tau))
+        else:
+            if op == "ask":
+                t_ask = t + v
+            kept = act.applied_at(t_ask)
+            act._at = None
+            assert kept == act.applied_at(t_ask)
+
+
 def test_latency_compensation_keeps_nr_plus_stable_on_a_slow_link(tmp_path):
     """95 ms round trip (47.5 ms each way): holding one input over the pose's age diverged (geofence);
     integrating the inputs actually applied keeps the short horizon stable."""
