@@ -95,7 +95,9 @@ def _nr_plus_calls(n: int, seed: int, compiled=None) -> list:
 class _Tracking:
     """The in-flight tick of nr-plus: closed loop on the horizontal circle, the plant the controller's own
     point-mass model (:func:`nrd.control.nr_plus.propagate_state`, the command applied as sent) started on the
-    reference, measured with tracking-sized noise (2 mm, 1 cm/s, 0.2 deg): mostly the base horizon alone.
+    reference, measured with tracking-sized noise (2 mm, 1 cm/s, 0.2 deg): mostly the base horizon alone.  The
+    pose carries body rates as PX4's does (so the rate-lag estimator runs, as in flight): the commanded rates
+    through a first-order lag of the config's time constants, with 0.005 rad/s of noise.
     :meth:`run` flies on from where the last call stopped; ``engaged`` counts the timed steps on the ladder."""
 
     def __init__(self, seed: int):
@@ -104,6 +106,8 @@ class _Tracking:
         s = traj.sample(0.0)
         self.x = [*s.pos_ned_m, *s.vel_ned_mps, 0.0, 0.0, float(s.yaw_rad)]
         self.k = 0
+        self.rates = [0.0, 0.0, 0.0]
+        self._keep = [math.exp(-0.01 / tau) if tau > 0.0 else 0.0 for tau in self.ctl.config.actuator_tau_s[1:4]]
         self.engaged = 0
         self.timed = 0
 
@@ -117,8 +121,9 @@ class _Tracking:
             self.k += 1
             t = 0.01 * self.k
             self.x = propagate_state(self.x, ctl.u, 0.01, ctl.config.mass_kg)
+            self.rates = [c + (w - c) * a for w, c, a in zip(self.rates, ctl.u[1:4], self._keep)]
             meas = Measurement((np.asarray(self.x) + rng.normal(0.0, [0.002] * 3 + [0.01] * 3 + [0.0035] * 3)).tolist(),
-                               t - 0.015, t + 0.0075)
+                               t - 0.015, t + 0.0075, (np.asarray(self.rates) + rng.normal(0.0, 0.005, 3)).tolist())
             t0 = clock()
             ctl.step(meas, ref, 0.01)
             t1 = clock()
