@@ -120,6 +120,8 @@ def warm_up(kernels) -> None:
                        np.zeros(4, dtype=np.int64), np.zeros(3), True, np.zeros(3), True, np.ones((n, 4)), 0.1,
                        steps, 1.0, 9.81, z4, out)
     kernels.propagate(np.zeros(9), np.tile(u, (3, 1)), 0.02, 1, 1.0, 9.81, np.zeros(9))
+    kernels.rate_lag_step(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3), np.ones((3, 2)), 0.0, 0.01,
+                          np.array([0.005, 0.1, 0.005, 0.1]), 1, 1, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01, 1)
 
 
 def _ensure(environ=os.environ) -> None:

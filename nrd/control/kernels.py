@@ -25,7 +25,7 @@ import numpy as np
 
 from nrd.control.attitude_stage import rk4_stage
 
-__all__ = ["predict_solve", "rung_solve", "propagate"]
+__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step"]
 
 _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
@@ -312,3 +312,46 @@ def propagate(x, inputs, h, n, mass_kg, g, out):
         for i in range(9):
             out[i] = out[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
+
+
+@numba.njit(cache=_CACHE)
+def rate_lag_step(w, w_lp, cost, inv_tau, t0, t1, cmds, n_p, n_q, act_p, act_q, m_hp_p, m_hp_q, a_hp, a_c,
+                  nominal):
+    """One pose of :meth:`nrd.control.rate_lag.RateLagEstimator.update` after its checks, in place: every
+    candidate's rate ``w`` (K, 2) from t0 to t1 through the commands taking over in (t0, t1] (``cmds`` = their
+    times and values for p, then for q: te_p[n_p], c_p[n_p], te_q[n_q], c_q[n_q]; ``act_p``/``act_q`` active at
+    t0), w <- c + (w - c) exp((t - te) / tau) per stretch; then the low-pass ``w_lp`` (gain a_hp), the residual
+    r = (m_hp_p, m_hp_q) - (w - w_lp) and the cost low-pass (gain a_c) of r_p^2 + r_q^2.  Returns the nominal
+    candidate's (w - w_lp)_p^2 + (w - w_lp)_q^2 (the excitation's sample).  The same expressions as the numpy
+    path, element by element."""
+    K = w.shape[0]
+    for i in range(2):
+        off = 0 if i == 0 else 2 * n_p
+        n = n_p if i == 0 else n_q
+        a0 = act_p if i == 0 else act_q
+        for j in range(K):
+            it = inv_tau[j, i]
+            wj = w[j, i]
+            t = t0
+            a = a0
+            for k in range(n):
+                te = cmds[off + k]
+                if te > t:
+                    wj = a + (wj - a) * math.exp((t - te) * it)
+                    t = te
+                a = cmds[off + n + k]
+            if t1 > t:
+                wj = a + (wj - a) * math.exp((t - t1) * it)
+            w[j, i] = wj
+    ex = 0.0
+    for j in range(K):
+        w_lp[j, 0] += a_hp * (w[j, 0] - w_lp[j, 0])
+        w_lp[j, 1] += a_hp * (w[j, 1] - w_lp[j, 1])
+        h0 = w[j, 0] - w_lp[j, 0]
+        h1 = w[j, 1] - w_lp[j, 1]
+        r0 = m_hp_p - h0
+        r1 = m_hp_q - h1
+        cost[j] += a_c * ((r0 * r0 + r1 * r1) - cost[j])
+        if j == nominal:
+            ex = h0 * h0 + h1 * h1
+    return ex

@@ -276,7 +276,8 @@ class NRPlusController:
         self._apply_lag(LagParams(tuple(c.actuator_dead_s), tuple(c.actuator_tau_s)) if c.lag_compensation
                         else LagParams.none())
         #: the rate loop's time constant estimated in flight (nrd.control.rate_lag): p, q's tau = config's x factor
-        self.rate_lag = RateLagEstimator(c.actuator_dead_s[1:3], c.actuator_tau_s[1:3], adapt_s=c.rate_lag_adapt_s) \
+        self.rate_lag = RateLagEstimator(c.actuator_dead_s[1:3], c.actuator_tau_s[1:3], adapt_s=c.rate_lag_adapt_s,
+                                         kernels=self._fused) \
             if c.rate_lag_adapt_s > 0.0 and c.lag_compensation and min(c.actuator_tau_s[1:3]) > 0.0 else None
         self.ki = tuple(float(k) for k in c.offset_ki_per_s)
         #: one estimator per residual (nrd.control.disturbance): z is the thrust-gain estimator's where it runs; with

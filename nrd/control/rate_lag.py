@@ -57,8 +57,11 @@ class RateLagEstimator:
 
     def __init__(self, dead_s: Sequence[float], tau_s: Sequence[float], *, adapt_s: float = 3.0,
                  window_s: float = 4.0, highpass_s: float = 1.0, excitation_radps: float = 0.05,
-                 span_down: float = 2.0, span_up: float = 4.0, ratio: float = 2.0 ** 0.25):
-        """``dead_s`` / ``tau_s``: the config's [p, q] dead time and time constant (s, tau > 0)."""
+                 span_down: float = 2.0, span_up: float = 4.0, ratio: float = 2.0 ** 0.25, kernels=None):
+        """``dead_s`` / ``tau_s``: the config's [p, q] dead time and time constant (s, tau > 0).  ``kernels``:
+        the compiled :mod:`nrd.control.kernels` (:func:`nrd.control.compiled.kernels`) to run each pose's
+        arithmetic as :func:`~nrd.control.kernels.rate_lag_step`, or None for the numpy reference path (the two agree
+        to rounding: tests/unit/test_rate_lag.py)."""
         if len(dead_s) != 2 or len(tau_s) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in dead_s) \
                 or not all(math.isfinite(v) and v > 0.0 for v in tau_s):
             raise ValueError(f"dead_s must be 2 numbers >= 0 and tau_s 2 numbers > 0 (s), got {dead_s}, {tau_s}")
@@ -76,6 +79,7 @@ class RateLagEstimator:
         self.adapt_s, self.window_s, self.highpass_s = float(adapt_s), float(window_s), float(highpass_s)
         self.excitation2 = float(excitation_radps) ** 2
         self.factor = 1.0
+        self._step = getattr(kernels, "rate_lag_step", None)
         self.reset()
 
     def reset(self) -> None:
@@ -158,6 +162,29 @@ class RateLagEstimator:
                 w[:, i] = col
         self._w, self._t, self._active = w, t1, act
 
+    def _compiled_step(self, t_p: float, m_hp_p: float, m_hp_q: float, a_hp: float, a_c: float) -> float:
+        """The arithmetic of :meth:`update` from the candidates' advance on, as one compiled call (in place);
+        the commands that take over by ``t_p`` leave their queues here, as in :meth:`_advance`."""
+        flat: list = []
+        counts, starts = [0, 0], [0.0, 0.0]
+        act = self._active
+        for i, h in enumerate(self._cmd):
+            times, values = [], []
+            while h and h[0][0] <= t_p:
+                te, c = h.popleft()
+                times.append(te)
+                values.append(c)
+            counts[i], starts[i] = len(times), float(act[i])
+            flat += times
+            flat += values
+            if values:
+                act[i] = values[-1]
+        ex = self._step(self._w, self._w_lp, self.cost, self._inv_tau, float(self._t), float(t_p),
+                        np.array(flat, dtype=float), counts[0], counts[1], starts[0], starts[1],
+                        float(m_hp_p), float(m_hp_q), float(a_hp), float(a_c), self._nominal)
+        self._t = t_p
+        return ex
+
     def update(self, t_p: float, rates_frd_radps: Optional[Sequence[float]], adapt: bool = True) -> float:
         """The factor s after the pose of time ``t_p`` (s, the controller's clock) with body rates
         ``rates_frd_radps`` (p, q, r; None or non-finite: nothing learnt).  ``adapt=False`` holds s."""
@@ -177,18 +204,24 @@ class RateLagEstimator:
         if t_p <= self._t:
             return self.factor
         dt = t_p - self._t
-        self._advance(t_p)
         a_hp = dt / (self.highpass_s + dt)
-        lp = self._m_lp
-        lp[0] += a_hp * (mp - lp[0])
-        lp[1] += a_hp * (mq - lp[1])
-        self._w_lp += a_hp * (self._w - self._w_lp)
-        hp_w = self._w - self._w_lp
-        r = np.array((mp - lp[0], mq - lp[1])) - hp_w
         a_c = dt / (self.window_s + dt)
-        self.cost += a_c * ((r * r).sum(axis=1) - self.cost)
-        e0, e1 = hp_w[self._nominal]
-        self.excitation += a_c * (float(e0 * e0 + e1 * e1) - self.excitation)
+        lp = self._m_lp
+        if self._step is not None:
+            lp[0] += a_hp * (mp - lp[0])
+            lp[1] += a_hp * (mq - lp[1])
+            ex = self._compiled_step(t_p, mp - lp[0], mq - lp[1], a_hp, a_c)
+        else:
+            self._advance(t_p)
+            lp[0] += a_hp * (mp - lp[0])
+            lp[1] += a_hp * (mq - lp[1])
+            self._w_lp += a_hp * (self._w - self._w_lp)
+            hp_w = self._w - self._w_lp
+            r = np.array((mp - lp[0], mq - lp[1])) - hp_w
+            self.cost += a_c * ((r * r).sum(axis=1) - self.cost)
+            e0, e1 = hp_w[self._nominal]
+            ex = float(e0 * e0 + e1 * e1)
+        self.excitation += a_c * (ex - self.excitation)
         self._seen_s += dt
         if adapt and self._seen_s >= self.window_s and self.excitation >= self.excitation2:
             self._n_since += 1

@@ -241,8 +241,8 @@ def test_no_tick_compiles_a_new_version_of_a_kernel():
     for k in range(30):
         t = 0.01 * (k + 1)
         x = [0.8 + 0.3 * (k == 10), 0.0, -1.25, 0.0, 1.6, 0.0, 0.0, 0.0, 0.0]  # a kick: the ladder too
-        ctl.step(Measurement(x, t - 0.01, t + 0.005), ref, 0.01)
+        ctl.step(Measurement(x, t - 0.01, t + 0.005, (0.1 * (k % 3), -0.05, 0)), ref, 0.01)  # integer rates too
         paper.update(paper.u, x, [0.8, 0.0, -1.25, 0.0], 0.01)
     k = kernels()
-    assert {n: len(getattr(k, n).signatures) for n in ("predict_solve", "rung_solve", "propagate")} == \
-        {"predict_solve": 1, "rung_solve": 1, "propagate": 1}
+    names = ("predict_solve", "rung_solve", "propagate", "rate_lag_step")
+    assert {n: len(getattr(k, n).signatures) for n in names} == {n: 1 for n in names}

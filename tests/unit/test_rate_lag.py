@@ -231,3 +231,59 @@ def test_a_slower_rate_loop_than_the_config_says_is_learnt_in_flight(tmp_path):
     assert on["thrust_gain"] == pytest.approx(1.0 / 1.15, abs=0.03)
     assert on["rmse_m"] < 0.025 and off["rmse_m"] > 3.0 * on["rmse_m"]
     assert "rate_lag_factor" not in off
+
+
+# ------------------------------------------------------------------ the compiled path (issue #27)
+
+def _kernels():
+    from nrd.control import compiled
+
+    k = compiled.kernels()
+    if k is None:
+        pytest.skip(f"the compiled path does not run here: {compiled.backend().reason}")
+    return k
+
+
+def _same_state(a: RateLagEstimator, b: RateLagEstimator) -> None:
+    assert a._t == b._t and list(a._active) == list(b._active)
+    assert [list(h) for h in a._cmd] == [list(h) for h in b._cmd]
+    if a._w is None:
+        assert b._w is None
+        return
+    for x, y in ((a._w, b._w), (a._w_lp, b._w_lp), (a.cost, b.cost)):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15)
+    assert a.excitation == pytest.approx(b.excitation, rel=1e-12, abs=1e-18)
+    assert a.factor == pytest.approx(b.factor, rel=1e-12)
+
+
+@pytest.mark.parametrize("dead", [(DEAD, DEAD), (0.03, 0.05)])
+def test_the_compiled_step_is_the_reference_path_in_flight(dead):
+    """20 s of the FOPDT loop with tau 2.4x the config's: the compiled estimator's candidates, costs, excitation and
+    factor stay within 1e-12 of the numpy path's (they differ only in exp's last bit), equal and unequal dead times."""
+    ref = _fly(0.09, est=RateLagEstimator(dead, (TAU0, TAU0)))
+    fast = _fly(0.09, est=RateLagEstimator(dead, (TAU0, TAU0), kernels=_kernels()))
+    assert fast._step is not None and ref._step is None
+    _same_state(ref, fast)
+    assert ref.factor > 1.5  # it learnt: the comparison covers the adapting path
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.floats(-1.0, 1.0), st.floats(-1.0, 1.0),
+                          st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(0.0005, 0.05)),
+                min_size=1, max_size=80),
+       st.sampled_from([(DEAD, DEAD), (0.0, 0.02)]))
+def test_the_compiled_step_is_the_reference_path_for_any_data(samples, dead):
+    """Any sequence of 0-3 commands between poses at any spacing (re-sent commands overriding later ones among them):
+    both paths hold the same queues and the same numbers to 1e-12."""
+    k = _kernels()
+    a = RateLagEstimator(dead, (TAU0, TAU0), window_s=0.05, adapt_s=0.01, excitation_radps=1e-6)
+    b = RateLagEstimator(dead, (TAU0, TAU0), window_s=0.05, adapt_s=0.01, excitation_radps=1e-6, kernels=k)
+    t = 0.0
+    for n_cmd, p, q, mp, mq, dt in samples:
+        for j in range(n_cmd):
+            for est in (a, b):
+                est.command(t + j * dt / 4, p + 0.1 * j, q - 0.1 * j)
+        t += dt
+        fa, fb = a.update(t, (mp, mq, 0.0)), b.update(t, (mp, mq, 0.0))
+        assert fa == pytest.approx(fb, rel=1e-12)
+        _same_state(a, b)
