@@ -46,6 +46,16 @@ def auto_workers(cpus: int) -> int:
     return max(cpus, min(len(GROUPS), cpus + 1))
 
 
+def pytest_sessionstart(session):
+    """Compile nr-plus's kernels into numba's on-disk cache once, before any worker starts (nrd.control.compiled):
+    on a fresh checkout every worker and every `nrd fly` it starts would otherwise compile them at once (seconds
+    of CPU each), beside the real-time flights of the other groups (two of those aborted, a pose 100-245 ms late)."""
+    if not hasattr(session.config, "workerinput"):
+        from nrd.control import compiled
+
+        compiled.backend()
+
+
 def pytest_xdist_auto_num_workers(config):
     return auto_workers(usable_cpus())
 
