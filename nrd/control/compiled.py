@@ -122,6 +122,7 @@ def warm_up(kernels) -> None:
     kernels.propagate(np.zeros(9), np.tile(u, (3, 1)), 0.02, 1, 1.0, 9.81, np.zeros(9))
     kernels.rate_lag_step(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3), np.ones((3, 2)), 0.0, 0.01,
                           np.array([0.005, 0.1, 0.005, 0.1]), 1, 1, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01, 1)
+    kernels.observer_step(np.zeros(12), np.ones(18), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.81, 0.01, True)
 
 
 def _ensure(environ=os.environ) -> None:

@@ -35,6 +35,8 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
+import numpy as np
+
 from nrd.control.barriers import box_limited_rate
 from nrd.core.frames import GRAVITY_MPS2
 
@@ -46,7 +48,11 @@ class DisturbanceObserver:
 
     def __init__(self, bandwidth_radps: float, mass_kg: float, drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0),
                  limit_mps2: float = 3.0, g: float = GRAVITY_MPS2, axes: Sequence[bool] = (True, True, True),
-                 drag_adapt_radps: float = 0.0, drag_limit_n_per_mps: float = 5.0, speed_ref_mps: float = 1.0):
+                 drag_adapt_radps: float = 0.0, drag_limit_n_per_mps: float = 5.0, speed_ref_mps: float = 1.0,
+                 kernels=None):
+        """``kernels``: the compiled :mod:`nrd.control.kernels` (:func:`nrd.control.compiled.kernels`) to run each
+        measurement as :func:`~nrd.control.kernels.observer_step`, or None for the plain-Python reference (the same
+        expressions in the same order: tests/unit/test_disturbance_drag.py)."""
         if not bandwidth_radps > 0.0:
             raise ValueError(f"bandwidth_radps must be > 0, got {bandwidth_radps}")
         if not mass_kg > 0.0:
@@ -68,6 +74,10 @@ class DisturbanceObserver:
             raise ValueError(f"axes must be 3 booleans (x, y, z), got {axes}")
         self.v_hat = None
         self.d_hat = [0.0, 0.0, 0.0]
+        self._step = getattr(kernels, "observer_step", None)
+        if self._step is not None:
+            self._par = np.array([self.l1, self.l2, self.limit, self.inv_m, self.g, *(float(a) for a in self.axes),
+                                  self.gamma_d, *self.base_drag, *self.drag_lo, *self.drag_hi], dtype=float)
 
     @property
     def drag_n_per_mps(self) -> tuple[float, float, float]:
@@ -96,6 +106,15 @@ class DisturbanceObserver:
         if self.v_hat is None or not dt_s > 0.0:
             self.v_hat = v
             return list(self.d_hat)
+        if self._step is not None:
+            st = np.array([*self.v_hat, *self.d_hat, *self.delta, *self.drag], dtype=float)
+            self._step(st, self._par, v[0], v[1], v[2], float(roll), float(pitch), float(yaw), float(thrust_n),
+                       float(dt_s), bool(self.gamma_d > 0.0 and adapt_drag))
+            w = st.tolist()
+            self.v_hat, self.d_hat = w[0:3], w[3:6]
+            if self.gamma_d > 0.0 and adapt_drag:
+                self.delta, self.drag = w[6:9], tuple(w[9:12])
+            return w[3:6]
         a_m = self.model_acceleration(v, roll, pitch, yaw, thrust_n)
         innov = [vi - vh for vi, vh in zip(v, self.v_hat)]
         self.v_hat = [vh + dt_s * (am + dh + self.l1 * e) for vh, am, dh, e in zip(self.v_hat, a_m, self.d_hat, innov)]

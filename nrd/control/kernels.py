@@ -25,7 +25,7 @@ import numpy as np
 
 from nrd.control.attitude_stage import rk4_stage
 
-__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step"]
+__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step"]
 
 _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
@@ -355,3 +355,47 @@ def rate_lag_step(w, w_lp, cost, inv_tau, t0, t1, cmds, n_p, n_q, act_p, act_q, 
         if j == nominal:
             ex = h0 * h0 + h1 * h1
     return ex
+
+
+@numba.njit(cache=_CACHE)
+def _box_rate(u, d, lo, hi, ge):
+    """:func:`nrd.control.barriers.box_limited_rate` on one channel with alpha 1 and gamma 1/dt (ge)."""
+    hi_rate = ge * (hi - u)
+    lo_rate = ge * (lo - u)
+    return hi_rate if d > hi_rate else (lo_rate if d < lo_rate else d)
+
+
+@numba.njit(cache=_CACHE)
+def observer_step(st, par, v0, v1, v2, roll, pitch, yaw, thrust_n, dt, adapt_drag):
+    """One measurement of :meth:`nrd.control.disturbance.DisturbanceObserver.update` after its first one, in place:
+    ``st`` (12) = v_hat, d_hat, dD, D/m (3 each, NED); ``par`` (18) = l1, l2, limit, 1/m, g, the three axes (1.0 on),
+    gamma_D, the model's D (3), dD's bounds lo (3) and hi (3).  The same expressions in the same order as the
+    plain-Python method (its box barrier: gamma 1/dt, alpha 1)."""
+    l1, l2, lim, inv_m, g, gamma_d = par[0], par[1], par[2], par[3], par[4], par[8]
+    sf, cf, s_t, ct, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch), \
+        math.sin(yaw), math.cos(yaw)
+    a = thrust_n * inv_m
+    z0, z1, z2 = cp * s_t * cf + sp * sf, sp * s_t * cf - cp * sf, ct * cf
+    am0 = -a * z0 - st[9] * v0
+    am1 = -a * z1 - st[10] * v1
+    am2 = g - a * z2 - st[11] * v2
+    e0, e1, e2 = v0 - st[0], v1 - st[1], v2 - st[2]
+    st[0] = st[0] + dt * (am0 + st[3] + l1 * e0)
+    st[1] = st[1] + dt * (am1 + st[4] + l1 * e1)
+    st[2] = st[2] + dt * (am2 + st[5] + l1 * e2)
+    gamma = 1.0 / dt
+    cap = 1.0 / (1.0 * dt)
+    ge = cap if gamma > cap else gamma
+    v = (v0, v1, v2)
+    e = (e0, e1, e2)
+    for i in range(3):
+        rate = l2 * e[i] if par[5 + i] != 0.0 else 0.0
+        st[3 + i] = st[3 + i] + dt * _box_rate(st[3 + i], rate, -lim, lim, ge)
+    if gamma_d > 0.0 and adapt_drag:
+        for i in range(3):
+            rate_d = -gamma_d * v[i] * inv_m * e[i] if par[5 + i] != 0.0 else 0.0
+            lo, hi = par[12 + i], par[15 + i]
+            x = st[6 + i] + dt * _box_rate(st[6 + i], rate_d, lo, hi, ge)
+            st[6 + i] = min(max(x, lo), hi)
+        for i in range(3):
+            st[9 + i] = (par[9 + i] + st[6 + i]) * inv_m

@@ -287,7 +287,7 @@ class NRPlusController:
                                             c.disturbance_limit_mps2, c.gravity_mps2,
                                             axes=(True, True, not c.thrust_gain_radps > 0.0),
                                             drag_adapt_radps=c.drag_adapt_radps,
-                                            drag_limit_n_per_mps=c.drag_adapt_limit_n_per_mps) \
+                                            drag_limit_n_per_mps=c.drag_adapt_limit_n_per_mps, kernels=self._fused) \
             if c.disturbance_observer_radps > 0.0 else None
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
         #: thrust-gain estimator (nrd.control.thrust_gain): the thrust to send is u[0] / thrust_gain

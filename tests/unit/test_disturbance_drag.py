@@ -106,3 +106,46 @@ def test_the_drag_estimate_stays_in_its_box():
     obs, _ = _fly((0.0, 0.0, 0.0), (50.0, -5.0, 0.0), _plant_velocity((0.0, 0.0, 0.0), (50.0, -5.0, 0.0), 10.0),
                   t_end=10.0)
     assert -1.0 <= obs.delta[1] and obs.delta[0] <= 5.0  # total drag never negative, at most 5 N/(m/s) more
+
+
+# ------------------------------------------------------------------ the compiled path (issue #27)
+
+def _kernels():
+    from nrd.control import compiled
+
+    k = compiled.kernels()
+    if k is None:
+        pytest.skip(f"the compiled path does not run here: {compiled.backend().reason}")
+    return k
+
+
+@pytest.mark.parametrize("axes, drag_adapt, hold_from", [((True, True, False), WD, 12.0), ((True, True, True), 0.0, 99.0)])
+def test_the_compiled_step_is_the_reference_path(axes, drag_adapt, hold_from):
+    """The observer on the circle with a force and a drag error, its drag estimate held for the last 8 s: the compiled
+    step's v_hat, d_hat, dD and D/m equal the plain-Python method's (the same expressions in the same order)."""
+    vel = _plant_velocity((0.3, -0.2, 0.0), (0.4, 0.4, 0.0))
+    ref = DisturbanceObserver(W, M, D_MODEL, limit_mps2=3.0, axes=axes, drag_adapt_radps=drag_adapt)
+    fast = DisturbanceObserver(W, M, D_MODEL, limit_mps2=3.0, axes=axes, drag_adapt_radps=drag_adapt,
+                               kernels=_kernels())
+    assert fast._step is not None and ref._step is None
+    for k in range(2000):
+        t = 0.01 * k
+        roll, pitch, thrust = _attitude(_command(t))
+        args = (vel(t), roll, pitch, 0.1 * t, thrust, 0.01 if k % 7 else 0.013)
+        a, b = ref.update(*args, adapt_drag=t < hold_from), fast.update(*args, adapt_drag=t < hold_from)
+        np.testing.assert_allclose(b, a, rtol=1e-14, atol=1e-15)
+    for x, y in ((ref.v_hat, fast.v_hat), (ref.d_hat, fast.d_hat), (ref.delta, fast.delta), (ref.drag, fast.drag)):
+        np.testing.assert_allclose(y, x, rtol=1e-14, atol=1e-15)
+    assert max(abs(d) for d in ref.delta) > 0.1 or drag_adapt == 0.0  # the adapting path was exercised
+
+
+def test_the_compiled_step_keeps_its_boxes():
+    """Huge innovations: d_hat at its limit and dD at its bounds on both paths, to rounding."""
+    ref = DisturbanceObserver(W, M, D_MODEL, limit_mps2=3.0, drag_adapt_radps=WD)
+    fast = DisturbanceObserver(W, M, D_MODEL, limit_mps2=3.0, drag_adapt_radps=WD, kernels=_kernels())
+    for k in range(300):
+        v = [50.0 * (-1) ** (k // 50), -40.0, 30.0]
+        a, b = ref.update(v, 0.2, -0.1, 0.0, 5.0, 0.01), fast.update(v, 0.2, -0.1, 0.0, 5.0, 0.01)
+        np.testing.assert_allclose(b, a, rtol=1e-14, atol=1e-15)
+        assert all(abs(d) <= 3.0 + 1e-12 for d in b)
+        assert all(lo - 1e-12 <= d <= hi + 1e-12 for d, lo, hi in zip(fast.delta, fast.drag_lo, fast.drag_hi))
