@@ -1,7 +1,8 @@
 """Which path the nonlinear predictor runs: numba's machine code or the plain-Python reference (issue #27).
 
-* ``numba`` (a dependency where it ships wheels: x86_64, aarch64/arm64, Python < 3.15): the array kernel
-  :func:`nrd.control.kernels.predict_solve`, compiled once and kept in numba's on-disk cache, so a start
+* ``numba`` (a dependency where it ships wheels: x86_64, aarch64/arm64, Python < 3.15): the array kernels of
+  :mod:`nrd.control.kernels` (the predictor, nr-plus's rung, its latency compensation, disturbance observer and
+  rate-lag estimator steps), compiled once and kept in numba's on-disk cache, so a start
   loads it (tens of ms) instead of compiling it again (seconds).  The cache is ``NUMBA_CACHE_DIR`` when set,
   else ``$XDG_CACHE_HOME/nrd/numba`` (``~/.cache/nrd/numba``), else a per-user directory under the system's
   temporary directory; with none of them writable it compiles at every start, uncached.

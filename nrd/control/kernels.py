@@ -10,6 +10,9 @@ only through :mod:`nrd.control.compiled`, which decides whether numba is used an
 (``NUMBA_CACHE_DIR``, set before numba's import; no cache when it is unset).  ``predict_solve.py_func`` is
 the uncompiled function.
 
+Beside it, two of nr-plus's estimators per pose: :func:`rate_lag_step` (:mod:`nrd.control.rate_lag`, to 1e-12:
+exp's last bit) and :func:`observer_step` (:mod:`nrd.control.disturbance`, the same expressions in the same order).
+
 Not bit for bit the reference: the two evaluate the same expressions in a different order in a few places
 (the extra acceleration is added per stage), so they agree to rounding (tests/unit/test_compiled_kernels.py:
 1e-9 relative over randomised states and inputs).
