@@ -1,8 +1,8 @@
 """Which path the nonlinear predictor runs: numba's machine code or the plain-Python reference (issue #27).
 
 * ``numba`` (a dependency where it ships wheels: x86_64, aarch64/arm64, Python < 3.15): the array kernels of
-  :mod:`nrd.control.kernels` (the predictor, nr-plus's rung, its latency compensation, disturbance observer and
-  rate-lag estimator steps), compiled once and kept in numba's on-disk cache, so a start
+  :mod:`nrd.control.kernels` (the predictor, nr-plus's rung, its latency compensation, disturbance observer, thrust-gain
+  and rate-lag estimator steps), compiled once and kept in numba's on-disk cache, so a start
   loads it (tens of ms) instead of compiling it again (seconds).  The cache is ``NUMBA_CACHE_DIR`` when set,
   else ``$XDG_CACHE_HOME/nrd/numba`` (``~/.cache/nrd/numba``), else a per-user directory under the system's
   temporary directory; with none of them writable it compiles at every start, uncached.
@@ -124,6 +124,7 @@ def warm_up(kernels) -> None:
     kernels.rate_lag_step(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3), np.ones((3, 2)), 0.0, 0.01,
                           np.array([0.005, 0.1, 0.005, 0.1]), 1, 1, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01, 1)
     kernels.observer_step(np.zeros(12), np.ones(18), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.81, 0.01, True)
+    kernels.thrust_gain_step(0.0, 0.0, 0.0, 9.81, 0.01, 0.0, 1.0, 1.0, 9.81, 0.0, 2.0, 0.01, 0.3)
 
 
 def _ensure(environ=os.environ) -> None:

@@ -11,7 +11,8 @@ only through :mod:`nrd.control.compiled`, which decides whether numba is used an
 the uncompiled function.
 
 Beside it, two of nr-plus's estimators per pose: :func:`rate_lag_step` (:mod:`nrd.control.rate_lag`, to 1e-12:
-exp's last bit) and :func:`observer_step` (:mod:`nrd.control.disturbance`, the same expressions in the same order).
+exp's last bit), :func:`observer_step` (:mod:`nrd.control.disturbance`) and :func:`thrust_gain_step`
+(:mod:`nrd.control.thrust_gain`), the last two the same expressions in the same order.
 
 Not bit for bit the reference: the two evaluate the same expressions in a different order in a few places
 (the extra acceleration is added per stage), so they agree to rounding (tests/unit/test_compiled_kernels.py:
@@ -28,7 +29,7 @@ import numpy as np
 
 from nrd.control.attitude_stage import rk4_stage
 
-__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step"]
+__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step", "thrust_gain_step"]
 
 _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
@@ -402,3 +403,23 @@ def observer_step(st, par, v0, v1, v2, roll, pitch, yaw, thrust_n, dt, adapt_dra
             st[6 + i] = min(max(x, lo), hi)
         for i in range(3):
             st[9 + i] = (par[9 + i] + st[6 + i]) * inv_m
+
+
+@numba.njit(cache=_CACHE)
+def thrust_gain_step(v2, roll, pitch, thrust_n, dt, vh2, k_hat, inv_m, g, drag2, l1, gamma, limit):
+    """One adapting measurement of :meth:`nrd.control.thrust_gain.ThrustGainEstimator.update` after its first one:
+    (v_hat_z, k_hat) from the vertical velocity ``v2``, the attitude, the thrust sent and the previous pair; the same
+    expressions in the same order as the plain-Python method (b_z = cos(pitch) cos(roll); its box barrier: gamma
+    1/dt, alpha 1)."""
+    bz = math.cos(pitch) * math.cos(roll)
+    f = thrust_n * inv_m
+    e = v2 - vh2
+    a = g - k_hat * f * bz - drag2 * v2
+    vh2 = vh2 + dt * (a + l1 * e)
+    rate = -gamma * f * bz * e
+    lo, hi = 1.0 - limit, 1.0 + limit
+    gamma_b = 1.0 / dt
+    cap = 1.0 / (1.0 * dt)
+    ge = cap if gamma_b > cap else gamma_b
+    k = k_hat + dt * _box_rate(k_hat, rate, lo, hi, ge)
+    return vh2, min(max(k, lo), hi)

@@ -292,7 +292,7 @@ class NRPlusController:
         self.drag = tuple(d / c.mass_kg for d in c.drag_n_per_mps) if any(d > 0.0 for d in c.drag_n_per_mps) else None
         #: thrust-gain estimator (nrd.control.thrust_gain): the thrust to send is u[0] / thrust_gain
         self.gain_estimator = ThrustGainEstimator(c.thrust_gain_radps, c.mass_kg, c.drag_n_per_mps,
-                                                  c.thrust_gain_limit, c.gravity_mps2) \
+                                                  c.thrust_gain_limit, c.gravity_mps2, kernels=self._fused) \
             if c.thrust_gain_radps > 0.0 else None
         #: drag estimator (nrd.control.drag_estimate): the prediction's drag is the model's plus its estimate
         self.drag_estimator = DragEstimator(c.drag_adapt_radps, c.mass_kg, c.drag_n_per_mps,

@@ -43,7 +43,10 @@ class ThrustGainEstimator:
     """k_hat (plant thrust gain / model's) from velocity, attitude and the thrust sent (module docstring)."""
 
     def __init__(self, bandwidth_radps: float, mass_kg: float, drag_n_per_mps: Sequence[float] = (0.0, 0.0, 0.0),
-                 limit: float = 0.3, g: float = GRAVITY_MPS2):
+                 limit: float = 0.3, g: float = GRAVITY_MPS2, kernels=None):
+        """``kernels``: the compiled :mod:`nrd.control.kernels` (:func:`nrd.control.compiled.kernels`) to run each
+        adapting measurement as :func:`~nrd.control.kernels.thrust_gain_step`, or None for the plain-Python
+        reference (the same expressions in the same order: tests/unit/test_thrust_gain.py)."""
         for name, value, ok in (("bandwidth_radps", bandwidth_radps, bandwidth_radps > 0.0),
                                 ("mass_kg", mass_kg, mass_kg > 0.0), ("limit", limit, 0.0 < limit < 1.0)):
             if not ok:
@@ -56,6 +59,7 @@ class ThrustGainEstimator:
         self.g = float(g)
         self.v_hat = None
         self.k_hat = 1.0
+        self._step = getattr(kernels, "thrust_gain_step", None)
 
     def reset(self, k_hat: float = 1.0) -> None:
         self.v_hat = None
@@ -71,6 +75,12 @@ class ThrustGainEstimator:
             return self.k_hat
         if not adapt:
             self.v_hat = v
+            return self.k_hat
+        if self._step is not None:
+            vh2, self.k_hat = self._step(v[2], float(roll), float(pitch), float(thrust_sent_n), float(dt),
+                                         float(self.v_hat[2]), float(self.k_hat), self.inv_m, self.g, self.drag[2],
+                                         self.l1, self.gamma, self.limit)
+            self.v_hat = [v[0], v[1], vh2]
             return self.k_hat
         bz = body_z_ned_from_euler(roll, pitch, yaw)[2]  # the thrust acts along -b
         f = float(thrust_sent_n) * self.inv_m

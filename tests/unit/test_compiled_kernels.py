@@ -244,5 +244,5 @@ def test_no_tick_compiles_a_new_version_of_a_kernel():
         ctl.step(Measurement(x, t - 0.01, t + 0.005, (0.1 * (k % 3), -0.05, 0)), ref, 0.01)  # integer rates too
         paper.update(paper.u, x, [0.8, 0.0, -1.25, 0.0], 0.01)
     k = kernels()
-    names = ("predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step")
+    names = ("predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step", "thrust_gain_step")
     assert {n: len(getattr(k, n).signatures) for n in names} == {n: 1 for n in names}

@@ -95,3 +95,34 @@ def test_estimate_always_within_one_plus_minus_limit(w, limit, steps):
     for vx, vy, vz, roll, pitch, yaw, f, dt in steps:
         kh = est.update((vx, vy, vz), roll, pitch, yaw, f, dt)
         assert 1.0 - limit - 1e-12 <= kh <= 1.0 + limit + 1e-12
+
+
+# ------------------------------------------------------------------ the compiled path (issue #27)
+
+def _kernels():
+    from nrd.control import compiled
+
+    k = compiled.kernels()
+    if k is None:
+        pytest.skip(f"the compiled path does not run here: {compiled.backend().reason}")
+    return k
+
+
+@pytest.mark.parametrize("limit", [0.3, 0.05])
+def test_the_compiled_step_is_the_reference_path(limit):
+    """A tilted, manoeuvring vehicle with a thrust gain of 1.2 (beyond the 0.05 limit: the box acts), held for a
+    stretch: the compiled step's v_hat and k_hat equal the plain-Python method's (the same expressions in the same
+    order) at every measurement."""
+    ref = ThrustGainEstimator(1.0, M, (0.2, 0.2, 0.1), limit=limit)
+    fast = ThrustGainEstimator(1.0, M, (0.2, 0.2, 0.1), limit=limit, kernels=_kernels())
+    assert fast._step is not None and ref._step is None
+    v = 0.0
+    for i in range(3000):
+        t = 0.01 * i
+        roll, pitch, thrust = 0.2 * math.sin(1.3 * t), -0.15 * math.cos(0.7 * t), 13.0 + 2.0 * math.sin(0.5 * t)
+        args = ((0.3, -0.2, v), roll, pitch, 0.4 * t, thrust, 0.01 if i % 5 else 0.012)
+        adapt = not 1000 <= i < 1500
+        a, b = ref.update(*args, adapt=adapt), fast.update(*args, adapt=adapt)
+        assert b == pytest.approx(a, rel=1e-15, abs=0.0) and fast.v_hat == pytest.approx(ref.v_hat, rel=1e-15)
+        v += 0.01 * (G - 1.2 * thrust / M * math.cos(roll) * math.cos(pitch) - 0.1 / M * v)
+    assert abs(ref.k_hat - 1.0) > min(0.04, limit - 0.005)  # it adapted
