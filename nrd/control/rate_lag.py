@@ -207,14 +207,12 @@ class RateLagEstimator:
         a_hp = dt / (self.highpass_s + dt)
         a_c = dt / (self.window_s + dt)
         lp = self._m_lp
+        lp[0] += a_hp * (mp - lp[0])
+        lp[1] += a_hp * (mq - lp[1])
         if self._step is not None:
-            lp[0] += a_hp * (mp - lp[0])
-            lp[1] += a_hp * (mq - lp[1])
             ex = self._compiled_step(t_p, mp - lp[0], mq - lp[1], a_hp, a_c)
         else:
             self._advance(t_p)
-            lp[0] += a_hp * (mp - lp[0])
-            lp[1] += a_hp * (mq - lp[1])
             self._w_lp += a_hp * (self._w - self._w_lp)
             hp_w = self._w - self._w_lp
             r = np.array((mp - lp[0], mq - lp[1])) - hp_w
