@@ -5,14 +5,13 @@ machine anyway (issue #14), but never with each other (their ports, their embedd
 The service-layer tests (SERVICE) form a second such group: functional bounds, no timing figures. The tests on
 real PX4 firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL) form a third: one PX4 at a time, beside the others.
 
-`-n auto` starts one worker per group where the machine has fewer cores than groups (3 on 2 cores; the cores
-elsewhere): a group's flights wait on the wall clock, not the CPU, so on 2 cores two workers left one group waiting
-for another (992 s of pytest on 2 cores, 3 workers 806 s; 4 workers put a CPU-bound unit worker beside three
-real-time flights and 5 of them aborted on a starved loop: pose 100-115 ms stale, 45 setpoints/s)."""
+`-n auto` stays one worker per core: 3 workers on 2 cores (one per group, so the three groups' real-time flights
+overlap) ran the suite in 747-859 s of pytest against 992 s, but on a busy stretch a real-time flight beside two others
+and a unit worker aborted (the mocap fleet's tracking error 1.005 m over its 1 m guard; pose 100-245 ms late while
+the host also compiled); 4 workers lost 5 flights. The suite's time target waits for cheaper flights, not for more
+workers."""
 
 from __future__ import annotations
-
-import os
 
 import pytest
 
@@ -28,24 +27,6 @@ SERVICE = ("e2e/test_serve.py", "e2e/test_gcs_sharing.py", "e2e/test_identify_fl
 PX4 = ("px4/",)
 
 
-#: the serial groups above (pytest_collection_modifyitems)
-GROUPS = ("realtime", "service", "px4")
-
-
-def usable_cpus() -> int:
-    """The cores this process may run on (its affinity: a container's limit), at least 1."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-def auto_workers(cpus: int) -> int:
-    """`-n auto`'s worker count (module docstring): one per serial group where there are fewer cores than groups,
-    but never more than one above the cores; the cores otherwise."""
-    return max(cpus, min(len(GROUPS), cpus + 1))
-
-
 def pytest_sessionstart(session):
     """Compile nr-plus's kernels into numba's on-disk cache once, before any worker starts (nrd.control.compiled):
     on a fresh checkout every worker and every `nrd fly` it starts would otherwise compile them at once (seconds
@@ -54,10 +35,6 @@ def pytest_sessionstart(session):
         from nrd.control import compiled
 
         compiled.backend()
-
-
-def pytest_xdist_auto_num_workers(config):
-    return auto_workers(usable_cpus())
 
 
 def pytest_collection_modifyitems(config, items):
