@@ -1,17 +1,24 @@
-"""Suite-wide: with pytest-xdist (the `test` extra; pyproject's addopts run `-n auto --dist loadgroup`), every
-real-time test runs in one group, one after another on one worker, while the other workers run the lockstep and
-unit tests beside it: the real-time flights share the machine with a busy neighbour, as they must pass on a busy
-machine anyway (issue #14), but never with each other (their ports, their embedded mocks, their wall clock).
-The service-layer tests (SERVICE) form a second such group: functional bounds, no timing figures. The tests on
-real PX4 firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL) form a third: one PX4 at a time, beside the others.
+"""Suite-wide: with pytest-xdist (the `test` extra; pyproject's addopts run `-n auto --dist loadgroup`), the tests that
+fly in real time run in two serial groups, each one test at a time on one worker, beside the lockstep and unit
+tests on the others: the real-time flights share the machine with a busy neighbour, as they must pass on a busy
+machine anyway (issue #14), but never more than two at once (their ports, their embedded mocks, their wall clock).
 
-`-n auto` stays one worker per core: 3 workers on 2 cores (one per group, so the three groups' real-time flights
-overlap) ran the suite in 747-859 s of pytest against 992 s, but on a busy stretch a real-time flight beside two others
-and a unit worker aborted (the mocap fleet's tracking error 1.005 m over its 1 m guard; pose 100-245 ms late while
-the host also compiled); 4 workers lost 5 flights. The suite's time target waits for cheaper flights, not for more
-workers."""
+* ``realtime``: the daemon's flights and timings (REALTIME);
+* ``service``: the service-layer flights with functional bounds, no timing figures (SERVICE: nrd serve, GCS sharing,
+  identify, doctor, the mocap, signed, SIGKILLed and fleet flights), and after them the tests on real PX4 firmware
+  (tests/px4/, PX4 SITL from NRD_PX4_SITL: one PX4 at a time).
+
+`-n auto` is one worker more than the cores (:func:`auto_workers`): a real-time flight waits on the wall clock, not
+the CPU (its daemon and mock take well under a core together), so with one worker per core on 2 cores the two
+groups' workers left a core idle while the unit tests queued (1075-1137 s of pytest).  The extra worker is a unit
+worker, never a third real-time flight: three groups on three workers (the service flights, the PX4 flights and
+the daemon's flights at once, 2026-12-25) ran in 747-923 s but lost a flight in 1 run of 4 (the mocap fleet's
+tracking error 1.005 m over its 1 m guard) and 4 workers lost 5; the two serial groups keep today's overlap of two
+flights, the flights themselves are short (tests/e2e/quick.py)."""
 
 from __future__ import annotations
+
+import os
 
 import pytest
 
@@ -37,13 +44,36 @@ def pytest_sessionstart(session):
         compiled.backend()
 
 
+def usable_cpus() -> int:
+    """The cores this process may run on (its affinity: a container's limit), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def auto_workers(cpus: int) -> int:
+    """`-n auto`'s worker count (module docstring): the cores and one more, for the unit tests beside the two serial
+    real-time groups; one core: one worker (two flights on one core would starve each other)."""
+    return cpus + 1 if cpus >= 2 else 1
+
+
+def pytest_xdist_auto_num_workers(config):
+    return auto_workers(usable_cpus())
+
+
+def group_of(rel: str) -> str | None:
+    """The serial xdist group of the test file ``rel`` (relative to tests/), None for a unit or lockstep test."""
+    if rel.startswith(PX4) or rel.startswith(SERVICE):
+        return "service"  # one PX4 or one service flight at a time (module docstring)
+    if rel.startswith(REALTIME):
+        return "realtime"
+    return None
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         path = item.path.as_posix()
-        rel = path.split("/tests/", 1)[-1]
-        if rel.startswith(PX4):
-            item.add_marker(pytest.mark.xdist_group("px4"))
-        elif rel.startswith(SERVICE):
-            item.add_marker(pytest.mark.xdist_group("service"))
-        elif rel.startswith(REALTIME):
-            item.add_marker(pytest.mark.xdist_group("realtime"))
+        group = group_of(path.split("/tests/", 1)[-1])
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))

@@ -18,6 +18,8 @@ import time
 
 import pytest
 
+from .quick import short_config
+
 pytestmark = pytest.mark.slow
 
 _MATMUL = ("import numpy as np, time\n"
@@ -50,8 +52,9 @@ def test_a_lemniscate_completes_beside_cpu_and_fsync_load(tmp_path):
     load += [subprocess.Popen(_dd(tmp_path / f"dd{i}.bin")) for i in range(2)]
     try:
         time.sleep(1.0)  # the load is running before the flight starts
-        out = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--traj", "lemniscate", "--duration", "10",
-                              "--json", "--log-root", str(tmp_path / "runs")],
+        # a short mission (tests/e2e/quick.py): the 10 s of tracking under load are the question, not the phases
+        out = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--config", str(short_config(tmp_path)),
+                              "--traj", "lemniscate", "--duration", "10", "--json", "--log-root", str(tmp_path / "runs")],
                              capture_output=True, text=True, timeout=240)
     finally:
         for p in load:

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from .quick import short_config
+
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
 NAMES = ("alpha", "bravo", "charlie")
@@ -23,15 +25,16 @@ NAMES = ("alpha", "bravo", "charlie")
 @pytest.fixture(scope="module")
 def services(tmp_path_factory):
     root = tmp_path_factory.mktemp("services")
+    short = str(short_config(root))  # a short mission, PX4 already booted (tests/e2e/quick.py)
     procs = {}
     for n in NAMES:
         procs[n] = subprocess.Popen([sys.executable, "-m", "nrd.cli", "serve", "--socket", str(root / f"{n}.sock"),
-                                     "--log-root", str(root / f"runs-{n}"), "--quiet"], cwd=str(REPO),
+                                     "--log-root", str(root / f"runs-{n}"), "--config", short, "--quiet"], cwd=str(REPO),
                                     stdout=subprocess.DEVNULL, stderr=open(root / f"{n}.log", "wb"))
     fleet = yaml.safe_load((REPO / "configs" / "fleets" / "circle3.yaml").read_text())
     fleet["name"] = "services3"
     for v in fleet["vehicles"]:
-        v.update(service=str(root / f"{v['name']}.sock"), config=str(REPO / "configs" / "sim.yaml"), target_system=1)
+        v.update(service=str(root / f"{v['name']}.sock"), config=short, target_system=1)
     path = root / "fleet.yaml"
     path.write_text(yaml.safe_dump(fleet, sort_keys=False))
     _wait_until_linked(root)

@@ -12,6 +12,8 @@ import time
 
 import pytest
 
+from .quick import quick_boot_scenario, short_config
+
 pytestmark = pytest.mark.slow
 
 
@@ -36,8 +38,9 @@ def test_fly_against_the_embedded_mock_over_udp(tmp_path, traj, duration, bound)
 
 def test_fly_nr_plus_over_udp(tmp_path):
     """nr-plus in real time: TIMESYNC-based latency compensation, the table of reference inputs, the same guard."""
-    r = _nrd("fly", "--traj", "lemniscate", "--duration", "10", "--controller", "nr-plus", "--json",
-             "--log-root", str(tmp_path))
+    # a short mission (tests/e2e/quick.py), the RMSE after the default 5 s of tracking as before
+    r = _nrd("fly", "--config", str(short_config(tmp_path, mission={"transient_s": 5.0})), "--traj", "lemniscate",
+             "--duration", "10", "--controller", "nr-plus", "--json", "--log-root", str(tmp_path))
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
@@ -47,7 +50,8 @@ def test_fly_nr_plus_over_udp(tmp_path):
 
 def test_fly_pose_scheduled_over_udp(tmp_path):
     """--schedule pose: a tick per new pose; the command follows the pose by well under a period."""
-    r = _nrd("fly", "--traj", "hover", "--duration", "6", "--schedule", "pose", "--json", "--log-root", str(tmp_path))
+    r = _nrd("fly", "--config", str(short_config(tmp_path)), "--traj", "hover", "--duration", "6", "--schedule", "pose",
+             "--json", "--log-root", str(tmp_path))
     assert r.returncode == 0, r.stderr + r.stdout[-3000:]
     s = json.loads(r.stdout)
     assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]
@@ -57,11 +61,11 @@ def test_fly_pose_scheduled_over_udp(tmp_path):
 
 
 def test_sigterm_mid_flight_lands(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--traj", "circle_horizontal", "--duration", "30",
-                          "--json", "--log-root", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--config", str(short_config(tmp_path)), "--traj",
+                          "circle_horizontal", "--duration", "30", "--json", "--log-root", str(tmp_path)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        time.sleep(14.0)  # boot ~5 s, stream, arm, take off (4 s), settle: in the air, tracking
+        time.sleep(10.0)  # start ~2 s, PX4 up (0.5 s), stream, OFFBOARD, arm, take off (2 s), settle: tracking
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=60)
     finally:
@@ -74,13 +78,13 @@ def test_sigterm_mid_flight_lands(tmp_path):
 
 def test_fly_over_a_serial_pty(tmp_path):
     mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--pty", "--vehicle", "x500v2_paper",
-                             "--duration", "90"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--scenario", str(quick_boot_scenario(tmp_path)), "--duration", "90"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = mock.stdout.readline()
         path = line.split(" on ")[1].split(";")[0].strip()
         assert path.startswith("/dev/")
-        r = _nrd("fly", "--traj", "hover", "--duration", "5", "--connect", f"{path}:921600", "--json",
-                 "--log-root", str(tmp_path))
+        r = _nrd("fly", "--config", str(short_config(tmp_path)), "--traj", "hover", "--duration", "5",
+                 "--connect", f"{path}:921600", "--json", "--log-root", str(tmp_path))
         assert r.returncode == 0, r.stderr + r.stdout[-3000:]
         s = json.loads(r.stdout)
         assert s["outcome"] == "completed" and s["landed"] and s["disarmed"]

@@ -58,6 +58,7 @@ from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
 from .fuzz_frames import Generator, Scan, decode_fields, scan, sequence_gaps
+from .quick import quick_boot_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -316,9 +317,7 @@ class _Flight:
 def fuzzed_flight(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("fuzz")
     t_test0 = time.monotonic()
-    yaml = tmp_path / "quick.yaml"
-    yaml.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
-    scenario = load_scenarios(str(yaml))
+    scenario = load_scenarios(str(quick_boot_scenario(tmp_path)))
     port = _free_udp_port()
     log_root = tmp_path / "runs"
     log_root.mkdir()

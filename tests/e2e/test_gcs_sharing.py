@@ -22,6 +22,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from .quick import quick_boot_scenario, short_config
+
 pytestmark = pytest.mark.slow
 
 
@@ -143,12 +145,13 @@ def test_nrd_flies_through_a_router_shared_with_a_ground_station(tmp_path):
     gcs = FakeGcs()
     router = StandInRouter(nrd_port, gcs.port)
     mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--remote", f"127.0.0.1:{router.ap_port}",
-                             "--local-port", "0", "--duration", "120"], stdout=subprocess.DEVNULL,
+                             "--local-port", "0", "--scenario", str(quick_boot_scenario(tmp_path)), "--duration", "120"],
+                            stdout=subprocess.DEVNULL,
                             stderr=subprocess.STDOUT)
     try:
         t0 = time.monotonic()
         r = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--connect", f"udpin:127.0.0.1:{nrd_port}",
-                            "--traj", "hover", "--duration", "5", "--log-root", str(tmp_path), "--json"],
+                            "--config", str(short_config(tmp_path)), "--traj", "hover", "--duration", "5", "--log-root", str(tmp_path), "--json"],
                            capture_output=True, text=True, timeout=120)
         t1 = time.monotonic()
     finally:

@@ -13,6 +13,8 @@ import yaml
 
 from nrd.app.config import DEFAULT_CONFIG
 
+from .quick import quick_boot_scenario
+
 pytestmark = pytest.mark.slow
 
 
@@ -22,6 +24,7 @@ def test_identify_then_fly_nr_plus_with_the_identified_config(tmp_path):
     base["identify"].update(hover_s=1.5, recover_s=0.8, leg_length_m=0.0)
     base["mission"].update(takeoff_duration_s=2.0, settle_s=1.0, return_duration_s=2.0, transient_s=1.0,
                            default_duration_s=3.0)
+    base["sim"]["scenario"] = str(quick_boot_scenario(tmp_path))  # PX4 already booted (tests/e2e/quick.py)
     cfg = tmp_path / "base.yaml"
     cfg.write_text(yaml.safe_dump(base, sort_keys=False))
     out = tmp_path / "vehicle.yaml"

@@ -29,8 +29,8 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
+from .quick import quick_boot_scenario, short_config
 from .test_fuzz import _Autopilot, _free_udp_port, wait_bound
-from .test_udp_peer_pin import short_config
 
 ROOT = Path(__file__).resolve().parents[2]
 #: the refusal waits shortened from 15 s / 10 s (mission.autopilot_wait_s, pose_wait_s): the same refusals, 17 s sooner
@@ -45,9 +45,7 @@ def _fly(tmp_path: Path, port: int, cfg: Path) -> subprocess.Popen:
 
 
 def _autopilot(tmp_path: Path, port: int) -> _Autopilot:
-    yaml = tmp_path / "quick.yaml"
-    yaml.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
-    return _Autopilot(MockEndpoint(SitlMock("x500v2_paper", load_scenarios(str(yaml))),
+    return _Autopilot(MockEndpoint(SitlMock("x500v2_paper", load_scenarios(str(quick_boot_scenario(tmp_path)))),
                                    EndpointConfig(transport="udp", local_port=0, remote_host="127.0.0.1",
                                                   remote_port=port)))
 

@@ -20,13 +20,17 @@ from nrd.app.config import load_app_config
 from nrd.records import flightlog
 from tests.unit.full_disk import FullDisk
 
+from .quick import quick_boot_scenario
+
 pytestmark = pytest.mark.slow
 
 
-def _short_cfg():
+def _short_cfg(tmp_path):
+    """The default config with a short mission on a mock whose PX4 is already booted (tests/e2e/quick.py)."""
     cfg = load_app_config(None)
     m = dataclasses.replace(cfg.mission, takeoff_duration_s=1.5, settle_s=0.5, return_duration_s=1.0)
-    return dataclasses.replace(cfg, mission=m)
+    sim = dataclasses.replace(cfg.sim, scenario=str(quick_boot_scenario(tmp_path)))
+    return dataclasses.replace(cfg, mission=m, sim=sim)
 
 
 def test_nrd_fly_completes_and_lands_when_the_log_disk_fills_mid_track(tmp_path, monkeypatch, capsys):
@@ -35,7 +39,7 @@ def test_nrd_fly_completes_and_lands_when_the_log_disk_fills_mid_track(tmp_path,
 
     disk = FullDisk()
     monkeypatch.setattr(flightlog, "open", disk.open, raising=False)
-    summary = run_fly(_short_cfg(), make_trajectory("hover"), "nr", duration_s=1.5, run_root=tmp_path)
+    summary = run_fly(_short_cfg(tmp_path), make_trajectory("hover"), "nr", duration_s=1.5, run_root=tmp_path)
     err = capsys.readouterr().err
     assert disk.full.is_set() and disk.refused > 0  # the disk did fill, in the track phase
     assert summary["outcome"] == "completed", summary.get("abort_reason")
@@ -56,7 +60,7 @@ def test_nrd_serve_stays_up_after_a_mission_whose_log_disk_filled(tmp_path, monk
 
     async def main():
         ready = asyncio.get_running_loop().create_future()
-        task = asyncio.ensure_future(serve(_short_cfg(), run_root=tmp_path / "runs", socket_path=tmp_path / "s.sock",
+        task = asyncio.ensure_future(serve(_short_cfg(tmp_path), run_root=tmp_path / "runs", socket_path=tmp_path / "s.sock",
                                            on_ready=lambda s: ready.set_result(s)))
         service = await asyncio.wait_for(ready, 30)
         try:

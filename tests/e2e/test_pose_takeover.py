@@ -37,8 +37,8 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
+from .quick import quick_boot_scenario, short_config
 from .test_fuzz import _Autopilot, _free_udp_port, wait_bound
-from .test_udp_peer_pin import short_config
 
 pytestmark = pytest.mark.slow
 
@@ -125,8 +125,7 @@ def _run_dir(root: Path) -> Path:
 @pytest.fixture(scope="module")
 def takeover_flight(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("takeover")
-    (tmp / "quick.yaml").write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
-    scenario = load_scenarios(str(tmp / "quick.yaml"))
+    scenario = load_scenarios(str(quick_boot_scenario(tmp)))
     port = _free_udp_port()
     log_root = tmp / "runs"
     log_root.mkdir()

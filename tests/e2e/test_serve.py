@@ -26,6 +26,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from .quick import QUICK_BOOT, quick_boot_scenario, short_config
+
 pytestmark = pytest.mark.slow
 
 NRD = [sys.executable, "-m", "nrd.cli"]
@@ -159,7 +161,7 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
 
     try:
         asyncio.run(asyncio.wait_for(
-            serve(load_app_config(), run_root=tmp_path / "runs", notifier=notifier, journal=journal,
+            serve(load_app_config(short_config(tmp_path)), run_root=tmp_path / "runs", notifier=notifier, journal=journal,
                   socket_path=tmp_path / "c.sock", on_ready=on_ready), 90))
     finally:
         listener.close()
@@ -193,10 +195,12 @@ def test_notify_ready_and_watchdog_from_the_loop_which_stops_when_it_is_wedged(t
 
 
 def _rc_scenario(tmp_path: Path, events: list[dict]) -> Path:
+    """RC present, the switch off at boot, flipped by ``events``; PX4 already booted (tests/e2e/quick.py)."""
     path = tmp_path / "rc_script.yaml"
     path.write_text(yaml.safe_dump({
         "name": "rc_script", "description": "RC present, offboard switch off at boot, then flipped by the events",
-        "rc": {"present": True, "offboard_switch_on": False}, "events": events}))
+        "rc": {"present": True, "offboard_switch_on": False}, "events": events,
+        "commander": yaml.safe_load(QUICK_BOOT)["commander"]}))
     return path
 
 
@@ -205,14 +209,14 @@ def _rc_over_udp_config(tmp_path: Path) -> Path:
     there by default; tests/e2e/test_serve_rc_trust.py has the refusal and the forged-switch attack)."""
     from nrd.app.config import DEFAULT_CONFIG
 
-    path = tmp_path / "rc_udp.yaml"
-    path.write_text(DEFAULT_CONFIG.read_text().replace("  rc_start_unsigned_udp: false", "  rc_start_unsigned_udp: true"))
-    return path
+    assert "  rc_start_unsigned_udp: false" in DEFAULT_CONFIG.read_text()
+    return short_config(tmp_path, (("  rc_start_unsigned_udp: false", "  rc_start_unsigned_udp: true"),),
+                        name="rc_udp.yaml")
 
 
 def test_rc_switch_edge_starts_the_mission_and_flipping_it_back_hands_over_to_px4(tmp_path):
     sc = _rc_scenario(tmp_path, [{"t_s": 4.0, "kind": "rc_offboard_switch", "switch_on": True},
-                                 {"t_s": 16.0, "kind": "rc_offboard_switch", "switch_on": False}])
+                                 {"t_s": 12.0, "kind": "rc_offboard_switch", "switch_on": False}])
     p, sock = _serve(tmp_path, "--scenario", str(sc), "--config", str(_rc_over_udp_config(tmp_path)))
     try:
         s = _wait(sock, lambda s: s["link"]["up"], 40, "the link", p)
@@ -270,11 +274,13 @@ def test_ctl_start_and_status_then_a_restart_mid_air_refuses_to_command_and_says
     port = _free_udp_port()
     mock_log = open(tmp_path / "mock.log", "w")
     mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--remote", f"127.0.0.1:{port}", "--local-port", "0",
-                             "--duration", "150"], stdout=mock_log, stderr=subprocess.STDOUT)
+                             "--scenario", str(quick_boot_scenario(tmp_path)), "--duration", "150"],
+                            stdout=mock_log, stderr=subprocess.STDOUT)
     connect = f"udpin:127.0.0.1:{port}"
     p2 = None
     try:
-        p1, sock = _serve(tmp_path, "--connect", connect, name="first")
+        config = str(short_config(tmp_path))  # a short mission (tests/e2e/quick.py)
+        p1, sock = _serve(tmp_path, "--connect", connect, "--config", config, name="first")
         _wait(sock, lambda s: s["link"]["up"], 40, "the link", p1)
         time.sleep(2.0)
         s = _status(sock)
@@ -289,7 +295,7 @@ def test_ctl_start_and_status_then_a_restart_mid_air_refuses_to_command_and_says
         assert "phase track" in _ctl(sock, "status").stdout
         p1.send_signal(signal.SIGKILL)  # the service dies mid-air; systemd restarts it
         p1.wait(10)
-        p2, sock2 = _serve(tmp_path, "--connect", connect, name="second")
+        p2, sock2 = _serve(tmp_path, "--connect", connect, "--config", config, name="second")
         s = _wait(sock2, lambda s: s["link"]["up"] and s["service"]["refusing"], 40, "the refusal", p2)
         assert "when this service started" in s["service"]["refusing"] and "will not command" in \
             s["service"]["refusing"]
@@ -310,7 +316,7 @@ def test_ctl_start_and_status_then_a_restart_mid_air_refuses_to_command_and_says
 
 def test_serve_relays_motion_capture_to_px4_between_missions_and_flies_on_it(tmp_path):
     pytest.importorskip("natnet")
-    p, sock = _serve(tmp_path, "--pose", "natnet")
+    p, sock = _serve(tmp_path, "--pose", "natnet", "--config", str(short_config(tmp_path)))
     try:
         s = _wait(sock, lambda s: s["link"]["up"] and (s["pose"]["relay"] or {}).get("vision_relayed", 0) > 0, 60,
                   "the relay", p)

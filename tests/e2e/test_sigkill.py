@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from .quick import short_config
 
 pytestmark = pytest.mark.slow
 
@@ -40,8 +41,8 @@ def _alive(pid: int) -> bool:
 
 
 def test_sigkill_mid_track_leaves_a_valid_summary_and_no_orphan(tmp_path):
-    p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--traj", "hover", "--duration", "30",
-                          "--log-root", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fly", "--config", str(short_config(tmp_path)), "--traj",
+                          "hover", "--duration", "30", "--log-root", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_dir = None
     try:
         deadline = time.monotonic() + 90

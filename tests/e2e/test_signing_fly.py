@@ -11,6 +11,8 @@ import pytest
 
 from nrd.link.signing import TimestampStore, write_new_key
 
+from .quick import quick_boot_scenario
+
 pytestmark = pytest.mark.slow
 
 
@@ -23,8 +25,7 @@ def test_a_signed_mission_flies_and_its_timestamp_is_kept(tmp_path):
     for k, v in (("takeoff_duration_s", "2.0"), ("settle_s", "0.5"), ("return_duration_s", "1.0")):  # a short mission
         text = "\n".join(f"  {k}: {v}" if line.startswith(f"  {k}:") else line for line in text.splitlines())
     cfg.write_text(text + "\n", encoding="utf-8")
-    quick = tmp_path / "quick.yaml"
-    quick.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
+    quick = quick_boot_scenario(tmp_path)
     r = subprocess.run([sys.executable, "-m", "nrd.cli", "fly", "--config", str(cfg), "--traj", "hover",
                         "--duration", "2", "--scenario", str(quick), "--json", "--log-root", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)

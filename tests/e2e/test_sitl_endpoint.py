@@ -21,6 +21,8 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
+from .quick import quick_boot_scenario
+
 pytestmark = pytest.mark.slow
 
 
@@ -32,9 +34,7 @@ def _free_udp_port() -> int:
 
 @pytest.fixture
 def quick_boot(tmp_path):
-    p = tmp_path / "quick.yaml"
-    p.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
-    return load_scenarios(str(p))
+    return load_scenarios(str(quick_boot_scenario(tmp_path)))
 
 
 class _Background:

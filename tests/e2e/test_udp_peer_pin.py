@@ -27,27 +27,12 @@ from sitl_mock.endpoint import EndpointConfig, MockEndpoint
 from sitl_mock.scenarios import load_scenarios
 from sitl_mock.sim import SitlMock
 
+from .quick import quick_boot_scenario, short_config
 from .test_fuzz import _Autopilot, _events, _find_run_dir, _free_udp_port, wait_bound
 
 pytestmark = pytest.mark.slow
 
 RATE_HZ = 100.0
-SHORT_MISSION = (("takeoff_duration_s", "2.0"), ("settle_s", "0.5"), ("return_duration_s", "1.0"),
-                 ("transient_s", "1.0"))
-
-
-def short_config(tmp_path: Path, replace: tuple = ()) -> Path:
-    """configs/sim.yaml with a short mission (and ``replace``: (old, new) text pairs)."""
-    root = Path(__file__).resolve().parents[2]
-    text = (root / "configs" / "sim.yaml").read_text(encoding="utf-8")
-    for old, new in replace:
-        assert old in text, old
-        text = text.replace(old, new)
-    for k, v in SHORT_MISSION:
-        text = "\n".join(f"  {k}: {v}" if line.startswith(f"  {k}:") else line for line in text.splitlines())
-    path = tmp_path / "short.yaml"
-    path.write_text(text + "\n", encoding="utf-8")
-    return path
 
 
 class Forger:
@@ -114,9 +99,7 @@ class Forger:
 
 
 def test_frames_with_the_autopilots_ids_from_another_address_are_dropped(tmp_path):
-    yaml = tmp_path / "quick.yaml"
-    yaml.write_text("name: quick\ncommander: {boot_standby_s: 0.5}\n")
-    mock = SitlMock("x500v2_paper", load_scenarios(str(yaml)))
+    mock = SitlMock("x500v2_paper", load_scenarios(str(quick_boot_scenario(tmp_path))))
     port = _free_udp_port()
     autopilot = _Autopilot(MockEndpoint(mock, EndpointConfig(transport="udp", local_port=0,
                                                              remote_host="127.0.0.1", remote_port=port)))

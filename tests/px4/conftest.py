@@ -1,7 +1,7 @@
 """Fixtures for the tests that fly on real PX4 firmware (PX4 SITL, SIH quadrotor X; ../shared/px4-sitl/README.md).
 
-Every test here is marked ``px4`` and ``slow`` and runs in one xdist group ("px4"), one after another, beside the
-other groups. Where ``NRD_PX4_SITL`` is unset or names no PX4 SITL folder, each test is skipped with the reason
+Every test here is marked ``px4`` and ``slow`` and runs in the serial xdist group "service" (tests/conftest.py), one
+after another and never beside another service flight. Where ``NRD_PX4_SITL`` is unset or names no PX4 SITL folder, each test is skipped with the reason
 (a fresh clone tests itself; ``.ci/run`` sets it to ../shared/px4-sitl). ``px4_sitl`` is a factory: it starts a
 fresh PX4 (parameters from the test: ``px4_sitl(SIH_MASS=1.15)``), waits for "Ready for takeoff" and stops it after
 the test, keeping its console and .ulg under the test's tmp_path.
@@ -20,6 +20,10 @@ from nrd.bench.px4_sitl import Px4Sitl, px4_sitl_unavailable
 
 REPO = Path(__file__).resolve().parents[2]
 SIH_CONFIG = str(REPO / "configs" / "sih.yaml")
+#: the mission phases a flight here shortens (configs/sih.yaml: take-off 4 s, settle 2 s, return 4 s): the tests
+#: are of what PX4 answers while nrd tracks and lands, and the px4 group flies one after another (tests/conftest.py);
+#: the RMSE keeps sih.yaml's 5 s transient, the landing is PX4's own
+SHORT_MISSION = {"takeoff_duration_s": 2.0, "settle_s": 0.5, "return_duration_s": 2.0}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -57,10 +61,12 @@ def nrd(*args, timeout=180, **kw) -> subprocess.CompletedProcess:
                           timeout=timeout, cwd=str(REPO), **kw)
 
 
-def fly_summary(px4: Px4Sitl, tmp_path: Path, *args, config: str = SIH_CONFIG, connect: str | None = None,
+def fly_summary(px4: Px4Sitl, tmp_path: Path, *args, config: str | None = None, connect: str | None = None,
                 timeout=180, ok: bool = True) -> dict:
-    """``nrd fly --config sih.yaml --connect PX4 ARGS --json``: the summary (asserting nrd exited 0, or non-zero
-    where ``ok`` is False: an aborted mission)."""
+    """``nrd fly --config CONFIG --connect PX4 ARGS --json``: the summary (asserting nrd exited 0, or non-zero
+    where ``ok`` is False: an aborted mission). ``config`` None: sih.yaml with :data:`SHORT_MISSION`."""
+    if config is None:
+        config = sih_config(tmp_path)
     r = nrd("fly", "--config", config, "--connect", connect or px4.connect, "--json", "--log-root",
             str(tmp_path / "runs"), *args, timeout=timeout)
     assert (r.returncode == 0) == ok, (f"nrd fly exit code {r.returncode}, expected {'0' if ok else 'non-zero'}:\n"
@@ -70,13 +76,15 @@ def fly_summary(px4: Px4Sitl, tmp_path: Path, *args, config: str = SIH_CONFIG, c
 
 
 def sih_config(tmp_path: Path, **sections) -> str:
-    """configs/sih.yaml with some keys replaced (``guard={"max_tracking_error_m": 0.03}``), written under tmp_path."""
+    """configs/sih.yaml with :data:`SHORT_MISSION` and some keys replaced (``guard={"max_tracking_error_m": 0.03}``),
+    written under tmp_path."""
     import yaml
 
     cfg = yaml.safe_load(Path(SIH_CONFIG).read_text())
+    cfg["mission"].update(SHORT_MISSION)
     for section, keys in sections.items():
         cfg[section].update(keys)
-    path = tmp_path / "sih_edited.yaml"
+    path = tmp_path / f"sih_edited_{len(list(tmp_path.glob('sih_edited_*.yaml')))}.yaml"  # each call its own file
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     return str(path)
 

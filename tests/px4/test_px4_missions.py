@@ -39,7 +39,10 @@ def test_px4_ff_mission_over_a_serial_pty(px4_sitl, tmp_path):
     px4-ff: PX4's own position control with feed-forward."""
     with PtyBridge(tmp_path / "ttyPX4", tmp_path / "ttyNRD") as bridge:
         px4 = px4_sitl(serial=f"{bridge.path_a}:921600")
+        # sih.yaml's 4 s take-off: PX4's own position control ramps its climb in (its take-off state machine,
+        # MPC_TKO_RAMP_T, MPC_TKO_SPEED) and fell 1.01 m behind conftest's 2 s one (measured; the guard's bound is 1 m)
         s = fly_summary(px4, tmp_path, "--traj", "lemniscate", "--controller", "px4-ff", "--duration", "8",
+                        config=sih_config(tmp_path, mission={"takeoff_duration_s": 4.0}),
                         connect=f"{bridge.path_b}:921600")
         assert bridge.bytes_a_to_b > 100_000 and bridge.bytes_b_to_a > 10_000  # the mission really went over it
     _completed(s)
@@ -93,7 +96,7 @@ def test_kill_over_the_link_disarms_px4_in_the_air(px4_sitl, tmp_path):
     """nrd dies mid-air (SIGKILL); `nrd kill --connect` force-disarms PX4 in flight and reports DISARMED only once
     PX4 says so; a plain peer then reads PX4's HEARTBEAT disarmed."""
     px4 = px4_sitl()
-    p = subprocess.Popen(NRD + ["fly", "--config", SIH_CONFIG, "--connect", px4.connect, "--traj", "hover",
+    p = subprocess.Popen(NRD + ["fly", "--config", sih_config(tmp_path), "--connect", px4.connect, "--traj", "hover",
                                 "--duration", "30", "--json", "--log-root", str(tmp_path / "runs")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=str(REPO))
     try:
@@ -129,7 +132,7 @@ def test_serve_and_ctl_start_fly_a_mission_on_px4(px4_sitl, tmp_path):
     px4 = px4_sitl()
     sock = tmp_path / "ctl.sock"
     log = open(tmp_path / "serve.log", "w")
-    p = subprocess.Popen(NRD + ["serve", "--config", SIH_CONFIG, "--connect", px4.connect, "--log-root",
+    p = subprocess.Popen(NRD + ["serve", "--config", sih_config(tmp_path), "--connect", px4.connect, "--log-root",
                                 str(tmp_path / "runs"), "--socket", str(sock)], stdout=log,
                          stderr=subprocess.STDOUT, cwd=str(REPO), env={**__import__("os").environ,
                                                                        "NOTIFY_SOCKET": ""})
