@@ -24,6 +24,10 @@ REPO = Path(__file__).resolve().parents[2]
 QUICK_BOOT = "name: quick\ncommander: {boot_standby_s: 0.5}\n"
 #: mission phases of a short flight (nrd.app.config.MissionConfig keys); the landing is PX4's, unchanged
 SHORT_MISSION = {"takeoff_duration_s": 2.0, "settle_s": 0.5, "return_duration_s": 2.0, "transient_s": 1.0}
+#: a fleet's short flight keeps the shipped take-off and return: its plan and its separation guard are of those
+#: (with the 2 s take-off, on a loaded 2-core machine, the mocap fleet's guard predicted alpha and bravo 0.30 m apart
+#: 0.8 s ahead, its 0.3 m bound, and landed the fleet)
+FLEET_MISSION = {"takeoff_duration_s": 4.0, "return_duration_s": 4.0}
 
 
 def quick_boot_scenario(tmp_path: Path) -> Path:

@@ -16,7 +16,7 @@ import pytest
 
 from tests.unit.fleet_files import fleet_file
 
-from .quick import QUICK_BOOT, short_config
+from .quick import FLEET_MISSION, QUICK_BOOT, short_config
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
@@ -34,7 +34,7 @@ def test_mocap_fleet_completes_on_one_mock_streaming_every_body(tmp_path):
     """circle3_mocap with the guard's pose timeout at 0.25 s instead of 0.1 s: the test is of the mocap fleet's
     plumbing, and a CI machine with both cores busy (the other worker's tests, three daemons, the mock and its NatNet
     server) once stalled a loop 0.4 ms past 100 ms; the guard's timeout itself is tested in tests/unit."""
-    short = str(short_config(tmp_path))  # a short mission, PX4 already booted (tests/e2e/quick.py)
+    short = str(short_config(tmp_path, mission=FLEET_MISSION))  # PX4 already booted, settle 0.5 s (tests/e2e/quick.py)
     vehicles = {name: {"config": short, "overrides": {"pose": {"source": "natnet", "body": f"nrd_quad_{i}"},
                                                       "guard": {"pose_timeout_s": 0.25}}}
                 for i, name in enumerate(("alpha", "bravo", "charlie"), start=1)}
@@ -52,11 +52,11 @@ def test_mocap_fleet_completes_on_one_mock_streaming_every_body(tmp_path):
 
 
 def test_a_link_blackout_on_one_vehicle_lands_all_three_in_real_time(tmp_path):
-    # configs/scenarios/link_blackout.yaml's 3 s outage both ways, at t = 10 s on a PX4 already booted: mid-track of
+    # configs/scenarios/link_blackout.yaml's 3 s outage both ways, at t = 12 s on a PX4 already booted: mid-track of
     # the short mission (tests/e2e/quick.py) as the shipped one's t = 20 s is of the default mission
     blackout = tmp_path / "blackout_quick.yaml"
-    blackout.write_text(QUICK_BOOT + "events:\n  - {t_s: 10.0, kind: link_outage, duration_s: 3.0, direction: both}\n")
-    short = str(short_config(tmp_path))
+    blackout.write_text(QUICK_BOOT + "events:\n  - {t_s: 12.0, kind: link_outage, duration_s: 3.0, direction: both}\n")
+    short = str(short_config(tmp_path, mission=FLEET_MISSION))
     path = fleet_file(tmp_path, name="blackout", vehicles={"alpha": {"config": short},
                                                             "bravo": {"config": short, "scenario": str(blackout)},
                                                             "charlie": {"config": short}})
@@ -75,7 +75,7 @@ def test_nrd_ctl_abort_on_the_fleets_socket_lands_every_vehicle(tmp_path):
 
     sock = tmp_path / "fleet.sock"
     runs = tmp_path / "runs"
-    short = str(short_config(tmp_path))  # tests/e2e/quick.py
+    short = str(short_config(tmp_path, mission=FLEET_MISSION))  # tests/e2e/quick.py
     fleet = fleet_file(tmp_path, vehicles={n: {"config": short} for n in ("alpha", "bravo", "charlie")})
     proc = subprocess.Popen([sys.executable, "-m", "nrd.cli", "fleet", "fly", "--fleet", str(fleet), "--duration",
                              "30", "--json", "--log-root", str(runs), "--socket", str(sock)],

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from .quick import short_config
+from .quick import FLEET_MISSION, short_config
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]
@@ -25,7 +25,7 @@ NAMES = ("alpha", "bravo", "charlie")
 @pytest.fixture(scope="module")
 def services(tmp_path_factory):
     root = tmp_path_factory.mktemp("services")
-    short = str(short_config(root))  # a short mission, PX4 already booted (tests/e2e/quick.py)
+    short = str(short_config(root, mission=FLEET_MISSION))  # PX4 already booted, settle 0.5 s (tests/e2e/quick.py)
     procs = {}
     for n in NAMES:
         procs[n] = subprocess.Popen([sys.executable, "-m", "nrd.cli", "serve", "--socket", str(root / f"{n}.sock"),

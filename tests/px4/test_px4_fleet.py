@@ -13,15 +13,10 @@ from nrd.bench.px4_sitl import px4_instances
 from nrd.fleet.config import FLEETS_DIR, load_fleet
 from nrd.fleet.runner import run_fleet_fly
 
-from .conftest import sih_config
-
 
 def test_px4_instances_fly_the_circle_formation(tmp_path):
     data = yaml.safe_load((FLEETS_DIR / "circle3_px4.yaml").read_text())
     data["name"], data["vehicles"] = "circle2_px4", data["vehicles"][:2]
-    short = sih_config(tmp_path)  # configs/sih.yaml with the short mission of tests/px4/conftest.py
-    for v in data["vehicles"]:
-        v["config"] = short
     path = tmp_path / "circle2_px4.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     with px4_instances(2, tmp_path) as px4s:
