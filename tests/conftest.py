@@ -15,7 +15,9 @@ groups' workers left a core idle while the unit tests queued (1075-1137 s of pyt
 worker, never a third real-time flight: three groups on three workers (the service flights, the PX4 flights and
 the daemon's flights at once, 2026-12-25) ran in 747-923 s but lost a flight in 1 run of 4 (the mocap fleet's
 tracking error 1.005 m over its 1 m guard) and 4 workers lost 5; the two serial groups keep today's overlap of two
-flights, the flights themselves are short (tests/e2e/quick.py)."""
+flights, the flights themselves are short (tests/e2e/quick.py), and a worker running unit tests does so at nice 10
+(:func:`pytest_runtest_setup`: on 9cc108a without it, a fleet of three daemons beside the other group's flight and a
+unit worker saw a pose 101.7 ms old before arming; the guard's 100 ms bound landed it, on the ground)."""
 
 from __future__ import annotations
 
@@ -69,6 +71,39 @@ def group_of(rel: str) -> str | None:
     if rel.startswith(REALTIME):
         return "realtime"
     return None
+
+
+#: the niceness a worker takes once it runs a test outside the two real-time groups (:func:`pytest_runtest_setup`)
+UNIT_NICE = 10
+#: the serial groups whose tests fly in real time (at the worker's own priority)
+REALTIME_GROUPS = ("realtime", "service")
+_reniced = False
+
+
+def nice_for(group: str | None) -> int:
+    """How much a worker lowers its priority before a test of xdist group ``group`` (None: ungrouped)."""
+    return 0 if group in REALTIME_GROUPS else UNIT_NICE
+
+
+def pytest_runtest_setup(item):
+    """A worker's first unit or lockstep test lowers the worker to nice :data:`UNIT_NICE` for the rest of the session
+    (its subprocesses and pools inherit it): the CPU-bound tests take the cores the real-time flights leave idle and
+    never delay a flight's wake-up (CFS weights nice 10 at ~1/9 of nice 0).  The scheduler hands out the two real-time
+    groups first (the largest scopes), so a worker that has run a unit test runs no real-time group after it; the
+    flights still share the machine with each other and with PX4, the daemon's and the mock's own work, and the
+    stress test's loads (tests/e2e/test_cpu_stress.py).  Only on an xdist worker; os.nice never raises a priority."""
+    global _reniced
+    if _reniced or not hasattr(item.config, "workerinput"):
+        return
+    marker = item.get_closest_marker("xdist_group")
+    group = (marker.args[0] if marker.args else marker.kwargs.get("name")) if marker is not None else None
+    step = nice_for(group)
+    if step:
+        try:
+            os.nice(step)
+        except OSError:
+            pass  # a sandbox that refuses it: the worker keeps its priority
+        _reniced = True
 
 
 def pytest_collection_modifyitems(config, items):

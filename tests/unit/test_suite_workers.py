@@ -35,3 +35,8 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
     assert "e2e/test_serve.py" in groups["service"] and "e2e/test_fly.py" in groups["realtime"]
     assert set(groups["realtime"]) >= {f"e2e/{p.name}" for p in (TESTS / "e2e").glob("test_*.py")} - \
         set(groups["service"])
+
+
+def test_only_the_tests_outside_the_real_time_groups_lower_the_workers_priority():
+    assert suite.nice_for("realtime") == 0 and suite.nice_for("service") == 0
+    assert suite.nice_for(None) == suite.UNIT_NICE > 0 and suite.nice_for("identify") == suite.UNIT_NICE
