@@ -3,11 +3,10 @@ fly in real time run in two serial groups, each one test at a time on one worker
 tests on the others: the real-time flights share the machine with a busy neighbour, as they must pass on a busy
 machine anyway (issue #14), but never more than two at once (their ports, their embedded mocks, their wall clock).
 
-* ``realtime``: the daemon's flights and timings on sitl_mock (REALTIME: nrd fly, its fleets, mocap, signing, kill
-  and attack paths);
-* ``service``: nrd serve and the tools beside the daemon, functional bounds, no timing figures (SERVICE: nrd serve,
-  identify, doctor, a fleet of services), and the tests on real PX4 firmware (tests/px4/, PX4 SITL from
-  NRD_PX4_SITL: one PX4 at a time).
+* ``realtime``: one vehicle's flights and timings on sitl_mock (REALTIME: nrd fly, identify, doctor, mocap, signing,
+  kill and attack paths);
+* ``service``: nrd serve and every fleet, functional bounds, no timing figures (SERVICE), and the tests on real PX4
+  firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL: one PX4 at a time).
 
 `-n auto` is one worker more than the cores (:func:`auto_workers`): a real-time flight waits on the wall clock, not
 the CPU (its daemon and mock take well under a core together), so with one worker per core on 2 cores the two
@@ -27,10 +26,11 @@ import pytest
 
 #: test files (relative to tests/) that fly or time things in real time
 REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py")
-#: real-time tests of nrd serve and the tools beside the daemon (identify, doctor, a fleet of services), functional
-#: bounds, no timing figures: the second group, with the PX4 tests; the two groups' flight times balanced (~10 min
-#: each on 2 cores, 2026-12-25)
-SERVICE = ("e2e/test_serve.py", "e2e/test_identify_fly.py", "e2e/test_doctor.py", "e2e/test_fleet_services.py")
+#: real-time tests of nrd serve and of the fleets (three daemons and their mocks at once, the heaviest real-time load:
+#: never two fleets together; on 5d82833 a fleet of services beside a fleet of daemons, one in each group, aborted
+#: both, pose 108.5 ms old), functional bounds, no timing figures: the second group, with the PX4 tests (tests/px4 has
+#: the PX4 fleet); the two groups' flight times balanced (~10-11 min each on 2 cores, 2026-12-25)
+SERVICE = ("e2e/test_serve.py", "e2e/test_fleet_fly.py", "e2e/test_fleet_services.py")
 
 #: tests that fly on real PX4 SITL (tests/px4/conftest.py marks them px4 and skips them where NRD_PX4_SITL is unset)
 PX4 = ("px4/",)
