@@ -8,15 +8,12 @@ machine anyway (issue #14), but never more than two at once (their ports, their 
 * ``service``: nrd serve and every fleet, functional bounds, no timing figures (SERVICE), and the tests on real PX4
   firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL: one PX4 at a time).
 
-`-n auto` is one worker more than the cores (:func:`auto_workers`): a real-time flight waits on the wall clock, not
-the CPU (its daemon and mock take well under a core together), so with one worker per core on 2 cores the two
-groups' workers left a core idle while the unit tests queued (1075-1137 s of pytest).  The extra worker is a unit
-worker, never a third real-time flight: three groups on three workers (the service flights, the PX4 flights and
-the daemon's flights at once, 2026-12-25) ran in 747-923 s but lost a flight in 1 run of 4 (the mocap fleet's
-tracking error 1.005 m over its 1 m guard) and 4 workers lost 5; the two serial groups keep today's overlap of two
-flights, the flights themselves are short (tests/e2e/quick.py), and a worker running unit tests does so at nice 10
-(:func:`pytest_runtest_setup`: on 9cc108a without it, a fleet of three daemons beside the other group's flight and a
-unit worker saw a pose 101.7 ms old before arming; the guard's 100 ms bound landed it, on the ground)."""
+`-n auto` is one worker per core (:func:`auto_workers`).  A real-time flight waits on the wall clock, so one worker
+more (a unit worker beside the two groups, at nice 10: :func:`pytest_runtest_setup`) ran the suite in 734-920 s of
+pytest on 2 cores (2026-12-25), but a fleet (three daemons and their mocks) beside the other group's flight and that
+worker lost its 100 ms pose bound in 4 full runs of 7 (pose 100.2-108.5 ms old); three groups on three workers had
+lost a flight in 1 run of 4, 4 workers 5 flights.  A worker that has finished its group runs the unit tests at
+nice 10 all the same, and the flights whose phases are not their subject are short (tests/e2e/quick.py)."""
 
 from __future__ import annotations
 
@@ -55,9 +52,9 @@ def usable_cpus() -> int:
 
 
 def auto_workers(cpus: int) -> int:
-    """`-n auto`'s worker count (module docstring): the cores and one more, for the unit tests beside the two serial
-    real-time groups; one core: one worker (two flights on one core would starve each other)."""
-    return cpus + 1 if cpus >= 2 else 1
+    """`-n auto`'s worker count (module docstring): one per core.  One more (a unit worker beside the two real-time
+    groups) ran the suite in 734-920 s on 2 cores but lost fleet flights in 4 full runs of 7 (2026-12-25)."""
+    return cpus
 
 
 def pytest_xdist_auto_num_workers(config):

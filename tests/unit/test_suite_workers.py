@@ -1,4 +1,4 @@
-"""The suite's own scheduling (tests/conftest.py): `-n auto` is one worker more than the cores (one core: one), and
+"""The suite's own scheduling (tests/conftest.py): `-n auto` is one worker per core, and
 the real-time files fall in exactly two serial groups, the PX4 tests with the service flights."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ suite = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(suite)
 
 
-@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 3), (3, 4), (8, 9)])
+@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 2), (3, 3), (8, 8)])
 def test_workers_per_core_count(cpus, workers):
     assert suite.auto_workers(cpus) == workers
 
