@@ -8,12 +8,12 @@ machine anyway (issue #14), but never more than two at once (their ports, their 
 * ``service``: nrd serve and every fleet, functional bounds, no timing figures (SERVICE), and the tests on real PX4
   firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL: one PX4 at a time).
 
-`-n auto` is one worker per core (:func:`auto_workers`).  A real-time flight waits on the wall clock, so one worker
-more (a unit worker beside the two groups, at nice 10: :func:`pytest_runtest_setup`) ran the suite in 734-920 s of
-pytest on 2 cores (2026-12-25), but a fleet (three daemons and their mocks) beside the other group's flight and that
-worker lost its 100 ms pose bound in 4 full runs of 7 (pose 100.2-108.5 ms old); three groups on three workers had
-lost a flight in 1 run of 4, 4 workers 5 flights.  A worker that has finished its group runs the unit tests at
-nice 10 all the same, and the flights whose phases are not their subject are short (tests/e2e/quick.py)."""
+`-n auto` is one worker more than the cores (:func:`auto_workers`): a real-time flight waits on the wall clock and
+takes well under a core, so with one worker per core the unit tests queued behind the flights while a core idled.
+The extra work runs at the scheduler's idle class (:func:`lower_priority`: SCHED_IDLE, which any waking flight
+preempts at once); nice 10, tried before, still cost a fleet 30-60 ms of pose age beside a unit worker
+(2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  Modules whose module-scoped fixture flies lockstep
+missions (MODULE_GROUPED) run on one worker each, so the fixture is flown once, not once per worker."""
 
 from __future__ import annotations
 
@@ -52,13 +52,18 @@ def usable_cpus() -> int:
 
 
 def auto_workers(cpus: int) -> int:
-    """`-n auto`'s worker count (module docstring): one per core.  One more (a unit worker beside the two real-time
-    groups) ran the suite in 734-920 s on 2 cores but lost fleet flights in 4 full runs of 7 (2026-12-25)."""
-    return cpus
+    """`-n auto`'s worker count (module docstring): one more than the cores from 2 cores on (the two real-time
+    groups leave a core's worth idle), one on a single core."""
+    return cpus + 1 if cpus >= 2 else 1
 
 
 def pytest_xdist_auto_num_workers(config):
     return auto_workers(usable_cpus())
+
+
+#: unit modules whose module-scoped fixture flies lockstep missions (tens of seconds of CPU): one worker each
+MODULE_GROUPED = ("unit/test_bench_paper.py", "unit/test_identify_lockstep.py", "unit/test_identify_px4_record.py",
+                  "unit/test_report.py", "unit/test_rerun_view.py")
 
 
 def group_of(rel: str) -> str | None:
@@ -67,40 +72,53 @@ def group_of(rel: str) -> str | None:
         return "service"  # one PX4 or one service flight at a time (module docstring)
     if rel.startswith(REALTIME):
         return "realtime"
+    if rel in MODULE_GROUPED:
+        return "module:" + rel
     return None
 
 
-#: the niceness a worker takes once it runs a test outside the two real-time groups (:func:`pytest_runtest_setup`)
-UNIT_NICE = 10
 #: the serial groups whose tests fly in real time (at the worker's own priority)
 REALTIME_GROUPS = ("realtime", "service")
-_reniced = False
+#: where SCHED_IDLE is refused: the lowest CFS weight (nice 19, ~1/70 of nice 0)
+FALLBACK_NICE = 19
+_lowered = False
 
 
-def nice_for(group: str | None) -> int:
-    """How much a worker lowers its priority before a test of xdist group ``group`` (None: ungrouped)."""
-    return 0 if group in REALTIME_GROUPS else UNIT_NICE
+def lowers_priority(group: str | None) -> bool:
+    """Whether a test of xdist group ``group`` (None: ungrouped) runs at the idle priority (not a flight's)."""
+    return group not in REALTIME_GROUPS
+
+
+def lower_priority() -> str:
+    """This process (its later subprocesses and pools inherit it) to SCHED_IDLE: it runs only on a core nothing
+    else wants, and a waking flight preempts it at once (Linux sched(7)); where that is refused, nice
+    :data:`FALLBACK_NICE`.  Lowering never needs a privilege.  Returns what was done."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (AttributeError, OSError):
+        try:
+            os.nice(FALLBACK_NICE)
+            return f"nice {FALLBACK_NICE}"
+        except OSError:
+            return "unchanged"  # a sandbox that refuses both: the worker keeps its priority
 
 
 def pytest_runtest_setup(item):
-    """A worker's first unit or lockstep test lowers the worker to nice :data:`UNIT_NICE` for the rest of the session
-    (its subprocesses and pools inherit it): the CPU-bound tests take the cores the real-time flights leave idle and
-    never delay a flight's wake-up (CFS weights nice 10 at ~1/9 of nice 0).  The scheduler hands out the two real-time
-    groups first (the largest scopes), so a worker that has run a unit test runs no real-time group after it; the
-    flights still share the machine with each other and with PX4, the daemon's and the mock's own work, and the
-    stress test's loads (tests/e2e/test_cpu_stress.py).  Only on an xdist worker; os.nice never raises a priority."""
-    global _reniced
-    if _reniced or not hasattr(item.config, "workerinput"):
+    """A worker's first unit or lockstep test lowers the worker (:func:`lower_priority`) for the rest of the
+    session: the CPU-bound tests take the cores the real-time flights leave idle and never delay a flight's
+    wake-up.  The scheduler hands out the two real-time groups first (the largest scopes), so a worker that has run
+    a unit test runs no real-time group after it; the flights still share the machine with each other and with
+    PX4, the daemon's and the mock's own work, and the stress test's loads (tests/e2e/test_cpu_stress.py).  Only on
+    an xdist worker."""
+    global _lowered
+    if _lowered or not hasattr(item.config, "workerinput"):
         return
     marker = item.get_closest_marker("xdist_group")
     group = (marker.args[0] if marker.args else marker.kwargs.get("name")) if marker is not None else None
-    step = nice_for(group)
-    if step:
-        try:
-            os.nice(step)
-        except OSError:
-            pass  # a sandbox that refuses it: the worker keeps its priority
-        _reniced = True
+    if lowers_priority(group):
+        lower_priority()
+        _lowered = True
 
 
 def pytest_collection_modifyitems(config, items):

@@ -11,6 +11,8 @@ Calls, in the order the daemon makes them:
 * ``bind_timesync(timesync)`` once, before the first tick: the link's
   :class:`nrd.link.timesync.TimeSync` (latency-aware controllers read pose ages
   and the round trip from it; the others ignore it);
+* ``prepare(traj)`` once, before the first tick, where the controller has it (optional): work on the whole
+  trajectory that must not run inside a tick (nr-plus's feasibility check against its barrier box);
 * ``idle(t, vehicle)`` each tick while streaming on the ground or before the
   track (PX4 needs a setpoint stream to enter and hold OFFBOARD);
 * ``track(t, dt, vehicle, reference)`` each tick while airborne, with ``dt`` the

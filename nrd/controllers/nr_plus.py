@@ -107,10 +107,12 @@ class NRPlusController(NRController):
         one_way = one_way_latency_s(self.timesync, self.config.latency_default_s)
         return t - min(vehicle.pose_time_s(pose, self.config.latency_default_s), t), one_way
 
-    def _choose_horizon(self, reference) -> None:
-        """Feasibility handling (:meth:`nrd.control.nr_plus.NRPlus.choose_horizon`): a tracked trajectory beyond
-        the barrier box flies with ``infeasible_horizon_s`` (the preflight warning says so)."""
-        self.plus.choose_horizon(reference)
+    def prepare(self, traj) -> None:
+        """Before the first tick (:mod:`nrd.controllers.base`): the feasibility check of ``traj`` against the
+        barrier box (:meth:`nrd.control.nr_plus.NRPlus.choose_horizon`; beyond it the flight uses
+        ``infeasible_horizon_s``, the preflight warning says so).  It samples the whole trajectory (30-40 ms): in
+        the first take-off tick it held the loop that long (pose 44-58 ms old, 2026-12-25)."""
+        self.plus.choose_horizon(traj)
 
     def track(self, t: float, dt: float, vehicle, reference) -> Setpoint:
         pose_age, delay = self.ages(t, vehicle)

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import math
 from array import array
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["EXACT_CAP", "REL_BIN", "LO", "HI", "BoundedQuantiles"]
+__all__ = ["EXACT_CAP", "REL_BIN", "LO", "HI", "BoundedQuantiles", "linear_percentiles"]
 
 EXACT_CAP = 30_000
 REL_BIN = 0.01
@@ -79,14 +79,49 @@ class BoundedQuantiles:
 
     def quantile(self, q: float) -> Optional[float]:
         """The q-quantile (0..1); None without samples."""
+        return self.quantiles((q,))[0]
+
+    def quantiles(self, qs: Sequence[float]) -> list[Optional[float]]:
+        """The q-quantiles for each q (0..1) in ``qs``, exact ones from one partition (:func:`linear_percentiles`);
+        None each without samples."""
         if self.count == 0:
-            return None
+            return [None] * len(qs)
         if self._exact is not None:
-            return float(np.percentile(np.frombuffer(self._exact, dtype=float), 100.0 * q))
-        rank = q * (self.count - 1)  # 0-based, as numpy's linear interpolation
+            return linear_percentiles(np.frombuffer(self._exact, dtype=float), qs)
         cum = np.cumsum(self._bins)
-        i = int(np.searchsorted(cum, math.floor(rank) + 1))
-        return self._value(i)
+        # the rank 0-based, as numpy's linear interpolation
+        return [self._value(int(np.searchsorted(cum, math.floor(q * (self.count - 1)) + 1))) for q in qs]
 
     def summary(self) -> dict[str, Optional[float]]:
-        return {"median": self.quantile(0.5), "p99": self.quantile(0.99)}
+        median, p99 = self.quantiles((0.5, 0.99))
+        return {"median": median, "p99": p99}
+
+
+def linear_percentiles(values: np.ndarray, qs: Sequence[float]) -> list[float]:
+    """``float(np.percentile(values, 100 q))`` for each q in ``qs`` (fractions), bit for bit, from one
+    ``np.partition``: numpy's default method (Hyndman & Fan type 7): the virtual index v = (n - 1) q, its order
+    statistics a = x(floor v), b = x(floor v + 1), g = v - floor v, and a + (b - a) g, or b - (b - a)(1 - g) for
+    g >= 0.5 (numpy's ``_lerp``); v >= n - 1 the largest value.  Without np.percentile's per-call cost (~25 us,
+    twice per summary: a checkpoint summarises ~17 streams inside the loop).  ``values`` finite, not empty."""
+    n = len(values)
+    plan = []
+    for q in qs:
+        v = (n - 1) * ((100.0 * float(q)) / 100.0)
+        if v >= n - 1:
+            lo = hi = n - 1
+            g = v + 1.0  # numpy's index there is -1: the weight is v - (-1) (a == b; it decides a signed zero)
+        elif v < 0.0:
+            lo = hi = 0
+            g = v
+        else:
+            lo = int(math.floor(v))
+            hi = lo + 1
+            g = v - lo
+        plan.append((g, lo, hi))
+    part = np.partition(values, sorted({k for _, lo, hi in plan for k in (lo, hi)}))
+    out = []
+    for g, lo, hi in plan:
+        a, b = float(part[lo]), float(part[hi])
+        d = b - a
+        out.append(b - d * (1.0 - g) if g >= 0.5 else a + d * g)
+    return out

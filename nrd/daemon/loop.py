@@ -121,6 +121,9 @@ class Daemon:
         self.controller_name = self.controller.name
         self.timesync = getattr(session, "timesync", None)
         self.controller.bind_timesync(self.timesync)
+        prepare = getattr(self.controller, "prepare", None)  # optional (nrd.controllers.base): before any tick
+        if prepare is not None:
+            prepare(traj)
         self._vehicle_on_mission_clock = MissionClockVehicle(vehicle, self.mission.reference_time)
         self._tau = 0.0  # the mission time of the tick being run
         self.period_s = 1.0 / cfg.loop.rate_hz

@@ -17,7 +17,7 @@ from nrd.fleet.plan import PlannedVehicle, check_separation_plan
 from nrd.flight.mission import MissionReference
 from nrd.trajectories import make_trajectory, place
 
-__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation", "placement",
+__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation", "separation_planner", "placement",
            "placed_trajectory", "PLACEMENT_KEYS"]
 
 
@@ -79,3 +79,21 @@ def planned_vehicles(fleet, duration_s: float, grounds_local: Optional[Mapping[s
 def plan_separation(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
     """The planned separation (:class:`nrd.fleet.plan.SeparationPlan`) against the fleet's ``min_separation_m``."""
     return check_separation_plan(planned_vehicles(fleet, duration_s, grounds_local), fleet.spec.min_separation_m)
+
+
+def separation_planner(fleet, duration_s: float):
+    """:func:`plan_separation` for one fleet run, as a function of the ground points (``grounds_local`` as
+    there): the trajectories built once and each path after its take-off sampled once (the plan's ``memo``), so
+    the live check at the arm gate, inside the fleet's loop, samples only the take-offs."""
+    trajs = {v.name: vehicle_trajectory(fleet, v) for v in fleet.vehicles}
+    memo: dict = {}
+
+    def check(grounds_local: Optional[Mapping[str, tuple]] = None):
+        vehicles = []
+        for v in fleet.vehicles:
+            ground = (grounds_local or {}).get(v.name, v.ground_local_ned_m)
+            ref = MissionReference(trajs[v.name], 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
+            vehicles.append(PlannedVehicle(v.name, ref, tuple(v.spec.origin_room_ned_m)))
+        return check_separation_plan(vehicles, fleet.spec.min_separation_m, memo=memo)
+
+    return check

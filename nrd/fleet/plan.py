@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from itertools import combinations
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -144,9 +144,30 @@ def _point_segment_distances(points: np.ndarray, p0: np.ndarray, p1: np.ndarray)
     return np.linalg.norm(points - p0 - s[:, None] * d, axis=1)
 
 
+def _room_path(v: PlannedVehicle, grid: np.ndarray, memo: Optional[dict]) -> np.ndarray:
+    """``v``'s reference positions on ``grid`` (its local frame).  From the end of the take-off on, a
+    MissionReference does not depend on its ground point (it settles at the trajectory's start, tracks it and
+    returns there); with a ``memo`` those samples are taken once per vehicle and reused while its trajectory
+    (the same object) and phase times are unchanged, and only the take-off is sampled again."""
+    ref = v.reference
+    if memo is None or not hasattr(ref, "t_settle"):
+        return np.array([output_at(ref, float(t))[:3] for t in grid])
+    k = int(np.searchsorted(grid, float(ref.t_settle), side="left"))  # grid[k:] >= t_settle
+    key = (v.name, len(grid), float(grid[-1]), float(ref.t_settle), float(ref.t_track), float(ref.t_return),
+           float(ref.t_end), type(getattr(ref, "back", None)).__name__)
+    hit = memo.get(key)
+    if hit is None or hit[0] is not getattr(ref, "traj", None):
+        hit = memo[key] = (getattr(ref, "traj", None), np.array([output_at(ref, float(t))[:3] for t in grid[k:]]))
+    head = [output_at(ref, float(t))[:3] for t in grid[:k]]
+    return np.vstack([np.array(head).reshape(k, 3), hit[1]]) if k else hit[1].copy()
+
+
 def check_separation_plan(vehicles: Sequence[PlannedVehicle], min_separation_m: float, *,
-                          dt_s: float = 0.02) -> SeparationPlan:
-    """The planned separation of ``vehicles`` against ``min_separation_m`` (module docstring)."""
+                          dt_s: float = 0.02, memo: Optional[dict] = None) -> SeparationPlan:
+    """The planned separation of ``vehicles`` against ``min_separation_m`` (module docstring).
+
+    ``memo``: a dict the caller keeps between checks of one fleet (:func:`_room_path`): the check at the arm gate,
+    from the measured ground points, then samples only the take-offs (it ran inside the fleet's loop, ~20 ms)."""
     limit = _non_negative(min_separation_m, "min_separation_m", "m")
     dt = _non_negative(dt_s, "dt_s", "s")
     if dt == 0.0:
@@ -171,7 +192,7 @@ def check_separation_plan(vehicles: Sequence[PlannedVehicle], min_separation_m: 
         ground = np.array(output_at(ref.takeoff, 0.0)[:3]) + o
         start = np.asarray(ref.start_ned_m, dtype=float) + o
         ends[v.name] = float(ref.t_end)
-        paths[v.name] = np.array([output_at(ref, float(t))[:3] for t in grid]) + o
+        paths[v.name] = _room_path(v, grid, memo) + o
         takeoffs[v.name] = (ground, start)
         stop = np.array(output_at(ref, float(ref.t_end))[:3]) + o  # where the return ends: the start, or on the path
         landings[v.name] = (stop, np.array([stop[0], stop[1], ground[2]]))

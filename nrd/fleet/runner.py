@@ -34,7 +34,7 @@ from nrd.core.clock import SharedSimClock, WallClock
 from nrd.controllers.registry import make_controller
 from nrd.daemon import LOG_COLUMNS, Daemon
 from nrd.fleet.coordinator import FleetCoordinator, FleetMember, GateSettings
-from nrd.fleet.formation import fleet_duration_s, plan_separation, vehicle_trajectory
+from nrd.fleet.formation import fleet_duration_s, separation_planner, vehicle_trajectory
 from nrd.fleet.plan import SeparationPlanError
 from nrd.flight.preflight import preflight
 from nrd.records.flightlog import FlightLog, make_run_dir
@@ -63,9 +63,11 @@ class _Vehicle:
 
 
 def _prepare(fleet, duration_s: Optional[float]):
-    """The plan (refused: SeparationPlanError), each vehicle's trajectory, controller and preflight warnings."""
+    """The plan (refused: SeparationPlanError), each vehicle's trajectory, controller and preflight warnings, and
+    the planner the arm gate checks the measured ground points with (its paths after take-off sampled here)."""
     dur = fleet_duration_s(fleet, duration_s)
-    plan = plan_separation(fleet, dur)
+    planner = separation_planner(fleet, dur)
+    plan = planner()
     if not plan.ok:
         raise SeparationPlanError(f"fleet {fleet.spec.name}: refused before anything arms: {plan.describe()}")
     out = []
@@ -76,7 +78,7 @@ def _prepare(fleet, duration_s: Optional[float]):
         except ValueError as exc:
             raise type(exc)(f"vehicle {v.name}: {exc}") from None
         out.append(_Vehicle(v, traj, make_controller(v.controller, v.cfg), warnings))
-    return dur, plan, out
+    return dur, plan, out, planner
 
 
 def _horizon_s(fleet, vehicles) -> float:
@@ -85,14 +87,14 @@ def _horizon_s(fleet, vehicles) -> float:
     return max([float(getattr(v.controller, "horizon_s", 0.0) or 0.0) for v in vehicles] + [0.3])
 
 
-def _coordinator(fleet, vehicles, dur: float) -> FleetCoordinator:
+def _coordinator(fleet, vehicles, planner) -> FleetCoordinator:
     s = fleet.spec
     settings = GateSettings(settle_tolerance_m=s.settle_tolerance_m, settle_speed_mps=s.settle_speed_mps,
                             sync_timeout_s=s.sync_timeout_s, guard_m=s.guard_separation,
                             horizon_s=_horizon_s(fleet, vehicles),
                             period_s=max(1.0 / v.cfg.loop.rate_hz for v in vehicles))
     members = [FleetMember(v.name, v.daemon, tuple(v.loaded.spec.origin_room_ned_m)) for v in vehicles]
-    coord = FleetCoordinator(members, settings, plan_check=lambda grounds: plan_separation(fleet, dur, grounds))
+    coord = FleetCoordinator(members, settings, plan_check=planner)
     for v in vehicles:
         v.daemon.tick_hook = coord.step
     return coord
@@ -224,7 +226,7 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
         raise ValueError(f"fleet {fleet.spec.name}: nrd fleet sim flies on PX4's pose; {', '.join(mocap)} fly on "
                          "motion capture: fly it in real time with nrd fleet fly (one built-in sitl_mock streams "
                          "every body), or give those vehicles pose.source px4")
-    dur, plan, vehicles = _prepare(fleet, duration_s)
+    dur, plan, vehicles, planner = _prepare(fleet, duration_s)
     clock = SharedSimClock(0.0)
     run_dir = make_run_dir(run_root or "runs", f"fleet-{fleet.spec.name}")
     for i, v in enumerate(vehicles):
@@ -256,7 +258,7 @@ def run_fleet_sim(fleet, *, duration_s: Optional[float] = None, seed: Optional[i
             first = first or v.viewer
             v.daemon.summary_extra = {"vehicle": v.mock.nominal_model.name, "scenario": v.mock.scenario.name,
                                       "mode": "fleet-sim", "fleet": fleet.spec.name, "warnings": v.warnings}
-        coord = _coordinator(fleet, vehicles, dur)
+        coord = _coordinator(fleet, vehicles, planner)
         asyncio.run(_fly_all(clock, vehicles))
         for v in vehicles:
             v.summary.update(v.truth.summary())
@@ -303,7 +305,8 @@ async def _fleet_services(fleet, duration_s, run_root, on_progress, control_sock
     from nrd.fleet.remote import POLL_S, RemoteDaemon
 
     dur = fleet_duration_s(fleet, duration_s)
-    plan = plan_separation(fleet, dur)
+    planner = separation_planner(fleet, dur)
+    plan = planner()
     if not plan.ok:
         raise SeparationPlanError(f"fleet {fleet.spec.name}: refused before anything arms: {plan.describe()}")
     clock = WallClock()
@@ -332,7 +335,7 @@ async def _fleet_services(fleet, duration_s, run_root, on_progress, control_sock
                                 horizon_s=s.guard_horizon_s if s.guard_horizon_s is not None else 0.5,
                                 period_s=max(POLL_S, 0.05), start_lead_s=SERVICES_START_LEAD_S)
         members = [FleetMember(v.name, r, tuple(v.spec.origin_room_ned_m)) for v, r in zip(fleet.vehicles, remotes)]
-        coord = FleetCoordinator(members, settings, plan_check=lambda grounds: plan_separation(fleet, dur, grounds))
+        coord = FleetCoordinator(members, settings, plan_check=planner)
         coord_ref = {"coord": coord}
         if control_socket is not None:
             from nrd.service.control import ControlServer
@@ -439,7 +442,7 @@ async def _start_mocap(v: _Vehicle, clock, address) -> None:
 
 
 async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, control_socket=None) -> dict:
-    dur, plan, vehicles = _prepare(fleet, duration_s)
+    dur, plan, vehicles, planner = _prepare(fleet, duration_s)
     for v in vehicles:
         if v.cfg.link.connect is None:
             check_embedded_mock_inputs(v.cfg)
@@ -502,7 +505,7 @@ async def _fleet_fly(fleet, duration_s, run_root, on_progress, rerun=None, contr
         # nrd doctor's parameter checks on every vehicle at once (each ticks its own session); a FAIL refuses that
         # vehicle's mission, and the coordinator then lands (here: keeps on the ground) every other one
         await asyncio.gather(*(doctor_preflight(v.cfg, v.session, v.state, clock, v.daemon) for v in vehicles))
-        coord = coord_ref["coord"] = _coordinator(fleet, vehicles, dur)
+        coord = coord_ref["coord"] = _coordinator(fleet, vehicles, planner)
         escalations = [SignalEscalation(v.daemon) for v in vehicles]
 
         def on_signal(name: str) -> None:

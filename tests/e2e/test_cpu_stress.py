@@ -43,6 +43,9 @@ def test_a_lemniscate_completes_beside_cpu_and_fsync_load(tmp_path):
     # 7 overruns.  The guard landed safely every time.  So under xdist the neighbour worker (lockstep flights, some
     # with a 2-process pool of their own) is the CPU load and no matmul is added; serially (-n0) the full issue load
     # runs, and fails on this machine today: reported in #13's closing note, left for #15's scheduling options.
+    # Since 2026-12-25 the unit workers beside the two real-time groups run at SCHED_IDLE (tests/conftest.py), so
+    # under xdist this flight's load is the fsync writers and the other group's flight (a fleet, nrd serve or PX4
+    # SITL); the issue's full CPU load is the serial run's (-n 0, or NRD_TEST_MATMUL=3)
     xdist = bool(os.environ.get("PYTEST_XDIST_WORKER"))
     n_matmul, threads = (0, "1") if xdist else (3, "2")
     n_matmul = int(os.environ.get("NRD_TEST_MATMUL", n_matmul))

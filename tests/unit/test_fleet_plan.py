@@ -61,6 +61,39 @@ def test_three_phases_of_a_circle_keep_the_chord():
     assert "at least min_separation_m 0.5 m" in plan.describe()
 
 
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-0.3, 0.0)), min_size=3,
+                max_size=3))
+def test_a_memo_gives_the_plan_bit_for_bit_and_resamples_only_the_take_offs(grounds):
+    """check_separation_plan(memo=...) (the fleet's arm gate): the paths after take-off are ground-independent
+    (MissionReference: settle at the start, track, return there), so the memo'd plan from any other ground
+    points equals the plain one exactly, and the second check samples nothing after the take-off."""
+    base = make_trajectory("circle_horizontal")
+    trajs = [place(base, phase=k / 3) for k in range(3)]
+    times = MissionTimes(duration_s=6.0)
+
+    def fleet(gs):
+        return [_vehicle(f"v{k}", trajs[k], gs[k], times=times) for k in range(3)]
+
+    memo: dict = {}
+    check_separation_plan(fleet([(0.0, 0.0, 0.0)] * 3), 0.5, memo=memo)  # as before the flight (the file's grounds)
+    assert len(memo) == 3
+    live = fleet(grounds)
+    calls = []
+    for v in live:
+        real = v.reference.output_at
+
+        def counted(t, real=real):
+            calls.append(t)
+            return real(t)
+        object.__setattr__(v.reference, "output_at", counted)
+    with_memo = check_separation_plan(live, 0.5, memo=memo).to_dict()
+    t_end = live[0].reference.t_end  # each vehicle's landing point (one sample) and its take-off: nothing else
+    assert calls and [t for t in calls if t >= times.takeoff_duration_s] == [t_end] * 3
+    assert len(memo) == 3
+    assert with_memo == check_separation_plan(fleet(grounds), 0.5).to_dict()
+
+
 def test_the_return_is_checked_too():
     plan = check_separation_plan(_circle_fleet(21.0), 0.5)  # the quintic returns converge: < 0.1 m
     assert not plan.ok and plan.phase == "return" and len(plan.violations) == 3

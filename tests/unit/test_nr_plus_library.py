@@ -77,13 +77,13 @@ def test_the_fallback_is_not_skipped_for_a_plain_trajectory():
     assert ok.horizon_s == c.horizon_s and ok.notes == []
     # the daemon's adapter: a plain trajectory as the reference is checked too (before: getattr(ref, "traj") None)
     sp = Adapter(c, make_thrust_model("x500v2_paper"))
-    sp._choose_horizon(make_trajectory(**FAST))
+    sp.prepare(make_trajectory(**FAST))
     assert sp.horizon_s == 0.8 and sp.feasibility_checked and len(sp.drain_notes()) == 1
     # a reference that is not tracking yet (traj None) is not checked
     class NotYet:
         traj = None
     sp2 = Adapter(c, make_thrust_model("x500v2_paper"))
-    sp2._choose_horizon(NotYet())
+    sp2.prepare(NotYet())
     assert not sp2.feasibility_checked and sp2.horizon_s == c.horizon_s
     with pytest.raises(ValueError, match="no reference"):
         NRPlus(c).step([0.0] * 9, 0.0, 0.01)

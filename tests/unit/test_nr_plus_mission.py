@@ -41,14 +41,36 @@ def test_a_rate_infeasible_reference_is_flown_with_the_fallback_horizon_and_said
     warnings = preflight(cfg, traj, 20.0)
     assert any("fallback horizon 0.8 s" in w and "scales its reference input profile" in w for w in warnings)
     sp = NRPlusController(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
-    sp._choose_horizon(SimpleNamespace(traj=traj))
+    sp.prepare(SimpleNamespace(traj=traj))
     assert sp.horizon_s == 0.8 and sp.controller.horizons_s == pytest.approx((0.8,) * 4)
     notes = sp.drain_notes()
     assert len(notes) == 1 and "3.12 rad/s" in notes[0] and "\n" not in notes[0]
     assert sp.drain_notes() == [] and sp.describe()["controller_notes"] == notes  # said once, kept for the summary
     ok = NRPlusController(cfg.nr_plus.apply(cfg.controller), make_thrust_model("x500v2_paper"))
-    ok._choose_horizon(SimpleNamespace(traj=make_trajectory("lemniscate")))
+    ok.prepare(SimpleNamespace(traj=make_trajectory("lemniscate")))
     assert ok.horizon_s == pytest.approx(NR_PLUS_DEFAULTS["horizon_s"]) and ok.drain_notes() == []
+
+
+def test_the_feasibility_check_runs_once_before_the_first_tick_never_inside_one(tmp_path, monkeypatch):
+    """``prepare(traj)`` (nrd.controllers.base): the daemon has nr-plus check the whole trajectory against its
+    barrier box when it is built, outside the loop (in the first take-off tick it held the loop 30-40 ms)."""
+    import inspect
+
+    import nrd.control.nr_plus as library
+
+    calls = []
+    real = library.barrier_box_report
+
+    def spy(config, traj):
+        calls.append([f.function for f in inspect.stack()[1:12]])
+        return real(config, traj)
+
+    monkeypatch.setattr(library, "barrier_box_report", spy)
+    plus = run_sim(CFG, make_trajectory("circle_horizontal", period_s=3.14), "nr-plus", duration_s=1.0,
+                   scenario=None, seed=1, run_root=tmp_path)
+    assert plus["outcome"] == "completed"
+    assert len(calls) == 1, calls
+    assert "prepare" in calls[0] and "__init__" in calls[0] and "_tick" not in calls[0], calls[0]
 
 
 def test_disturbance_observer_converges_to_a_constant_disturbance():

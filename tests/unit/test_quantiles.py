@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nrd.core.quantiles import BoundedQuantiles
+from nrd.core.quantiles import BoundedQuantiles, linear_percentiles
 from nrd.daemon.metrics import FlightMetrics
 
 
@@ -23,6 +23,22 @@ def test_exact_up_to_the_cap_as_numpy():
     q.add(float("inf"))  # skipped
     assert q.exact and q.count == 5000
     assert q.summary() == {"median": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99))}
+
+
+_FINITE = st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_FINITE | st.sampled_from([0.0, -0.0, 1.0, 1e-300, 5e-324]), min_size=1, max_size=80),
+       st.lists(st.floats(0.0, 1.0) | st.sampled_from([0.0, 0.5, 0.99, 1.0]), min_size=1, max_size=4))
+def test_linear_percentiles_are_numpys_bit_for_bit(values, qs):
+    """One partition (the checkpoint's) against np.percentile itself, exactly: ties, signed zeros, subnormals,
+    one sample, q at 0 and 1 and between."""
+    arr = np.array(values, dtype=float)
+    got = linear_percentiles(arr, qs)
+    want = [float(np.percentile(arr, 100.0 * q)) for q in qs]
+    assert [v.hex() for v in got] == [w.hex() for w in want], (got, want)
+    assert arr.tolist() == values  # the input is not reordered
 
 
 @settings(max_examples=20, deadline=None)

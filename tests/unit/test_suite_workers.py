@@ -1,5 +1,6 @@
-"""The suite's own scheduling (tests/conftest.py): `-n auto` is one worker per core, and
-the real-time files fall in exactly two serial groups, the PX4 tests with the service flights."""
+"""The suite's own scheduling (tests/conftest.py): `-n auto` is one worker more than the cores, the real-time
+files fall in exactly two serial groups (the PX4 tests with the service flights), the other work runs at the idle
+priority."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ suite = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(suite)
 
 
-@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 2), (3, 3), (8, 8)])
+@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 3), (3, 4), (8, 9)])
 def test_workers_per_core_count(cpus, workers):
     assert suite.auto_workers(cpus) == workers
 
@@ -28,7 +29,7 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
     for path in sorted(TESTS.glob("*/test_*.py")):
         rel = path.relative_to(TESTS).as_posix()
         groups.setdefault(suite.group_of(rel), []).append(rel)
-    assert set(groups) == {None, "realtime", "service"}
+    assert set(groups) == {None, "realtime", "service"} | {"module:" + rel for rel in suite.MODULE_GROUPED}
     assert all(rel.startswith("unit/") or rel.startswith("conformance/") for rel in groups[None]), groups[None]
     assert {rel for rel in groups["service"] if rel.startswith("px4/")} == \
         {p.relative_to(TESTS).as_posix() for p in (TESTS / "px4").glob("test_*.py")}
@@ -40,5 +41,27 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
 
 
 def test_only_the_tests_outside_the_real_time_groups_lower_the_workers_priority():
-    assert suite.nice_for("realtime") == 0 and suite.nice_for("service") == 0
-    assert suite.nice_for(None) == suite.UNIT_NICE > 0 and suite.nice_for("identify") == suite.UNIT_NICE
+    assert not suite.lowers_priority("realtime") and not suite.lowers_priority("service")
+    assert suite.lowers_priority(None) and suite.lowers_priority("module:unit/test_bench_paper.py")
+
+
+def test_lower_priority_in_a_child_is_the_idle_class_or_nice_19():
+    """Run in a child process (the policy is inherited and never raised back)."""
+    import subprocess
+    import sys
+
+    code = ("import importlib.util, os; s = importlib.util.spec_from_file_location('c', %r); "
+            "m = importlib.util.module_from_spec(s); s.loader.exec_module(m); how = m.lower_priority(); "
+            "print(how, os.sched_getscheduler(0) == os.SCHED_IDLE, os.nice(0))" % str(TESTS / "conftest.py"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout.split()
+    assert out[0] in ("SCHED_IDLE", "nice", "unchanged"), out
+    if out[0] == "SCHED_IDLE":
+        assert out[1] == "True"
+    elif out[0] == "nice":
+        assert int(out[-1]) >= suite.FALLBACK_NICE
+
+
+def test_module_grouped_files_exist_and_each_has_a_module_fixture():
+    for rel in suite.MODULE_GROUPED:
+        text = (TESTS / rel).read_text()
+        assert '@pytest.fixture(scope="module")' in text, rel
