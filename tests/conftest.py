@@ -52,9 +52,10 @@ def usable_cpus() -> int:
 
 
 def auto_workers(cpus: int) -> int:
-    """`-n auto`'s worker count (module docstring): one more than the cores from 2 cores on (the two real-time
-    groups leave a core's worth idle), one on a single core."""
-    return cpus + 1 if cpus >= 2 else 1
+    """`-n auto`'s worker count (module docstring): from 2 cores on, one per core for the unit and lockstep work
+    (at the idle priority: it fills whatever the flights leave on every core) and one for each real-time group
+    (which waits on the wall clock); one on a single core."""
+    return cpus + 2 if cpus >= 2 else 1
 
 
 def pytest_xdist_auto_num_workers(config):

@@ -15,7 +15,7 @@ suite = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(suite)
 
 
-@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 3), (3, 4), (8, 9)])
+@pytest.mark.parametrize("cpus, workers", [(1, 1), (2, 4), (3, 5), (8, 10)])
 def test_workers_per_core_count(cpus, workers):
     assert suite.auto_workers(cpus) == workers
 
