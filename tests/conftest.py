@@ -8,11 +8,11 @@ machine anyway (issue #14), but never more than two at once (their ports, their 
 * ``service``: nrd serve and every fleet, functional bounds, no timing figures (SERVICE), and the tests on real PX4
   firmware (tests/px4/, PX4 SITL from NRD_PX4_SITL: one PX4 at a time).
 
-`-n auto` is one worker more than the cores (:func:`auto_workers`): a real-time flight waits on the wall clock and
-takes well under a core, so with one worker per core the unit tests queued behind the flights while a core idled.
-The extra work runs at the scheduler's idle class (:func:`lower_priority`: SCHED_IDLE, which any waking flight
-preempts at once); nice 10, tried before, still cost a fleet 30-60 ms of pose age beside a unit worker
-(2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  Modules whose module-scoped fixture flies lockstep
+`-n auto` is one worker per core for the unit and lockstep work plus one per real-time group (:func:`auto_workers`):
+a real-time flight waits on the wall clock and takes well under a core, so with one worker per core the unit tests
+queued behind the flights while a core idled.  The unit work runs at the scheduler's idle class
+(:func:`lower_priority`: SCHED_IDLE, which any waking flight preempts at once); nice 10, tried before, still cost a
+fleet 30-60 ms of pose age beside a unit worker (2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  Modules whose module-scoped fixture flies lockstep
 missions (MODULE_GROUPED) run on one worker each, so the fixture is flown once, not once per worker."""
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ from nrd.fleet.plan import PlannedVehicle, check_separation_plan
 from nrd.flight.mission import MissionReference
 from nrd.trajectories import make_trajectory, place
 
-__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation", "separation_planner", "placement",
-           "placed_trajectory", "PLACEMENT_KEYS"]
+__all__ = ["vehicle_trajectory", "fleet_duration_s", "planned_vehicles", "plan_separation", "separation_planner",
+           "placement", "placed_trajectory", "PLACEMENT_KEYS"]
 
 
 #: the keys of a placement (:func:`placement`, :func:`placed_trajectory`): what a vehicle needs to build its own

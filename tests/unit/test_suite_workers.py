@@ -1,6 +1,6 @@
-"""The suite's own scheduling (tests/conftest.py): `-n auto` is one worker more than the cores, the real-time
-files fall in exactly two serial groups (the PX4 tests with the service flights), the other work runs at the idle
-priority."""
+"""The suite's own scheduling (tests/conftest.py): `-n auto` is a worker per core plus one per real-time group, the
+real-time files fall in exactly two serial groups (the PX4 tests with the service flights), the other work runs at
+the idle priority."""
 
 from __future__ import annotations
 
