@@ -22,7 +22,10 @@ import os
 import pytest
 
 #: test files (relative to tests/) that fly or time things in real time
-REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py")
+REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py",
+            # the embedded mock's SCHED_BATCH: unprivileged, a SCHED_IDLE worker's child could not leave SCHED_IDLE
+            # for it (sched(7): only within RLIMIT_NICE), so it runs at a real-time group's (the worker's own) priority
+            "unit/test_mock_sched.py")
 #: real-time tests of nrd serve and of the fleets (three daemons and their mocks at once, the heaviest real-time load:
 #: never two fleets together; on 5d82833 a fleet of services beside a fleet of daemons, one in each group, aborted
 #: both, pose 108.5 ms old), functional bounds, no timing figures: the second group, with the PX4 tests (tests/px4 has

@@ -34,6 +34,7 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
     assert {rel for rel in groups["service"] if rel.startswith("px4/")} == \
         {p.relative_to(TESTS).as_posix() for p in (TESTS / "px4").glob("test_*.py")}
     assert "e2e/test_serve.py" in groups["service"] and "e2e/test_fly.py" in groups["realtime"]
+    assert "unit/test_mock_sched.py" in groups["realtime"]  # its child must be able to take SCHED_BATCH
     # every fleet (several daemons at once) in one group: never two fleets together
     assert {"e2e/test_fleet_fly.py", "e2e/test_fleet_services.py", "px4/test_px4_fleet.py"} <= set(groups["service"])
     assert set(groups["realtime"]) >= {f"e2e/{p.name}" for p in (TESTS / "e2e").glob("test_*.py")} - \
