@@ -65,20 +65,23 @@ def fleet_duration_s(fleet, duration_s: Optional[float] = None) -> float:
     return float(fleet.vehicles[0].cfg.mission.default_duration_s)
 
 
-def planned_vehicles(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
+def planned_vehicles(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None,
+                     trajectories: Optional[Mapping[str, object]] = None):
     """One :class:`PlannedVehicle` per vehicle: its mission reference from its ground point (``grounds_local``
-    {name: local NED}, default the fleet file's ground point) with take-off at t = 0."""
+    {name: local NED}, default the fleet file's ground point) with take-off at t = 0; ``trajectories`` {name:
+    trajectory} already built (default: :func:`vehicle_trajectory` each)."""
     out = []
     for v in fleet.vehicles:
         ground = (grounds_local or {}).get(v.name, v.ground_local_ned_m)
-        ref = MissionReference(vehicle_trajectory(fleet, v), 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
+        traj = trajectories[v.name] if trajectories is not None else vehicle_trajectory(fleet, v)
+        ref = MissionReference(traj, 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
         out.append(PlannedVehicle(v.name, ref, tuple(v.spec.origin_room_ned_m)))
     return out
 
 
 def plan_separation(fleet, duration_s: float, grounds_local: Optional[Mapping[str, tuple]] = None):
     """The planned separation (:class:`nrd.fleet.plan.SeparationPlan`) against the fleet's ``min_separation_m``."""
-    return check_separation_plan(planned_vehicles(fleet, duration_s, grounds_local), fleet.spec.min_separation_m)
+    return separation_planner(fleet, duration_s)(grounds_local)
 
 
 def separation_planner(fleet, duration_s: float):
@@ -89,11 +92,7 @@ def separation_planner(fleet, duration_s: float):
     memo: dict = {}
 
     def check(grounds_local: Optional[Mapping[str, tuple]] = None):
-        vehicles = []
-        for v in fleet.vehicles:
-            ground = (grounds_local or {}).get(v.name, v.ground_local_ned_m)
-            ref = MissionReference(trajs[v.name], 0.0, ground, 0.0, mission_times(v.cfg, duration_s))
-            vehicles.append(PlannedVehicle(v.name, ref, tuple(v.spec.origin_room_ned_m)))
+        vehicles = planned_vehicles(fleet, duration_s, grounds_local, trajs)
         return check_separation_plan(vehicles, fleet.spec.min_separation_m, memo=memo)
 
     return check

@@ -144,7 +144,7 @@ def _point_segment_distances(points: np.ndarray, p0: np.ndarray, p1: np.ndarray)
     return np.linalg.norm(points - p0 - s[:, None] * d, axis=1)
 
 
-def _room_path(v: PlannedVehicle, grid: np.ndarray, memo: Optional[dict]) -> np.ndarray:
+def _local_path(v: PlannedVehicle, grid: np.ndarray, memo: Optional[dict]) -> np.ndarray:
     """``v``'s reference positions on ``grid`` (its local frame).  From the end of the take-off on, a
     MissionReference does not depend on its ground point (it settles at the trajectory's start, tracks it and
     returns there); with a ``memo`` those samples are taken once per vehicle and reused while its trajectory
@@ -166,7 +166,7 @@ def check_separation_plan(vehicles: Sequence[PlannedVehicle], min_separation_m: 
                           dt_s: float = 0.02, memo: Optional[dict] = None) -> SeparationPlan:
     """The planned separation of ``vehicles`` against ``min_separation_m`` (module docstring).
 
-    ``memo``: a dict the caller keeps between checks of one fleet (:func:`_room_path`): the check at the arm gate,
+    ``memo``: a dict the caller keeps between checks of one fleet (:func:`_local_path`): the check at the arm gate,
     from the measured ground points, then samples only the take-offs (it ran inside the fleet's loop, ~20 ms)."""
     limit = _non_negative(min_separation_m, "min_separation_m", "m")
     dt = _non_negative(dt_s, "dt_s", "s")
@@ -192,7 +192,7 @@ def check_separation_plan(vehicles: Sequence[PlannedVehicle], min_separation_m: 
         ground = np.array(output_at(ref.takeoff, 0.0)[:3]) + o
         start = np.asarray(ref.start_ned_m, dtype=float) + o
         ends[v.name] = float(ref.t_end)
-        paths[v.name] = _room_path(v, grid, memo) + o
+        paths[v.name] = _local_path(v, grid, memo) + o
         takeoffs[v.name] = (ground, start)
         stop = np.array(output_at(ref, float(ref.t_end))[:3]) + o  # where the return ends: the start, or on the path
         landings[v.name] = (stop, np.array([stop[0], stop[1], ground[2]]))
