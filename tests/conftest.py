@@ -12,12 +12,15 @@ machine anyway (issue #14), but never more than two at once (their ports, their 
 a real-time flight waits on the wall clock and takes well under a core, so with one worker per core the unit tests
 queued behind the flights while a core idled.  The unit work runs at the scheduler's idle class
 (:func:`lower_priority`: SCHED_IDLE, which any waking flight preempts at once); nice 10, tried before, still cost a
-fleet 30-60 ms of pose age beside a unit worker (2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  Modules whose module-scoped fixture flies lockstep
-missions (MODULE_GROUPED) run on one worker each, so the fixture is flown once, not once per worker."""
+fleet 30-60 ms of pose age beside a unit worker (2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  A
+worker never raises its priority back (leaving SCHED_IDLE needs a privilege), so the real-time groups must reach
+their workers before any unit test: xdist's loadgroup hands out the largest scopes first, and every other test is
+a scope of its own (grouping a unit module, to fly its module fixture once, made one outrank the service group)."""
 
 from __future__ import annotations
 
 import os
+import warnings
 
 import pytest
 
@@ -65,19 +68,12 @@ def pytest_xdist_auto_num_workers(config):
     return auto_workers(usable_cpus())
 
 
-#: unit modules whose module-scoped fixture flies lockstep missions (tens of seconds of CPU): one worker each
-MODULE_GROUPED = ("unit/test_bench_paper.py", "unit/test_identify_lockstep.py", "unit/test_identify_px4_record.py",
-                  "unit/test_report.py", "unit/test_rerun_view.py")
-
-
 def group_of(rel: str) -> str | None:
     """The serial xdist group of the test file ``rel`` (relative to tests/), None for a unit or lockstep test."""
     if rel.startswith(PX4) or rel.startswith(SERVICE):
         return "service"  # one PX4 or one service flight at a time (module docstring)
     if rel.startswith(REALTIME):
         return "realtime"
-    if rel in MODULE_GROUPED:
-        return "module:" + rel
     return None
 
 
@@ -116,10 +112,15 @@ def pytest_runtest_setup(item):
     PX4, the daemon's and the mock's own work, and the stress test's loads (tests/e2e/test_cpu_stress.py).  Only on
     an xdist worker."""
     global _lowered
-    if _lowered or not hasattr(item.config, "workerinput"):
+    if not hasattr(item.config, "workerinput"):
         return
     marker = item.get_closest_marker("xdist_group")
     group = (marker.args[0] if marker.args else marker.kwargs.get("name")) if marker is not None else None
+    if _lowered:
+        if not lowers_priority(group):  # the ordering of the module docstring broke: say so, the flight goes on
+            warnings.warn(f"{item.nodeid} flies in real time on a worker already at the idle priority "
+                          "(tests/conftest.py: the real-time groups must be the largest xdist scopes)")
+        return
     if lowers_priority(group):
         lower_priority()
         _lowered = True

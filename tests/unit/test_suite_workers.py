@@ -29,7 +29,9 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
     for path in sorted(TESTS.glob("*/test_*.py")):
         rel = path.relative_to(TESTS).as_posix()
         groups.setdefault(suite.group_of(rel), []).append(rel)
-    assert set(groups) == {None, "realtime", "service"} | {"module:" + rel for rel in suite.MODULE_GROUPED}
+    # no other group: every other test is a scope of its own, so the two real-time groups are the largest scopes,
+    # which xdist hands out first, before any worker lowers itself (tests/conftest.py)
+    assert set(groups) == {None, "realtime", "service"}
     assert all(rel.startswith("unit/") or rel.startswith("conformance/") for rel in groups[None]), groups[None]
     assert {rel for rel in groups["service"] if rel.startswith("px4/")} == \
         {p.relative_to(TESTS).as_posix() for p in (TESTS / "px4").glob("test_*.py")}
@@ -43,7 +45,7 @@ def test_every_real_time_file_is_in_one_of_two_serial_groups():
 
 def test_only_the_tests_outside_the_real_time_groups_lower_the_workers_priority():
     assert not suite.lowers_priority("realtime") and not suite.lowers_priority("service")
-    assert suite.lowers_priority(None) and suite.lowers_priority("module:unit/test_bench_paper.py")
+    assert suite.lowers_priority(None) and suite.lowers_priority("identify")
 
 
 def test_lower_priority_in_a_child_is_the_idle_class_or_nice_19():
@@ -60,9 +62,3 @@ def test_lower_priority_in_a_child_is_the_idle_class_or_nice_19():
         assert out[1] == "True"
     elif out[0] == "nice":
         assert int(out[-1]) >= suite.FALLBACK_NICE
-
-
-def test_module_grouped_files_exist_and_each_has_a_module_fixture():
-    for rel in suite.MODULE_GROUPED:
-        text = (TESTS / rel).read_text()
-        assert '@pytest.fixture(scope="module")' in text, rel
