@@ -82,12 +82,14 @@ class BoundedQuantiles:
         return self.quantiles((q,))[0]
 
     def quantiles(self, qs: Sequence[float]) -> list[Optional[float]]:
-        """The q-quantiles for each q (0..1) in ``qs``, exact ones from one partition (:func:`linear_percentiles`);
+        """The q-quantiles for each q (0..1) in ``qs``, exact ones from numpy's partitions (:func:`linear_percentiles`);
         None each without samples."""
         if self.count == 0:
             return [None] * len(qs)
         if self._exact is not None:
-            return linear_percentiles(np.frombuffer(self._exact, dtype=float), qs)
+            # a copy, never a view: while a numpy view of the array lives (held by a traceback, a profiler's frame)
+            # the array cannot grow, and every later add() would raise BufferError inside the control loop
+            return linear_percentiles(np.frombuffer(self._exact, dtype=float).copy(), qs)
         cum = np.cumsum(self._bins)
         # the rank 0-based, as numpy's linear interpolation
         return [self._value(int(np.searchsorted(cum, math.floor(q * (self.count - 1)) + 1))) for q in qs]
@@ -98,11 +100,13 @@ class BoundedQuantiles:
 
 
 def linear_percentiles(values: np.ndarray, qs: Sequence[float]) -> list[float]:
-    """``float(np.percentile(values, 100 q))`` for each q in ``qs`` (fractions), bit for bit, from one
+    """``float(np.percentile(values, 100 q))`` for each q in ``qs`` (fractions), bit for bit, from
     ``np.partition``: numpy's default method (Hyndman & Fan type 7): the virtual index v = (n - 1) q, its order
     statistics a = x(floor v), b = x(floor v + 1), g = v - floor v, and a + (b - a) g, or b - (b - a)(1 - g) for
     g >= 0.5 (numpy's ``_lerp``); v >= n - 1 the largest value.  Without np.percentile's per-call cost (~25 us,
-    twice per summary: a checkpoint summarises ~17 streams inside the loop).  ``values`` finite, not empty."""
+    twice per summary: a checkpoint summarises ~17 streams inside the loop).  ``values`` finite, not empty.
+    One ``np.partition`` per q, at numpy's points (0, n - 1, floor v, floor v + 1): the one that decides which of
+    two equal values (0.0, -0.0) is reported."""
     n = len(values)
     plan = []
     for q in qs:
@@ -118,9 +122,15 @@ def linear_percentiles(values: np.ndarray, qs: Sequence[float]) -> list[float]:
             hi = lo + 1
             g = v - lo
         plan.append((g, lo, hi))
-    part = np.partition(values, sorted({k for _, lo, hi in plan for k in (lo, hi)}))
     out = []
+    parts = {}
     for g, lo, hi in plan:
+        # numpy's own partition points for this q (first and last, the two neighbours): among values that compare
+        # equal (0.0 and -0.0) which one lands at lo and hi depends on them, so each q has its partition
+        kth = tuple(sorted({0, n - 1, lo, hi}))
+        part = parts.get(kth)
+        if part is None:
+            part = parts[kth] = np.partition(values, kth)
         a, b = float(part[lo]), float(part[hi])
         d = b - a
         out.append(b - d * (1.0 - g) if g >= 0.5 else a + d * g)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from nrd.core.quantiles import BoundedQuantiles, linear_percentiles
@@ -31,6 +31,7 @@ _FINITE = st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False)
 @settings(max_examples=300, deadline=None)
 @given(st.lists(_FINITE | st.sampled_from([0.0, -0.0, 1.0, 1e-300, 5e-324]), min_size=1, max_size=80),
        st.lists(st.floats(0.0, 1.0) | st.sampled_from([0.0, 0.5, 0.99, 1.0]), min_size=1, max_size=4))
+@example(values=[0.0] * 8 + [-0.0] + [0.0] * 5 + [-0.0, 0.0], qs=[0.375])  # the ties' order: numpy's partition points
 def test_linear_percentiles_are_numpys_bit_for_bit(values, qs):
     """One partition (the checkpoint's) against np.percentile itself, exactly: ties, signed zeros, subnormals,
     one sample, q at 0 and 1 and between."""
@@ -78,3 +79,29 @@ def test_streamed_rmse_is_the_rmse_of_the_samples_after_the_transient():
     assert m.summary()["rmse_m"] == round(rmse, 4)
     with pytest.raises(ValueError, match="pass transient_s when they are made"):
         m.summary(3.0)
+
+
+def test_a_summary_that_fails_leaves_nothing_that_stops_add(monkeypatch):
+    """The percentiles read a copy of the samples: a failure while they are computed, its traceback kept (as a
+    log record or a profiler keeps frames), must not pin the sample array, whose next add() would otherwise raise
+    BufferError inside the control loop."""
+    import nrd.core.quantiles as mod
+
+    q = BoundedQuantiles()
+    for v in (1.0, 2.0, 3.0):
+        q.add(v)
+
+    def boom(values, qs):
+        raise MemoryError("no room")
+
+    monkeypatch.setattr(mod, "linear_percentiles", boom)
+    try:
+        q.summary()
+    except MemoryError as exc:
+        kept = exc  # its traceback holds the frames, and what they hold
+    monkeypatch.undo()
+    for v in range(5000):  # the array grows (reallocates) under the kept traceback
+        q.add(float(v))
+    assert kept.__traceback__ is not None
+    assert q.count == 5003
+    assert q.summary()["median"] == float(np.median([1.0, 2.0, 3.0, *range(5000)]))
