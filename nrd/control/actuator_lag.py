@@ -231,17 +231,22 @@ class ActuatorModel:
         if self._pending is not None and self._pending[0] == t0:
             return self._pending[1]
         w0 = self.applied(t0)
-        p = max(1, max(len(h) for h in self._hist) - 1)
-        te = np.full((4, p), np.inf)
-        cc = np.zeros((4, p))
-        count = np.zeros(4, dtype=np.int64)
-        active = np.empty(4)
-        for i, h in enumerate(self._hist):
-            active[i] = h[0][1]
-            count[i] = len(h) - 1
-            for k in range(1, len(h)):
-                te[i, k - 1], cc[i, k - 1] = h[k]
-        arrays = (np.array(w0, dtype=float), active, te, cc, count)
+        hist = self._hist
+        p = max(1, max(len(h) for h in hist) - 1)
+        te, cc, active, count = [], [], [], []
+        for h in hist:  # plain lists, one array each at the end (element stores into numpy cost ~0.1 us each)
+            n = len(h) - 1
+            entries = iter(h)
+            active.append(next(entries)[1])
+            count.append(n)
+            for t_e, c in entries:
+                te.append(t_e)
+                cc.append(c)
+            if n < p:
+                te.extend([math.inf] * (p - n))
+                cc.extend([0.0] * (p - n))
+        arrays = (np.array(w0, dtype=float), np.array(active, dtype=float), np.array(te, dtype=float).reshape(4, p),
+                  np.array(cc, dtype=float).reshape(4, p), np.array(count, dtype=np.int64))
         self._pending = (t0, arrays)
         return arrays
 

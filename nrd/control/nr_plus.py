@@ -157,6 +157,8 @@ def nr_plus_config(base: Optional[NRConfig] = None, **overrides) -> NRConfig:
 
     return dataclasses.replace(base if base is not None else NRConfig(), **{**NR_PLUS_DEFAULTS, **overrides})
 
+_ZERO3 = (0.0, 0.0, 0.0)
+
 #: the offset integral waits while the large-error blend is above this (the transient is not an offset)
 _BLEND_FREEZE = 0.1
 
@@ -273,6 +275,14 @@ class NRPlusController:
             self._k_steps = np.asarray(self.predictor.n_steps, dtype=np.int64)
             self._k_out = np.zeros(17)
             self._k_scale = c.profile_limit != "clip"
+            # the kernel's scalar arguments, of the types its warm-up compiled (nrd.control.compiled.warm_up): a
+            # YAML integer (g: 10) must not make numba compile a new version in the middle of a flight
+            self._k_lagged = bool(c.lag_compensation)
+            self._k_h = float(self.predictor.step_s)
+            self._k_inv_m = 1.0 / float(c.mass_kg)
+            self._k_g = float(c.gravity_mps2)
+        self._drag_set = None  # the drag (N/(m/s)) _set_drag last set
+        self._shared: Optional[tuple] = None  # this tick's _shared_inputs (the base's, handed to every rung)
         self._apply_lag(LagParams(tuple(c.actuator_dead_s), tuple(c.actuator_tau_s)) if c.lag_compensation
                         else LagParams.none())
         #: the rate loop's time constant estimated in flight (nrd.control.rate_lag): p, q's tau = config's x factor
@@ -337,6 +347,7 @@ class NRPlusController:
             flow = self._long
             while flow is not None:  # every rung shares the base's actuator model; one observer update a tick
                 flow.actuator, flow.observer, flow = self.actuator, None, flow._long
+            self._k_span = self._ladder_span()
             hover = self.hover_input()[0]
             self._room = (min(c.thrust_max_n - hover, hover - c.thrust_min_n), *c.rate_limit_radps)
 
@@ -348,21 +359,44 @@ class NRPlusController:
         """Everything the prediction derives from the actuator model ``lag`` (dead time, tau per channel)."""
         self.lag = lag
         self.lead_s = tuple(d + t for d, t in zip(lag.dead_s, lag.tau_s))
+        # per channel (dead time, tau): its step response on the grid and its lag map, kept for the channels whose
+        # lag did not change (the rate-lag estimator moves p and q's tau alone: nrd.control.rate_lag) and shared by
+        # channels with the same lag; only the current lag's entries are kept
+        old = getattr(self, "_lag_columns", {})
+        cols = {}
+        for key in zip(lag.dead_s, lag.tau_s):
+            if key not in cols:
+                cols[key] = old.get(key) or (tuple(step_response(s, key[0], key[1]) for s in self.grid),
+                                             _lag_map(self.grid, key[1]))
+        self._lag_columns = cols
+        per_channel = [cols[key] for key in zip(lag.dead_s, lag.tau_s)]
         #: d u_eff(s_j) / du per channel: the actuator's unit step response (1 without lag)
-        self.gain = [tuple(step_response(s, d, t) for d, t in zip(lag.dead_s, lag.tau_s)) for s in self.grid]
+        self.gain = [tuple(col[0][j] for col in per_channel) for j in range(len(self.grid))]
         grid = self._grid_arr
         dead = np.asarray(lag.dead_s)
         self._delayed_offsets = np.maximum(grid[:, None] - dead[None, :], 0.0) + np.asarray(self.lead_s)[None, :]
         self._lead = np.asarray(self.lead_s)
         self._before_dead = grid[:, None] <= dead[None, :]
-        self._lag_maps = np.stack([_lag_map(self.grid, t) for t in lag.tau_s])
+        self._lag_maps = np.stack([col[1] for col in per_channel])
+        # the reference lookups' span (s from t_a): the profile's times and the grid, the lead (+ dt)
+        self._k_off_lo = min(0.0, float(self._delayed_offsets.min()), float(self._lead.min()))
+        self._k_off_hi = max(float(self._delayed_offsets.max()), float(self._grid_arr[-1]))
+        self._k_lead_hi = float(self._lead.max())
+        self._k_span = self._ladder_span()
         if self._fused is not None:
             self._k_dead = np.asarray(lag.dead_s, dtype=float)
             self._k_tau = np.asarray(lag.tau_s, dtype=float)
             self._k_gain = np.asarray(self.gain, dtype=float)
-            self._k_off_lo = min(0.0, float(self._delayed_offsets.min()), float(self._lead.min()))
-            self._k_off_hi = max(float(self._delayed_offsets.max()), float(self._grid_arr[-1]))
-            self._k_lead_hi = float(self._lead.max())
+
+    def _ladder_span(self) -> tuple[float, float, float]:
+        """(lowest offset, highest offset, highest lead) (s from t_a) of the reference lookups of this flow and every
+        rung of its ladder: the table :meth:`_shared_inputs` asks for covers them all."""
+        lo, hi, lead = self._k_off_lo, self._k_off_hi, self._k_lead_hi
+        flow = getattr(self, "_long", None)
+        while flow is not None:
+            lo, hi, lead = min(lo, flow._k_off_lo), max(hi, flow._k_off_hi), max(lead, flow._k_lead_hi)
+            flow = flow._long
+        return lo, hi, lead
 
     def set_rate_tau(self, tau_p_s: float, tau_q_s: float) -> None:
         """Predict with the rate loop's p, q time constants ``tau_p_s``, ``tau_q_s`` (s) from now on, on this flow,
@@ -370,14 +404,22 @@ class NRPlusController:
         :mod:`nrd.control.rate_lag`)."""
         t = self.lag.tau_s
         lag = LagParams(self.lag.dead_s, (t[0], float(tau_p_s), float(tau_q_s), t[3]))
+        flows = []
         flow = self
         while flow is not None:
             flow._apply_lag(lag)
+            flows.append(flow)
             flow = flow._long
+        for flow in flows:  # each span after every rung's lag is the new one
+            flow._k_span = flow._ladder_span()
         self.actuator.set_params(lag)
 
     def _set_drag(self, drag_n_per_mps) -> None:
-        """The prediction's drag (N/(m/s)) on this flow and every rung of its ladder."""
+        """The prediction's drag (N/(m/s)) on this flow and every rung of its ladder (nothing to do when unchanged:
+        the observer's estimate holds still while it does not adapt)."""
+        if drag_n_per_mps == self._drag_set:
+            return
+        self._drag_set = drag_n_per_mps
         flow = self
         while flow is not None:
             flow.drag = tuple(d / flow.config.mass_kg for d in drag_n_per_mps)
@@ -579,8 +621,11 @@ class NRPlusController:
                     x = propagate_state(x, lambda s: applied_at(t_p + s), t_a - t_p, c.mass_kg, c.gravity_mps2,
                                         max_step_s=_PROPAGATE_STEP_S)
         self._x_now = x
-        if self._fused is not None and not c.enhanced_feedforward and hasattr(ref, "table_for"):
-            return self._solve_compiled(meas, ref, dt, u, x)
+        tabulated = hasattr(ref, "table_for")
+        if self._fused is not None and not c.enhanced_feedforward and tabulated:
+            return self._solve_compiled(meas, ref, dt, u, x, rung=x_now is not None)
+        if tabulated and x_now is None:
+            self._ladder_table(t_a, ref, dt)  # the rows the compiled path's base asks for (the same table)
         profile = c.input_profile and dt > 0.0
         U, V = self._reference_rows(t_a, ref, dt, profile)
         if profile:
@@ -622,31 +667,51 @@ class NRPlusController:
                                     float(c.mass_kg), float(c.gravity_mps2), np.empty(9))
         return out.tolist()
 
-    def _solve_compiled(self, meas: Measurement, ref, dt: float, u, x):
+    def _solve_compiled(self, meas: Measurement, ref, dt: float, u, x, rung: bool = False):
         """:meth:`_solve` after the latency compensation as one compiled call (:func:`nrd.control.kernels.rung_solve`,
-        the same equations; tests/unit/test_compiled_kernels.py compares the two)."""
+        the same equations; tests/unit/test_compiled_kernels.py compares the two).  ``rung``: a rung of the ladder,
+        which reads the base's :meth:`_shared_inputs` of this tick."""
         c = self.config
         t_a = meas.t_arrive_s
-        profile = c.input_profile and dt > 0.0
-        eps = 1e-6  # the table covers every lookup time, whatever their rounding
-        tab, k0, grid_ref = ref.table_for(t_a + self._k_off_lo - eps,
-                                          max(t_a + self._k_off_hi, t_a + self._k_lead_hi + max(dt, 0.0)) + eps)
-        w0, active, te, cc, count = self.actuator.pending_arrays(t_a)
         target = self._target(t_a, ref)
-        d = self._d_now = self._observe(meas, dt) if self.observer is not None else self._d_shared
-        drag = self.drag
+        if rung:
+            shared = self._shared  # the base's, this tick (_schedule)
+        else:
+            shared = self._shared = self._shared_inputs(meas, ref, dt, u, x)
+        xa, ua, t_a, dt, tab, k0, grid_ref, w0, active, te, cc, count, drag, has_drag, d, has_d = shared
         out = self._fused.rung_solve(
-            np.asarray(x, dtype=float), np.asarray(u, dtype=float), float(t_a), float(dt), tab, int(k0),
-            float(grid_ref), self._delayed_offsets, self._lead, self._grid_arr, self._before_dead, self._lo,
-            self._hi, bool(profile), self._k_scale, bool(c.lag_compensation), self._lag_maps, self._k_dead,
-            self._k_tau, w0, active, te, cc, count, np.asarray(drag if drag else (0.0, 0.0, 0.0), dtype=float),
-            bool(drag), np.asarray(d if d is not None else (0.0, 0.0, 0.0), dtype=float), d is not None,
-            self._k_gain, float(self.predictor.step_s), self._k_steps, 1.0 / c.mass_kg, float(c.gravity_mps2),
-            np.asarray(target, dtype=float), self._k_out)
+            xa, ua, t_a, dt, tab, k0, grid_ref, self._delayed_offsets, self._lead, self._grid_arr,
+            self._before_dead, self._lo, self._hi, c.input_profile and dt > 0.0, self._k_scale, self._k_lagged,
+            self._lag_maps, self._k_dead, self._k_tau, w0, active, te, cc, count, drag, has_drag, d, has_d,
+            self._k_gain, self._k_h, self._k_steps, self._k_inv_m, self._k_g, np.array(target, dtype=float),
+            self._k_out)
         if out[12] != 0.0:
             raise np.linalg.LinAlgError("d rho/du is singular (no control authority at this thrust/attitude)")
         v = out.tolist()
         return v[0:4], v[4:8], v[8:12], None, v[13:17]
+
+    def _shared_inputs(self, meas: Measurement, ref, dt: float, u, x) -> tuple:
+        """What every compiled rung of this tick reads, made once by the ladder's base: (x and u as arrays,
+        t_a, dt, the reference table over the whole ladder's lookup span (``_k_span``), the actuator's pending
+        arrays at t_a, the drag and the disturbance d_hat (this pose's observer update) as arrays and whether
+        they act).  The rungs' ``_shared`` is set to it by :meth:`_schedule`; all of them are read-only."""
+        t_a = float(meas.t_arrive_s)
+        dt = float(dt)
+        tab, k0, grid_ref = self._ladder_table(t_a, ref, dt)
+        pending = self.actuator.pending_arrays(t_a)  # moves the model to t_a, before the observer reads it
+        d = self._d_now = self._observe(meas, dt) if self.observer is not None else self._d_shared
+        drag = self.drag
+        return (np.array(x, dtype=float), np.array(u, dtype=float), t_a, dt, tab, int(k0), float(grid_ref),
+                *pending, np.array(drag if drag else _ZERO3, dtype=float), bool(drag),
+                np.array(d if d is not None else _ZERO3, dtype=float), d is not None)
+
+    def _ladder_table(self, t_a: float, ref, dt: float):
+        """``ref.table_for`` over the lookups of this tick on every rung of the ladder (:meth:`_ladder_span`), asked
+        once by the base on both paths: the table's rows are then made the same way (one at a time as it creeps
+        ahead, in a batch where it jumps) whichever rungs engage, and whichever path runs."""
+        lo, hi, lead = self._k_span
+        eps = 1e-6  # the table covers every lookup time, whatever their rounding
+        return ref.table_for(t_a + lo - eps, max(t_a + hi, t_a + lead + max(dt, 0.0)) + eps)
 
     def _schedule(self, meas: Measurement, ref, dt: float, u, nr, direction) -> list[float]:
         """The large-error horizon schedule (docs/stability.md): the direction blended with the long-horizon flow's.
@@ -676,7 +741,7 @@ class NRPlusController:
             if long._long is not None:
                 long.blend = 0.0  # the middle rung's own blend starts afresh the next time it is engaged
             return direction
-        long.z, long._d_shared = self.z, self._d_now
+        long.z, long._d_shared, long._shared = self.z, self._d_now, self._shared
         _, _, nr_l, enh_l, ff_l = long._solve(meas, ref, dt, u, self._x_now)
         d_long = [n + f / a for n, f, a in zip(nr_l, ff_l, long.alpha)]
         if enh_l is not None:

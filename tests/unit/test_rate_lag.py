@@ -138,8 +138,12 @@ def test_a_prediction_rebuilt_in_flight_equals_one_built_with_that_tau():
                           actuator_dead_s=(0.0075, DEAD, DEAD, 0.115), actuator_tau_s=(0.044, TAU0, TAU0, 0.328),
                           rate_lag_adapt_s=3.0)
     flown = NRPlusController(base)
+    for tau_p, tau_q in ((0.070, 0.070), (TAU0, 0.1), (0.070, 0.070)):  # the kept columns: p = q, back to one seen
+        flown.set_rate_tau(tau_p, tau_q)
+        _same_lag_arrays(flown, NRPlusController(dataclasses.replace(base, actuator_tau_s=(0.044, tau_p, tau_q, 0.328))))
     flown.set_rate_tau(0.090, 0.085)
     built = NRPlusController(dataclasses.replace(base, actuator_tau_s=(0.044, 0.090, 0.085, 0.328)))
+    _same_lag_arrays(flown, built)
     a, b = flown, built
     while a is not None:
         assert a.lag == b.lag and a.lead_s == pytest.approx(b.lead_s)
@@ -151,6 +155,15 @@ def test_a_prediction_rebuilt_in_flight_equals_one_built_with_that_tau():
         assert a.actuator is flown.actuator  # one actuator model, shared by the rungs
         a, b = a._long, b._long
     assert flown.actuator.params == built.actuator.params
+
+
+def _same_lag_arrays(a, b) -> None:
+    """Every rung's step response and lag maps bit for bit (the columns kept across set_rate_tau calls are the ones
+    a fresh controller computes)."""
+    while a is not None:
+        assert a.gain == b.gain and np.array_equal(a._lag_maps, b._lag_maps)
+        assert a._k_span == b._k_span
+        a, b = a._long, b._long
 
 
 def test_the_actuator_model_changes_tau_only():
