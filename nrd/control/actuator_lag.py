@@ -149,7 +149,9 @@ class ActuatorModel:
             return tuple(self._w)
         if t <= self._t:
             return tuple(self._w)
-        w = [self._advance(i, self._w[i], self._t, t) for i in range(4)]
+        memo = self._at  # applied_at(t) of a later t is peek(t): the same advance (latency compensation asks t_a)
+        w = list(memo[1]) if memo is not None and memo[0] == t else \
+            [self._advance(i, self._w[i], self._t, t) for i in range(4)]
         self._w, self._t, self._at = w, t, None
         self._past.append((t, tuple(w)))
         for h in self._hist:  # keep the command active at t and everything after

@@ -315,26 +315,35 @@ def test_applied_at_recalls_the_input_the_model_passed_through():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from(["tick", "ask", "ask_again", "tau"]), st.floats(-0.05, 0.05)),
+@given(st.lists(st.tuples(st.sampled_from(["tick", "ask", "ask_again", "ask_next", "tau"]), st.floats(-0.05, 0.05)),
                 min_size=1, max_size=60))
 def test_applied_at_kept_answer_is_always_the_fresh_one(ops):
     """applied_at's kept answer (asked again at the same time) equals what a model that keeps nothing answers, after
-    any sequence of ticks (applied + command), questions about the past and ahead, and time-constant changes."""
+    any sequence of ticks (applied + command), questions about the past and ahead (the next tick's time among them:
+    applied() then takes the kept answer), and time-constant changes; every tick's state bit for bit a model's that
+    is never asked."""
     lag = LagParams((0.004, 0.038, 0.038, 0.1), (0.0125, 0.051, 0.051, 0.1))
     act = ActuatorModel(lag, (16.0, 0.0, 0.0, 0.0))
     act.reset((16.0, 0.0, 0.0, 0.0), 0.0)
+    never_asked = ActuatorModel(lag, (16.0, 0.0, 0.0, 0.0))
+    never_asked.reset((16.0, 0.0, 0.0, 0.0), 0.0)
     t, t_ask = 0.0, 0.0
     for k, (op, v) in enumerate(ops):
         if op == "tick":
-            t += 0.01
-            act.applied(t)
-            act.command(t, (16.0 + 10.0 * v, v, -v, 0.1 * k))
+            t = round(t + 0.01, 10)
+            for a in (act, never_asked):
+                a.applied(t)
+                a.command(t, (16.0 + 10.0 * v, v, -v, 0.1 * k))
+            assert act.applied(t) == never_asked.applied(t)
         elif op == "tau":
             tau = (0.0125, 0.051 * (1.0 + 10.0 * abs(v)), 0.051, 0.1)
             act.set_params(LagParams(lag.dead_s, tau))
+            never_asked.set_params(LagParams(lag.dead_s, tau))
         else:
             if op == "ask":
                 t_ask = t + v
+            elif op == "ask_next":
+                t_ask = round(t + 0.01, 10)
             kept = act.applied_at(t_ask)
             act._at = None
             assert kept == act.applied_at(t_ask)
