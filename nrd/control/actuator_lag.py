@@ -30,7 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["LagParams", "ActuatorModel", "step_response", "foh_lag_step"]
+__all__ = ["LagParams", "ActuatorModel", "CompiledActuatorModel", "step_response", "foh_lag_step"]
 
 
 @dataclass(frozen=True)
@@ -128,19 +128,7 @@ class ActuatorModel:
     def _advance(self, i: int, w: float, t0: float, t1: float) -> float:
         """w of channel i from t0 to t1 through the recorded delayed commands (in time order: the last one
         at or before t0 is active at t0, each later one before t1 takes over at its time)."""
-        tau = self.params.tau_s[i]
-        h = self._hist[i]
-        active = h[0][1]
-        t = t0
-        for te, c in h:
-            if te <= t0:
-                active = c
-            elif te >= t1:
-                break
-            else:
-                w = _lag(w, active, te - t, tau)
-                t, active = te, c
-        return _lag(w, active, t1 - t, tau)
+        return _lag_through(w, t0, t1, self.params.tau_s[i], self._hist[i])
 
     def applied(self, t: float) -> tuple[float, float, float, float]:
         """w(t); also moves the model's state to t when t is later than it (history before is dropped)."""
@@ -263,6 +251,117 @@ class ActuatorModel:
             decay = np.exp(-(late - d) / tau) if tau > 0.0 else np.zeros(len(late))
             plan.append((early, j_late, decay))
         return plan
+
+
+class CompiledActuatorModel(ActuatorModel):
+    """:class:`ActuatorModel` with its state in arrays and a tick's operations (command, applied, applied_at,
+    peek, pending_arrays) as numba kernels (``nrd.control.kernels.act_*``, handed in as ``kernels``): the same
+    operations in the same order, so the same floats (tests/unit/test_actuator_compiled.py, any sequence of
+    operations).  nr-plus's compiled path uses it; the plain-Python path keeps :class:`ActuatorModel`.
+    :meth:`history_array` (the plain-Python path's free response) reads the same state through the kernels."""
+
+    #: commands kept per channel before the arrays grow (a tick adds one; applied() drops the ones taken over)
+    CAPACITY = 16
+
+    def __init__(self, params: LagParams, u0: Sequence[float], kernels):
+        self._k = kernels
+        super().__init__(params, u0)
+
+    def reset(self, u0: Sequence[float], t: float = -math.inf) -> None:
+        u0 = tuple(float(v) for v in u0)
+        self._st = np.array([float(t), *u0])
+        self._pt = np.zeros(self.PAST)
+        self._pw = np.zeros((self.PAST, 4))
+        self._pm = np.zeros(2, dtype=np.int64)
+        if t != -math.inf:
+            self._pt[0], self._pw[0], self._pm[1] = t, u0, 1
+        self._hte = np.full((4, self.CAPACITY), math.inf)
+        self._hc = np.zeros((4, self.CAPACITY))
+        self._hte[:, 0] = -math.inf
+        self._hc[:, 0] = u0
+        self._hn = np.ones(4, dtype=np.int64)
+        self._dead = np.array(self.params.dead_s, dtype=float)
+        self._tau = np.array(self.params.tau_s, dtype=float)
+        self._out = np.empty(4)
+        self._pending = None
+        self._at = None
+
+    @property
+    def _t(self) -> float:
+        return float(self._st[0])
+
+    @property
+    def _w(self) -> list:
+        return self._st[1:].tolist()
+
+    def set_params(self, params: LagParams) -> None:
+        super().set_params(params)
+        self._tau = np.array(params.tau_s, dtype=float)
+
+    def command(self, t_a: float, c: Sequence[float]) -> None:
+        self._pending = self._at = None
+        c = np.array([float(c[0]), float(c[1]), float(c[2]), float(c[3])])
+        while not self._k.act_command(self._hte, self._hc, self._hn, self._dead, float(t_a), c):
+            grow = self._hte.shape[1]
+            self._hte = np.concatenate([self._hte, np.full((4, grow), math.inf)], axis=1)
+            self._hc = np.concatenate([self._hc, np.zeros((4, grow))], axis=1)
+
+    def applied(self, t: float) -> tuple[float, float, float, float]:
+        st = self._st
+        if st[0] == -math.inf:
+            st[0], self._at = t, None
+            return tuple(st[1:].tolist())
+        if t <= st[0]:
+            return tuple(st[1:].tolist())
+        memo = self._at
+        kept = memo is not None and memo[0] == t
+        self._k.act_move(st, self._hte, self._hc, self._hn, self._tau, self._pt, self._pw, self._pm, float(t),
+                         np.array(memo[1]) if kept else self._out, kept)
+        self._at = None
+        return tuple(st[1:].tolist())
+
+    def _applied_at(self, t: float) -> tuple[float, float, float, float]:
+        out = self._out
+        self._k.act_applied_at(self._st, self._hte, self._hc, self._hn, self._tau, self._pt, self._pw, self._pm,
+                               float(t), out)
+        return tuple(out.tolist())
+
+    def peek(self, t: float) -> tuple[float, float, float, float]:
+        out = self._out
+        self._k.act_peek(self._st, self._hte, self._hc, self._hn, self._tau, float(t), out)
+        return tuple(out.tolist())
+
+    def _advance(self, i: int, w: float, t0: float, t1: float) -> float:
+        n = int(self._hn[i])
+        return _lag_through(w, t0, t1, self.params.tau_s[i], list(zip(self._hte[i, :n].tolist(),
+                                                                      self._hc[i, :n].tolist())))
+
+    def pending_arrays(self, t0: float):
+        """As :meth:`ActuatorModel.pending_arrays` (copies, C-ordered: the kernel's compiled types), the commands
+        after the active one in ``te[i, :count[i]]``, ``cc[i, :count[i]]`` (what lies beyond is not read)."""
+        if self._pending is not None and self._pending[0] == t0:
+            return self._pending[1]
+        self.applied(t0)
+        arrays = (self._st[1:].copy(), self._hc[:, 0].copy(), self._hte[:, 1:].copy(), self._hc[:, 1:].copy(),
+                  self._hn - 1)
+        self._pending = (t0, arrays)
+        return arrays
+
+
+def _lag_through(w: float, t0: float, t1: float, tau: float, entries) -> float:
+    """w from t0 to t1 through one channel's recorded (effective time, command) ``entries`` (time order; entry 0
+    the active one; the last one at or before t0 is active at t0, each later one before t1 takes over at its time)."""
+    active = entries[0][1]
+    t = t0
+    for te, c in entries:
+        if te <= t0:
+            active = c
+        elif te >= t1:
+            break
+        else:
+            w = _lag(w, active, te - t, tau)
+            t, active = te, c
+    return _lag(w, active, t1 - t, tau)
 
 
 def _lag(w: float, c: float, s: float, tau: float) -> float:

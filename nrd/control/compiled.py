@@ -2,7 +2,7 @@
 
 * ``numba`` (a dependency where it ships wheels: x86_64, aarch64/arm64, Python < 3.15): the array kernels of
   :mod:`nrd.control.kernels` (the predictor, nr-plus's rung, its latency compensation, disturbance observer, thrust-gain
-  and rate-lag estimator steps), compiled once and kept in numba's on-disk cache, so a start
+  and rate-lag estimator steps, its actuator model), compiled once and kept in numba's on-disk cache, so a start
   loads it (tens of ms) instead of compiling it again (seconds).  The cache is ``NUMBA_CACHE_DIR`` when set,
   else ``$XDG_CACHE_HOME/nrd/numba`` (``~/.cache/nrd/numba``), else a per-user directory under the system's
   temporary directory; with none of them writable it compiles at every start, uncached.
@@ -125,6 +125,12 @@ def warm_up(kernels) -> None:
                           np.array([0.005, 0.1, 0.005, 0.1]), 1, 1, 0.0, 0.0, 0.0, 0.0, 0.5, 0.01, 1)
     kernels.observer_step(np.zeros(12), np.ones(18), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.81, 0.01, True)
     kernels.thrust_gain_step(0.0, 0.0, 0.0, 9.81, 0.01, 0.0, 1.0, 1.0, 9.81, 0.0, 2.0, 0.01, 0.3)
+    st, hte, hc = np.array([0.0, 9.81, 0.0, 0.0, 0.0]), np.full((4, 4), np.inf), np.zeros((4, 4))
+    hn, pt, pw, pm = np.ones(4, dtype=np.int64), np.zeros(4), np.zeros((4, 4)), np.zeros(2, dtype=np.int64)
+    kernels.act_command(hte, hc, hn, z4, 0.01, u)
+    kernels.act_peek(st, hte, hc, hn, z4 + 0.05, 0.02, z4.copy())
+    kernels.act_move(st, hte, hc, hn, z4 + 0.05, pt, pw, pm, 0.02, z4.copy(), False)
+    kernels.act_applied_at(st, hte, hc, hn, z4 + 0.05, pt, pw, pm, 0.01, z4.copy())
 
 
 def _ensure(environ=os.environ) -> None:

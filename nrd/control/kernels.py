@@ -12,7 +12,9 @@ the uncompiled function.
 
 Beside it, two of nr-plus's estimators per pose: :func:`rate_lag_step` (:mod:`nrd.control.rate_lag`, to 1e-12:
 exp's last bit), :func:`observer_step` (:mod:`nrd.control.disturbance`) and :func:`thrust_gain_step`
-(:mod:`nrd.control.thrust_gain`), the last two the same expressions in the same order.
+(:mod:`nrd.control.thrust_gain`), the last two the same expressions in the same order; and the actuator model's
+per-tick operations on arrays (``act_*``: :class:`nrd.control.actuator_lag.CompiledActuatorModel`), the plain-Python
+model's operations in its order, bit for bit.
 
 Not bit for bit the reference: the two evaluate the same expressions in a different order in a few places
 (the extra acceleration is added per stage), so they agree to rounding (tests/unit/test_compiled_kernels.py:
@@ -29,7 +31,8 @@ import numpy as np
 
 from nrd.control.attitude_stage import rk4_stage
 
-__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step", "thrust_gain_step"]
+__all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step", "thrust_gain_step",
+           "act_command", "act_move", "act_peek", "act_applied_at"]
 
 _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
@@ -423,3 +426,111 @@ def thrust_gain_step(v2, roll, pitch, thrust_n, dt, vh2, k_hat, inv_m, g, drag2,
     ge = cap if gamma_b > cap else gamma_b
     k = k_hat + dt * _box_rate(k_hat, rate, lo, hi, ge)
     return vh2, min(max(k, lo), hi)
+
+
+# --- nr-plus's actuator model on arrays (nrd.control.actuator_lag.CompiledActuatorModel) -----------------------------
+# st = (t, w0..w3); per channel the recorded commands (hte, hc)[ch, :hn[ch]], entry 0 the active one; the states
+# passed through in a ring (pt, pw) of capacity P, pm = (oldest index, count).  The same operations in the same
+# order as the plain-Python ActuatorModel (deques), so the same floats.
+
+
+@numba.njit(cache=_CACHE)
+def act_command(hte, hc, hn, dead, t_a, c):
+    """:meth:`nrd.control.actuator_lag.ActuatorModel.command`: per channel the commands stamped at or after
+    t_a + d dropped (never the active one), then (t_a + d, c) appended.  False (nothing changed) when a channel
+    is full."""
+    cap = hte.shape[1]
+    for ch in range(4):
+        te = t_a + dead[ch]
+        n = hn[ch]
+        while n > 1 and hte[ch, n - 1] >= te:
+            n -= 1
+        if n >= cap:
+            return False
+    for ch in range(4):
+        te = t_a + dead[ch]
+        n = hn[ch]
+        while n > 1 and hte[ch, n - 1] >= te:
+            n -= 1
+        hte[ch, n] = te
+        hc[ch, n] = c[ch]
+        hn[ch] = n + 1
+    return True
+
+
+@numba.njit(cache=_CACHE)
+def act_peek(st, hte, hc, hn, tau, t, out):
+    """:meth:`nrd.control.actuator_lag.ActuatorModel.peek`: w(t) for t at or after the model's time, into ``out``."""
+    t0 = st[0]
+    if t <= t0 or t0 == -math.inf:
+        for ch in range(4):
+            out[ch] = st[1 + ch]
+        return
+    for ch in range(4):
+        out[ch] = _advance(st[1 + ch], t0, t, tau[ch], hc[ch, 0], hte[ch, 1:], hc[ch, 1:], hn[ch] - 1)
+
+
+@numba.njit(cache=_CACHE)
+def act_move(st, hte, hc, hn, tau, pt, pw, pm, t, w_in, use_w):
+    """:meth:`nrd.control.actuator_lag.ActuatorModel.applied` for t after the model's (finite) time: w(t)
+    (``w_in`` when ``use_w``: the kept peek of t), the state moved to t and kept in the ring (the oldest dropped
+    when full), and each channel's commands before t dropped but the one active at t."""
+    t0 = st[0]
+    for ch in range(4):
+        if use_w:
+            st[1 + ch] = w_in[ch]
+        else:
+            st[1 + ch] = _advance(st[1 + ch], t0, t, tau[ch], hc[ch, 0], hte[ch, 1:], hc[ch, 1:], hn[ch] - 1)
+    st[0] = t
+    cap = pt.shape[0]
+    start, count = pm[0], pm[1]
+    i = (start + count) % cap
+    if count == cap:
+        pm[0] = (start + 1) % cap
+    else:
+        pm[1] = count + 1
+    pt[i] = t
+    for ch in range(4):
+        pw[i, ch] = st[1 + ch]
+    for ch in range(4):
+        n = hn[ch]
+        k = 0
+        while n - k > 1 and hte[ch, k + 1] <= t:
+            k += 1
+        if k > 0:
+            for j in range(n - k):
+                hte[ch, j] = hte[ch, j + k]
+                hc[ch, j] = hc[ch, j + k]
+            hn[ch] = n - k
+
+
+@numba.njit(cache=_CACHE)
+def act_applied_at(st, hte, hc, hn, tau, pt, pw, pm, t, out):
+    """:meth:`nrd.control.actuator_lag.ActuatorModel._applied_at`: w(t) at any t into ``out``: :func:`act_peek`
+    from the model's time on (or with no state kept), before it linear between the two kept states around t (the
+    one at or before it when nothing is later), the oldest one before them all."""
+    count = pm[1]
+    if t >= st[0] or count == 0:
+        act_peek(st, hte, hc, hn, tau, t, out)
+        return
+    cap = pt.shape[0]
+    start = pm[0]
+    later_t = st[0]
+    later = -1  # -1: the model's own state
+    for k in range(count - 1, -1, -1):
+        i = (start + k) % cap
+        tk = pt[i]
+        if tk <= t:
+            if later_t <= tk:
+                for ch in range(4):
+                    out[ch] = pw[i, ch]
+                return
+            f = (t - tk) / (later_t - tk)
+            for ch in range(4):
+                b = st[1 + ch] if later < 0 else pw[later, ch]
+                a = pw[i, ch]
+                out[ch] = a + f * (b - a)
+            return
+        later_t, later = tk, i
+    for ch in range(4):
+        out[ch] = pw[start, ch]

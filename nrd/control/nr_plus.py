@@ -71,7 +71,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from nrd.control.actuator_lag import ActuatorModel, LagParams, foh_lag_step, step_response
+from nrd.control.actuator_lag import ActuatorModel, CompiledActuatorModel, LagParams, foh_lag_step, step_response
 from nrd.control.barriers import barrier_box_report, box_limited_rate
 from nrd.control.disturbance import DisturbanceObserver
 from nrd.control.drag_estimate import DragEstimator
@@ -315,7 +315,8 @@ class NRPlusController:
         self.integrate = any(k > 0.0 for k in self.ki)
         self.u = self.hover_input()
         self.z = [0.0, 0.0, 0.0, 0.0]
-        self.actuator = ActuatorModel(self.lag, self.u)
+        self.actuator = ActuatorModel(self.lag, self.u) if self._fused is None else \
+            CompiledActuatorModel(self.lag, self.u, self._fused)
         self._rate_factor = 1.0  #: the rate-lag factor the prediction was built with
         self._t_last: Optional[float] = None
         #: large-error schedule (docs/stability.md): the flow at large_error_horizon_s, sharing u, z and the
