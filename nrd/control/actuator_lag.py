@@ -326,6 +326,14 @@ class CompiledActuatorModel(ActuatorModel):
                                float(t), out)
         return tuple(out.tolist())
 
+    def applied_many(self, times: np.ndarray) -> np.ndarray:
+        """(len(times), 4): :meth:`applied_at` at each of ``times`` (float64), in one call (the latency
+        compensation's stage inputs); the kept answer is not touched."""
+        out = np.empty((times.shape[0], 4))
+        self._k.act_applied_many(self._st, self._hte, self._hc, self._hn, self._tau, self._pt, self._pw, self._pm,
+                                 times, out)
+        return out
+
     def peek(self, t: float) -> tuple[float, float, float, float]:
         out = self._out
         self._k.act_peek(self._st, self._hte, self._hc, self._hn, self._tau, float(t), out)

@@ -131,6 +131,7 @@ def warm_up(kernels) -> None:
     kernels.act_peek(st, hte, hc, hn, z4 + 0.05, 0.02, z4.copy())
     kernels.act_move(st, hte, hc, hn, z4 + 0.05, pt, pw, pm, 0.02, z4.copy(), False)
     kernels.act_applied_at(st, hte, hc, hn, z4 + 0.05, pt, pw, pm, 0.01, z4.copy())
+    kernels.act_applied_many(st, hte, hc, hn, z4 + 0.05, pt, pw, pm, np.array([0.0, 0.01, 0.02]), np.empty((3, 4)))
 
 
 def _ensure(environ=os.environ) -> None:

@@ -32,7 +32,7 @@ import numpy as np
 from nrd.control.attitude_stage import rk4_stage
 
 __all__ = ["predict_solve", "rung_solve", "propagate", "rate_lag_step", "observer_step", "thrust_gain_step",
-           "act_command", "act_move", "act_peek", "act_applied_at"]
+           "act_command", "act_move", "act_peek", "act_applied_at", "act_applied_many"]
 
 _TWO_PI = 2.0 * math.pi
 _CACHE = bool(os.environ.get("NUMBA_CACHE_DIR"))
@@ -534,3 +534,10 @@ def act_applied_at(st, hte, hc, hn, tau, pt, pw, pm, t, out):
         later_t, later = tk, i
     for ch in range(4):
         out[ch] = pw[start, ch]
+
+
+@numba.njit(cache=_CACHE)
+def act_applied_many(st, hte, hc, hn, tau, pt, pw, pm, times, out):
+    """:func:`act_applied_at` at each of ``times`` into the rows of ``out`` (len(times), 4)."""
+    for k in range(times.shape[0]):
+        act_applied_at(st, hte, hc, hn, tau, pt, pw, pm, times[k], out[k])

@@ -279,6 +279,7 @@ class NRPlusController:
             # YAML integer (g: 10) must not make numba compile a new version in the middle of a flight
             self._k_lagged = bool(c.lag_compensation)
             self._k_h = float(self.predictor.step_s)
+            self._k_mass = float(c.mass_kg)
             self._k_inv_m = 1.0 / float(c.mass_kg)
             self._k_g = float(c.gravity_mps2)
         self._drag_set = None  # the drag (N/(m/s)) _set_drag last set
@@ -657,15 +658,15 @@ class NRPlusController:
         duration = t_a - t_p
         n = max(1, math.ceil(duration / _PROPAGATE_STEP_S))
         h = duration / n
-        applied_at = self.actuator.applied_at
-        inputs = [applied_at(t_p + 0.0)]
+        times = [t_p + 0.0]
         for k in range(n):
-            inputs.append(applied_at(t_p + (k + 0.5) * h))
-            inputs.append(applied_at(t_p + (k + 1) * h))
+            times.append(t_p + (k + 0.5) * h)
+            times.append(t_p + (k + 1) * h)
+        inputs = self.actuator.applied_many(np.array(times, dtype=float))  # applied_at of each, one call
         # every argument of the types the warm-up compiled (nrd.control.compiled.warm_up): a YAML integer (g: 10)
         # must not make numba compile a new version in the middle of a flight
-        out = self._fused.propagate(np.asarray(x, dtype=float), np.asarray(inputs, dtype=float), float(h), int(n),
-                                    float(c.mass_kg), float(c.gravity_mps2), np.empty(9))
+        out = self._fused.propagate(np.asarray(x, dtype=float), inputs, float(h), int(n), self._k_mass, self._k_g,
+                                    np.empty(9))
         return out.tolist()
 
     def _solve_compiled(self, meas: Measurement, ref, dt: float, u, x, rung: bool = False):

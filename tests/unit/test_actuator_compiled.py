@@ -20,8 +20,8 @@ needs_kernels = pytest.mark.skipif(K is None, reason="numba's kernels are not av
 LAG = LagParams((0.004, 0.038, 0.038, 0.1), (0.0125, 0.051, 0.051, 0.0))  # yaw: a pure delay
 U0 = (16.0, 0.0, 0.0, 0.0)
 
-_OPS = st.lists(st.tuples(st.sampled_from(["tick", "resend", "burst", "ask", "ask_next", "peek", "pending", "history",
-                                           "tau", "reset"]),
+_OPS = st.lists(st.tuples(st.sampled_from(["tick", "resend", "burst", "ask", "ask_next", "many", "peek", "pending",
+                                           "history", "tau", "reset"]),
                           st.floats(-0.06, 0.06, allow_nan=False)),
                 min_size=1, max_size=80)
 
@@ -50,7 +50,7 @@ def _same_pending(pa, pb) -> None:
 def test_any_sequence_of_operations_gives_the_same_floats(ops):
     """Ticks (applied + command), commands re-sent with earlier stamps (the override rule), bursts without a tick
     (the arrays grow), questions about the past (the kept states, interpolated), ahead (peek) and at the next tick's
-    time (applied() then takes the kept answer), the pending arrays, the free response, a new tau, a reset: every
+    time (applied() then takes the kept answer), several at once (applied_many), the pending arrays, the free response, a new tau, a reset: every
     answer and state equal, float for float."""
     a, b = _pair()
     t, t_ask = 0.0, 0.0
@@ -71,6 +71,9 @@ def test_any_sequence_of_operations_gives_the_same_floats(ops):
         elif op in ("ask", "ask_next"):
             t_ask = t + v if op == "ask" else round(t + 0.01, 10)
             assert a.applied_at(t_ask) == b.applied_at(t_ask)
+        elif op == "many":  # the latency compensation's stage inputs in one call: applied_at of each
+            times = [t + v, t + 0.5 * v, t, t + 0.004, t + 0.01]
+            assert b.applied_many(np.array(times)).tolist() == [list(a.applied_at(x)) for x in times]
         elif op == "peek":
             assert a.peek(t + abs(v)) == b.peek(t + abs(v))
         elif op == "pending":
