@@ -105,8 +105,8 @@ def linear_percentiles(values: np.ndarray, qs: Sequence[float]) -> list[float]:
     statistics a = x(floor v), b = x(floor v + 1), g = v - floor v, and a + (b - a) g, or b - (b - a)(1 - g) for
     g >= 0.5 (numpy's ``_lerp``); v >= n - 1 the largest value.  Without np.percentile's per-call cost (~25 us,
     twice per summary: a checkpoint summarises ~17 streams inside the loop).  ``values`` finite, not empty.
-    One ``np.partition`` per q, at numpy's points (0, n - 1, floor v, floor v + 1): the one that decides which of
-    two equal values (0.0, -0.0) is reported."""
+    One ``np.partition`` at every q's points; a q whose order statistics are zero takes its own, at numpy's points
+    (0, n - 1, floor v, floor v + 1): they decide which of two equal values (0.0, -0.0) is reported."""
     n = len(values)
     plan = []
     for q in qs:
@@ -123,15 +123,18 @@ def linear_percentiles(values: np.ndarray, qs: Sequence[float]) -> list[float]:
             g = v - lo
         plan.append((g, lo, hi))
     out = []
+    shared = np.partition(values, sorted({k for _, lo, hi in plan for k in (lo, hi)}))
     parts = {}
     for g, lo, hi in plan:
-        # numpy's own partition points for this q (first and last, the two neighbours): among values that compare
-        # equal (0.0 and -0.0) which one lands at lo and hi depends on them, so each q has its partition
-        kth = tuple(sorted({0, n - 1, lo, hi}))
-        part = parts.get(kth)
-        if part is None:
-            part = parts[kth] = np.partition(values, kth)
-        a, b = float(part[lo]), float(part[hi])
+        a, b = float(shared[lo]), float(shared[hi])
+        if a == 0.0 or b == 0.0:
+            # equal values differ in bits only as 0.0 and -0.0: which of them lands at lo and hi depends on the
+            # partition points, so here this q takes numpy's own (first and last, the two neighbours)
+            kth = tuple(sorted({0, n - 1, lo, hi}))
+            part = parts.get(kth)
+            if part is None:
+                part = parts[kth] = np.partition(values, kth)
+            a, b = float(part[lo]), float(part[hi])
         d = b - a
         out.append(b - d * (1.0 - g) if g >= 0.5 else a + d * g)
     return out
