@@ -21,14 +21,22 @@ __all__ = ["batch_preexec"]
 
 
 def batch_preexec() -> Optional[Callable[[], None]]:
-    """A preexec_fn that makes the child SCHED_BATCH (unprivileged); None where the platform has no such policy."""
+    """A preexec_fn that makes the child SCHED_BATCH (unprivileged); None where the platform has no such policy.
+
+    Only from SCHED_OTHER: it never raises a lowered nrd's child.  SCHED_BATCH has SCHED_OTHER's weight, so from
+    SCHED_IDLE (a test suite's CPU-bound workers, a user's ``chrt --idle nrd fly``) it would be a promotion, which
+    sched(7) grants root and, within RLIMIT_NICE, anyone: the mock would then take a full share of a contended
+    core beside the flights its parent was lowered for.  A real-time (FIFO, RR) or deadline parent's child keeps
+    that policy too."""
     policy = getattr(os, "SCHED_BATCH", None)
-    if policy is None or not hasattr(os, "sched_setscheduler"):
+    other = getattr(os, "SCHED_OTHER", None)
+    if policy is None or other is None or not hasattr(os, "sched_setscheduler"):
         return None
 
     def preexec() -> None:  # pragma: no cover - runs in the child between fork and exec
         try:
-            os.sched_setscheduler(0, policy, os.sched_param(0))
+            if os.sched_getscheduler(0) == other:
+                os.sched_setscheduler(0, policy, os.sched_param(0))
         except OSError:
             pass
 

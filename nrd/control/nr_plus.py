@@ -245,7 +245,7 @@ def limit_profile(u: Sequence[float], delta, lo: Sequence[float], hi: Sequence[f
     if mode == "clip":
         out = np.clip(ua + d, lo_a, hi_a) - ua
     else:
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a subnormal delta: room / d is inf
             ratio = np.where(d > 0.0, (hi_a - ua) / d, np.where(d < 0.0, (lo_a - ua) / d, np.inf))
         k = np.clip(np.minimum(ratio.min(axis=0, initial=np.inf), 1.0), 0.0, 1.0)
         out = d * k
