@@ -20,14 +20,16 @@ a scope of its own (grouping a unit module, to fly its module fixture once, made
 from __future__ import annotations
 
 import os
+import threading
+import time
 import warnings
 
 import pytest
 
 #: test files (relative to tests/) that fly or time things in real time
 REALTIME = ("e2e/", "unit/test_bench_loop_sim_sweep.py", "unit/test_operator_shell.py", "unit/test_clock.py",
-            # the embedded mock's SCHED_BATCH: unprivileged, a SCHED_IDLE worker's child could not leave SCHED_IDLE
-            # for it (sched(7): only within RLIMIT_NICE), so it runs at a real-time group's (the worker's own) priority
+            # the embedded mock's SCHED_BATCH is taken only from SCHED_OTHER (nrd.app.mock_sched: from SCHED_IDLE it
+            # would be a promotion), so the test runs at a real-time group's (the worker's own) priority
             "unit/test_mock_sched.py")
 #: real-time tests of nrd serve and of the fleets (three daemons and their mocks at once, the heaviest real-time load:
 #: never two fleets together; on 5d82833 a fleet of services beside a fleet of daemons, one in each group, aborted
@@ -132,3 +134,68 @@ def pytest_collection_modifyitems(config, items):
         group = group_of(path.split("/tests/", 1)[-1])
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+
+
+class HostSteal:
+    """The CPU time the hypervisor took from this guest (/proc/stat's ``steal``, proc(5)), sampled every
+    ``period_s`` in a daemon thread of a real-time worker: the report of a real-time test that fails says how much
+    was taken during it and the most in one period, so a flight aborted on a stale pose names what the host did."""
+
+    def __init__(self, period_s: float = 0.25, path: str = "/proc/stat"):
+        self.period_s, self.path = period_s, path
+        self.tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+        self.samples: list[tuple[float, float]] = []  # (monotonic s, steal s summed over the CPUs)
+        self._lock = threading.Lock()
+
+    def read(self):
+        """Steal so far, s (summed over the CPUs); None where /proc/stat has no steal column."""
+        try:
+            with open(self.path) as f:
+                fields = f.readline().split()
+            return int(fields[8]) * self.tick_s if fields[0] == "cpu" and len(fields) > 8 else None
+        except (OSError, ValueError):
+            return None
+
+    def start(self) -> "HostSteal":
+        if self.read() is not None:
+            threading.Thread(target=self._run, name="host-steal", daemon=True).start()
+        return self
+
+    def _run(self) -> None:
+        while True:
+            v = self.read()
+            if v is not None:
+                with self._lock:
+                    self.samples.append((time.monotonic(), v))
+                    del self.samples[:-20000]
+            time.sleep(self.period_s)
+
+    def between(self, t0: float, t1: float):
+        """(steal total s, the most in one period s) between monotonic t0 and t1; None without two samples."""
+        with self._lock:
+            pts = [p for p in self.samples if t0 - self.period_s <= p[0] <= t1 + self.period_s]
+        if len(pts) < 2:
+            return None
+        return pts[-1][1] - pts[0][1], max(b[1] - a[1] for a, b in zip(pts, pts[1:]))
+
+
+_steal = None
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    global _steal
+    group = group_of(item.path.as_posix().split("/tests/", 1)[-1])
+    if group is None or not hasattr(item.config, "workerinput") or not os.path.exists("/proc/stat"):
+        yield
+        return
+    if _steal is None:
+        _steal = HostSteal().start()
+    t0 = time.monotonic()
+    outcome = yield
+    if outcome.excinfo is not None:
+        got = _steal.between(t0, time.monotonic())
+        if got is not None:
+            item.add_report_section("call", "host", f"the hypervisor took {got[0] * 1000:.0f} ms of CPU time "
+                                    f"(steal, all CPUs) during this test, at most {got[1] * 1000:.0f} ms in one "
+                                    f"{_steal.period_s:g} s")

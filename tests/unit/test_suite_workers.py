@@ -62,3 +62,18 @@ def test_lower_priority_in_a_child_is_the_idle_class_or_nice_19():
         assert out[1] == "True"
     elif out[0] == "nice":
         assert int(out[-1]) >= suite.FALLBACK_NICE
+
+
+def test_host_steal_is_read_from_proc_stat_s_eighth_column_and_summed_between_two_times(tmp_path):
+    """proc(5): cpu user nice system idle iowait irq softirq steal, in clock ticks; a fake file written between
+    samples: 10 ticks, then 40 more in one period, then 5: total 55 ticks, most 40 in one period."""
+    stat = tmp_path / "stat"
+    h = suite.HostSteal(period_s=0.25, path=str(stat))
+    for t, steal in ((1.0, 100), (1.25, 110), (1.5, 150), (1.75, 155)):
+        stat.write_text(f"cpu  5 0 3 90 0 0 1 {steal} 0 0\ncpu0 1 0 1 1 0 0 0 0 0 0\n")
+        h.samples.append((t, h.read()))
+    total, most = h.between(1.0, 1.75)
+    assert total == pytest.approx(55 * h.tick_s) and most == pytest.approx(40 * h.tick_s)
+    assert h.between(10.0, 11.0) is None  # no samples then
+    stat.write_text("intr 1 2 3\n")
+    assert h.read() is None  # not the cpu line: no steal
