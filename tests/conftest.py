@@ -15,7 +15,12 @@ queued behind the flights while a core idled.  The unit work runs at the schedul
 fleet 30-60 ms of pose age beside a unit worker (2026-12-25), and lost its 100 ms bound in 4 full runs of 7.  A
 worker never raises its priority back (leaving SCHED_IDLE needs a privilege), so the real-time groups must reach
 their workers before any unit test: xdist's loadgroup hands out the largest scopes first, and every other test is
-a scope of its own (grouping a unit module, to fly its module fixture once, made one outrank the service group)."""
+a scope of its own (grouping a unit module, to fly its module fixture once, made one outrank the service group).
+
+A real-time test that fails while the hypervisor stood the VM still (:data:`STALL_S` of stolen CPU time in a quarter
+second: /proc/stat's steal, sampled beside the flights) is run once more (pytest-rerunfailures, ``--only-rerun
+^HostStall:``): no bound of a flight holds while its computer is not running.  Any other failure fails at once,
+and every failure's report says how much the host took during it."""
 
 from __future__ import annotations
 
@@ -181,21 +186,46 @@ class HostSteal:
 
 _steal = None
 
+#: a real-time test that fails while the hypervisor took at least this much CPU time in one sampling period
+#: (all CPUs) is a HostStall, which pyproject's ``--reruns 1 --only-rerun ^HostStall:`` runs once more: the
+#: product's own bounds (a pose 100 ms old ends the flight: the guard) cannot hold while the VM itself stands
+#: still (full runs, 2026-12-25: 100 and 130 ms stolen in the quarter second of a 108-112 ms stale pose)
+STALL_S = 0.05
 
-@pytest.hookimpl(hookwrapper=True)
+
+class HostStall(Exception):
+    """A real-time test failed while the host stood the VM still (:data:`STALL_S`); its cause is chained."""
+
+
+def _is_failure(exc: BaseException) -> bool:
+    """An assertion, an error or ``pytest.fail``: not a skip, an xfail or an exit."""
+    if isinstance(exc, pytest.exit.Exception):  # an Exception subclass
+        return False
+    return isinstance(exc, Exception) or isinstance(exc, pytest.fail.Exception)
+
+
+@pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item):
+    """A real-time test's failure says what the host took meanwhile (:class:`HostSteal`); one while it took
+    :data:`STALL_S` or more in one period becomes a :class:`HostStall` (the cause chained), which is run again."""
+    __tracebackhide__ = True
     global _steal
     group = group_of(item.path.as_posix().split("/tests/", 1)[-1])
     if group is None or not hasattr(item.config, "workerinput") or not os.path.exists("/proc/stat"):
-        yield
-        return
+        return (yield)
     if _steal is None:
         _steal = HostSteal().start()
     t0 = time.monotonic()
-    outcome = yield
-    if outcome.excinfo is not None:
-        got = _steal.between(t0, time.monotonic())
-        if got is not None:
-            item.add_report_section("call", "host", f"the hypervisor took {got[0] * 1000:.0f} ms of CPU time "
-                                    f"(steal, all CPUs) during this test, at most {got[1] * 1000:.0f} ms in one "
-                                    f"{_steal.period_s:g} s")
+    try:
+        return (yield)
+    except BaseException as exc:
+        got = _steal.between(t0, time.monotonic()) if _is_failure(exc) else None
+        if got is None:
+            raise
+        said = (f"the hypervisor took {got[0] * 1000:.0f} ms of CPU time (steal, all CPUs) during this test, at "
+                f"most {got[1] * 1000:.0f} ms in one {_steal.period_s:g} s")
+        item.add_report_section("call", "host", said)
+        if got[1] >= STALL_S:
+            raise HostStall(f"{said} (>= {STALL_S * 1000:.0f} ms: the VM stood still; a real-time bound cannot "
+                            f"hold): {type(exc).__name__}: {str(exc)[:300]}") from exc
+        raise

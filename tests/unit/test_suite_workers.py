@@ -77,3 +77,10 @@ def test_host_steal_is_read_from_proc_stat_s_eighth_column_and_summed_between_tw
     assert h.between(10.0, 11.0) is None  # no samples then
     stat.write_text("intr 1 2 3\n")
     assert h.read() is None  # not the cpu line: no steal
+
+
+def test_only_failures_count_as_a_host_stall_not_skips_or_exits():
+    assert suite._is_failure(AssertionError("x")) and suite._is_failure(ValueError("x"))
+    assert suite._is_failure(pytest.fail.Exception("x"))
+    assert not suite._is_failure(pytest.skip.Exception("x")) and not suite._is_failure(pytest.exit.Exception("x"))
+    assert not suite._is_failure(KeyboardInterrupt())
