@@ -111,6 +111,13 @@ def lower_priority() -> str:
             return "unchanged"  # a sandbox that refuses both: the worker keeps its priority
 
 
+def _group(item) -> str | None:
+    """The xdist group of a collected test (``pytest_collection_modifyitems`` or the module's own mark); None
+    ungrouped."""
+    marker = item.get_closest_marker("xdist_group")
+    return (marker.args[0] if marker.args else marker.kwargs.get("name")) if marker is not None else None
+
+
 def pytest_runtest_setup(item):
     """A worker's first unit or lockstep test lowers the worker (:func:`lower_priority`) for the rest of the
     session: the CPU-bound tests take the cores the real-time flights leave idle and never delay a flight's
@@ -121,8 +128,7 @@ def pytest_runtest_setup(item):
     global _lowered
     if not hasattr(item.config, "workerinput"):
         return
-    marker = item.get_closest_marker("xdist_group")
-    group = (marker.args[0] if marker.args else marker.kwargs.get("name")) if marker is not None else None
+    group = _group(item)
     if _lowered:
         if not lowers_priority(group):  # the ordering of the module docstring broke: say so, the flight goes on
             warnings.warn(f"{item.nodeid} flies in real time on a worker already at the idle priority "
@@ -210,8 +216,7 @@ def pytest_runtest_call(item):
     :data:`STALL_S` or more in one period becomes a :class:`HostStall` (the cause chained), which is run again."""
     __tracebackhide__ = True
     global _steal
-    group = group_of(item.path.as_posix().split("/tests/", 1)[-1])
-    if group is None or not hasattr(item.config, "workerinput") or not os.path.exists("/proc/stat"):
+    if lowers_priority(_group(item)) or not hasattr(item.config, "workerinput") or not os.path.exists("/proc/stat"):
         return (yield)
     if _steal is None:
         _steal = HostSteal().start()
